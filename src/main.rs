@@ -1,1 +1,5 @@
-fn main() {}
+//! The `synth` binary: parse, run, exit.
+
+fn main() -> std::process::ExitCode {
+    synth::cli::main()
+}

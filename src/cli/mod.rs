@@ -1,0 +1,56 @@
+//! The `synth` command line: flags as typed by clap, validated into configurations, one file per
+//! subcommand. The only module that uses `anyhow`.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+pub mod eval;
+pub mod generate;
+pub mod models;
+pub mod solve;
+
+/// synth: synthetic data, Stage 2 and focal-length ablations for 3D pose and focal-length
+/// estimation in the wild.
+#[derive(Debug, Parser)]
+#[command(name = "synth", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Render a dataset: RGB images, location fields, masks, depth and annotations.
+    Generate(generate::GenerateArgs),
+    /// Export or inspect models (built-in procedural families, OBJ and glTF files).
+    Models(models::ModelsArgs),
+    /// Stage 2: pose and focal length from predicted correspondences and focal length.
+    Solve(solve::SolveArgs),
+    /// Score predictions against a dataset's ground truth with the paper's metrics.
+    Eval(eval::EvalArgs),
+}
+
+/// Parses the process arguments and runs the command; errors print as one line on stderr.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("synth: error: {err:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Generate(args) => generate::run(args),
+        Command::Models(args) => models::run(args),
+        Command::Solve(args) => solve::run(args),
+        Command::Eval(args) => eval::run(args),
+    }
+}

@@ -1,0 +1,87 @@
+//! The per-image annotation record: one JSON object per line of `annotations.jsonl`.
+//!
+//! Field names and units are binding (README, "Dataset layout"). Matrices are rows; `R` maps
+//! object to camera coordinates; `t` is in metres; boxes are `[x_min, y_min, x_max, y_max]` in
+//! continuous pixel coordinates.
+
+use serde::{Deserialize, Serialize};
+
+use crate::category::Category;
+use crate::geometry::Box2;
+
+/// Which model an object instance was rendered from.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelRef {
+    /// The model's id, unique within the dataset's manifest (e.g. `chair-0007`).
+    pub id: String,
+    /// Where it came from: `procedural` for built-in generators, otherwise the file path.
+    pub source: String,
+}
+
+/// One object instance in an image.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObjectAnnotation {
+    /// 1-based id of the instance within its image; its value in the instance mask.
+    pub instance_id: u32,
+    /// The object's category.
+    pub category: Category,
+    /// The model it was rendered from.
+    pub model: ModelRef,
+    /// Rotation, object to camera, as three rows.
+    #[serde(rename = "R")]
+    pub rotation: [[f64; 3]; 3],
+    /// Translation in metres: the object's box centre in camera coordinates.
+    pub t: [f64; 3],
+    /// The 3D box dimensions `(dx, dy, dz)` in metres.
+    pub dims: [f64; 3],
+    /// The 8 box corners in object coordinates (metres), in the documented corner order.
+    pub box_corners_3d: [[f64; 3]; 8],
+    /// The projections of `box_corners_3d` in pixels (may lie outside the image).
+    pub box_corners_2d: [[f64; 2]; 8],
+    /// The GP2C 19-vector: `box_corners_2d` flattened, then `dims`.
+    pub vector19: Vec<f64>,
+    /// The visible 2D box from the instance mask; `null` when no pixel is visible.
+    pub bbox_visible: Option<Box2>,
+    /// The amodal 2D box of the projected mesh (may extend past the image).
+    pub bbox_amodal: Box2,
+    /// Pixels of the object rendered alone, inside the image.
+    pub px_count_all: u64,
+    /// Pixels of the object in the instance mask.
+    pub px_count_visib: u64,
+    /// `px_count_visib / px_count_all`; 0 when `px_count_all` is 0.
+    pub visib_fract: f64,
+    /// Whether the amodal box leaves the image.
+    pub truncated: bool,
+    /// Whether `visib_fract` is below the occlusion threshold (see the manifest's conventions).
+    pub occluded: bool,
+}
+
+/// One image and the objects in it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImageAnnotation {
+    /// Index of the sample in its run, 0-based.
+    pub image_id: u64,
+    /// The RGB image, relative to the dataset root.
+    pub rgb: String,
+    /// The location field EXR, relative to the dataset root.
+    pub lf: String,
+    /// The instance mask PNG, relative to the dataset root.
+    pub mask: String,
+    /// The depth EXR, relative to the dataset root.
+    pub depth: String,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Focal length in pixels.
+    pub f_px: f64,
+    /// Focal length in millimetres on the 32 mm sensor.
+    pub f_mm: f64,
+    /// Calibration matrix as three rows.
+    #[serde(rename = "K")]
+    pub k: [[f64; 3]; 3],
+    /// The seed the sample's RNG was seeded with (derived from the run seed and `image_id`).
+    pub seed: u64,
+    /// The objects in the image, by `instance_id`.
+    pub objects: Vec<ObjectAnnotation>,
+}

@@ -1,0 +1,69 @@
+//! The on-disk dataset: its layout, the annotation records, the manifest, and reading it back.
+//!
+//! Layout of a dataset root (default `generated/<category>/`):
+//! `rgb/{i:06}.png`, `lf/{i:06}.exr`, `mask/{i:06}.png`, `depth/{i:06}.exr`,
+//! `annotations.jsonl` (one [`ImageAnnotation`] per line, in `image_id` order) and
+//! `manifest.json`.
+
+pub mod annotation;
+
+use std::fs;
+use std::io::{BufRead as _, BufReader};
+use std::path::{Path, PathBuf};
+
+pub use annotation::{ImageAnnotation, ModelRef, ObjectAnnotation};
+
+/// File name of the annotation index inside a dataset root.
+pub const ANNOTATIONS_FILE: &str = "annotations.jsonl";
+/// File name of the manifest inside a dataset root.
+pub const MANIFEST_FILE: &str = "manifest.json";
+
+/// Why a dataset could not be read or written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DatasetError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A line of `annotations.jsonl` is not a valid annotation record.
+    #[error("{path}:{line}: {source}")]
+    BadRecord {
+        /// The annotation file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// The parse error.
+        source: serde_json::Error,
+    },
+}
+
+/// Reads every record of `<root>/annotations.jsonl`, in file order.
+pub fn read_annotations(root: &Path) -> Result<Vec<ImageAnnotation>, DatasetError> {
+    let path = root.join(ANNOTATIONS_FILE);
+    let file = fs::File::open(&path).map_err(|source| DatasetError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let mut records = Vec::new();
+    for (i, line) in BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(|source| DatasetError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let record = serde_json::from_str(&line).map_err(|source| DatasetError::BadRecord {
+            path: path.clone(),
+            line: i + 1,
+            source,
+        })?;
+        records.push(record);
+    }
+    Ok(records)
+}

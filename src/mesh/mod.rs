@@ -1,0 +1,243 @@
+//! Triangle meshes in the canonical object frame: the type every model source produces
+//! (procedural generators, OBJ and glTF loaders) and the renderer consumes.
+//!
+//! The canonical object frame (docs/conventions.md): origin at the centre of the axis-aligned
+//! 3D box, +y up, front towards +z, +x = y cross z; metres at real-world scale.
+
+use nalgebra::Vector3;
+
+/// A surface material: a name and a diffuse colour.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Material {
+    /// Material name (the part it colours, for procedural models).
+    pub name: String,
+    /// Diffuse base colour, linear RGB in [0, 1].
+    pub base_color: [f32; 3],
+}
+
+/// An indexed triangle mesh with per-vertex normals and per-triangle materials.
+///
+/// Triangles wind counter-clockwise seen from outside (outward normals by the right-hand rule).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Mesh {
+    /// Vertex positions in metres.
+    pub positions: Vec<[f32; 3]>,
+    /// Unit vertex normals, one per position.
+    pub normals: Vec<[f32; 3]>,
+    /// Vertex indices, three per triangle.
+    pub triangles: Vec<[u32; 3]>,
+    /// Index into `materials` for each triangle.
+    pub triangle_materials: Vec<u32>,
+    /// The materials triangles refer to.
+    pub materials: Vec<Material>,
+}
+
+/// Why a mesh cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum MeshError {
+    /// The mesh has no triangles.
+    #[error("the mesh has no triangles")]
+    Empty,
+    /// Per-vertex or per-triangle arrays disagree in length.
+    #[error("{what} has {actual} entries, expected {expected}")]
+    LengthMismatch {
+        /// Which array.
+        what: &'static str,
+        /// Its length.
+        actual: usize,
+        /// The length it should have.
+        expected: usize,
+    },
+    /// A triangle refers to a vertex that does not exist.
+    #[error("triangle {triangle} refers to vertex {index}, but there are {vertex_count} vertices")]
+    IndexOutOfRange {
+        /// The triangle.
+        triangle: usize,
+        /// The bad index.
+        index: u32,
+        /// How many vertices there are.
+        vertex_count: usize,
+    },
+    /// A triangle refers to a material that does not exist.
+    #[error("triangle {triangle} refers to material {index}, but there are {material_count}")]
+    MaterialOutOfRange {
+        /// The triangle.
+        triangle: usize,
+        /// The bad index.
+        index: u32,
+        /// How many materials there are.
+        material_count: usize,
+    },
+    /// A vertex position or normal is NaN or infinite.
+    #[error("vertex {vertex} has a non-finite {what}")]
+    NonFinite {
+        /// The vertex.
+        vertex: usize,
+        /// "position" or "normal".
+        what: &'static str,
+    },
+    /// The mesh has no extent along some axis.
+    #[error("the mesh has no extent along {axis} (extents {dims:?} m)")]
+    ZeroExtent {
+        /// "x", "y" or "z".
+        axis: &'static str,
+        /// The box dimensions.
+        dims: [f64; 3],
+    },
+}
+
+impl Mesh {
+    /// The number of triangles.
+    pub fn triangle_count(&self) -> usize {
+        self.triangles.len()
+    }
+
+    /// Checks lengths, indices and finiteness, and that the box has extent on every axis.
+    pub fn validate(&self) -> Result<(), MeshError> {
+        if self.triangles.is_empty() {
+            return Err(MeshError::Empty);
+        }
+        if self.normals.len() != self.positions.len() {
+            return Err(MeshError::LengthMismatch {
+                what: "normals",
+                actual: self.normals.len(),
+                expected: self.positions.len(),
+            });
+        }
+        if self.triangle_materials.len() != self.triangles.len() {
+            return Err(MeshError::LengthMismatch {
+                what: "triangle_materials",
+                actual: self.triangle_materials.len(),
+                expected: self.triangles.len(),
+            });
+        }
+        let vertex_count = self.positions.len();
+        for (triangle, tri) in self.triangles.iter().enumerate() {
+            if let Some(&index) = tri.iter().find(|&&i| i as usize >= vertex_count) {
+                return Err(MeshError::IndexOutOfRange {
+                    triangle,
+                    index,
+                    vertex_count,
+                });
+            }
+        }
+        for (triangle, &index) in self.triangle_materials.iter().enumerate() {
+            if index as usize >= self.materials.len() {
+                return Err(MeshError::MaterialOutOfRange {
+                    triangle,
+                    index,
+                    material_count: self.materials.len(),
+                });
+            }
+        }
+        for (vertex, (p, n)) in self.positions.iter().zip(&self.normals).enumerate() {
+            if !p.iter().all(|v| v.is_finite()) {
+                return Err(MeshError::NonFinite {
+                    vertex,
+                    what: "position",
+                });
+            }
+            if !n.iter().all(|v| v.is_finite()) {
+                return Err(MeshError::NonFinite {
+                    vertex,
+                    what: "normal",
+                });
+            }
+        }
+        let dims = self.dims();
+        for (axis, d) in ["x", "y", "z"].into_iter().zip(dims.iter()) {
+            if *d <= 0.0 {
+                return Err(MeshError::ZeroExtent {
+                    axis,
+                    dims: [dims.x, dims.y, dims.z],
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The axis-aligned bounding box `(min, max)` of the vertices that triangles use, in metres.
+    pub fn aabb(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let mut min = Vector3::repeat(f64::INFINITY);
+        let mut max = Vector3::repeat(f64::NEG_INFINITY);
+        for tri in &self.triangles {
+            for &i in tri {
+                if let Some(p) = self.positions.get(i as usize) {
+                    let p = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                    min = min.inf(&p);
+                    max = max.sup(&p);
+                }
+            }
+        }
+        (min, max)
+    }
+
+    /// The 3D box dimensions `(dx, dy, dz)` in metres; zero for an empty mesh.
+    pub fn dims(&self) -> Vector3<f64> {
+        let (min, max) = self.aabb();
+        if min.x.is_finite() {
+            max - min
+        } else {
+            Vector3::zeros()
+        }
+    }
+
+    /// Translates the mesh so that its 3D box is centred on the origin.
+    ///
+    /// The centre is computed and applied in f64 and the result rounded once to f32, so the box
+    /// of the result is `[-d/2, +d/2]` to within f32 rounding.
+    pub fn centre_on_box(&mut self) {
+        let (min, max) = self.aabb();
+        if !min.x.is_finite() {
+            return;
+        }
+        let centre = (min + max) / 2.0;
+        for p in &mut self.positions {
+            for a in 0..3 {
+                p[a] = (f64::from(p[a]) - centre[a]) as f32;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn triangle() -> Mesh {
+        Mesh {
+            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 3.0]],
+            normals: vec![[0.0, 0.0, 1.0]; 3],
+            triangles: vec![[0, 1, 2]],
+            triangle_materials: vec![0],
+            materials: vec![Material {
+                name: "m".into(),
+                base_color: [1.0; 3],
+            }],
+        }
+    }
+
+    #[test]
+    fn validate_catches_bad_indices_and_nan() {
+        let mut m = triangle();
+        assert!(m.validate().is_ok());
+        m.triangles[0][2] = 7;
+        assert!(matches!(
+            m.validate(),
+            Err(MeshError::IndexOutOfRange { index: 7, .. })
+        ));
+        let mut m = triangle();
+        m.positions[1][0] = f32::NAN;
+        assert!(matches!(m.validate(), Err(MeshError::NonFinite { .. })));
+    }
+
+    #[test]
+    fn centring_puts_the_box_on_the_origin() {
+        let mut m = triangle();
+        m.centre_on_box();
+        let (min, max) = m.aabb();
+        assert!((min + max).norm() < 1e-6);
+        assert!((m.dims() - Vector3::new(1.0, 2.0, 3.0)).norm() < 1e-6);
+    }
+}

@@ -1,0 +1,1 @@
+//! Built-in parametric model families, one file per category.

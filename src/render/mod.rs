@@ -1,0 +1,1 @@
+//! Headless rendering with wgpu: the only module that knows about the GPU.

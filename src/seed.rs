@@ -1,0 +1,66 @@
+//! Seed derivation: how every random stream in synth is keyed.
+//!
+//! Sample `i` of a run with seed `s` draws all of its randomness from an RNG seeded by
+//! `derive_seed(&[s, Stream::Sample, i])` alone, so a sample is the same whatever the shard
+//! split, thread count or resume point. Other streams (the procedural model pool, ...) use their
+//! own [`Stream`] tag so that they never share numbers with the samples.
+
+use rand::SeedableRng as _;
+use rand_chacha::ChaCha8Rng;
+
+/// The RNG used for every seeded stream: ChaCha8, whose output is fixed by its seed on every
+/// platform and across releases of `rand_chacha`.
+pub type SynthRng = ChaCha8Rng;
+
+/// Names of the independent random streams of a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u64)]
+pub enum Stream {
+    /// Per-sample randomness: pose, focal length, lighting, background, model choice.
+    Sample = 0x5341_4d50,
+    /// The pool of procedural models of a run.
+    ModelPool = 0x4d4f_444c,
+    /// Simulated Stage-1 noise.
+    Noise = 0x4e4f_4953,
+}
+
+/// SplitMix64's finaliser: a bijective 64-bit mix with full avalanche.
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Hashes a run seed, a stream and further keys (sample index, model index, ...) into one seed.
+pub fn derive_seed(run_seed: u64, stream: Stream, keys: &[u64]) -> u64 {
+    let mut h = mix64(run_seed ^ 0x9e37_79b9_7f4a_7c15);
+    h = mix64(h ^ stream as u64);
+    for &k in keys {
+        h = mix64(h.wrapping_add(0x9e37_79b9_7f4a_7c15) ^ k);
+    }
+    h
+}
+
+/// An RNG seeded from a derived seed.
+pub fn rng_from_seed(seed: u64) -> SynthRng {
+    SynthRng::seed_from_u64(seed)
+}
+
+/// The seed of sample `index` of a run with seed `run_seed`.
+pub fn sample_seed(run_seed: u64, index: u64) -> u64 {
+    derive_seed(run_seed, Stream::Sample, &[index])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeds_differ_by_index_stream_and_run() {
+        let a = sample_seed(1, 0);
+        assert_ne!(a, sample_seed(1, 1));
+        assert_ne!(a, sample_seed(2, 0));
+        assert_ne!(a, derive_seed(1, Stream::ModelPool, &[0]));
+        assert_eq!(a, sample_seed(1, 0));
+    }
+}
