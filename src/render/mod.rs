@@ -1,1 +1,66 @@
 //! Headless rendering with wgpu: the only module that knows about the GPU.
+//!
+//! One pass draws every object of a frame into an sRGB colour target and an `Rgba32Uint` target
+//! holding the bits of the object-frame XYZ and the instance id; both are read back and handed
+//! out as plain buffers ([`RenderedFrame`]). Split by layer: `context` opens the device,
+//! `renderer` owns the pipeline, models and targets, `shaders` loads the WGSL.
+
+mod context;
+mod renderer;
+pub mod shaders;
+
+pub use context::{AdapterSummary, BackendChoice};
+pub use renderer::{
+    FrameSpec, Lighting, ModelHandle, ObjectInstance, RenderedFrame, Renderer, clip_from_camera,
+};
+
+use crate::mesh::MeshError;
+
+/// Why rendering failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RenderError {
+    /// No adapter could be opened.
+    #[error(
+        "no graphics adapter found for backend '{backend}'{}; on Debian/Ubuntu install a CPU \
+         Vulkan driver with `apt-get install mesa-vulkan-drivers libvulkan1` (or the Mesa EGL \
+         libraries `libegl1 libegl-mesa0 libgl1-mesa-dri` for --backend gl), or a GPU driver",
+        detail.as_ref().map(|d| format!(" (last error: {d})")).unwrap_or_default()
+    )]
+    NoAdapter {
+        /// The backend that was asked for.
+        backend: String,
+        /// The last device error, if an adapter was found but failed to open.
+        detail: Option<String>,
+    },
+    /// The mesh cannot be rendered.
+    #[error("invalid mesh: {0}")]
+    Mesh(#[from] MeshError),
+    /// The mesh needs a bigger buffer than the device allows.
+    #[error("the mesh needs a {bytes}-byte buffer, the device allows {limit}")]
+    MeshTooLarge {
+        /// Bytes needed.
+        bytes: u64,
+        /// The device's limit.
+        limit: u64,
+    },
+    /// The image size is not supported by the device.
+    #[error("image size {width}x{height} is not supported (each side 1..={max})")]
+    ImageTooLarge {
+        /// Requested width.
+        width: u32,
+        /// Requested height.
+        height: u32,
+        /// The device's largest texture side.
+        max: u32,
+    },
+    /// A frame refers to a model that was never uploaded.
+    #[error("model handle {0} was not uploaded to this renderer")]
+    UnknownModel(usize),
+    /// Internal: a frame was read before any target existed.
+    #[error("no render targets exist yet")]
+    NoTargets,
+    /// The device failed while rendering or reading back.
+    #[error("device error: {0}")]
+    Device(String),
+}

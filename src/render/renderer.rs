@@ -1,0 +1,761 @@
+//! The object pass: pipeline, uploaded models, frame rendering and readback.
+
+use std::num::NonZeroU64;
+
+use bytemuck::{Pod, Zeroable};
+use nalgebra::Matrix4;
+
+use super::context::{AdapterSummary, BackendChoice, GpuContext};
+use super::{RenderError, shaders};
+use crate::camera::{Intrinsics, Pose};
+use crate::mesh::Mesh;
+
+const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
+const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// Dynamic uniform offsets are kept at 256 bytes, the strictest alignment real GPUs ask for.
+const UNIFORM_STRIDE: u64 = 256;
+/// Bytes per pixel of the colour target.
+const COLOR_BYTES_PER_PIXEL: u32 = 4;
+/// Bytes per pixel of the XYZ + id target.
+const ID_BYTES_PER_PIXEL: u32 = 16;
+/// The near plane never comes closer than this fraction of the far plane, to keep depth precision.
+const MIN_NEAR_OVER_FAR: f64 = 1e-3;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct GpuVertex {
+    position: [f32; 3],
+    normal: [f32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct FrameUniform {
+    clip_from_camera: [[f32; 4]; 4],
+    light_direction_in_camera: [f32; 4],
+    light_radiance: [f32; 4],
+    ambient: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct ObjectUniform {
+    camera_from_object: [[f32; 4]; 4],
+    instance_id: u32,
+    pad: [u32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct MaterialUniform {
+    base_color: [f32; 4],
+}
+
+/// Lighting of a frame, in camera coordinates and linear RGB.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lighting {
+    /// Unit vector from the surface towards the light, camera coordinates.
+    pub direction_in_camera: [f32; 3],
+    /// Light colour times intensity.
+    pub radiance: [f32; 3],
+    /// Ambient light.
+    pub ambient: [f32; 3],
+}
+
+/// A handle to a model uploaded with [`Renderer::upload`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct ModelHandle(usize);
+
+/// One object to draw: which model, where, and its instance id.
+#[derive(Clone, Copy, Debug)]
+pub struct ObjectInstance {
+    /// The uploaded model.
+    pub model: ModelHandle,
+    /// Object to camera.
+    pub camera_from_object: Pose,
+    /// 1-based id written into the instance mask.
+    pub instance_id: u32,
+}
+
+/// What to render: camera, light and objects.
+#[derive(Clone, Debug)]
+pub struct FrameSpec<'a> {
+    /// The camera.
+    pub intrinsics: Intrinsics,
+    /// The light.
+    pub lighting: Lighting,
+    /// The objects, in instance order.
+    pub objects: &'a [ObjectInstance],
+}
+
+/// A rendered frame read back to the CPU. Pixels are row-major, top row first.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderedFrame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Shaded objects, sRGB8 RGBA; background pixels are transparent black.
+    pub color_srgb: Vec<u8>,
+    /// Per pixel, the object-frame XYZ (metres) of the surface seen at the pixel centre; zero
+    /// where `instance_ids` is 0.
+    pub points_in_object: Vec<[f32; 3]>,
+    /// Per pixel, the instance id of the visible object, 0 for background.
+    pub instance_ids: Vec<u32>,
+    /// Per object of the frame spec, the pixels it covers when rendered alone.
+    pub px_count_all: Vec<u64>,
+}
+
+struct GpuModel {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    /// `(first index, index count, material slot)` per material, triangles sorted by material.
+    draws: Vec<(u32, u32, u32)>,
+    materials: wgpu::BindGroup,
+    radius_m: f64,
+}
+
+struct Targets {
+    width: u32,
+    height: u32,
+    color: wgpu::Texture,
+    ids: wgpu::Texture,
+    depth: wgpu::Texture,
+    color_readback: wgpu::Buffer,
+    ids_readback: wgpu::Buffer,
+}
+
+/// A headless renderer: one device, one pipeline, the uploaded models and reusable targets.
+pub struct Renderer {
+    gpu: GpuContext,
+    pipeline: wgpu::RenderPipeline,
+    frame_buffer: wgpu::Buffer,
+    frame_group: wgpu::BindGroup,
+    object_layout: wgpu::BindGroupLayout,
+    material_layout: wgpu::BindGroupLayout,
+    object_buffer: wgpu::Buffer,
+    object_group: wgpu::BindGroup,
+    object_capacity: u64,
+    models: Vec<GpuModel>,
+    targets: Option<Targets>,
+}
+
+fn uniform_layout(
+    device: &wgpu::Device,
+    label: &str,
+    dynamic: bool,
+    size: u64,
+) -> wgpu::BindGroupLayout {
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some(label),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: dynamic,
+                min_binding_size: NonZeroU64::new(size),
+            },
+            count: None,
+        }],
+    })
+}
+
+fn uniform_group(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
+    buffer: &wgpu::Buffer,
+    size: u64,
+) -> wgpu::BindGroup {
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout,
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer,
+                offset: 0,
+                size: NonZeroU64::new(size),
+            }),
+        }],
+    })
+}
+
+fn padded_row_bytes(width: u32, bytes_per_pixel: u32) -> u32 {
+    (width * bytes_per_pixel).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+        * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT
+}
+
+/// The clip-from-camera matrix for OpenCV camera axes: pixel centres of the render target land
+/// exactly where [`Intrinsics::project`] puts them, with depth in [0, 1] between the planes.
+pub fn clip_from_camera(intrinsics: &Intrinsics, near_m: f64, far_m: f64) -> Matrix4<f64> {
+    let w = f64::from(intrinsics.width);
+    let h = f64::from(intrinsics.height);
+    let f = intrinsics.f_px;
+    let depth_scale = far_m / (far_m - near_m);
+    Matrix4::new(
+        2.0 * f / w,
+        0.0,
+        2.0 * intrinsics.cx / w - 1.0,
+        0.0, //
+        0.0,
+        -2.0 * f / h,
+        1.0 - 2.0 * intrinsics.cy / h,
+        0.0, //
+        0.0,
+        0.0,
+        depth_scale,
+        -depth_scale * near_m, //
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+    )
+}
+
+fn to_columns(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
+    std::array::from_fn(|c| std::array::from_fn(|r| m[(r, c)] as f32))
+}
+
+fn pose_matrix(pose: &Pose) -> Matrix4<f64> {
+    let mut m = Matrix4::identity();
+    m.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(pose.rotation.matrix());
+    m.fixed_view_mut::<3, 1>(0, 3).copy_from(&pose.translation);
+    m
+}
+
+impl Renderer {
+    /// Opens a device on the chosen backend and builds the pipeline.
+    pub fn new(backend: BackendChoice) -> Result<Self, RenderError> {
+        let gpu = GpuContext::open(backend)?;
+        let device = &gpu.device;
+        let frame_size = std::mem::size_of::<FrameUniform>() as u64;
+        let object_size = std::mem::size_of::<ObjectUniform>() as u64;
+        let material_size = std::mem::size_of::<MaterialUniform>() as u64;
+        let frame_layout = uniform_layout(device, "frame", false, frame_size);
+        let object_layout = uniform_layout(device, "object", true, object_size);
+        let material_layout = uniform_layout(device, "material", true, material_size);
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("object.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(shaders::OBJECT_WGSL.into()),
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("object"),
+            bind_group_layouts: &[
+                Some(&frame_layout),
+                Some(&object_layout),
+                Some(&material_layout),
+            ],
+            immediate_size: 0,
+        });
+        let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
+        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("object"),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &module,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<GpuVertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &attributes,
+                })],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                front_face: wgpu::FrontFace::Cw,
+                // Culling is off: imported CAD meshes mix windings, and the depth test alone
+                // decides what is visible.
+                cull_mode: None,
+                ..Default::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::Less),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets: &[
+                    Some(wgpu::ColorTargetState {
+                        format: COLOR_FORMAT,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    }),
+                    Some(wgpu::ColorTargetState {
+                        format: ID_FORMAT,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    }),
+                ],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+        let frame_buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("frame"),
+            size: frame_size,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let frame_group = uniform_group(device, &frame_layout, &frame_buffer, frame_size);
+        let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
+        Ok(Self {
+            pipeline,
+            frame_buffer,
+            frame_group,
+            object_layout,
+            material_layout,
+            object_buffer,
+            object_group,
+            object_capacity: 1,
+            models: Vec::new(),
+            targets: None,
+            gpu,
+        })
+    }
+
+    fn object_uniforms(
+        device: &wgpu::Device,
+        layout: &wgpu::BindGroupLayout,
+        capacity: u64,
+    ) -> (wgpu::Buffer, wgpu::BindGroup) {
+        let buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("objects"),
+            size: capacity * UNIFORM_STRIDE,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let group = uniform_group(
+            device,
+            layout,
+            &buffer,
+            std::mem::size_of::<ObjectUniform>() as u64,
+        );
+        (buffer, group)
+    }
+
+    /// The adapter in use.
+    pub fn adapter(&self) -> &AdapterSummary {
+        &self.gpu.summary
+    }
+
+    /// Uploads a mesh (validated first) and returns its handle.
+    pub fn upload(&mut self, mesh: &Mesh) -> Result<ModelHandle, RenderError> {
+        mesh.validate()?;
+        let device = &self.gpu.device;
+        let limits = device.limits();
+        let vertices: Vec<GpuVertex> = mesh
+            .positions
+            .iter()
+            .zip(&mesh.normals)
+            .map(|(&position, &normal)| GpuVertex { position, normal })
+            .collect();
+        let mut order: Vec<usize> = (0..mesh.triangles.len()).collect();
+        order.sort_by_key(|&t| mesh.triangle_materials[t]);
+        let mut indices = Vec::with_capacity(mesh.triangles.len() * 3);
+        let mut draws: Vec<(u32, u32, u32)> = Vec::new();
+        for &t in &order {
+            let material = mesh.triangle_materials[t];
+            let first = indices.len() as u32;
+            match draws.last_mut() {
+                Some((_, count, m)) if *m == material => *count += 3,
+                _ => draws.push((first, 3, material)),
+            }
+            indices.extend_from_slice(&mesh.triangles[t]);
+        }
+        let vertex_bytes = std::mem::size_of_val(vertices.as_slice()) as u64;
+        let index_bytes = std::mem::size_of_val(indices.as_slice()) as u64;
+        for bytes in [vertex_bytes, index_bytes] {
+            if bytes > limits.max_buffer_size {
+                return Err(RenderError::MeshTooLarge {
+                    bytes,
+                    limit: limits.max_buffer_size,
+                });
+            }
+        }
+        let create = |label: &str, contents: &[u8], usage: wgpu::BufferUsages| {
+            let buffer = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: contents.len() as u64,
+                usage: usage | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            self.gpu.queue.write_buffer(&buffer, 0, contents);
+            buffer
+        };
+        let vertex_buffer = create(
+            "vertices",
+            bytemuck::cast_slice(&vertices),
+            wgpu::BufferUsages::VERTEX,
+        );
+        let index_buffer = create(
+            "indices",
+            bytemuck::cast_slice(&indices),
+            wgpu::BufferUsages::INDEX,
+        );
+        let mut material_bytes = vec![0u8; mesh.materials.len().max(1) * UNIFORM_STRIDE as usize];
+        for (slot, material) in mesh.materials.iter().enumerate() {
+            let [r, g, b] = material.base_color;
+            let uniform = MaterialUniform {
+                base_color: [r, g, b, 1.0],
+            };
+            let start = slot * UNIFORM_STRIDE as usize;
+            material_bytes[start..start + std::mem::size_of::<MaterialUniform>()]
+                .copy_from_slice(bytemuck::bytes_of(&uniform));
+        }
+        let material_buffer = create("materials", &material_bytes, wgpu::BufferUsages::UNIFORM);
+        let materials = uniform_group(
+            device,
+            &self.material_layout,
+            &material_buffer,
+            std::mem::size_of::<MaterialUniform>() as u64,
+        );
+        let (min, max) = mesh.aabb();
+        let radius_m = min.abs().sup(&max.abs()).norm();
+        self.models.push(GpuModel {
+            vertices: vertex_buffer,
+            indices: index_buffer,
+            draws,
+            materials,
+            radius_m,
+        });
+        Ok(ModelHandle(self.models.len() - 1))
+    }
+
+    fn ensure_targets(&mut self, width: u32, height: u32) -> Result<(), RenderError> {
+        if self
+            .targets
+            .as_ref()
+            .is_some_and(|t| t.width == width && t.height == height)
+        {
+            return Ok(());
+        }
+        let max = self.gpu.device.limits().max_texture_dimension_2d;
+        if width == 0 || height == 0 || width > max || height > max {
+            return Err(RenderError::ImageTooLarge { width, height, max });
+        }
+        let device = &self.gpu.device;
+        let texture = |label: &str, format: wgpu::TextureFormat, usage: wgpu::TextureUsages| {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d {
+                    width,
+                    height,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let attachment = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let readback = |label: &str, bytes_per_pixel: u32| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: u64::from(padded_row_bytes(width, bytes_per_pixel)) * u64::from(height),
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            })
+        };
+        self.targets = Some(Targets {
+            width,
+            height,
+            color: texture("color", COLOR_FORMAT, attachment),
+            ids: texture("ids", ID_FORMAT, attachment),
+            depth: texture(
+                "depth",
+                DEPTH_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+            ),
+            color_readback: readback("color readback", COLOR_BYTES_PER_PIXEL),
+            ids_readback: readback("ids readback", ID_BYTES_PER_PIXEL),
+        });
+        Ok(())
+    }
+
+    fn depth_range(&self, spec: &FrameSpec<'_>) -> (f64, f64) {
+        let mut nearest = f64::INFINITY;
+        let mut farthest: f64 = 0.0;
+        for object in spec.objects {
+            let radius = self.models.get(object.model.0).map_or(0.0, |m| m.radius_m);
+            let z = object.camera_from_object.translation.z;
+            nearest = nearest.min(z - radius);
+            farthest = farthest.max(z + radius);
+        }
+        let far = (farthest * 1.01).max(1e-3);
+        let near = nearest.max(far * MIN_NEAR_OVER_FAR) * 0.99;
+        (near, far)
+    }
+
+    /// Renders a frame and reads it back.
+    pub fn render(&mut self, spec: &FrameSpec<'_>) -> Result<RenderedFrame, RenderError> {
+        for object in spec.objects {
+            if object.model.0 >= self.models.len() {
+                return Err(RenderError::UnknownModel(object.model.0));
+            }
+        }
+        let (width, height) = (spec.intrinsics.width, spec.intrinsics.height);
+        self.ensure_targets(width, height)?;
+        let needed = spec.objects.len().max(1) as u64;
+        if needed > self.object_capacity {
+            let capacity = needed.next_power_of_two();
+            let (buffer, group) =
+                Self::object_uniforms(&self.gpu.device, &self.object_layout, capacity);
+            self.object_buffer = buffer;
+            self.object_group = group;
+            self.object_capacity = capacity;
+        }
+        let (near, far) = self.depth_range(spec);
+        let l = &spec.lighting;
+        let frame = FrameUniform {
+            clip_from_camera: to_columns(&clip_from_camera(&spec.intrinsics, near, far)),
+            light_direction_in_camera: [
+                l.direction_in_camera[0],
+                l.direction_in_camera[1],
+                l.direction_in_camera[2],
+                0.0,
+            ],
+            light_radiance: [l.radiance[0], l.radiance[1], l.radiance[2], 0.0],
+            ambient: [l.ambient[0], l.ambient[1], l.ambient[2], 0.0],
+        };
+        self.gpu
+            .queue
+            .write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&frame));
+        let mut object_bytes = vec![0u8; (needed * UNIFORM_STRIDE) as usize];
+        for (k, object) in spec.objects.iter().enumerate() {
+            let uniform = ObjectUniform {
+                camera_from_object: to_columns(&pose_matrix(&object.camera_from_object)),
+                instance_id: object.instance_id,
+                pad: [0; 3],
+            };
+            let start = k * UNIFORM_STRIDE as usize;
+            object_bytes[start..start + std::mem::size_of::<ObjectUniform>()]
+                .copy_from_slice(bytemuck::bytes_of(&uniform));
+        }
+        self.gpu
+            .queue
+            .write_buffer(&self.object_buffer, 0, &object_bytes);
+
+        let all: Vec<(usize, ModelHandle)> = spec
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(k, o)| (k, o.model))
+            .collect();
+        self.draw(&all, true)?;
+        let (color_srgb, points_in_object, instance_ids) = self.read_back(true)?;
+
+        let px_count_all = if spec.objects.len() == 1 {
+            vec![instance_ids.iter().filter(|&&id| id != 0).count() as u64]
+        } else {
+            let mut counts = Vec::with_capacity(spec.objects.len());
+            for (k, object) in spec.objects.iter().enumerate() {
+                self.draw(&[(k, object.model)], false)?;
+                let (_, _, ids) = self.read_back(false)?;
+                counts.push(ids.iter().filter(|&&id| id == object.instance_id).count() as u64);
+            }
+            counts
+        };
+        Ok(RenderedFrame {
+            width,
+            height,
+            color_srgb,
+            points_in_object,
+            instance_ids,
+            px_count_all,
+        })
+    }
+
+    /// Draws the given objects of the current frame into the targets and copies them out.
+    fn draw(
+        &mut self,
+        objects: &[(usize, ModelHandle)],
+        with_color: bool,
+    ) -> Result<(), RenderError> {
+        let targets = self.targets.as_ref().ok_or(RenderError::NoTargets)?;
+        let color_view = targets.color.create_view(&Default::default());
+        let ids_view = targets.ids.create_view(&Default::default());
+        let depth_view = targets.depth.create_view(&Default::default());
+        let mut encoder = self
+            .gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        {
+            let clear = wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                store: wgpu::StoreOp::Store,
+            };
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("object pass"),
+                color_attachments: &[
+                    Some(wgpu::RenderPassColorAttachment {
+                        view: &color_view,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: clear,
+                    }),
+                    Some(wgpu::RenderPassColorAttachment {
+                        view: &ids_view,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: clear,
+                    }),
+                ],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &depth_view,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Discard,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &self.frame_group, &[]);
+            for &(k, handle) in objects {
+                // Object k of the frame spec has its uniforms at slot k.
+                let Some(model) = self.models.get(handle.0) else {
+                    continue;
+                };
+                pass.set_bind_group(1, &self.object_group, &[(k as u64 * UNIFORM_STRIDE) as u32]);
+                pass.set_vertex_buffer(0, model.vertices.slice(..));
+                pass.set_index_buffer(model.indices.slice(..), wgpu::IndexFormat::Uint32);
+                for &(first, count, material) in &model.draws {
+                    pass.set_bind_group(
+                        2,
+                        &model.materials,
+                        &[(u64::from(material) * UNIFORM_STRIDE) as u32],
+                    );
+                    pass.draw_indexed(first..first + count, 0, 0..1);
+                }
+            }
+        }
+        let copy = |encoder: &mut wgpu::CommandEncoder,
+                    texture: &wgpu::Texture,
+                    buffer: &wgpu::Buffer,
+                    bytes_per_pixel: u32| {
+            encoder.copy_texture_to_buffer(
+                texture.as_image_copy(),
+                wgpu::TexelCopyBufferInfo {
+                    buffer,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(padded_row_bytes(targets.width, bytes_per_pixel)),
+                        rows_per_image: Some(targets.height),
+                    },
+                },
+                wgpu::Extent3d {
+                    width: targets.width,
+                    height: targets.height,
+                    depth_or_array_layers: 1,
+                },
+            );
+        };
+        if with_color {
+            copy(
+                &mut encoder,
+                &targets.color,
+                &targets.color_readback,
+                COLOR_BYTES_PER_PIXEL,
+            );
+        }
+        copy(
+            &mut encoder,
+            &targets.ids,
+            &targets.ids_readback,
+            ID_BYTES_PER_PIXEL,
+        );
+        self.gpu.queue.submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Maps the readback buffers and de-pads their rows.
+    fn read_back(&self, with_color: bool) -> Result<ReadBack, RenderError> {
+        let targets = self.targets.as_ref().ok_or(RenderError::NoTargets)?;
+        let (width, height) = (targets.width as usize, targets.height as usize);
+        let map = |buffer: &wgpu::Buffer| {
+            let (sender, receiver) = std::sync::mpsc::channel();
+            buffer.map_async(wgpu::MapMode::Read, .., move |result| {
+                // The receiver waits below; a failed send only means it is gone.
+                let _ = sender.send(result);
+            });
+            receiver
+        };
+        let mut pending = vec![map(&targets.ids_readback)];
+        if with_color {
+            pending.push(map(&targets.color_readback));
+        }
+        self.gpu
+            .device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| RenderError::Device(e.to_string()))?;
+        for receiver in &pending {
+            receiver
+                .recv()
+                .map_err(|e| RenderError::Device(e.to_string()))?
+                .map_err(|e| RenderError::Device(e.to_string()))?;
+        }
+
+        let mut points_in_object = vec![[0f32; 3]; width * height];
+        let mut instance_ids = vec![0u32; width * height];
+        {
+            let padded = padded_row_bytes(targets.width, ID_BYTES_PER_PIXEL) as usize;
+            let view = targets
+                .ids_readback
+                .get_mapped_range(..)
+                .map_err(|e| RenderError::Device(e.to_string()))?;
+            for row in 0..height {
+                let texels: &[[u32; 4]] =
+                    bytemuck::cast_slice(&view[row * padded..row * padded + width * 16]);
+                let points = &mut points_in_object[row * width..(row + 1) * width];
+                let ids = &mut instance_ids[row * width..(row + 1) * width];
+                for ((texel, point), id) in texels.iter().zip(points).zip(ids) {
+                    *id = texel[3];
+                    if texel[3] != 0 {
+                        *point = [
+                            f32::from_bits(texel[0]),
+                            f32::from_bits(texel[1]),
+                            f32::from_bits(texel[2]),
+                        ];
+                    }
+                }
+            }
+        }
+        targets.ids_readback.unmap();
+
+        let mut color_srgb = Vec::new();
+        if with_color {
+            let padded = padded_row_bytes(targets.width, COLOR_BYTES_PER_PIXEL) as usize;
+            color_srgb = vec![0u8; width * height * 4];
+            {
+                let view = targets
+                    .color_readback
+                    .get_mapped_range(..)
+                    .map_err(|e| RenderError::Device(e.to_string()))?;
+                for (row, out) in color_srgb.chunks_exact_mut(width * 4).enumerate() {
+                    out.copy_from_slice(&view[row * padded..row * padded + width * 4]);
+                }
+            }
+            targets.color_readback.unmap();
+        }
+        Ok((color_srgb, points_in_object, instance_ids))
+    }
+}
+
+/// Colour bytes, per-pixel object points and per-pixel instance ids.
+type ReadBack = (Vec<u8>, Vec<[f32; 3]>, Vec<u32>);

@@ -1,0 +1,120 @@
+//! Renderer round trips on every CPU backend present: the location field reprojects onto pixel
+//! centres and the mask covers exactly the rendered object.
+
+use nalgebra::{Rotation3, Vector3};
+use synth::camera::{Intrinsics, Pose};
+use synth::mesh::{Material, Mesh};
+use synth::render::{BackendChoice, FrameSpec, Lighting, ObjectInstance, Renderer};
+
+/// An axis-aligned box with flat normals, outward CCW winding.
+pub fn cuboid(dims: [f32; 3]) -> Mesh {
+    let h = dims.map(|d| d / 2.0);
+    let mut mesh = Mesh {
+        materials: vec![Material {
+            name: "box".into(),
+            base_color: [0.8, 0.3, 0.2],
+        }],
+        ..Default::default()
+    };
+    for axis in 0..3 {
+        for sign in [-1.0f32, 1.0] {
+            let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+            let base = mesh.positions.len() as u32;
+            let mut normal = [0.0; 3];
+            normal[axis] = sign;
+            for (a, b) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
+                let mut p = [0.0; 3];
+                p[axis] = sign * h[axis];
+                p[u] = a * h[u];
+                p[v] = b * h[v];
+                mesh.positions.push(p);
+                mesh.normals.push(normal);
+            }
+            let quad = if sign > 0.0 {
+                [[0, 1, 2], [0, 2, 3]]
+            } else {
+                [[0, 2, 1], [0, 3, 2]]
+            };
+            for t in quad {
+                mesh.triangles.push(t.map(|i| base + i));
+                mesh.triangle_materials.push(0);
+            }
+        }
+    }
+    mesh
+}
+
+fn lighting() -> Lighting {
+    Lighting {
+        direction_in_camera: [0.0, -0.6, -0.8],
+        radiance: [0.8; 3],
+        ambient: [0.2; 3],
+    }
+}
+
+fn backends() -> Vec<(BackendChoice, Renderer)> {
+    let mut out = Vec::new();
+    for choice in [BackendChoice::Vulkan, BackendChoice::Gl] {
+        match Renderer::new(choice) {
+            Ok(r) => out.push((choice, r)),
+            Err(e) => eprintln!("skipping backend {choice}: {e}"),
+        }
+    }
+    assert!(!out.is_empty(), "no CPU backend available");
+    out
+}
+
+#[test]
+fn location_field_reprojects_onto_pixel_centres() {
+    let mesh = cuboid([0.5, 0.8, 0.4]);
+    for (choice, mut renderer) in backends() {
+        let model = renderer.upload(&mesh).expect("upload");
+        for (width, height) in [(128u32, 96u32), (333, 250)] {
+            let intrinsics = Intrinsics::centred(1.3 * f64::from(width), width, height);
+            let pose = Pose::new(
+                Rotation3::from_euler_angles(0.4, -0.7, 0.2),
+                Vector3::new(0.1, -0.05, 3.0),
+            );
+            let objects = [ObjectInstance {
+                model,
+                camera_from_object: pose,
+                instance_id: 1,
+            }];
+            let frame = renderer
+                .render(&FrameSpec {
+                    intrinsics,
+                    lighting: lighting(),
+                    objects: &objects,
+                })
+                .expect("render");
+            let mut max_err_px: f64 = 0.0;
+            let mut foreground = 0;
+            for (i, (&id, p)) in frame
+                .instance_ids
+                .iter()
+                .zip(&frame.points_in_object)
+                .enumerate()
+            {
+                if id == 0 {
+                    continue;
+                }
+                foreground += 1;
+                let (col, row) = (i % width as usize, i / width as usize);
+                let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                let uv = intrinsics.project(&pose.transform(&x)).expect("in front");
+                let err = (uv.x - (col as f64 + 0.5)).hypot(uv.y - (row as f64 + 0.5));
+                max_err_px = max_err_px.max(err);
+            }
+            assert!(
+                foreground > 500,
+                "{choice}: only {foreground} foreground pixels"
+            );
+            assert!(
+                max_err_px < 0.01,
+                "{choice} {width}x{height}: max reprojection error {max_err_px} px"
+            );
+            eprintln!("{choice} {width}x{height}: {foreground} px, max error {max_err_px:.2e} px");
+            assert_eq!(frame.px_count_all, vec![foreground as u64]);
+        }
+    }
+}
