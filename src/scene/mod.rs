@@ -1,1 +1,33 @@
 //! Scene files (TOML): validated scene specifications and the samplers that draw from them.
+//!
+//! A scene file says what a dataset looks like: image size, object category and model pool,
+//! the focal-length distribution, the viewpoint / size / placement distribution, lighting and
+//! background weights. [`SceneSpec`] parses one (unknown keys rejected), validates every range
+//! (errors name the key path and the allowed range) and draws per-sample views with
+//! [`SceneSpec::sample_view`]; [`Background::render`] draws the sampled background on the CPU.
+//! Every key is documented in `docs/scene.md`.
+//!
+//! Split: `spec` (the file's structure, presets, TOML in and out), `validate` (ranges),
+//! `distribution` (intervals and focal distributions), `sample` (the per-sample draws and the
+//! pose construction), `background` (CPU backgrounds), `error`.
+
+mod background;
+mod distribution;
+mod error;
+mod sample;
+mod spec;
+pub mod validate;
+
+pub use background::{
+    Background, NOISE_CELL_FRACTION, NOISE_CONTRAST, NOISE_GRID_STEP_PX, NOISE_MAX_OCTAVES,
+    NOISE_MIN_CELL_PX, NOISE_PERSISTENCE,
+};
+pub use distribution::{FocalDistribution, Interval, normal_cdf, normal_quantile};
+pub use error::SceneError;
+pub use sample::{
+    DRAWS_PER_VIEW, Light, SampledView, centred_rotation, pose_through_pixel, view_direction,
+};
+pub use spec::{
+    BackgroundSpec, CameraSpec, ImageSpec, LightingSpec, ObjectsSpec, PRESET_NAMES, PoseSpec,
+    SceneSpec,
+};

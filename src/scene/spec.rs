@@ -1,0 +1,343 @@
+//! `SceneSpec`: a scene file parsed with serde (unknown keys rejected) and then validated
+//! (every range checked, errors naming the full key path); the built-in presets; and
+//! serialisation of the resolved scene back to TOML for the dataset manifest.
+//!
+//! The struct mirrors the file: one struct per `[section]`, field names equal to the keys,
+//! angles in degrees (`*_deg`) as written. Samplers convert to radians.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::category::Category;
+use crate::scene::distribution::{FocalDistribution, Interval};
+use crate::scene::error::SceneError;
+use crate::scene::validate;
+
+/// Names of the built-in presets, each embedded from `scenes/<name>.toml`.
+pub const PRESET_NAMES: [&str; 6] = ["default", "chair", "table", "sofa", "bed", "car"];
+
+/// The text of a built-in preset.
+fn preset_text(name: &str) -> Option<&'static str> {
+    Some(match name {
+        "default" => include_str!("../../scenes/default.toml"),
+        "chair" => include_str!("../../scenes/chair.toml"),
+        "table" => include_str!("../../scenes/table.toml"),
+        "sofa" => include_str!("../../scenes/sofa.toml"),
+        "bed" => include_str!("../../scenes/bed.toml"),
+        "car" => include_str!("../../scenes/car.toml"),
+        _ => return None,
+    })
+}
+
+/// A validated scene: image size, object source, and the distributions of camera, pose,
+/// lighting and background that every sample is drawn from.
+///
+/// Obtain one from [`SceneSpec::from_toml_str`], [`SceneSpec::load`], [`SceneSpec::preset`] or
+/// [`Default`] (equal to the `default` preset); all of them validate, and the `with_*`
+/// overrides re-validate, so a `SceneSpec` always holds values inside the documented ranges.
+/// Missing keys and sections take their defaults (see `docs/scene.md`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SceneSpec {
+    image: ImageSpec,
+    objects: ObjectsSpec,
+    camera: CameraSpec,
+    pose: PoseSpec,
+    lighting: LightingSpec,
+    background: BackgroundSpec,
+}
+
+/// `[image]`: the size of the rendered images.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ImageSpec {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+}
+
+impl Default for ImageSpec {
+    fn default() -> Self {
+        Self {
+            width: 512,
+            height: 512,
+        }
+    }
+}
+
+/// `[objects]`: what is rendered.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObjectsSpec {
+    /// The object category.
+    pub category: Category,
+    /// How many procedural models the run generates; each sample picks one of them.
+    pub procedural_models: u32,
+}
+
+impl Default for ObjectsSpec {
+    fn default() -> Self {
+        Self {
+            category: Category::Chair,
+            procedural_models: 64,
+        }
+    }
+}
+
+/// `[camera]`: the intrinsics distribution.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraSpec {
+    /// Focal length in millimetres on the 32 mm sensor: `f_px = f_mm * width / 32`.
+    pub focal_mm: FocalDistribution,
+}
+
+/// `[pose]`: the viewpoint, the object's size and position in the image.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PoseSpec {
+    /// Azimuth of the viewing direction about the object's +y axis, degrees; 0 looks at the
+    /// front (from +z), 90 from the object's right (+x).
+    pub azimuth_deg: Interval,
+    /// Elevation of the viewing direction above the object's xz plane, degrees; positive looks
+    /// down from above.
+    pub elevation_deg: Interval,
+    /// Roll of the camera about its optical axis, degrees.
+    pub inplane_deg: Interval,
+    /// Projected length of the 3D box diagonal over the image diagonal (dimensionless).
+    pub apparent_size: Interval,
+    /// Offset of the box centre's projection from the principal point, as a fraction of the
+    /// image width (x) and height (y); drawn independently per axis.
+    pub placement: Interval,
+    /// Probability that a sample is placed for truncation instead of by `placement`.
+    pub truncation_probability: f64,
+    /// For truncation samples: the distance of the box centre's projection from the principal
+    /// point, as a fraction of half the image size, in a uniformly random direction.
+    pub truncation_placement: Interval,
+    /// Minimum camera depth of the box's bounding sphere, as a fraction of the box diagonal.
+    /// A view that would come closer is moved back along the same ray, which lowers its
+    /// apparent size; it keeps the whole object in front of the camera at short focal lengths.
+    pub near_clearance: f64,
+}
+
+impl Default for PoseSpec {
+    fn default() -> Self {
+        Self {
+            azimuth_deg: Interval::new(0.0, 360.0),
+            elevation_deg: Interval::new(-5.0, 45.0),
+            inplane_deg: Interval::new(-10.0, 10.0),
+            apparent_size: Interval::new(0.35, 0.75),
+            placement: Interval::new(-0.15, 0.15),
+            truncation_probability: 0.1,
+            truncation_placement: Interval::new(0.35, 0.6),
+            near_clearance: 0.1,
+        }
+    }
+}
+
+/// `[lighting]`: an ambient term plus one directional light fixed in the object frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LightingSpec {
+    /// Ambient intensity (linear, multiplies the albedo).
+    pub ambient: Interval,
+    /// Directional light intensity (linear, multiplies the albedo and `max(0, n . l)`).
+    pub intensity: Interval,
+    /// Azimuth of the light about the object's +y axis relative to the camera's azimuth,
+    /// degrees; 0 lights the side the camera sees, +-180 lights it from behind.
+    pub azimuth_deg: Interval,
+    /// Elevation of the light above the object's xz plane, degrees.
+    pub elevation_deg: Interval,
+    /// Per-channel relative jitter of the light colour around white (0 = always white).
+    pub color_jitter: f64,
+}
+
+impl Default for LightingSpec {
+    fn default() -> Self {
+        Self {
+            ambient: Interval::new(0.15, 0.45),
+            intensity: Interval::new(0.6, 1.3),
+            azimuth_deg: Interval::new(-180.0, 180.0),
+            elevation_deg: Interval::new(10.0, 80.0),
+            color_jitter: 0.1,
+        }
+    }
+}
+
+/// `[background]`: relative weights of the background kinds.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BackgroundSpec {
+    /// Weight of a solid random colour.
+    pub solid: f64,
+    /// Weight of a linear gradient between two random colours at a random angle.
+    pub gradient: f64,
+    /// Weight of a procedural fBm value-noise texture between two random colours.
+    pub noise: f64,
+}
+
+impl Default for BackgroundSpec {
+    fn default() -> Self {
+        Self {
+            solid: 1.0,
+            gradient: 1.0,
+            noise: 1.0,
+        }
+    }
+}
+
+impl SceneSpec {
+    /// Parses and validates a scene from TOML text; `origin` (a path, or `preset:<name>`)
+    /// prefixes every error message.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, SceneError> {
+        let spec: Self = toml::from_str(text).map_err(|err| parse_error(&err, text, origin))?;
+        validate::validate(&spec, origin)?;
+        Ok(spec)
+    }
+
+    /// Reads, parses and validates a scene file.
+    pub fn load(path: &Path) -> Result<Self, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// A built-in preset by name: `default` or a category name (see [`PRESET_NAMES`]).
+    pub fn preset(name: &str) -> Result<Self, SceneError> {
+        let text = preset_text(name).ok_or_else(|| SceneError::UnknownPreset {
+            name: name.to_owned(),
+            known: PRESET_NAMES.join(", "),
+        })?;
+        Self::from_toml_str(text, &format!("preset:{name}"))
+    }
+
+    /// The resolved scene, every key included, as TOML (it parses back to an equal scene).
+    pub fn to_toml_string(&self) -> Result<String, SceneError> {
+        Ok(toml::to_string(self)?)
+    }
+
+    /// `[image]`.
+    pub fn image(&self) -> &ImageSpec {
+        &self.image
+    }
+
+    /// `[objects]`.
+    pub fn objects(&self) -> &ObjectsSpec {
+        &self.objects
+    }
+
+    /// `[camera]`.
+    pub fn camera(&self) -> &CameraSpec {
+        &self.camera
+    }
+
+    /// `[pose]`.
+    pub fn pose(&self) -> &PoseSpec {
+        &self.pose
+    }
+
+    /// `[lighting]`.
+    pub fn lighting(&self) -> &LightingSpec {
+        &self.lighting
+    }
+
+    /// `[background]`.
+    pub fn background(&self) -> &BackgroundSpec {
+        &self.background
+    }
+
+    /// The scene with another image size (e.g. from `--size WxH`), validated like a file value;
+    /// `origin` names where the override came from in errors.
+    pub fn with_image_size(
+        mut self,
+        width: u32,
+        height: u32,
+        origin: &str,
+    ) -> Result<Self, SceneError> {
+        self.image = ImageSpec { width, height };
+        validate::validate(&self, origin)?;
+        Ok(self)
+    }
+
+    /// The scene with another category (e.g. from `--category`).
+    pub fn with_category(mut self, category: Category) -> Self {
+        self.objects.category = category;
+        self
+    }
+
+    /// The scene with another model pool size, validated like a file value.
+    pub fn with_procedural_models(mut self, count: u32, origin: &str) -> Result<Self, SceneError> {
+        self.objects.procedural_models = count;
+        validate::validate(&self, origin)?;
+        Ok(self)
+    }
+}
+
+/// Turns a TOML/serde error into a one-line [`SceneError::Parse`] with line and column.
+fn parse_error(err: &toml::de::Error, text: &str, origin: &str) -> SceneError {
+    let (line, column) = err
+        .span()
+        .map(|span| line_column(text, span.start))
+        .unwrap_or((0, 0));
+    SceneError::Parse {
+        origin: origin.to_owned(),
+        line,
+        column,
+        message: err.message().trim().replace('\n', "; "),
+    }
+}
+
+/// 1-based line and column (in characters) of a byte offset.
+fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = text.get(..offset).unwrap_or(text);
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let column = before[line_start..].chars().count() + 1;
+    (line, column)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_preset_equals_default() {
+        let preset = SceneSpec::preset("default").expect("default preset");
+        assert_eq!(preset, SceneSpec::default());
+    }
+
+    #[test]
+    fn toml_round_trip() {
+        for name in PRESET_NAMES {
+            let spec = SceneSpec::preset(name).expect("preset");
+            let text = spec.to_toml_string().expect("serialise");
+            let back = SceneSpec::from_toml_str(&text, "round-trip").expect("parse back");
+            assert_eq!(back, spec, "{name}:\n{text}");
+        }
+    }
+
+    #[test]
+    fn line_column_counts_from_one() {
+        let text = "a = 1\nbb = 2\n";
+        assert_eq!(line_column(text, 0), (1, 1));
+        assert_eq!(line_column(text, 6), (2, 1));
+        assert_eq!(line_column(text, 8), (2, 3));
+    }
+
+    #[test]
+    fn empty_file_is_the_default_scene() {
+        let spec = SceneSpec::from_toml_str("", "empty").expect("empty scene");
+        assert_eq!(spec, SceneSpec::default());
+    }
+
+    #[test]
+    fn integers_are_accepted_for_real_values() {
+        let spec = SceneSpec::from_toml_str("[lighting]\nazimuth_deg = [-90, 90]\n", "ints")
+            .expect("integer bounds");
+        assert_eq!(spec.lighting().azimuth_deg, Interval::new(-90.0, 90.0));
+    }
+}

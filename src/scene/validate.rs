@@ -1,0 +1,167 @@
+//! Range checks of a parsed scene: every key against its documented allowed range, with errors
+//! that name the full key path, the value and the range.
+//!
+//! The limits are the constants below; `docs/scene.md` lists the same numbers.
+
+use crate::scene::distribution::{FocalDistribution, Interval};
+use crate::scene::error::SceneError;
+use crate::scene::spec::SceneSpec;
+
+/// Allowed image width and height in pixels.
+pub const IMAGE_SIZE_PX: Interval = Interval::new(16.0, 8192.0);
+/// Allowed size of the procedural model pool.
+pub const PROCEDURAL_MODELS: Interval = Interval::new(1.0, 100_000.0);
+/// Allowed focal lengths in millimetres on the 32 mm sensor.
+pub const FOCAL_MM: Interval = Interval::new(1.0, 5000.0);
+/// Allowed `sigma` (standard deviation of `ln f`) of the log-normal focal distribution.
+pub const FOCAL_LOG_SIGMA: Interval = Interval::new(0.001, 5.0);
+/// Allowed azimuths (view and light), degrees.
+pub const AZIMUTH_DEG: Interval = Interval::new(-360.0, 360.0);
+/// Allowed elevations (view and light), degrees.
+pub const ELEVATION_DEG: Interval = Interval::new(-90.0, 90.0);
+/// Allowed in-plane rotations, degrees.
+pub const INPLANE_DEG: Interval = Interval::new(-180.0, 180.0);
+/// Allowed apparent sizes (box diagonal over image diagonal).
+pub const APPARENT_SIZE: Interval = Interval::new(0.01, 2.0);
+/// Allowed placement offsets, fractions of the image width / height (the centre stays inside).
+pub const PLACEMENT: Interval = Interval::new(-0.5, 0.5);
+/// Allowed probabilities.
+pub const PROBABILITY: Interval = Interval::new(0.0, 1.0);
+/// Allowed truncation placement radii, fractions of half the image size.
+pub const TRUNCATION_PLACEMENT: Interval = Interval::new(0.0, 2.0);
+/// Allowed near clearance, fractions of the box diagonal.
+pub const NEAR_CLEARANCE: Interval = Interval::new(0.0, 10.0);
+/// Allowed ambient intensities.
+pub const AMBIENT: Interval = Interval::new(0.0, 2.0);
+/// Allowed directional light intensities.
+pub const INTENSITY: Interval = Interval::new(0.0, 10.0);
+/// Allowed light colour jitter.
+pub const COLOR_JITTER: Interval = Interval::new(0.0, 0.5);
+/// Allowed background weights.
+pub const BACKGROUND_WEIGHT: Interval = Interval::new(0.0, 1.0e6);
+
+/// Checks every value of `spec` against its allowed range.
+pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
+    let check = Checker { origin };
+
+    let image = spec.image();
+    check.value("image.width", f64::from(image.width), IMAGE_SIZE_PX)?;
+    check.value("image.height", f64::from(image.height), IMAGE_SIZE_PX)?;
+
+    check.value(
+        "objects.procedural_models",
+        f64::from(spec.objects().procedural_models),
+        PROCEDURAL_MODELS,
+    )?;
+
+    match spec.camera().focal_mm {
+        FocalDistribution::LogUniform { min, max } => {
+            check.bounds("camera.focal_mm", min, max, FOCAL_MM)?;
+        }
+        FocalDistribution::LogNormal {
+            median,
+            sigma,
+            min,
+            max,
+        } => {
+            check.bounds("camera.focal_mm", min, max, FOCAL_MM)?;
+            check.value("camera.focal_mm.median", median, Interval::new(min, max))?;
+            check.value("camera.focal_mm.sigma", sigma, FOCAL_LOG_SIGMA)?;
+        }
+        FocalDistribution::Constant { value } => {
+            check.value("camera.focal_mm.value", value, FOCAL_MM)?;
+        }
+    }
+
+    let pose = spec.pose();
+    check.interval("pose.azimuth_deg", pose.azimuth_deg, AZIMUTH_DEG)?;
+    check.interval("pose.elevation_deg", pose.elevation_deg, ELEVATION_DEG)?;
+    check.interval("pose.inplane_deg", pose.inplane_deg, INPLANE_DEG)?;
+    check.interval("pose.apparent_size", pose.apparent_size, APPARENT_SIZE)?;
+    check.interval("pose.placement", pose.placement, PLACEMENT)?;
+    check.value(
+        "pose.truncation_probability",
+        pose.truncation_probability,
+        PROBABILITY,
+    )?;
+    check.interval(
+        "pose.truncation_placement",
+        pose.truncation_placement,
+        TRUNCATION_PLACEMENT,
+    )?;
+    check.value("pose.near_clearance", pose.near_clearance, NEAR_CLEARANCE)?;
+
+    let lighting = spec.lighting();
+    check.interval("lighting.ambient", lighting.ambient, AMBIENT)?;
+    check.interval("lighting.intensity", lighting.intensity, INTENSITY)?;
+    check.interval("lighting.azimuth_deg", lighting.azimuth_deg, AZIMUTH_DEG)?;
+    check.interval(
+        "lighting.elevation_deg",
+        lighting.elevation_deg,
+        ELEVATION_DEG,
+    )?;
+    check.value("lighting.color_jitter", lighting.color_jitter, COLOR_JITTER)?;
+
+    let background = spec.background();
+    check.value("background.solid", background.solid, BACKGROUND_WEIGHT)?;
+    check.value(
+        "background.gradient",
+        background.gradient,
+        BACKGROUND_WEIGHT,
+    )?;
+    check.value("background.noise", background.noise, BACKGROUND_WEIGHT)?;
+    if background.solid + background.gradient + background.noise <= 0.0 {
+        return Err(SceneError::NoBackground {
+            origin: origin.to_owned(),
+        });
+    }
+    Ok(())
+}
+
+struct Checker<'a> {
+    origin: &'a str,
+}
+
+impl Checker<'_> {
+    /// `value` must lie in `allowed` (NaN never does).
+    fn value(&self, key: &str, value: f64, allowed: Interval) -> Result<(), SceneError> {
+        if allowed.contains(value) {
+            Ok(())
+        } else {
+            Err(SceneError::OutOfRange {
+                origin: self.origin.to_owned(),
+                key: key.to_owned(),
+                value,
+                min: allowed.min,
+                max: allowed.max,
+            })
+        }
+    }
+
+    /// A `[min, max]` array: both entries in `allowed` (named `key[0]`, `key[1]`), min <= max.
+    fn interval(&self, key: &str, interval: Interval, allowed: Interval) -> Result<(), SceneError> {
+        self.value(&format!("{key}[0]"), interval.min, allowed)?;
+        self.value(&format!("{key}[1]"), interval.max, allowed)?;
+        self.ordered(key, interval.min, interval.max)
+    }
+
+    /// A table with `min` and `max` keys: both in `allowed` (named `key.min`, `key.max`).
+    fn bounds(&self, key: &str, min: f64, max: f64, allowed: Interval) -> Result<(), SceneError> {
+        self.value(&format!("{key}.min"), min, allowed)?;
+        self.value(&format!("{key}.max"), max, allowed)?;
+        self.ordered(key, min, max)
+    }
+
+    fn ordered(&self, key: &str, min: f64, max: f64) -> Result<(), SceneError> {
+        if min <= max {
+            Ok(())
+        } else {
+            Err(SceneError::InvertedRange {
+                origin: self.origin.to_owned(),
+                key: key.to_owned(),
+                min,
+                max,
+            })
+        }
+    }
+}
