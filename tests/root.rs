@@ -1,2 +1,4 @@
 //! synth integration tests: one binary.
+
 mod render;
+mod scene;
