@@ -1,9 +1,10 @@
 //! Backgrounds drawn on the CPU: solid colours, linear gradients and fBm value-noise textures.
 //!
 //! A [`Background`] holds only the sampled parameters; [`Background::render`] is a pure
-//! function of them and the image size. Noise is evaluated on a coarse lattice every
-//! [`NOISE_GRID_STEP_PX`] pixels and bilinearly upsampled, which keeps a 512 x 512 texture far
-//! below a millisecond's worth of noise evaluations per pixel.
+//! function of them and the image size. Noise is evaluated on a coarse grid every
+//! [`NOISE_GRID_STEP_PX`] pixels (from per-octave tables of lattice values) and bilinearly
+//! upsampled; colours come from a tabulated colour map. That keeps every kind well below
+//! 2 ms at 512 x 512 (see `benches/scene.rs`).
 
 use std::f64::consts::TAU;
 
@@ -56,7 +57,8 @@ pub enum Background {
         high: [u8; 3],
         /// Lattice spacing of the first octave, pixels; each further octave halves it.
         cell_px: f64,
-        /// Number of octaves (those finer than [`NOISE_MIN_CELL_PX`] are dropped).
+        /// Number of octaves; at most [`NOISE_MAX_OCTAVES`] are used, and those whose cells are
+        /// finer than [`NOISE_MIN_CELL_PX`] are dropped.
         octaves: u32,
         /// Seed of the lattice values.
         seed: u64,
@@ -133,11 +135,49 @@ fn unit_to_u8(u: f64) -> u8 {
     (u * 256.0).floor().clamp(0.0, 255.0) as u8
 }
 
-fn mix(a: [u8; 3], b: [u8; 3], s: f64) -> Rgb<u8> {
-    Rgb(std::array::from_fn(|c| {
-        let (a, b) = (f64::from(a[c]), f64::from(b[c]));
-        (a + (b - a) * s).round().clamp(0.0, 255.0) as u8
-    }))
+/// The colour map `s in [0, 1] -> from + (to - from) * s`, tabulated at [`COLOR_MAP_LEVELS`]
+/// evenly spaced values of `s` (rounded to the nearest sRGB level).
+struct ColorMap {
+    table: Vec<[u8; 3]>,
+}
+
+/// Entries of a tabulated colour map: far finer than the 256 output levels, so the table
+/// changes no colour by more than one level against exact evaluation.
+pub const COLOR_MAP_LEVELS: usize = 4096;
+
+impl ColorMap {
+    fn new(from: [u8; 3], to: [u8; 3]) -> Self {
+        let last = (COLOR_MAP_LEVELS - 1) as f64;
+        let table = (0..COLOR_MAP_LEVELS)
+            .map(|k| {
+                let s = k as f64 / last;
+                std::array::from_fn(|c| {
+                    let (a, b) = (f64::from(from[c]), f64::from(to[c]));
+                    (a + (b - a) * s).round().clamp(0.0, 255.0) as u8
+                })
+            })
+            .collect();
+        Self { table }
+    }
+
+    fn get(&self, s: f32) -> [u8; 3] {
+        let last = (COLOR_MAP_LEVELS - 1) as f32;
+        let index = (s.clamp(0.0, 1.0) * last + 0.5) as usize;
+        self.table[index.min(COLOR_MAP_LEVELS - 1)]
+    }
+}
+
+/// Fills a `width x height` RGB image row by row from `row_fn(y, row)`, where `row` holds the
+/// row's pixels as `[r, g, b]` triples.
+fn image_from_rows(width: u32, height: u32, mut row_fn: impl FnMut(u32, &mut [u8])) -> RgbImage {
+    let row_len = width as usize * 3;
+    let mut pixels = vec![0u8; row_len * height as usize];
+    if row_len > 0 {
+        for (y, row) in pixels.chunks_exact_mut(row_len).enumerate() {
+            row_fn(y as u32, row);
+        }
+    }
+    RgbImage::from_raw(width, height, pixels).unwrap_or_else(|| RgbImage::new(width, height))
 }
 
 fn render_gradient(
@@ -151,14 +191,20 @@ fn render_gradient(
     let (half_w, half_h) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
     // Half the image's extent along the ramp direction: the ramp spans the image exactly.
     let half_extent = (half_w * cos_a).abs() + (half_h * sin_a).abs();
-    RgbImage::from_fn(width, height, |x, y| {
-        let along = (f64::from(x) + 0.5 - half_w) * cos_a + (f64::from(y) + 0.5 - half_h) * sin_a;
-        let s = if half_extent > 0.0 {
-            (0.5 + 0.5 * along / half_extent).clamp(0.0, 1.0)
-        } else {
-            0.5
-        };
-        mix(from, to, s)
+    let scale = if half_extent > 0.0 {
+        0.5 / half_extent
+    } else {
+        0.0
+    };
+    let map = ColorMap::new(from, to);
+    let step_x = (cos_a * scale) as f32;
+    image_from_rows(width, height, |y, row| {
+        // s is affine along a row: s(x) = s(0) + x * step_x.
+        let along_first = (0.5 - half_w) * cos_a + (f64::from(y) + 0.5 - half_h) * sin_a;
+        let s_first = (0.5 + along_first * scale) as f32;
+        for (x, pixel) in row.chunks_exact_mut(3).enumerate() {
+            pixel.copy_from_slice(&map.get(s_first + x as f32 * step_x));
+        }
     })
 }
 
@@ -169,25 +215,60 @@ fn mix64(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// The value in `[0, 1)` at lattice point `(ix, iy)` of one octave.
-fn lattice_value(octave_key: u64, ix: i64, iy: i64) -> f64 {
-    let h = mix64(mix64(octave_key ^ ix as u64).wrapping_add(iy as u64));
-    (h >> 11) as f64 / (1u64 << 53) as f64
+/// One octave of value noise: lattice values in `[0, 1)` at integer points `(ix, iy)`, keyed by
+/// the octave's key, tabulated for `ix in 0..=nx`, `iy in 0..=ny`.
+struct Lattice {
+    values: Vec<f64>,
+    stride: usize,
+    cell_px: f64,
+    amplitude: f64,
 }
 
-/// Smoothly interpolated value noise at `(x, y)` in lattice units.
-fn value_noise(octave_key: u64, x: f64, y: f64) -> f64 {
-    let (x0, y0) = (x.floor(), y.floor());
-    let smooth = |t: f64| t * t * (3.0 - 2.0 * t);
-    let (sx, sy) = (smooth(x - x0), smooth(y - y0));
-    let (ix, iy) = (x0 as i64, y0 as i64);
-    let v00 = lattice_value(octave_key, ix, iy);
-    let v10 = lattice_value(octave_key, ix + 1, iy);
-    let v01 = lattice_value(octave_key, ix, iy + 1);
-    let v11 = lattice_value(octave_key, ix + 1, iy + 1);
-    let top = v00 + (v10 - v00) * sx;
-    let bottom = v01 + (v11 - v01) * sx;
-    top + (bottom - top) * sy
+impl Lattice {
+    fn new(key: u64, cell_px: f64, amplitude: f64, width: u32, height: u32) -> Self {
+        // Nodes up to the last coarse grid node, which lies at most one grid step past the edge.
+        let extent = |side: u32| {
+            let last_px = f64::from(side.div_ceil(NOISE_GRID_STEP_PX) * NOISE_GRID_STEP_PX);
+            (last_px / cell_px).floor() as usize + 2
+        };
+        let (nx, ny) = (extent(width), extent(height));
+        let mut values = Vec::with_capacity(nx * ny);
+        for iy in 0..ny as u64 {
+            let row_key = mix64(key ^ iy);
+            values.extend((0..nx as u64).map(|ix| {
+                let h = mix64(row_key.wrapping_add(ix.wrapping_mul(0x9e37_79b9_7f4a_7c15)));
+                (h >> 11) as f64 / (1u64 << 53) as f64
+            }));
+        }
+        Self {
+            values,
+            stride: nx,
+            cell_px,
+            amplitude,
+        }
+    }
+
+    /// Adds `amplitude *` this octave's smoothly interpolated value at every coarse grid node
+    /// (node `(i, j)` at pixel position `(i, j) * step_px`) to `sums`, row-major.
+    fn accumulate(&self, sums: &mut [f64], grid_w: usize, step_px: f64) {
+        let smooth = |t: f64| t * t * (3.0 - 2.0 * t);
+        let split = |node: usize| {
+            let g = node as f64 * step_px / self.cell_px;
+            let g0 = g.floor();
+            (g0 as usize, smooth(g - g0))
+        };
+        let columns: Vec<(usize, f64)> = (0..grid_w).map(split).collect();
+        for (j, row_sums) in sums.chunks_exact_mut(grid_w).enumerate() {
+            let (y0, sy) = split(j);
+            let top = &self.values[y0 * self.stride..(y0 + 1) * self.stride];
+            let bottom = &self.values[(y0 + 1) * self.stride..(y0 + 2) * self.stride];
+            for (sum, &(x0, sx)) in row_sums.iter_mut().zip(&columns) {
+                let upper = top[x0] + (top[x0 + 1] - top[x0]) * sx;
+                let lower = bottom[x0] + (bottom[x0 + 1] - bottom[x0]) * sx;
+                *sum += self.amplitude * (upper + (lower - upper) * sy);
+            }
+        }
+    }
 }
 
 /// The fBm field on the coarse grid: node `(i, j)` sits at pixel position
@@ -201,37 +282,31 @@ fn coarse_noise(
 ) -> (Vec<f32>, usize) {
     let grid_w = width.div_ceil(NOISE_GRID_STEP_PX) as usize + 1;
     let grid_h = height.div_ceil(NOISE_GRID_STEP_PX) as usize + 1;
-    let kept: Vec<(u64, f64, f64)> = (0..octaves)
-        .map(|k| {
-            (
-                k,
-                cell_px / f64::from(1u32 << k.min(31)),
-                NOISE_PERSISTENCE.powi(k as i32),
-            )
-        })
-        .take_while(|&(k, cell, _)| k == 0 || cell >= NOISE_MIN_CELL_PX)
-        .map(|(k, cell, amplitude)| {
-            (
-                mix64(seed ^ mix64(u64::from(k) + 1)),
-                cell.max(f64::MIN_POSITIVE),
-                amplitude,
-            )
+    let base_cell_px = cell_px.max(NOISE_MIN_CELL_PX);
+    let lattices: Vec<Lattice> = (0..octaves.min(NOISE_MAX_OCTAVES))
+        .map(|k| (k, base_cell_px / f64::from(1u32 << k)))
+        .take_while(|&(k, cell)| k == 0 || cell >= NOISE_MIN_CELL_PX)
+        .map(|(k, cell)| {
+            let key = mix64(seed ^ mix64(u64::from(k) + 1));
+            Lattice::new(key, cell, NOISE_PERSISTENCE.powi(k as i32), width, height)
         })
         .collect();
-    let amplitude_sum: f64 = kept.iter().map(|&(_, _, a)| a).sum();
-    let step = f64::from(NOISE_GRID_STEP_PX);
-    let mut values = Vec::with_capacity(grid_w * grid_h);
-    for j in 0..grid_h {
-        for i in 0..grid_w {
-            let (x, y) = (i as f64 * step, j as f64 * step);
-            let sum: f64 = kept
-                .iter()
-                .map(|&(key, cell, amplitude)| amplitude * value_noise(key, x / cell, y / cell))
-                .sum();
-            let fbm = sum / amplitude_sum;
-            values.push((0.5 + (fbm - 0.5) * NOISE_CONTRAST).clamp(0.0, 1.0) as f32);
-        }
+    let amplitude_sum: f64 = lattices.iter().map(|l| l.amplitude).sum();
+    let mut sums = vec![0.0f64; grid_w * grid_h];
+    for lattice in &lattices {
+        lattice.accumulate(&mut sums, grid_w, f64::from(NOISE_GRID_STEP_PX));
     }
+    let values = sums
+        .into_iter()
+        .map(|sum| {
+            let fbm = if amplitude_sum > 0.0 {
+                sum / amplitude_sum
+            } else {
+                0.5
+            };
+            (0.5 + (fbm - 0.5) * NOISE_CONTRAST).clamp(0.0, 1.0) as f32
+        })
+        .collect();
     (values, grid_w)
 }
 
@@ -259,23 +334,21 @@ fn render_noise(
     let (grid, grid_w) = coarse_noise(cell_px, octaves, seed, width, height);
     let columns = upsample_weights(width);
     let rows = upsample_weights(height);
-    let low_f = low.map(f32::from);
-    let high_f = high.map(f32::from);
-    let mut pixels = Vec::with_capacity(width as usize * height as usize * 3);
-    for &(j0, ty) in &rows {
+    let map = ColorMap::new(low, high);
+    let mut between_rows = vec![0f32; grid_w];
+    image_from_rows(width, height, |y, row| {
+        // Bilinear: first between the two grid rows, then along the row.
+        let (j0, ty) = rows[y as usize];
         let top = &grid[j0 * grid_w..(j0 + 1) * grid_w];
         let bottom = &grid[(j0 + 1) * grid_w..(j0 + 2) * grid_w];
-        for &(i0, tx) in &columns {
-            let upper = top[i0] + (top[i0 + 1] - top[i0]) * tx;
-            let lower = bottom[i0] + (bottom[i0 + 1] - bottom[i0]) * tx;
-            let s = upper + (lower - upper) * ty;
-            for c in 0..3 {
-                let v = low_f[c] + (high_f[c] - low_f[c]) * s;
-                pixels.push(v.round().clamp(0.0, 255.0) as u8);
-            }
+        for ((v, &t), &b) in between_rows.iter_mut().zip(top).zip(bottom) {
+            *v = t + (b - t) * ty;
         }
-    }
-    RgbImage::from_raw(width, height, pixels).unwrap_or_else(|| RgbImage::new(width, height))
+        for (pixel, &(i0, tx)) in row.chunks_exact_mut(3).zip(&columns) {
+            let (left, right) = (between_rows[i0], between_rows[i0 + 1]);
+            pixel.copy_from_slice(&map.get(left + (right - left) * tx));
+        }
+    })
 }
 
 #[cfg(test)]
@@ -355,6 +428,25 @@ mod tests {
             "{neighbour_diff} vs {}",
             var.sqrt()
         );
+    }
+
+    #[test]
+    fn tabulated_colour_map_is_within_one_level_of_exact() {
+        let (from, to) = ([3u8, 250, 128], [255u8, 0, 129]);
+        let map = ColorMap::new(from, to);
+        for k in 0..=10_000 {
+            let s = k as f32 / 10_000.0;
+            let got = map.get(s);
+            for c in 0..3 {
+                let exact = f32::from(from[c]) + (f32::from(to[c]) - f32::from(from[c])) * s;
+                assert!(
+                    (f32::from(got[c]) - exact).abs() <= 1.0,
+                    "s = {s}, channel {c}"
+                );
+            }
+        }
+        assert_eq!(map.get(-1.0), from);
+        assert_eq!(map.get(2.0), to);
     }
 
     #[test]

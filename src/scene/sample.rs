@@ -85,8 +85,9 @@ pub struct SampledView {
 
 impl SceneSpec {
     /// Draws one view for a model whose 3D box has dimensions `box_dims` (metres, positive).
-    /// The draw order and the pose construction are documented in [`crate::scene`]'s `sample`
-    /// module and in `docs/scene.md`.
+    /// The draws follow a fixed order and always consume [`DRAWS_PER_VIEW`] values; the draw
+    /// order and the pose construction ([`centred_rotation`], [`pose_through_pixel`]) are
+    /// documented in `docs/scene.md`.
     pub fn sample_view(&self, rng: &mut impl Rng, box_dims: Vector3<f64>) -> SampledView {
         let image = *self.image();
         let pose_spec = self.pose();
