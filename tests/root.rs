@@ -1,1 +1,2 @@
 //! synth integration tests: one binary.
+mod procedural;
