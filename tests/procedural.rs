@@ -289,7 +289,7 @@ fn fronts_face_plus_z() {
         assert!(back < 0.0, "chair seed {seed}: back at z = {back}");
 
         let sofa = procedural::generate(Category::Sofa, seed);
-        let seat = mean_z_of(&sofa, "seat cushion").expect("seat cushions");
+        let seat = mean_z_of(&sofa, "seat_cushion").expect("seat cushions");
         let frame_top = sofa
             .mesh
             .positions

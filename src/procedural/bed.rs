@@ -52,6 +52,9 @@ pub const PILLOW_THICKNESS_M: ParamRange = ParamRange::new(0.10, 0.17);
 /// Duvet thickness, metres.
 pub const DUVET_THICKNESS_M: ParamRange = ParamRange::new(0.03, 0.08);
 
+/// Radius (half width) of the legs of a frame on legs, metres.
+pub const LEG_RADIUS_M: ParamRange = ParamRange::new(0.02, 0.04);
+
 /// Probability of a headboard.
 const HEADBOARD_PROBABILITY: f64 = 0.75;
 /// Probability of a footboard.
@@ -261,7 +264,7 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
             ),
             frame_colour,
         );
-        let leg_r = s.uniform("leg_radius_m", ParamRange::new(0.02, 0.04));
+        let leg_r = s.uniform("leg_radius_m", LEG_RADIUS_M);
         let round = s.chance(0.5);
         let mut xs = vec![-(frame_half_w - leg_r), frame_half_w - leg_r];
         if width > 1.2 {

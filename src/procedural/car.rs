@@ -131,6 +131,9 @@ pub const TYRE_WIDTH_M: ParamRange = ParamRange::new(0.19, 0.26);
 /// Narrowing of the greenhouse from beltline to roof on each side, metres.
 pub const TUMBLEHOME_M: ParamRange = ParamRange::new(0.10, 0.18);
 
+/// Width of each headlight, metres.
+pub const HEADLIGHT_WIDTH_M: ParamRange = ParamRange::new(0.18, 0.32);
+
 /// Sides of the wheels.
 const WHEEL_SEGMENTS: usize = 24;
 /// Steps of each wheel-arch semicircle.
@@ -390,7 +393,7 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
             bumper_colour,
         );
     }
-    let light_w = s.uniform("headlight_width_m", ParamRange::new(0.18, 0.32));
+    let light_w = s.uniform("headlight_width_m", HEADLIGHT_WIDTH_M);
     let headlight = palette::jitter(&mut s, palette::HEADLIGHT);
     let taillight = palette::jitter(&mut s, palette::TAILLIGHT);
     let light_h = (nose_y - clearance - 0.2).clamp(0.06, 0.12);
@@ -437,7 +440,7 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
         for sx in [-1.0, 1.0] {
             let x = sx * (high_half_w - 0.06);
             b.add_part(
-                "roof rail",
+                "roof_rail",
                 &cuboid_between(
                     Vec3::new(x - 0.015, roof - 0.01, z_roof_rear + 0.05),
                     Vec3::new(x + 0.015, height, z_roof_front - 0.1),

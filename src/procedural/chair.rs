@@ -65,6 +65,16 @@ pub const ARM_HEIGHT_ABOVE_SEAT_M: ParamRange = ParamRange::new(0.17, 0.25);
 pub const ARM_WIDTH_M: ParamRange = ParamRange::new(0.04, 0.08);
 /// Thickness of the armrest pads, metres.
 pub const ARM_THICKNESS_M: ParamRange = ParamRange::new(0.02, 0.04);
+/// Thickness of a solid wooden back panel, metres.
+pub const BACK_PANEL_THICKNESS_M: ParamRange = ParamRange::new(0.015, 0.035);
+/// Thickness of an upholstered office back, metres.
+pub const UPHOLSTERED_BACK_THICKNESS_M: ParamRange = ParamRange::new(0.04, 0.07);
+/// Height of the top rail of a slatted back, metres.
+pub const TOP_RAIL_HEIGHT_M: ParamRange = ParamRange::new(0.04, 0.09);
+/// Width of vertical slats (capped so that slats never touch), metres.
+pub const VERTICAL_SLAT_WIDTH_M: ParamRange = ParamRange::new(0.015, 0.04);
+/// Height of horizontal slats (capped so that slats never touch), metres.
+pub const HORIZONTAL_SLAT_WIDTH_M: ParamRange = ParamRange::new(0.03, 0.06);
 /// Number of vertical slats of a slatted back.
 pub const VERTICAL_SLATS: [usize; 2] = [3, 6];
 /// Number of horizontal slats of a slatted back.
@@ -238,8 +248,15 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
     let tilt_rad = s.uniform("back_tilt_rad", BACK_TILT_RAD);
     let member_m = s.uniform("leg_thickness_m", LEG_THICKNESS_M);
     let leg_style = s.pick(&LEG_STYLES);
-    let leg_inset_m = s.uniform("leg_inset_m", LEG_INSET_M);
-    let tube_radius_m = s.uniform("tube_radius_m", SLED_TUBE_RADIUS_M);
+    // Drawn for every base so that the draws after them do not depend on it; recorded only
+    // where they shape the chair.
+    let leg_inset_m = LEG_INSET_M.lerp(s.unit());
+    let tube_radius_m = SLED_TUBE_RADIUS_M.lerp(s.unit());
+    match base {
+        Base::FourLegs => s.record("leg_inset_m", leg_inset_m),
+        Base::Sled => s.record("tube_radius_m", tube_radius_m),
+        Base::Pedestal => {}
+    }
 
     let board_top_m = seat_height_m - cushion_m;
     let stile_x_m = match base {
@@ -653,12 +670,12 @@ fn backrest(
             let upholstered = l.base == Base::Pedestal;
             let (thickness_m, radius_m) = if upholstered {
                 (
-                    s.uniform("back_panel_thickness_m", ParamRange::new(0.04, 0.07)),
+                    s.uniform("back_panel_thickness_m", UPHOLSTERED_BACK_THICKNESS_M),
                     0.02,
                 )
             } else {
                 (
-                    s.uniform("back_panel_thickness_m", ParamRange::new(0.015, 0.035)),
+                    s.uniform("back_panel_thickness_m", BACK_PANEL_THICKNESS_M),
                     0.005,
                 )
             };
@@ -676,7 +693,7 @@ fn backrest(
             );
         }
         Back::Slatted => {
-            let rail_m = s.uniform("top_rail_height_m", ParamRange::new(0.04, 0.09));
+            let rail_m = s.uniform("top_rail_height_m", TOP_RAIL_HEIGHT_M);
             let rail_t = l.member_m * 0.7;
             add(
                 b,
@@ -709,7 +726,7 @@ fn backrest(
                 let n = s.count("slat_count", VERTICAL_SLATS[0], VERTICAL_SLATS[1]);
                 let spacing = 2.0 * span_x / (n + 1) as f64;
                 let width = s
-                    .uniform("slat_width_m", ParamRange::new(0.015, 0.04))
+                    .uniform("slat_width_m", VERTICAL_SLAT_WIDTH_M)
                     .min(spacing * 0.6);
                 for i in 0..n {
                     let x = -span_x + spacing * (i + 1) as f64;
@@ -736,7 +753,7 @@ fn backrest(
                 let region = slat_top - slat_bottom;
                 let spacing = region / (n + 1) as f64;
                 let height = s
-                    .uniform("slat_width_m", ParamRange::new(0.03, 0.06))
+                    .uniform("slat_width_m", HORIZONTAL_SLAT_WIDTH_M)
                     .min(spacing * 0.6);
                 for i in 0..n {
                     let y = slat_bottom + spacing * (i + 1) as f64;
@@ -788,7 +805,7 @@ fn armrests(s: &mut Sampler, b: &mut ModelBuilder, l: &Layout, plastic: [f32; 3]
                 Vec3::new(x - 0.012, l.board_bottom_m - 0.045, zm - 0.025),
                 Vec3::new(x + 0.012, post_top, zm + 0.025),
             );
-            b.add_part("arm post", &mirror(post), plastic);
+            b.add_part("arm_post", &mirror(post), plastic);
             let bracket = cuboid_between(
                 Vec3::new(
                     l.seat_width_m / 2.0 - 0.12,
@@ -797,7 +814,7 @@ fn armrests(s: &mut Sampler, b: &mut ModelBuilder, l: &Layout, plastic: [f32; 3]
                 ),
                 Vec3::new(x, l.board_bottom_m - 0.02, zm + 0.025),
             );
-            b.add_part("arm post", &mirror(bracket), plastic);
+            b.add_part("arm_post", &mirror(bracket), plastic);
         } else {
             for z in [z0 + 0.04, z1 - 0.04] {
                 let from = Vec3::new(x, l.board_bottom_m, z);
@@ -807,7 +824,7 @@ fn armrests(s: &mut Sampler, b: &mut ModelBuilder, l: &Layout, plastic: [f32; 3]
                 } else {
                     member(from, to, 0.025, l.round_members)
                 };
-                b.add_part("arm post", &mirror(post), l.frame_colour);
+                b.add_part("arm_post", &mirror(post), l.frame_colour);
             }
         }
     }

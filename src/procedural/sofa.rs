@@ -44,6 +44,13 @@ pub const PLINTH_HEIGHT_M: ParamRange = ParamRange::new(0.02, 0.05);
 /// Corner radius of the upholstery, metres.
 pub const UPHOLSTERY_RADIUS_M: ParamRange = ParamRange::new(0.01, 0.05);
 
+/// Radius (half width) of the legs, metres.
+pub const LEG_RADIUS_M: ParamRange = ParamRange::new(0.015, 0.03);
+/// Backward lean of the back cushions, radians.
+pub const BACK_CUSHION_LEAN_RAD: ParamRange = ParamRange::new(0.08, 0.25);
+/// Side length of the square throw pillows, metres.
+pub const PILLOW_SIZE_M: ParamRange = ParamRange::new(0.35, 0.48);
+
 /// Probability of arms.
 const ARMS_PROBABILITY: f64 = 0.8;
 /// Probability of legs (otherwise a plinth).
@@ -199,7 +206,7 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
 
     // Feet or plinth.
     if has_legs {
-        let leg_r = s.uniform("leg_radius_m", ParamRange::new(0.015, 0.03));
+        let leg_r = s.uniform("leg_radius_m", LEG_RADIUS_M);
         let tapered = s.chance(0.5);
         let block = s.chance(0.3);
         let inset = 0.04 + leg_r;
@@ -251,7 +258,7 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
     for k in 0..seats {
         let x = -inner_half_w + seat_w * (k as f64 + 0.5);
         b.add_part(
-            "seat cushion",
+            "seat_cushion",
             &rounded_box(
                 Vec3::new(seat_w / 2.0 - CUSHION_GAP_M, cushion_half_t, cushion_half_d),
                 cushion_t * 0.35,
@@ -265,7 +272,7 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
     // Back cushions, leaning back against the frame.
     if s.chance(BACK_CUSHION_PROBABILITY) {
         let t = s.uniform("back_cushion_thickness_m", BACK_CUSHION_THICKNESS_M);
-        let lean = s.uniform("back_cushion_lean_rad", ParamRange::new(0.08, 0.25));
+        let lean = s.uniform("back_cushion_lean_rad", BACK_CUSHION_LEAN_RAD);
         let bottom = seat_h - 0.02;
         let top = back_h + s.between(-0.06, 0.04);
         let rotation = Rotation3::from_axis_angle(&Vector3::x_axis(), -lean);
@@ -288,7 +295,7 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
             )
             .translated(Vec3::new(x, bottom + half_h, back_front_z + t / 2.0));
             b.add_part(
-                "back cushion",
+                "back_cushion",
                 &cushion.rotated_about(&rotation, pivot),
                 cushion_colour,
             );
@@ -297,7 +304,7 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
 
     // Throw pillows in the corners.
     if s.chance(PILLOW_PROBABILITY) {
-        let size = s.uniform("pillow_size_m", ParamRange::new(0.35, 0.48));
+        let size = s.uniform("pillow_size_m", PILLOW_SIZE_M);
         let half = Vec3::new(size / 2.0, size / 2.0, 0.07);
         for sx in [-1.0, 1.0] {
             let tilt = Rotation3::from_euler_angles(-0.35, 0.0, sx * 0.15);
