@@ -4,6 +4,9 @@
 //! The canonical object frame (docs/conventions.md): origin at the centre of the axis-aligned
 //! 3D box, +y up, front towards +z, +x = y cross z; metres at real-world scale.
 
+pub mod glb;
+pub mod obj;
+
 use nalgebra::Vector3;
 
 /// A surface material: a name and a diffuse colour.
