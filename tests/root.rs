@@ -1,2 +1,3 @@
 //! synth integration tests: one binary.
+mod models_cli;
 mod procedural;
