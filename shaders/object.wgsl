@@ -1,9 +1,15 @@
 // Object pass: shaded colour, object-frame XYZ and instance id per pixel.
 //
 // Target 0 (Rgba8UnormSrgb): Lambert + ambient in linear RGB; the target encodes sRGB.
-// Target 1 (Rgba32Uint): bitcast<u32> of the interpolated object-frame XYZ (metres) in r, g, b and
-// the instance id in a. Float targets are not renderable on GL, so floats travel as their bits.
-// The location field must be exact at pixel centres: no multisampling on this pass, ever.
+// Target 1 (Rgba32Uint): bitcast<u32> of the object-frame XYZ (metres) of the surface point whose
+// projection is the pixel centre, in r, g, b, and the instance id in a. Float targets are not
+// renderable on GL, so floats travel as their bits.
+//
+// The location field must be exact at pixel centres: no multisampling on this pass, ever. The
+// rasteriser's interpolated position drifts from the pixel's ray by its sub-pixel snapping, and
+// on faces seen at grazing angles by much more; so the fragment intersects the exact ray through
+// its pixel centre with the triangle's plane (spanned by the screen derivatives of the position)
+// and keeps the interpolated point only where that intersection is ill-conditioned.
 
 struct Frame {
     // Camera coordinates (OpenCV axes, metres) to clip coordinates.
@@ -14,11 +20,17 @@ struct Frame {
     light_radiance: vec4<f32>,
     // Ambient light, linear RGB (w unused).
     ambient: vec4<f32>,
+    // (f_px, cx, cy, unused): the pinhole intrinsics.
+    intrinsics: vec4<f32>,
 };
 
 struct Object {
     // Object coordinates to camera coordinates: the pose [R | t].
     camera_from_object: mat4x4<f32>,
+    // Camera coordinates to object coordinates, rotation only (R^T), as columns.
+    object_from_camera_rotation: mat3x3<f32>,
+    // The camera centre in object coordinates: -R^T t.
+    camera_centre_in_object: vec4<f32>,
     // 1-based instance id written to the id target.
     instance_id: u32,
     _pad0: u32,
@@ -70,6 +82,32 @@ fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> Fragm
     let lambert = max(dot(normal, frame.light_direction_in_camera.xyz), 0.0);
     let shading = frame.ambient.rgb + frame.light_radiance.rgb * lambert;
     out.color = vec4<f32>(material.base_color.rgb * shading, 1.0);
-    out.xyz_and_id = vec4<u32>(bitcast<vec3<u32>>(in.point_in_object), object.instance_id);
+    out.xyz_and_id = vec4<u32>(
+        bitcast<vec3<u32>>(point_on_pixel_ray(in.point_in_object, in.clip_position.xy)),
+        object.instance_id,
+    );
     return out;
+}
+
+// The point of the fragment's triangle plane on the ray through the pixel centre `pixel`
+// (framebuffer coordinates, already at the centre), given the interpolated point.
+fn point_on_pixel_ray(interpolated: vec3<f32>, pixel: vec2<f32>) -> vec3<f32> {
+    let du = dpdxFine(interpolated);
+    let dv = dpdyFine(interpolated);
+    let plane_normal = cross(du, dv);
+    let k = frame.intrinsics;
+    let ray_in_camera = vec3<f32>((pixel.x - k.y) / k.x, (pixel.y - k.z) / k.x, 1.0);
+    let ray = object.object_from_camera_rotation * ray_in_camera;
+    let origin = object.camera_centre_in_object.xyz;
+    let denominator = dot(plane_normal, ray);
+    let scale = dot(plane_normal, interpolated - origin) / denominator;
+    let hit = origin + scale * ray;
+    // Ill-conditioned (degenerate triangle, ray within the plane): keep the interpolated point.
+    // The hit moves the point by a fraction of a pixel footprint; more means the plane is wrong.
+    let footprint = length(du) + length(dv);
+    let moved = length(hit - interpolated);
+    if (!(moved <= footprint)) {
+        return interpolated;
+    }
+    return hit;
 }

@@ -10,6 +10,7 @@ pub mod camera;
 pub mod category;
 pub mod cli;
 pub mod dataset;
+pub mod generate;
 pub mod geometry;
 pub mod mesh;
 pub mod metrics;
@@ -18,6 +19,7 @@ pub mod render;
 pub mod scene;
 pub mod seed;
 pub mod solver;
+pub mod verify;
 
 pub use camera::{Intrinsics, Pose};
 pub use category::Category;

@@ -1,6 +1,11 @@
 //! synth integration tests: one binary.
 
+mod util;
+
+mod generate;
 mod models_cli;
 mod procedural;
+mod python_clients;
 mod render;
 mod scene;
+mod shaders;

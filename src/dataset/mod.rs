@@ -6,6 +6,10 @@
 //! `manifest.json`.
 
 pub mod annotation;
+pub mod exr;
+pub mod files;
+pub mod manifest;
+pub mod png;
 
 use std::fs;
 use std::io::{BufRead as _, BufReader};
@@ -29,6 +33,22 @@ pub enum DatasetError {
         path: PathBuf,
         /// The underlying error.
         source: std::io::Error,
+    },
+    /// Data could not be encoded.
+    #[error("could not encode {what}: {detail}")]
+    Encode {
+        /// Which format.
+        what: &'static str,
+        /// The encoder's message.
+        detail: String,
+    },
+    /// A file could not be decoded.
+    #[error("{path}: cannot decode: {detail}")]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's message.
+        detail: String,
     },
     /// A line of `annotations.jsonl` is not a valid annotation record.
     #[error("{path}:{line}: {source}")]

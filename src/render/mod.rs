@@ -11,7 +11,8 @@ pub mod shaders;
 
 pub use context::{AdapterSummary, BackendChoice};
 pub use renderer::{
-    FrameSpec, Lighting, ModelHandle, ObjectInstance, RenderedFrame, Renderer, clip_from_camera,
+    FrameSpec, Lighting, ModelHandle, ObjectInstance, RenderTimings, RenderedFrame, Renderer,
+    clip_from_camera,
 };
 
 use crate::mesh::MeshError;

@@ -36,12 +36,16 @@ struct FrameUniform {
     light_direction_in_camera: [f32; 4],
     light_radiance: [f32; 4],
     ambient: [f32; 4],
+    intrinsics: [f32; 4],
 }
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct ObjectUniform {
     camera_from_object: [[f32; 4]; 4],
+    /// mat3x3 columns, each padded to 16 bytes as WGSL lays them out.
+    object_from_camera_rotation: [[f32; 4]; 3],
+    camera_centre_in_object: [f32; 4],
     instance_id: u32,
     pad: [u32; 3],
 }
@@ -105,6 +109,17 @@ pub struct RenderedFrame {
     pub instance_ids: Vec<u32>,
     /// Per object of the frame spec, the pixels it covers when rendered alone.
     pub px_count_all: Vec<u64>,
+    /// Where the time went.
+    pub timings: RenderTimings,
+}
+
+/// Time spent on a frame, split by stage.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RenderTimings {
+    /// Recording, submitting and waiting for the device to finish drawing and copying.
+    pub render: std::time::Duration,
+    /// Copying the mapped buffers into de-padded CPU images.
+    pub readback: std::time::Duration,
 }
 
 struct GpuModel {
@@ -529,14 +544,28 @@ impl Renderer {
             ],
             light_radiance: [l.radiance[0], l.radiance[1], l.radiance[2], 0.0],
             ambient: [l.ambient[0], l.ambient[1], l.ambient[2], 0.0],
+            intrinsics: [
+                spec.intrinsics.f_px as f32,
+                spec.intrinsics.cx as f32,
+                spec.intrinsics.cy as f32,
+                0.0,
+            ],
         };
         self.gpu
             .queue
             .write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&frame));
         let mut object_bytes = vec![0u8; (needed * UNIFORM_STRIDE) as usize];
         for (k, object) in spec.objects.iter().enumerate() {
+            let pose = &object.camera_from_object;
+            let object_from_camera = pose.rotation.inverse();
+            let centre = -(object_from_camera * pose.translation);
+            let m = object_from_camera.matrix();
             let uniform = ObjectUniform {
-                camera_from_object: to_columns(&pose_matrix(&object.camera_from_object)),
+                camera_from_object: to_columns(&pose_matrix(pose)),
+                object_from_camera_rotation: std::array::from_fn(|c| {
+                    [m[(0, c)] as f32, m[(1, c)] as f32, m[(2, c)] as f32, 0.0]
+                }),
+                camera_centre_in_object: [centre.x as f32, centre.y as f32, centre.z as f32, 0.0],
                 instance_id: object.instance_id,
                 pad: [0; 3],
             };
@@ -554,8 +583,13 @@ impl Renderer {
             .enumerate()
             .map(|(k, o)| (k, o.model))
             .collect();
+        let started = std::time::Instant::now();
         self.draw(&all, true)?;
-        let (color_srgb, points_in_object, instance_ids) = self.read_back(true)?;
+        let ((color_srgb, points_in_object, instance_ids), readback) = self.read_back(true)?;
+        let mut timings = RenderTimings {
+            render: started.elapsed() - readback,
+            readback,
+        };
 
         let px_count_all = if spec.objects.len() == 1 {
             vec![instance_ids.iter().filter(|&&id| id != 0).count() as u64]
@@ -563,7 +597,10 @@ impl Renderer {
             let mut counts = Vec::with_capacity(spec.objects.len());
             for (k, object) in spec.objects.iter().enumerate() {
                 self.draw(&[(k, object.model)], false)?;
-                let (_, _, ids) = self.read_back(false)?;
+                let started = std::time::Instant::now();
+                let ((_, _, ids), readback) = self.read_back(false)?;
+                timings.render += started.elapsed() - readback;
+                timings.readback += readback;
                 counts.push(ids.iter().filter(|&&id| id == object.instance_id).count() as u64);
             }
             counts
@@ -575,6 +612,7 @@ impl Renderer {
             points_in_object,
             instance_ids,
             px_count_all,
+            timings,
         })
     }
 
@@ -685,7 +723,8 @@ impl Renderer {
     }
 
     /// Maps the readback buffers and de-pads their rows.
-    fn read_back(&self, with_color: bool) -> Result<ReadBack, RenderError> {
+    /// Also returns the time spent after the device finished, copying rows out.
+    fn read_back(&self, with_color: bool) -> Result<(ReadBack, std::time::Duration), RenderError> {
         let targets = self.targets.as_ref().ok_or(RenderError::NoTargets)?;
         let (width, height) = (targets.width as usize, targets.height as usize);
         let map = |buffer: &wgpu::Buffer| {
@@ -704,6 +743,7 @@ impl Renderer {
             .device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| RenderError::Device(e.to_string()))?;
+        let mapped = std::time::Instant::now();
         for receiver in &pending {
             receiver
                 .recv()
@@ -753,7 +793,10 @@ impl Renderer {
             }
             targets.color_readback.unmap();
         }
-        Ok((color_srgb, points_in_object, instance_ids))
+        Ok((
+            (color_srgb, points_in_object, instance_ids),
+            mapped.elapsed(),
+        ))
     }
 }
 

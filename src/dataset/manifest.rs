@@ -1,0 +1,111 @@
+//! `manifest.json`: what a dataset is, how it was made, and the conventions it follows.
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::SENSOR_WIDTH_MM;
+use crate::category::Category;
+
+/// The manifest's format version; bumped when a key changes meaning.
+pub const MANIFEST_FORMAT_VERSION: u32 = 1;
+
+/// The conventions every file of a dataset follows, spelled out for readers.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Conventions {
+    /// Camera axes.
+    pub camera_axes: String,
+    /// Object frame.
+    pub object_frame: String,
+    /// Units.
+    pub units: String,
+    /// Pixel coordinates.
+    pub pixel_coordinates: String,
+    /// Box corner order.
+    pub corner_order: String,
+    /// The 19-vector.
+    pub vector19: String,
+    /// Sensor width the `f_mm` values refer to.
+    pub sensor_width_mm: f64,
+    /// Location-field EXR channels.
+    pub location_field: String,
+    /// Depth EXR channel.
+    pub depth: String,
+    /// Mask values.
+    pub mask: String,
+    /// The `occluded` rule.
+    pub occluded: String,
+    /// The `truncated` rule.
+    pub truncated: String,
+}
+
+impl Conventions {
+    /// The conventions synth writes, with the occlusion threshold in force.
+    pub fn current(occluded_below_visib_fract: f64) -> Self {
+        Self {
+            camera_axes: "OpenCV: x right, y down, z forward; X_cam = R X_obj + t".into(),
+            object_frame: "origin at the 3D box centre; +y up; front towards +z; +x = y cross z"
+                .into(),
+            units: "metres; angles in radians; focal length in pixels (f_px) and mm (f_mm)".into(),
+            pixel_coordinates: "continuous; pixel (i, j) covers [i, i+1) x [j, j+1), centre \
+                                (i + 0.5, j + 0.5); boxes [x_min, y_min, x_max, y_max]"
+                .into(),
+            corner_order: "corner k = (sx dx/2, sy dy/2, sz dz/2), sx = +1 if k&1 else -1, \
+                           sy = +1 if k&2 else -1, sz = +1 if k&4 else -1"
+                .into(),
+            vector19: "(u0, v0, ..., u7, v7) in pixels, then (dx, dy, dz) in metres".into(),
+            sensor_width_mm: SENSOR_WIDTH_MM,
+            location_field: "float32 EXR, channels R, G, B = object X, Y, Z (metres) of the \
+                             surface seen at the pixel centre; 0 on the background"
+                .into(),
+            depth: "float32 EXR, channel Y = camera z (metres), not the ray length; 0 on the \
+                    background"
+                .into(),
+            mask: "PNG, 0 = background, k = instance_id k (8-bit; 16-bit past 255 objects)".into(),
+            occluded: format!("visib_fract < {occluded_below_visib_fract}"),
+            truncated: "the amodal box leaves [0, width] x [0, height]".into(),
+        }
+    }
+}
+
+/// One model a dataset uses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelInfo {
+    /// Model id, as annotations refer to it.
+    pub id: String,
+    /// `procedural` or the source file.
+    pub source: String,
+    /// Category.
+    pub category: Category,
+    /// Variant description (procedural models).
+    pub variant: String,
+    /// Triangle count.
+    pub triangles: usize,
+    /// 3D box dimensions `(dx, dy, dz)` in metres.
+    pub dims: [f64; 3],
+    /// The model's mesh inside the dataset (OBJ, canonical frame, metres).
+    pub file: String,
+}
+
+/// The contents of `manifest.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// `synth`.
+    pub generator: String,
+    /// The synth version that wrote the dataset.
+    pub synth_version: String,
+    /// [`MANIFEST_FORMAT_VERSION`].
+    pub format_version: u32,
+    /// The run seed.
+    pub seed: u64,
+    /// Number of samples.
+    pub n: u64,
+    /// The adapter the images were rendered with.
+    pub adapter: String,
+    /// EXR compression of location fields and depth.
+    pub exr_compression: crate::dataset::exr::ExrCompression,
+    /// The resolved scene.
+    pub scene: serde_json::Value,
+    /// The conventions.
+    pub conventions: Conventions,
+    /// Every model the samples use, sorted by id.
+    pub models: Vec<ModelInfo>,
+}

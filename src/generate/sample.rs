@@ -1,0 +1,255 @@
+//! Turning a rendered frame into one dataset sample: the annotation record, the composited RGB
+//! image, the depth map and the encoded files. Pure CPU, no GPU and no file system.
+
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+
+use crate::camera::{Intrinsics, Pose};
+use crate::category::Category;
+use crate::dataset::exr::{self, ExrCompression};
+use crate::dataset::{DatasetError, ImageAnnotation, ModelRef, ObjectAnnotation, png};
+use crate::geometry::{Box2, box_corners, project_box_corners, vector19};
+use crate::mesh::Mesh;
+use crate::render::RenderedFrame;
+
+/// An object is `occluded` when less than this fraction of its pixels is visible.
+pub const OCCLUDED_BELOW_VISIB_FRACT: f64 = 0.9;
+
+/// One object of a sample as it was placed.
+#[derive(Clone, Debug)]
+pub struct PlacedObject {
+    /// 1-based id in the instance mask.
+    pub instance_id: u32,
+    /// Category.
+    pub category: Category,
+    /// Model id and source.
+    pub model: ModelRef,
+    /// The model's mesh (canonical frame).
+    pub mesh: Arc<Mesh>,
+    /// The model's 3D box dimensions in metres.
+    pub dims: Vector3<f64>,
+    /// Object to camera.
+    pub camera_from_object: Pose,
+}
+
+/// Relative paths of a sample's files inside the dataset root.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SamplePaths {
+    /// `rgb/{i:06}.png`
+    pub rgb: String,
+    /// `lf/{i:06}.exr`
+    pub lf: String,
+    /// `mask/{i:06}.png`
+    pub mask: String,
+    /// `depth/{i:06}.exr`
+    pub depth: String,
+}
+
+impl SamplePaths {
+    /// The paths of sample `image_id`.
+    pub fn of(image_id: u64) -> Self {
+        Self {
+            rgb: format!("rgb/{image_id:06}.png"),
+            lf: format!("lf/{image_id:06}.exr"),
+            mask: format!("mask/{image_id:06}.png"),
+            depth: format!("depth/{image_id:06}.exr"),
+        }
+    }
+}
+
+/// A sample's encoded files and its annotation.
+#[derive(Clone, Debug)]
+pub struct EncodedSample {
+    /// The annotation record.
+    pub annotation: ImageAnnotation,
+    /// `(relative path, bytes)` of each file.
+    pub files: Vec<(String, Vec<u8>)>,
+}
+
+/// Everything needed to assemble a sample from its frame.
+pub struct SampleInput<'a> {
+    /// Index of the sample in its run.
+    pub image_id: u64,
+    /// The sample's RNG seed.
+    pub seed: u64,
+    /// The camera.
+    pub intrinsics: Intrinsics,
+    /// The rendered frame.
+    pub frame: &'a RenderedFrame,
+    /// The background image, sRGB8 RGB, `width * height * 3` bytes.
+    pub background_rgb: &'a [u8],
+    /// The objects, in instance-id order.
+    pub objects: &'a [PlacedObject],
+}
+
+/// Depth per pixel, exact from the location field and the pose of the pixel's object:
+/// `(R X + t).z` in f64, stored as f32; 0 on the background.
+pub fn depth_from_location_field(frame: &RenderedFrame, objects: &[PlacedObject]) -> Vec<f32> {
+    frame
+        .instance_ids
+        .iter()
+        .zip(&frame.points_in_object)
+        .map(|(&id, p)| {
+            objects
+                .iter()
+                .find(|o| o.instance_id == id && id != 0)
+                .map_or(0.0, |o| {
+                    let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                    o.camera_from_object.transform(&x).z as f32
+                })
+        })
+        .collect()
+}
+
+/// The visible box of instance `id` from the mask, in pixel-edge coordinates.
+pub fn visible_box(ids: &[u32], width: u32, id: u32) -> Option<Box2> {
+    let width = width as usize;
+    let mut bounds: Option<(usize, usize, usize, usize)> = None;
+    for (i, _) in ids.iter().enumerate().filter(|&(_, &v)| v == id) {
+        let (col, row) = (i % width, i / width);
+        bounds = Some(match bounds {
+            None => (col, row, col, row),
+            Some((c0, r0, c1, r1)) => (c0.min(col), r0.min(row), c1.max(col), r1.max(row)),
+        });
+    }
+    bounds.map(|(c0, r0, c1, r1)| {
+        Box2::from([c0 as f64, r0 as f64, c1 as f64 + 1.0, r1 as f64 + 1.0])
+    })
+}
+
+/// The amodal box: the extent of the projected mesh vertices in front of the camera.
+pub fn amodal_box(intrinsics: &Intrinsics, pose: &Pose, mesh: &Mesh) -> Option<Box2> {
+    Box2::from_points(mesh.positions.iter().filter_map(|p| {
+        let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        intrinsics
+            .project(&pose.transform(&x))
+            .map(|uv| [uv.x, uv.y])
+    }))
+}
+
+/// Why a sample could not be assembled.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SampleError {
+    /// A box corner lies behind the camera, so the 19-vector is undefined.
+    #[error("sample {image_id}: a 3D box corner of object {instance_id} is behind the camera")]
+    CornerBehindCamera {
+        /// The sample.
+        image_id: u64,
+        /// The object.
+        instance_id: u32,
+    },
+    /// Encoding failed.
+    #[error(transparent)]
+    Encode(#[from] DatasetError),
+}
+
+/// Builds the annotation record of a sample.
+pub fn annotate(
+    input: &SampleInput<'_>,
+    paths: &SamplePaths,
+) -> Result<ImageAnnotation, SampleError> {
+    let SampleInput {
+        image_id,
+        seed,
+        intrinsics,
+        frame,
+        objects,
+        ..
+    } = input;
+    let mut annotations = Vec::with_capacity(objects.len());
+    for (k, object) in objects.iter().enumerate() {
+        let pose = &object.camera_from_object;
+        let corners_3d = box_corners(&object.dims);
+        let corners_2d = project_box_corners(intrinsics, pose, &object.dims).ok_or(
+            SampleError::CornerBehindCamera {
+                image_id: *image_id,
+                instance_id: object.instance_id,
+            },
+        )?;
+        let px_count_visib = frame
+            .instance_ids
+            .iter()
+            .filter(|&&id| id == object.instance_id)
+            .count() as u64;
+        let px_count_all = frame.px_count_all.get(k).copied().unwrap_or(px_count_visib);
+        let visib_fract = if px_count_all > 0 {
+            px_count_visib as f64 / px_count_all as f64
+        } else {
+            0.0
+        };
+        let bbox_amodal = amodal_box(intrinsics, pose, &object.mesh)
+            .or_else(|| Box2::from_points(corners_2d))
+            .unwrap_or(Box2::from([0.0; 4]));
+        annotations.push(ObjectAnnotation {
+            instance_id: object.instance_id,
+            category: object.category,
+            model: object.model.clone(),
+            rotation: pose.rotation_rows(),
+            t: pose.translation.into(),
+            dims: object.dims.into(),
+            box_corners_3d: corners_3d.map(Into::into),
+            box_corners_2d: corners_2d,
+            vector19: vector19(&corners_2d, &object.dims).to_vec(),
+            bbox_visible: visible_box(&frame.instance_ids, frame.width, object.instance_id),
+            bbox_amodal,
+            px_count_all,
+            px_count_visib,
+            visib_fract,
+            truncated: !bbox_amodal.is_inside_image(intrinsics.width, intrinsics.height),
+            occluded: visib_fract < OCCLUDED_BELOW_VISIB_FRACT,
+        });
+    }
+    Ok(ImageAnnotation {
+        image_id: *image_id,
+        rgb: paths.rgb.clone(),
+        lf: paths.lf.clone(),
+        mask: paths.mask.clone(),
+        depth: paths.depth.clone(),
+        width: intrinsics.width,
+        height: intrinsics.height,
+        f_px: intrinsics.f_px,
+        f_mm: intrinsics.f_mm(),
+        k: intrinsics.k_rows(),
+        seed: *seed,
+        objects: annotations,
+    })
+}
+
+/// The RGB image: rendered objects over the background.
+pub fn composite_rgb(frame: &RenderedFrame, background_rgb: &[u8]) -> Vec<u8> {
+    let mut rgb = background_rgb.to_vec();
+    for (i, &id) in frame.instance_ids.iter().enumerate() {
+        if id != 0 {
+            rgb[3 * i..3 * i + 3].copy_from_slice(&frame.color_srgb[4 * i..4 * i + 3]);
+        }
+    }
+    rgb
+}
+
+/// Assembles and encodes a sample.
+pub fn encode_sample(
+    input: &SampleInput<'_>,
+    exr_compression: ExrCompression,
+) -> Result<EncodedSample, SampleError> {
+    let paths = SamplePaths::of(input.image_id);
+    let annotation = annotate(input, &paths)?;
+    let frame = input.frame;
+    let (w, h) = (frame.width, frame.height);
+    let rgb = composite_rgb(frame, input.background_rgb);
+    let depth = depth_from_location_field(frame, input.objects);
+    let files = vec![
+        (paths.rgb, png::encode_rgb(w, h, &rgb)?),
+        (
+            paths.lf,
+            exr::encode_location_field(w, h, &frame.points_in_object, exr_compression)?,
+        ),
+        (paths.mask, png::encode_mask(w, h, &frame.instance_ids)?),
+        (
+            paths.depth,
+            exr::encode_depth(w, h, depth, exr_compression)?,
+        ),
+    ];
+    Ok(EncodedSample { annotation, files })
+}

@@ -1,0 +1,190 @@
+//! Geometric self-checks of a written sample: every file is read back with the real format
+//! rules and compared with the annotation (the location field reprojects onto pixel centres,
+//! depth matches the pose, corners match their projections, boxes and counts match the mask).
+
+use std::path::Path;
+
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+use crate::camera::{Intrinsics, Pose};
+use crate::dataset::exr::{read_exr, read_location_field};
+use crate::dataset::png::decode_mask;
+use crate::dataset::{DatasetError, ImageAnnotation, ObjectAnnotation};
+use crate::generate::sample::visible_box;
+use crate::geometry::{Box2, box_corners, vector19};
+
+/// The largest deviations found in one sample; all zero for a perfect sample.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SampleCheck {
+    /// Image id.
+    pub image_id: u64,
+    /// Foreground pixels checked.
+    pub foreground_px: u64,
+    /// Largest distance between a pixel centre and the projection of its location-field point.
+    pub lf_reprojection_max_px: f64,
+    /// Largest relative difference between the depth map and `(R X + t).z`.
+    pub depth_max_rel: f64,
+    /// Largest distance between an annotated 2D corner and the projection of its 3D corner.
+    pub corner_max_px: f64,
+    /// Largest difference between annotated 3D corners and the corners of `dims`.
+    pub corner_3d_max_m: f64,
+    /// Largest difference between `vector19` and the corners and dims it is made of.
+    pub vector19_max: f64,
+    /// Largest |R^T R - I| entry, or |det R - 1|.
+    pub rotation_orthonormality_max: f64,
+    /// Largest difference between `K`, `f_mm` and `f_px`.
+    pub intrinsics_max: f64,
+    /// Objects whose `bbox_visible` differs from their mask's box.
+    pub bbox_mismatches: Vec<u32>,
+    /// Objects whose `px_count_visib` differs from their mask's pixel count.
+    pub count_mismatches: Vec<u32>,
+    /// Mask pixels whose id names no annotated object.
+    pub unknown_mask_px: u64,
+}
+
+/// Why a check could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum VerifyError {
+    /// A file could not be read.
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    /// Image sizes disagree between files and annotation.
+    #[error("sample {image_id}: {file} is {actual_w}x{actual_h}, the annotation says {w}x{h}")]
+    SizeMismatch {
+        /// Sample.
+        image_id: u64,
+        /// Which file.
+        file: String,
+        /// File width.
+        actual_w: u32,
+        /// File height.
+        actual_h: u32,
+        /// Annotated width.
+        w: u32,
+        /// Annotated height.
+        h: u32,
+    },
+}
+
+fn pose_of(object: &ObjectAnnotation) -> Pose {
+    let m = Matrix3::from_fn(|r, c| object.rotation[r][c]);
+    Pose::new(Rotation3::from_matrix_unchecked(m), Vector3::from(object.t))
+}
+
+fn intrinsics_of(a: &ImageAnnotation) -> Intrinsics {
+    Intrinsics {
+        f_px: a.k[0][0],
+        cx: a.k[0][2],
+        cy: a.k[1][2],
+        width: a.width,
+        height: a.height,
+    }
+}
+
+/// Checks one sample of the dataset at `root`.
+pub fn check_sample(root: &Path, annotation: &ImageAnnotation) -> Result<SampleCheck, VerifyError> {
+    let (w, h) = (annotation.width, annotation.height);
+    let size_check = |file: &str, actual_w: u32, actual_h: u32| {
+        if (actual_w, actual_h) == (w, h) {
+            Ok(())
+        } else {
+            Err(VerifyError::SizeMismatch {
+                image_id: annotation.image_id,
+                file: file.to_owned(),
+                actual_w,
+                actual_h,
+                w,
+                h,
+            })
+        }
+    };
+    let (mw, mh, ids) = decode_mask(&root.join(&annotation.mask))?;
+    size_check(&annotation.mask, mw, mh)?;
+    let (lw, lh, points) = read_location_field(&root.join(&annotation.lf))?;
+    size_check(&annotation.lf, lw, lh)?;
+    let depth = read_exr(&root.join(&annotation.depth))?;
+    size_check(&annotation.depth, depth.width, depth.height)?;
+    let depth_y = depth.channels.get("Y").cloned().unwrap_or_default();
+
+    let intrinsics = intrinsics_of(annotation);
+    let mut check = SampleCheck {
+        image_id: annotation.image_id,
+        ..Default::default()
+    };
+    let k_expected = intrinsics.k_rows();
+    check.intrinsics_max = (0..3)
+        .flat_map(|r| (0..3).map(move |c| (r, c)))
+        .map(|(r, c)| (annotation.k[r][c] - k_expected[r][c]).abs())
+        .fold(0.0, f64::max)
+        .max((annotation.f_px - intrinsics.f_px).abs())
+        .max((annotation.f_mm - intrinsics.f_mm()).abs());
+
+    let poses: Vec<(u32, Pose)> = annotation
+        .objects
+        .iter()
+        .map(|o| (o.instance_id, pose_of(o)))
+        .collect();
+    for (i, (&id, p)) in ids.iter().zip(&points).enumerate() {
+        if id == 0 {
+            continue;
+        }
+        let Some((_, pose)) = poses.iter().find(|(k, _)| *k == id) else {
+            check.unknown_mask_px += 1;
+            continue;
+        };
+        check.foreground_px += 1;
+        let (col, row) = ((i as u32 % w) as f64 + 0.5, (i as u32 / w) as f64 + 0.5);
+        let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        let in_camera = pose.transform(&x);
+        let err = intrinsics
+            .project(&in_camera)
+            .map_or(f64::INFINITY, |uv| (uv.x - col).hypot(uv.y - row));
+        check.lf_reprojection_max_px = check.lf_reprojection_max_px.max(err);
+        let d = depth_y.get(i).copied().map_or(f64::NAN, f64::from);
+        let rel = ((d - in_camera.z) / in_camera.z).abs();
+        check.depth_max_rel =
+            check
+                .depth_max_rel
+                .max(if rel.is_nan() { f64::INFINITY } else { rel });
+    }
+
+    for object in &annotation.objects {
+        let pose = pose_of(object);
+        let r = pose.rotation.matrix();
+        let ortho = (r.transpose() * r - Matrix3::identity()).abs().max();
+        check.rotation_orthonormality_max = check
+            .rotation_orthonormality_max
+            .max(ortho)
+            .max((r.determinant() - 1.0).abs());
+        let dims = Vector3::from(object.dims);
+        for (k, corner) in box_corners(&dims).iter().enumerate() {
+            let annotated = Vector3::from(object.box_corners_3d[k]);
+            check.corner_3d_max_m = check.corner_3d_max_m.max((annotated - corner).norm());
+            let err = intrinsics
+                .project(&pose.transform(&annotated))
+                .map_or(f64::INFINITY, |uv| {
+                    (uv.x - object.box_corners_2d[k][0]).hypot(uv.y - object.box_corners_2d[k][1])
+                });
+            check.corner_max_px = check.corner_max_px.max(err);
+        }
+        let v19 = vector19(&object.box_corners_2d, &dims);
+        check.vector19_max = if object.vector19.len() == 19 {
+            v19.iter()
+                .zip(&object.vector19)
+                .map(|(a, b)| (a - b).abs())
+                .fold(check.vector19_max, f64::max)
+        } else {
+            f64::INFINITY
+        };
+        let from_mask: Option<Box2> = visible_box(&ids, w, object.instance_id);
+        if from_mask != object.bbox_visible {
+            check.bbox_mismatches.push(object.instance_id);
+        }
+        let count = ids.iter().filter(|&&id| id == object.instance_id).count() as u64;
+        if count != object.px_count_visib {
+            check.count_mismatches.push(object.instance_id);
+        }
+    }
+    Ok(check)
+}

@@ -1,0 +1,245 @@
+//! `synth generate` end to end: geometric consistency of every written sample, determinism, and
+//! the command-line errors.
+
+use synth::dataset::read_annotations;
+use synth::verify::check_sample;
+
+use crate::util::{TempDir, stderr, synth, tree};
+
+/// Pixel tolerance of the location-field round trip.
+const LF_TOLERANCE_PX: f64 = 0.01;
+/// Relative tolerance of depth against `(R X + t).z`.
+const DEPTH_TOLERANCE_REL: f64 = 1e-5;
+/// Corner projections are computed in f64 from the same numbers: only rounding remains.
+const CORNER_TOLERANCE_PX: f64 = 1e-9;
+
+fn generate(out: &std::path::Path, extra: &[&str]) {
+    let out_str = out.to_str().expect("utf-8 path");
+    let mut args = vec!["generate", "--out", out_str, "--quiet"];
+    args.extend_from_slice(extra);
+    let output = synth(&args);
+    assert!(
+        output.status.success(),
+        "generate failed: {}",
+        stderr(&output)
+    );
+}
+
+#[test]
+fn every_category_writes_self_consistent_samples() {
+    let dir = TempDir::new("consistency");
+    for category in ["chair", "table", "sofa", "bed", "car"] {
+        let out = dir.path().join(category);
+        generate(
+            &out,
+            &[
+                "--category",
+                category,
+                "--n",
+                "4",
+                "--size",
+                "160x120",
+                "--seed",
+                "3",
+            ],
+        );
+        let annotations = read_annotations(&out).expect("annotations");
+        assert_eq!(annotations.len(), 4);
+        for (i, a) in annotations.iter().enumerate() {
+            assert_eq!(a.image_id, i as u64);
+            assert_eq!((a.width, a.height), (160, 120));
+            assert_eq!(a.objects.len(), 1);
+            assert_eq!(a.objects[0].category.name(), category);
+            let c = check_sample(&out, a).expect("check");
+            assert!(c.foreground_px > 0, "{category} {i}: empty mask");
+            assert!(
+                c.lf_reprojection_max_px < LF_TOLERANCE_PX,
+                "{category} {i}: LF reprojection {} px",
+                c.lf_reprojection_max_px
+            );
+            assert!(
+                c.depth_max_rel < DEPTH_TOLERANCE_REL,
+                "{category} {i}: depth {}",
+                c.depth_max_rel
+            );
+            assert!(
+                c.corner_max_px < CORNER_TOLERANCE_PX,
+                "{category} {i}: corners {}",
+                c.corner_max_px
+            );
+            assert!(c.corner_3d_max_m < 1e-12 && c.vector19_max < 1e-12);
+            assert!(c.rotation_orthonormality_max < 1e-12);
+            assert!(c.intrinsics_max < 1e-9);
+            assert!(
+                c.bbox_mismatches.is_empty(),
+                "{category} {i}: visible box differs from mask"
+            );
+            assert!(
+                c.count_mismatches.is_empty(),
+                "{category} {i}: pixel count differs from mask"
+            );
+            assert_eq!(c.unknown_mask_px, 0);
+            let o = &a.objects[0];
+            assert_eq!(
+                o.px_count_all, o.px_count_visib,
+                "one object is never occluded"
+            );
+            assert!((a.f_mm - a.f_px * 32.0 / 160.0).abs() < 1e-9);
+            assert!(out.join("manifest.json").is_file());
+            assert!(out.join(format!("models/{}.obj", o.model.id)).is_file());
+        }
+    }
+}
+
+#[test]
+fn same_seed_same_bytes_whatever_the_thread_count() {
+    let dir = TempDir::new("determinism");
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
+    let common = ["--n", "6", "--size", "96x80", "--seed", "11"];
+    generate(&a, &[&common[..], &["--threads", "1"]].concat());
+    generate(&b, &[&common[..], &["--threads", "3"]].concat());
+    let (ta, tb) = (tree(&a), tree(&b));
+    assert!(ta.len() > 6 * 4);
+    assert_eq!(
+        ta.iter().map(|(p, _)| p).collect::<Vec<_>>(),
+        tb.iter().map(|(p, _)| p).collect::<Vec<_>>()
+    );
+    for ((path, x), (_, y)) in ta.iter().zip(&tb) {
+        assert!(x == y, "{path} differs between runs with the same seed");
+    }
+    generate(&c, &["--n", "6", "--size", "96x80", "--seed", "12"]);
+    let tc = tree(&c);
+    let rgb_differs = ta
+        .iter()
+        .zip(&tc)
+        .filter(|((p, _), _)| p.starts_with("rgb/"))
+        .all(|((_, x), (_, y))| x != y);
+    assert!(rgb_differs, "a different seed must give different images");
+}
+
+#[test]
+fn command_line_errors_are_one_line_and_touch_nothing() {
+    let dir = TempDir::new("errors");
+    let out = dir.path().join("out");
+    let out_str = out.to_str().expect("utf-8");
+    let bad_scene = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad_scene,
+        "[image]\nwidth = 512\nheight = 512\ncolour = 3\n",
+    )
+    .expect("write");
+    let range_scene = dir.path().join("range.toml");
+    std::fs::write(
+        &range_scene,
+        "[image]\nwidth = 512\nheight = 512\n[pose]\nelevation_deg = [0.0, 120.0]\n",
+    )
+    .expect("write");
+    let not_toml = dir.path().join("broken.toml");
+    std::fs::write(&not_toml, "[image\nwidth = ").expect("write");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--category", "lamp"], "unknown category 'lamp'"),
+        (vec!["--n", "0"], "--n must be at least 1"),
+        (vec!["--size", "0x0"], "image.width"),
+        (vec!["--size", "100000x64"], "image.width"),
+        (vec!["--size", "big"], "expected WIDTHxHEIGHT"),
+        (vec!["--backend", "directx9"], "unknown backend"),
+        (
+            vec!["--scene", bad_scene.to_str().expect("utf-8")],
+            "colour",
+        ),
+        (
+            vec!["--scene", range_scene.to_str().expect("utf-8")],
+            "pose.elevation_deg",
+        ),
+        (
+            vec!["--scene", not_toml.to_str().expect("utf-8")],
+            "broken.toml",
+        ),
+        (
+            vec!["--scene", "/nonexistent/scene.toml"],
+            "/nonexistent/scene.toml",
+        ),
+    ];
+    for (extra, expected) in cases {
+        let mut args = vec!["generate", "--out", out_str];
+        args.extend(extra.iter());
+        if !extra.contains(&"--n") {
+            args.extend(["--n", "2"]);
+        }
+        let output = synth(&args);
+        let err = stderr(&output);
+        assert_eq!(output.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(
+            err.contains(expected),
+            "{extra:?}: expected '{expected}' in: {err}"
+        );
+        assert_eq!(
+            err.trim().lines().count(),
+            1,
+            "{extra:?}: not one line: {err}"
+        );
+        assert!(!err.contains("panicked"), "{extra:?}: {err}");
+        assert!(!out.exists(), "{extra:?}: created {out_str}");
+    }
+
+    // An output path below a regular file, and a file system that refuses writes.
+    let file = dir.path().join("file");
+    std::fs::write(&file, b"x").expect("write");
+    for target in [file.join("sub"), "/proc/synth-out".into()] {
+        let output = synth(&[
+            "generate",
+            "--out",
+            target.to_str().expect("utf-8"),
+            "--n",
+            "1",
+        ]);
+        assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+        assert!(stderr(&output).contains("--out"), "{}", stderr(&output));
+    }
+
+    // A non-empty directory is refused without --overwrite and left as it was.
+    let busy = dir.path().join("busy");
+    std::fs::create_dir_all(&busy).expect("mkdir");
+    std::fs::write(busy.join("notes.txt"), b"keep me").expect("write");
+    let busy_str = busy.to_str().expect("utf-8");
+    for extra in [&[][..], &["--overwrite"][..]] {
+        let mut args = vec!["generate", "--out", busy_str, "--n", "1"];
+        args.extend_from_slice(extra);
+        let output = synth(&args);
+        assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+        assert_eq!(
+            tree(&busy),
+            vec![("notes.txt".to_owned(), b"keep me".to_vec())]
+        );
+    }
+}
+
+#[test]
+fn overwrite_replaces_a_dataset() {
+    let dir = TempDir::new("overwrite");
+    let out = dir.path().join("ds");
+    generate(&out, &["--n", "3", "--size", "64x48"]);
+    let output = synth(&[
+        "generate",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--n",
+        "1",
+        "--size",
+        "64x48",
+        "--quiet",
+    ]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr(&output).contains("--overwrite"));
+    generate(&out, &["--n", "2", "--size", "64x48", "--overwrite"]);
+    let annotations = read_annotations(&out).expect("annotations");
+    assert_eq!(annotations.len(), 2);
+    assert!(
+        !out.join("rgb/000002.png").exists(),
+        "old samples must be gone"
+    );
+}
