@@ -33,13 +33,13 @@ pub struct GenerateArgs {
     /// Run seed: sample i depends only on (seed, i).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Dataset root [default: generated/<category>].
+    /// Dataset root [default: generated/CATEGORY].
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Image size as WIDTHxHEIGHT (overrides the scene's [image]).
     #[arg(long, value_name = "WxH")]
     pub size: Option<String>,
-    /// Scene file (TOML; see docs/scene.md) [default: scenes/<category>.toml, built in].
+    /// Scene file (TOML; see docs/scene.md) [default: scenes/CATEGORY.toml, built in].
     #[arg(long)]
     pub scene: Option<PathBuf>,
     /// Replace the synth dataset already in --out (refuses if it holds other files).
