@@ -56,8 +56,10 @@ fn main() {
                 backend,
                 exr_compression: ExrCompression::default(),
                 encoder_threads: None,
+                shard: None,
+                resume: false,
             };
-            match generate(&config, &|_| {}) {
+            match generate(&config, &|_| {}, &std::sync::atomic::AtomicBool::new(false)) {
                 Ok(summary) => results.push(summary),
                 Err(e) => {
                     println!("{backend:<8} unavailable: {e}");

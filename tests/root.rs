@@ -7,5 +7,6 @@ mod models_cli;
 mod procedural;
 mod python_clients;
 mod render;
+mod scale;
 mod scene;
 mod shaders;

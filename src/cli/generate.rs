@@ -4,16 +4,21 @@ use std::fs;
 use std::io::IsTerminal as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context as _, bail};
 
 use crate::category::Category;
 use crate::dataset::exr::ExrCompression;
+use crate::dataset::manifest::Manifest;
 use crate::dataset::{ANNOTATIONS_FILE, MANIFEST_FILE};
-use crate::generate::{DATASET_DIRS, GenerateConfig, GenerateSummary, generate};
+use crate::generate::{DATASET_DIRS, GenerateConfig, GenerateSummary, Shard, generate};
 use crate::render::BackendChoice;
 use crate::scene::SceneSpec;
 
+/// Exit code of a run stopped by SIGINT or SIGTERM (128 + SIGINT).
+pub const EXIT_INTERRUPTED: u8 = 130;
 /// Default root under which datasets are written, one folder per category.
 pub const DEFAULT_OUTPUT_ROOT: &str = "generated";
 /// The largest `--n` accepted: sample files are numbered with six digits at least, and a run
@@ -27,13 +32,13 @@ pub struct GenerateArgs {
     /// unless --scene is given, and overrides the scene's category when it is.
     #[arg(long)]
     pub category: Option<String>,
-    /// Number of samples to render.
-    #[arg(long, default_value_t = 100)]
-    pub n: u64,
-    /// Run seed: sample i depends only on (seed, i).
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Dataset root [default: generated/CATEGORY].
+    /// Number of samples of the whole run (all shards) [default: 100].
+    #[arg(long)]
+    pub n: Option<u64>,
+    /// Run seed: sample i depends only on (seed, i) [default: 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Dataset root [default: generated/CATEGORY, or generated/CATEGORY/shard-K-of-N].
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Image size as WIDTHxHEIGHT (overrides the scene's [image]).
@@ -52,9 +57,25 @@ pub struct GenerateArgs {
     #[arg(long, default_value = "auto")]
     pub backend: String,
     /// EXR compression of location fields and depth: none, rle, zip or piz. RLE is fast; ZIP
-    /// writes files about 30% smaller at about 4x the encoding time.
-    #[arg(long, default_value = "rle")]
-    pub exr_compression: String,
+    /// writes files about 30% smaller at about 4x the encoding time [default: rle].
+    #[arg(long)]
+    pub exr_compression: Option<String>,
+    /// Render only shard K of N (K in 0..N): a contiguous block of the run's samples, which
+    /// `synth merge` combines into the dataset one run would write.
+    #[arg(long, value_name = "K/N", conflicts_with = "shard_from_env")]
+    pub shard: Option<String>,
+    /// Take the shard index K from JOB_COMPLETION_INDEX (Kubernetes Indexed Jobs) or
+    /// SLURM_ARRAY_TASK_ID minus SLURM_ARRAY_TASK_MIN (Slurm arrays); N from --shards, else
+    /// SLURM_ARRAY_TASK_COUNT.
+    #[arg(long)]
+    pub shard_from_env: bool,
+    /// Number of shards N, with --shard-from-env.
+    #[arg(long, value_name = "N", requires = "shard_from_env")]
+    pub shards: Option<u64>,
+    /// Continue the interrupted run in --out with the settings in its manifest.json; the
+    /// result is byte-identical to an uninterrupted run.
+    #[arg(long)]
+    pub resume: bool,
     /// Encoder threads [default: one per core]. Output bytes do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -172,41 +193,173 @@ fn probe_writable(dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The default number of samples.
+pub const DEFAULT_N: u64 = 100;
+
+/// Parses `K/N` into a shard.
+fn parse_shard(text: &str) -> anyhow::Result<Shard> {
+    let parsed = text
+        .split_once('/')
+        .and_then(|(k, n)| Some((k.trim().parse().ok()?, n.trim().parse().ok()?)));
+    let Some((index, count)) = parsed else {
+        bail!("--shard {text}: expected K/N, e.g. 3/16");
+    };
+    shard_checked(index, count, &format!("--shard {text}"))
+}
+
+fn shard_checked(index: u64, count: u64, origin: &str) -> anyhow::Result<Shard> {
+    if count == 0 || index >= count {
+        bail!("{origin}: the shard index must lie in 0..N (got index {index} of {count})");
+    }
+    Ok(Shard { index, count })
+}
+
+/// The shard from the environment of a Kubernetes Indexed Job or a Slurm array task.
+fn shard_from_env(shards: Option<u64>) -> anyhow::Result<Shard> {
+    let var = |name: &str| -> anyhow::Result<Option<u64>> {
+        std::env::var(name)
+            .ok()
+            .map(|v| {
+                v.trim()
+                    .parse::<u64>()
+                    .with_context(|| format!("--shard-from-env: {name}={v} is not an integer"))
+            })
+            .transpose()
+    };
+    let (index, origin) = if let Some(k) = var("JOB_COMPLETION_INDEX")? {
+        (k, "JOB_COMPLETION_INDEX")
+    } else if let Some(k) = var("SLURM_ARRAY_TASK_ID")? {
+        let min = var("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
+        let Some(k) = k.checked_sub(min) else {
+            bail!("--shard-from-env: SLURM_ARRAY_TASK_ID {k} is below SLURM_ARRAY_TASK_MIN {min}");
+        };
+        (k, "SLURM_ARRAY_TASK_ID")
+    } else {
+        bail!("--shard-from-env: neither JOB_COMPLETION_INDEX nor SLURM_ARRAY_TASK_ID is set");
+    };
+    let count = match shards {
+        Some(n) => n,
+        None => var("SLURM_ARRAY_TASK_COUNT")?.with_context(|| {
+            "--shard-from-env: pass --shards N (or run in a Slurm array, which sets \
+             SLURM_ARRAY_TASK_COUNT)"
+        })?,
+    };
+    shard_checked(index, count, &format!("--shard-from-env ({origin})"))
+}
+
+fn parse_backend(text: &str) -> anyhow::Result<BackendChoice> {
+    text.parse()
+        .map_err(|e: String| anyhow::anyhow!("--backend: {e}"))
+}
+
 /// Validates the flags into a configuration without touching the file system.
 pub fn config_from_args(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
-    if args.n == 0 {
+    if args.resume {
+        return resume_config(args);
+    }
+    let n = args.n.unwrap_or(DEFAULT_N);
+    if n == 0 {
         bail!("--n 0: nothing to generate; --n must be at least 1");
     }
-    if args.n > MAX_SAMPLES {
-        bail!(
-            "--n {}: at most {MAX_SAMPLES} samples per run (use shards)",
-            args.n
-        );
+    if n > MAX_SAMPLES {
+        bail!("--n {n}: at most {MAX_SAMPLES} samples per run");
     }
     if args.threads == Some(0) {
         bail!("--threads 0: at least one encoder thread is needed");
     }
-    let backend: BackendChoice = args
-        .backend
-        .parse()
-        .map_err(|e: String| anyhow::anyhow!("--backend: {e}"))?;
+    let backend = parse_backend(&args.backend)?;
     let exr_compression: ExrCompression = args
         .exr_compression
-        .parse()
-        .map_err(|e: String| anyhow::anyhow!("--exr-compression: {e}"))?;
+        .as_deref()
+        .map(str::parse)
+        .transpose()
+        .map_err(|e: String| anyhow::anyhow!("--exr-compression: {e}"))?
+        .unwrap_or_default();
+    let shard = match (&args.shard, args.shard_from_env) {
+        (Some(text), _) => Some(parse_shard(text)?),
+        (None, true) => Some(shard_from_env(args.shards)?),
+        (None, false) => None,
+    };
+    if let Some(shard) = shard
+        && shard.range(n).is_empty()
+    {
+        bail!(
+            "shard {}/{}: a run of {n} samples leaves this shard empty; use at most {n} shards",
+            shard.index,
+            shard.count
+        );
+    }
     let scene = resolve_scene(args)?;
-    let out_dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| Path::new(DEFAULT_OUTPUT_ROOT).join(scene.objects().category.name()));
+    let out_dir = args.out.clone().unwrap_or_else(|| {
+        let root = Path::new(DEFAULT_OUTPUT_ROOT).join(scene.objects().category.name());
+        match shard {
+            Some(s) => root.join(format!("shard-{:04}-of-{:04}", s.index, s.count)),
+            None => root,
+        }
+    });
     Ok(GenerateConfig {
         scene,
-        n: args.n,
-        seed: args.seed,
+        n,
+        seed: args.seed.unwrap_or(0),
         out_dir,
         backend,
         exr_compression,
         encoder_threads: args.threads,
+        shard,
+        resume: false,
+    })
+}
+
+/// The configuration of the interrupted run in --out, from its manifest.
+fn resume_config(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
+    let given: Vec<&str> = [
+        ("--category", args.category.is_some()),
+        ("--n", args.n.is_some()),
+        ("--seed", args.seed.is_some()),
+        ("--size", args.size.is_some()),
+        ("--scene", args.scene.is_some()),
+        ("--exr-compression", args.exr_compression.is_some()),
+        ("--shard", args.shard.is_some() || args.shard_from_env),
+        ("--overwrite", args.overwrite),
+    ]
+    .into_iter()
+    .filter_map(|(flag, set)| set.then_some(flag))
+    .collect();
+    if !given.is_empty() {
+        bail!(
+            "--resume takes the run's settings from its manifest.json; drop {}",
+            given.join(", ")
+        );
+    }
+    let Some(out_dir) = args.out.clone() else {
+        bail!("--resume needs --out DIR, the dataset to continue");
+    };
+    let path = out_dir.join(MANIFEST_FILE);
+    let text = fs::read_to_string(&path).with_context(|| {
+        format!(
+            "--resume: {}: cannot read the run's manifest",
+            path.display()
+        )
+    })?;
+    let manifest: Manifest = serde_json::from_str(&text)
+        .with_context(|| format!("--resume: {}: not a synth manifest", path.display()))?;
+    let scene: SceneSpec = serde_json::from_value(manifest.scene.clone())
+        .with_context(|| format!("--resume: {}: bad scene", path.display()))?;
+    let origin = path.display().to_string();
+    let scene = SceneSpec::from_toml_str(&scene.to_toml_string()?, &origin)?;
+    Ok(GenerateConfig {
+        scene,
+        n: manifest.n,
+        seed: manifest.seed,
+        out_dir,
+        backend: parse_backend(&args.backend)?,
+        exr_compression: manifest.exr_compression,
+        encoder_threads: args.threads,
+        shard: manifest.shard.map(|s| Shard {
+            index: s.index,
+            count: s.count,
+        }),
+        resume: true,
     })
 }
 
@@ -218,8 +371,17 @@ pub fn summary_line(summary: &GenerateSummary, out: &Path) -> String {
     } else {
         0.0
     };
+    let resumed = if summary.resumed_from > 0 {
+        format!(" after {} found done", summary.resumed_from)
+    } else {
+        String::new()
+    };
+    let rss = summary
+        .peak_rss_bytes
+        .map(|b| format!(", peak RSS {:.0} MB", b as f64 / 1e6))
+        .unwrap_or_default();
     format!(
-        "synth: wrote {} samples to {} in {seconds:.1} s ({rate:.1} samples/s, {:.1} MB) on {}",
+        "synth: wrote {} samples{resumed} to {} in {seconds:.1} s ({rate:.1} samples/s, {:.1} MB{rss}) on {}",
         summary.samples,
         out.display(),
         summary.bytes_written as f64 / 1e6,
@@ -230,7 +392,16 @@ pub fn summary_line(summary: &GenerateSummary, out: &Path) -> String {
 /// Runs `synth generate`.
 pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
     let config = config_from_args(&args)?;
-    prepare_out_dir(&config.out_dir, args.overwrite)?;
+    if !config.resume {
+        prepare_out_dir(&config.out_dir, args.overwrite)?;
+    }
+    let cancel = Arc::new(AtomicBool::new(false));
+    {
+        let cancel = Arc::clone(&cancel);
+        // SIGINT / SIGTERM: finish the samples in flight, then stop with a resumable dataset.
+        // Failing to install the handler (another one exists) only loses that convenience.
+        let _ = ctrlc::set_handler(move || cancel.store(true, Ordering::SeqCst));
+    }
     let bar = (!args.quiet && std::io::stderr().is_terminal()).then(|| {
         let bar = indicatif::ProgressBar::new(config.n);
         bar.set_style(
@@ -246,13 +417,25 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
             bar.set_position(done);
         }
     };
-    let summary = generate(&config, &progress)
-        .with_context(|| format!("generate into {}", config.out_dir.display()))?;
+    let summary = generate(&config, &progress, &cancel).with_context(|| {
+        format!(
+            "generate into {} (the dataset is resumable: synth generate --resume --out {})",
+            config.out_dir.display(),
+            config.out_dir.display()
+        )
+    })?;
     if let Some(bar) = &bar {
         bar.finish_and_clear();
     }
     if !args.quiet {
         eprintln!("{}", summary_line(&summary, &config.out_dir));
+    }
+    if summary.interrupted {
+        eprintln!(
+            "synth: interrupted; continue with: synth generate --resume --out {}",
+            config.out_dir.display()
+        );
+        return Ok(ExitCode::from(EXIT_INTERRUPTED));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 pub mod eval;
 pub mod generate;
+pub mod merge;
 pub mod models;
 pub mod solve;
 
@@ -25,6 +26,8 @@ pub struct Cli {
 pub enum Command {
     /// Render a dataset: RGB images, location fields, masks, depth and annotations.
     Generate(generate::GenerateArgs),
+    /// Combine shard datasets into the dataset one run would have written.
+    Merge(merge::MergeArgs),
     /// Export or inspect models (built-in procedural families, OBJ and glTF files).
     Models(models::ModelsArgs),
     /// Stage 2: pose and focal length from predicted correspondences and focal length.
@@ -49,6 +52,7 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Generate(args) => generate::run(args),
+        Command::Merge(args) => merge::run(args),
         Command::Models(args) => models::run(args),
         Command::Solve(args) => solve::run(args),
         Command::Eval(args) => eval::run(args),

@@ -83,6 +83,21 @@ pub struct ModelInfo {
     pub dims: [f64; 3],
     /// The model's mesh inside the dataset (OBJ, canonical frame, metres).
     pub file: String,
+    /// The model's index in the run's procedural pool.
+    pub pool_index: u64,
+}
+
+/// Which part of a run a shard's dataset holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ShardInfo {
+    /// 0-based shard index.
+    pub index: u64,
+    /// Number of shards.
+    pub count: u64,
+    /// First sample of the shard.
+    pub first: u64,
+    /// One past its last sample.
+    pub end: u64,
 }
 
 /// The contents of `manifest.json`.
@@ -94,10 +109,16 @@ pub struct Manifest {
     pub synth_version: String,
     /// [`MANIFEST_FORMAT_VERSION`].
     pub format_version: u32,
+    /// Whether every sample of the run (or shard) is written; `false` while a run is in
+    /// progress or was interrupted (`synth generate --resume` continues it).
+    pub complete: bool,
     /// The run seed.
     pub seed: u64,
-    /// Number of samples.
+    /// Number of samples of the whole run.
     pub n: u64,
+    /// The shard this dataset holds; absent for a whole run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<ShardInfo>,
     /// The adapter the images were rendered with.
     pub adapter: String,
     /// EXR compression of location fields and depth.

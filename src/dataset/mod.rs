@@ -9,6 +9,7 @@ pub mod annotation;
 pub mod exr;
 pub mod files;
 pub mod manifest;
+pub mod merge;
 pub mod png;
 
 use std::fs;

@@ -33,7 +33,7 @@ pub fn encode_mask(width: u32, height: u32, ids: &[u32]) -> Result<Vec<u8>, Data
         let bytes: Vec<u8> = ids.iter().map(|&id| id as u8).collect();
         encode(width, height, &bytes, image::ExtendedColorType::L8)
     } else if max <= u32::from(u16::MAX) {
-        // PNG stores 16-bit samples big-endian.
+        // `image` takes 16-bit samples in native byte order and writes them big-endian.
         let bytes: Vec<u8> = ids
             .iter()
             .flat_map(|&id| (id as u16).to_be_bytes())

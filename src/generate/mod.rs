@@ -5,11 +5,13 @@
 //! files atomically; a collector appends annotation lines in index order. The queue bounds
 //! memory, and rendering overlaps encoding. Sample `i` depends only on `(seed, i)`.
 
+mod resume;
 pub mod sample;
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs;
 use std::io::Write as _;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
@@ -19,7 +21,9 @@ use rand::RngExt as _;
 
 use crate::dataset::exr::ExrCompression;
 use crate::dataset::files::write_atomic;
-use crate::dataset::manifest::{Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo};
+use crate::dataset::manifest::{
+    Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo, ShardInfo,
+};
 use crate::dataset::{ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef};
 use crate::mesh::Mesh;
 use crate::render::{
@@ -36,16 +40,33 @@ pub const MAX_VIEW_ATTEMPTS: u32 = 64;
 /// Frames queued between the renderer and the encoders, per encoder thread.
 const QUEUE_FRAMES_PER_ENCODER: usize = 2;
 
+/// One shard of a run: shard `index` of `count` renders a contiguous block of the run's samples.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Shard {
+    /// 0-based shard index, below `count`.
+    pub index: u64,
+    /// Number of shards the run is split into.
+    pub count: u64,
+}
+
+impl Shard {
+    /// The samples of a run of `n` this shard renders: `[n * index / count, n * (index + 1) / count)`.
+    pub fn range(&self, n: u64) -> Range<u64> {
+        let bound = |k: u64| (u128::from(n) * u128::from(k) / u128::from(self.count)) as u64;
+        bound(self.index)..bound(self.index + 1)
+    }
+}
+
 /// A validated `generate` run.
 #[derive(Clone, Debug)]
 pub struct GenerateConfig {
     /// The resolved scene.
     pub scene: SceneSpec,
-    /// Number of samples.
+    /// Number of samples of the whole run (all shards).
     pub n: u64,
     /// Run seed.
     pub seed: u64,
-    /// Dataset root.
+    /// Dataset root (of this shard, when sharded).
     pub out_dir: PathBuf,
     /// Graphics backend.
     pub backend: BackendChoice,
@@ -53,13 +74,28 @@ pub struct GenerateConfig {
     pub exr_compression: ExrCompression,
     /// Encoder threads; `None` for one per core.
     pub encoder_threads: Option<usize>,
+    /// The shard this process renders; `None` for the whole run.
+    pub shard: Option<Shard>,
+    /// Continue the interrupted run in `out_dir` instead of starting a new one.
+    pub resume: bool,
+}
+
+impl GenerateConfig {
+    /// The sample indices this configuration renders.
+    pub fn range(&self) -> Range<u64> {
+        self.shard.map_or(0..self.n, |s| s.range(self.n))
+    }
 }
 
 /// What a run did and how long its stages took.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct GenerateSummary {
-    /// Samples written.
+    /// Samples written by this call (not counting those a resumed run found done).
     pub samples: u64,
+    /// Samples a resumed run found already done.
+    pub resumed_from: u64,
+    /// Whether the run stopped early because it was asked to (SIGINT).
+    pub interrupted: bool,
     /// Wall-clock time.
     pub elapsed: Duration,
     /// Bytes written, all files together.
@@ -74,6 +110,8 @@ pub struct GenerateSummary {
     pub encode: Duration,
     /// Encoder threads used.
     pub encoder_threads: usize,
+    /// Peak resident memory of the process in bytes, where the OS reports it.
+    pub peak_rss_bytes: Option<u64>,
 }
 
 /// Why a run failed.
@@ -160,15 +198,84 @@ pub fn create_layout(out_dir: &Path) -> Result<(), DatasetError> {
     Ok(())
 }
 
-/// Renders and writes `config.n` samples; `progress` is called with the count written so far.
+/// Peak resident set size of this process (Linux `VmHWM`), if the OS tells.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+fn json_bytes(value: &impl serde::Serialize, what: &'static str) -> Result<Vec<u8>, DatasetError> {
+    let mut bytes = serde_json::to_vec_pretty(value).map_err(|e| DatasetError::Encode {
+        what,
+        detail: e.to_string(),
+    })?;
+    bytes.push(b'\n');
+    Ok(bytes)
+}
+
+/// The manifest of a run, provisional (`complete: false`, no models) until the run ends.
+fn manifest_of(
+    config: &GenerateConfig,
+    adapter: &str,
+    models: Vec<ModelInfo>,
+    complete: bool,
+) -> Result<Manifest, DatasetError> {
+    Ok(Manifest {
+        generator: "synth".into(),
+        synth_version: env!("CARGO_PKG_VERSION").into(),
+        format_version: MANIFEST_FORMAT_VERSION,
+        complete,
+        seed: config.seed,
+        n: config.n,
+        shard: config.shard.map(|s| ShardInfo {
+            index: s.index,
+            count: s.count,
+            first: s.range(config.n).start,
+            end: s.range(config.n).end,
+        }),
+        adapter: adapter.to_owned(),
+        exr_compression: config.exr_compression,
+        scene: serde_json::to_value(&config.scene).map_err(|e| DatasetError::Encode {
+            what: "manifest",
+            detail: e.to_string(),
+        })?,
+        conventions: Conventions::current(OCCLUDED_BELOW_VISIB_FRACT),
+        models,
+    })
+}
+
+/// Renders and writes the samples of `config.range()`; `progress` is called with the number of
+/// samples of the range that are done. When `cancel` becomes true, the run stops after the
+/// samples in flight and leaves a dataset that `resume` continues.
 pub fn generate(
     config: &GenerateConfig,
     progress: &(dyn Fn(u64) + Sync),
+    cancel: &AtomicBool,
 ) -> Result<GenerateSummary, GenerateError> {
     let start = Instant::now();
+    let range = config.range();
     let mut renderer = Renderer::new(config.backend)?;
     let adapter = renderer.adapter().to_string();
     create_layout(&config.out_dir)?;
+
+    let manifest_path = config.out_dir.join(MANIFEST_FILE);
+    let annotations_path = config.out_dir.join(ANNOTATIONS_FILE);
+    let (done_before, mut used_models) = if config.resume {
+        let state = resume::recover(&config.out_dir, range.clone())?;
+        (state.done, state.model_ids)
+    } else {
+        write_atomic(
+            &manifest_path,
+            &json_bytes(
+                &manifest_of(config, &adapter, Vec::new(), false)?,
+                "manifest",
+            )?,
+        )?;
+        (0, std::collections::BTreeSet::new())
+    };
+    progress(done_before);
 
     let encoder_threads = config
         .encoder_threads
@@ -195,6 +302,7 @@ pub fn generate(
     let mut readback_time = Duration::ZERO;
     let mut bytes_written = 0u64;
     let mut written = 0u64;
+    let first = range.start + done_before;
 
     std::thread::scope(|scope| {
         for _ in 0..encoder_threads {
@@ -225,30 +333,40 @@ pub fn generate(
         drop(done_tx);
 
         let collector = scope.spawn(|| -> Result<(u64, u64), GenerateError> {
-            let path = config.out_dir.join(ANNOTATIONS_FILE);
             let io = |source| DatasetError::Io {
-                path: path.clone(),
+                path: annotations_path.clone(),
                 source,
             };
-            let mut file = std::io::BufWriter::new(fs::File::create(&path).map_err(io)?);
+            let file = fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&annotations_path)
+                .map_err(io)?;
+            let mut file = std::io::BufWriter::new(file);
             let mut pending: BTreeMap<u64, Done> = BTreeMap::new();
-            let mut next = 0u64;
+            let mut next = first;
             let mut bytes = 0u64;
             for done in done_rx {
                 pending.insert(done.image_id, done);
+                let mut advanced = false;
                 while let Some(done) = pending.remove(&next) {
                     file.write_all(done.line.as_bytes()).map_err(io)?;
                     bytes += done.bytes + done.line.len() as u64;
                     next += 1;
-                    progress(next);
+                    advanced = true;
+                }
+                if advanced {
+                    // Every line on disk is a sample whose files are complete: flush in order.
+                    file.flush().map_err(io)?;
+                    progress(next - range.start);
                 }
             }
             file.flush().map_err(io)?;
-            Ok((next, bytes))
+            Ok((next - first, bytes))
         });
 
-        for image_id in 0..config.n {
-            if stop.load(Ordering::SeqCst) {
+        for image_id in first..range.end {
+            if stop.load(Ordering::SeqCst) || cancel.load(Ordering::SeqCst) {
                 break;
             }
             match render_sample(config, &mut renderer, &mut pool, image_id, pool_size) {
@@ -280,34 +398,27 @@ pub fn generate(
     if let Some((_, error)) = first_error.into_inner().unwrap_or_else(|e| e.into_inner()) {
         return Err(error);
     }
-    let mut models: Vec<ModelInfo> = pool.into_values().map(|e| e.info).collect();
-    models.sort_by(|a, b| a.id.cmp(&b.id));
-    let manifest = Manifest {
-        generator: "synth".into(),
-        synth_version: env!("CARGO_PKG_VERSION").into(),
-        format_version: MANIFEST_FORMAT_VERSION,
-        seed: config.seed,
-        n: config.n,
-        adapter: adapter.clone(),
-        exr_compression: config.exr_compression,
-        scene: serde_json::to_value(&config.scene).map_err(|e| DatasetError::Encode {
-            what: "manifest",
-            detail: e.to_string(),
-        })?,
-        conventions: Conventions::current(OCCLUDED_BELOW_VISIB_FRACT),
-        models,
-    };
-    let mut manifest_bytes =
-        serde_json::to_vec_pretty(&manifest).map_err(|e| DatasetError::Encode {
-            what: "manifest",
-            detail: e.to_string(),
-        })?;
-    manifest_bytes.push(b'\n');
-    write_atomic(&config.out_dir.join(MANIFEST_FILE), &manifest_bytes)?;
-    bytes_written += manifest_bytes.len() as u64;
+    let interrupted = done_before + written < range.end - range.start;
+    if !interrupted {
+        let mut models = Vec::new();
+        used_models.extend(pool.keys().copied());
+        for index in used_models {
+            let info = match pool.get(&index) {
+                Some(entry) => entry.info.clone(),
+                None => pool_model_info(config, index)?.0,
+            };
+            models.push(info);
+        }
+        models.sort_by(|a, b| a.id.cmp(&b.id));
+        let bytes = json_bytes(&manifest_of(config, &adapter, models, true)?, "manifest")?;
+        write_atomic(&manifest_path, &bytes)?;
+        bytes_written += bytes.len() as u64;
+    }
 
     Ok(GenerateSummary {
         samples: written,
+        resumed_from: done_before,
+        interrupted,
         elapsed: start.elapsed(),
         bytes_written,
         adapter,
@@ -315,7 +426,37 @@ pub fn generate(
         readback: readback_time,
         encode: encode_time.into_inner().unwrap_or_else(|e| e.into_inner()),
         encoder_threads,
+        peak_rss_bytes: peak_rss_bytes(),
     })
+}
+
+/// Generates pool model `index` of the run and describes it.
+fn pool_model_info(
+    config: &GenerateConfig,
+    index: u64,
+) -> Result<(ModelInfo, Mesh), GenerateError> {
+    let category = config.scene.objects().category;
+    let model = crate::procedural::pool_model(category, config.seed, index);
+    let id = crate::procedural::model_id(category, index);
+    let mesh = model.mesh;
+    mesh.validate().map_err(|err| GenerateError::Model {
+        id: id.clone(),
+        detail: err.to_string(),
+    })?;
+    let dims = mesh.dims();
+    Ok((
+        ModelInfo {
+            file: format!("models/{id}.obj"),
+            id,
+            source: "procedural".into(),
+            category,
+            variant: model.variant,
+            triangles: mesh.triangle_count(),
+            dims: dims.into(),
+            pool_index: index,
+        },
+        mesh,
+    ))
 }
 
 /// Draws sample `image_id`'s model and view and renders it.
@@ -333,33 +474,16 @@ fn render_sample(
     let entry = match pool.entry(index) {
         std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
         std::collections::hash_map::Entry::Vacant(e) => {
-            let model = crate::procedural::pool_model(category, config.seed, index);
-            let id = crate::procedural::model_id(category, index);
-            let mesh = model.mesh;
-            mesh.validate().map_err(|err| GenerateError::Model {
-                id: id.clone(),
-                detail: err.to_string(),
-            })?;
+            let (info, mesh) = pool_model_info(config, index)?;
             let handle = renderer.upload(&mesh)?;
-            let dims = mesh.dims();
-            let file = format!("models/{id}.obj");
-            let comment = format!("synth procedural model {id} ({})", model.variant);
-            crate::mesh::obj::write_obj(&mesh, &config.out_dir.join(&file), &comment).map_err(
-                |err| GenerateError::Model {
-                    id: id.clone(),
+            let comment = format!("synth procedural model {} ({})", info.id, info.variant);
+            crate::mesh::obj::write_obj(&mesh, &config.out_dir.join(&info.file), &comment)
+                .map_err(|err| GenerateError::Model {
+                    id: info.id.clone(),
                     detail: err.to_string(),
-                },
-            )?;
+                })?;
             e.insert(PoolEntry {
-                info: ModelInfo {
-                    id,
-                    source: "procedural".into(),
-                    category,
-                    variant: model.variant,
-                    triangles: mesh.triangle_count(),
-                    dims: dims.into(),
-                    file,
-                },
+                info,
                 mesh: Arc::new(mesh),
                 handle,
             })

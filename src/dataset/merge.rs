@@ -1,0 +1,243 @@
+//! Combining shard datasets into the dataset one run would have written, byte for byte.
+//!
+//! Shards of a run hold contiguous blocks of its samples (`synth generate --shard K/N`). The
+//! merge copies (or hard-links) every sample file, concatenates the annotation lines in shard
+//! order, unites the models and writes the manifest of the whole run last, so that an
+//! interrupted merge is recognisable by its missing manifest.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::{BufRead as _, BufReader, Write as _};
+use std::path::{Path, PathBuf};
+
+use super::files::write_atomic;
+use super::manifest::{Manifest, ModelInfo};
+use super::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE};
+
+/// Folders of sample and model files a dataset holds.
+pub const SAMPLE_DIRS: [&str; 5] = ["rgb", "lf", "mask", "depth", "models"];
+
+/// Why shards cannot be merged.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MergeError {
+    /// A file could not be read or written.
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    /// A shard's manifest is not a finished shard's.
+    #[error("{path}: {problem}")]
+    BadShard {
+        /// The shard's manifest.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
+    /// The shards do not belong to one run or do not cover it.
+    #[error("shards do not form one run: {0}")]
+    Mismatch(String),
+    /// The output directory is not empty.
+    #[error("{0}: output directory exists and is not empty")]
+    OutputNotEmpty(PathBuf),
+}
+
+/// How sample files reach the merged dataset.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Transfer {
+    /// Copy every file.
+    #[default]
+    Copy,
+    /// Hard-link every file (same file system only); falls back to copying per file.
+    HardLink,
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
+    move |source| DatasetError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+fn read_manifest(root: &Path) -> Result<Manifest, MergeError> {
+    let path = root.join(MANIFEST_FILE);
+    let text = fs::read_to_string(&path).map_err(io(&path))?;
+    serde_json::from_str(&text).map_err(|e| MergeError::BadShard {
+        path,
+        problem: format!("not a synth manifest: {e}"),
+    })
+}
+
+/// The manifest of the whole run that `shards` (dataset roots) are parts of; checks that they
+/// are finished, belong to one run and cover it exactly once.
+pub fn merged_manifest(shards: &[PathBuf]) -> Result<Manifest, MergeError> {
+    let mut by_index: BTreeMap<u64, (PathBuf, Manifest)> = BTreeMap::new();
+    for root in shards {
+        let manifest = read_manifest(root)?;
+        let path = root.join(MANIFEST_FILE);
+        let Some(shard) = manifest.shard else {
+            return Err(MergeError::BadShard {
+                path,
+                problem: "not a shard (no \"shard\" entry)".into(),
+            });
+        };
+        if !manifest.complete {
+            return Err(MergeError::BadShard {
+                path,
+                problem: format!(
+                    "shard {} of {} is unfinished; run synth generate --resume --out {}",
+                    shard.index,
+                    shard.count,
+                    root.display()
+                ),
+            });
+        }
+        if let Some((other, _)) = by_index.get(&shard.index) {
+            return Err(MergeError::Mismatch(format!(
+                "shard {} appears twice ({} and {})",
+                shard.index,
+                other.display(),
+                root.display()
+            )));
+        }
+        by_index.insert(shard.index, (root.clone(), manifest));
+    }
+    let Some((_, (_, first))) = by_index.iter().next() else {
+        return Err(MergeError::Mismatch("no shards given".into()));
+    };
+    let first = first.clone();
+    let count = first.shard.map_or(0, |s| s.count);
+    let mut models: BTreeMap<String, ModelInfo> = BTreeMap::new();
+    let mut adapters: Vec<String> = Vec::new();
+    for (index, (root, m)) in &by_index {
+        let same_run = m.seed == first.seed
+            && m.n == first.n
+            && m.scene == first.scene
+            && m.exr_compression == first.exr_compression
+            && m.synth_version == first.synth_version
+            && m.shard.map(|s| s.count) == Some(count);
+        if !same_run {
+            return Err(MergeError::Mismatch(format!(
+                "{} is shard {index} of another run (seed, n, scene, compression, synth \
+                 version and shard count must agree)",
+                root.display()
+            )));
+        }
+        for info in &m.models {
+            if let Some(existing) = models.get(&info.id)
+                && existing != info
+            {
+                return Err(MergeError::Mismatch(format!(
+                    "model {} differs between shards",
+                    info.id
+                )));
+            }
+            models.insert(info.id.clone(), info.clone());
+        }
+        if !adapters.contains(&m.adapter) {
+            adapters.push(m.adapter.clone());
+        }
+    }
+    let missing: Vec<u64> = (0..count).filter(|k| !by_index.contains_key(k)).collect();
+    if !missing.is_empty() {
+        return Err(MergeError::Mismatch(format!(
+            "missing shards {missing:?} of {count}"
+        )));
+    }
+    adapters.sort();
+    Ok(Manifest {
+        shard: None,
+        adapter: adapters.join(" | "),
+        models: models.into_values().collect(),
+        ..first
+    })
+}
+
+fn transfer_file(from: &Path, to: &Path, how: Transfer) -> Result<u64, DatasetError> {
+    if how == Transfer::HardLink && fs::hard_link(from, to).is_ok() {
+        return Ok(0);
+    }
+    fs::copy(from, to).map_err(io(to))
+}
+
+/// Merges shard datasets into `out` (absent or empty). Returns the bytes copied.
+pub fn merge_shards(out: &Path, shards: &[PathBuf], how: Transfer) -> Result<u64, MergeError> {
+    let manifest = merged_manifest(shards)?;
+    if out.exists() && fs::read_dir(out).map_err(io(out))?.next().is_some() {
+        return Err(MergeError::OutputNotEmpty(out.to_owned()));
+    }
+    for dir in SAMPLE_DIRS {
+        let path = out.join(dir);
+        fs::create_dir_all(&path).map_err(io(&path))?;
+    }
+    let mut ordered: Vec<(u64, &PathBuf)> = Vec::new();
+    for root in shards {
+        let index = read_manifest(root)?.shard.map_or(0, |s| s.index);
+        ordered.push((index, root));
+    }
+    ordered.sort();
+
+    let annotations_path = out.join(ANNOTATIONS_FILE);
+    let mut annotations = std::io::BufWriter::new(
+        fs::File::create(&annotations_path).map_err(io(&annotations_path))?,
+    );
+    let mut bytes = 0u64;
+    let mut next_id = 0u64;
+    for (_, root) in ordered {
+        let path = root.join(ANNOTATIONS_FILE);
+        let reader = BufReader::new(fs::File::open(&path).map_err(io(&path))?);
+        for (line_no, line) in reader.lines().enumerate() {
+            let line = line.map_err(io(&path))?;
+            let record: ImageAnnotation =
+                serde_json::from_str(&line).map_err(|source| DatasetError::BadRecord {
+                    path: path.clone(),
+                    line: line_no + 1,
+                    source,
+                })?;
+            if record.image_id != next_id {
+                return Err(MergeError::Mismatch(format!(
+                    "{}:{}: image {} where {next_id} was expected",
+                    path.display(),
+                    line_no + 1,
+                    record.image_id
+                )));
+            }
+            for relative in [&record.rgb, &record.lf, &record.mask, &record.depth] {
+                bytes += transfer_file(&root.join(relative), &out.join(relative), how)?;
+            }
+            annotations
+                .write_all(line.as_bytes())
+                .and_then(|()| annotations.write_all(b"\n"))
+                .map_err(io(&annotations_path))?;
+            next_id += 1;
+        }
+        let models = root.join("models");
+        let mut entries: Vec<PathBuf> = fs::read_dir(&models)
+            .map_err(io(&models))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .collect();
+        entries.sort();
+        for from in entries {
+            let Some(name) = from.file_name() else {
+                continue;
+            };
+            let to = out.join("models").join(name);
+            if !to.exists() {
+                bytes += transfer_file(&from, &to, how)?;
+            }
+        }
+    }
+    annotations.flush().map_err(io(&annotations_path))?;
+    if next_id != manifest.n {
+        return Err(MergeError::Mismatch(format!(
+            "the shards hold {next_id} samples, the run has {}",
+            manifest.n
+        )));
+    }
+    let mut manifest_bytes =
+        serde_json::to_vec_pretty(&manifest).map_err(|e| DatasetError::Encode {
+            what: "manifest",
+            detail: e.to_string(),
+        })?;
+    manifest_bytes.push(b'\n');
+    write_atomic(&out.join(MANIFEST_FILE), &manifest_bytes)?;
+    Ok(bytes)
+}

@@ -1,0 +1,122 @@
+//! Continuing an interrupted run: find the samples that are done, cut a torn annotation line,
+//! re-verify the last samples' files and clear temporary files.
+//!
+//! Invariant that makes this sound: a sample's files are renamed into place before its
+//! annotation line is appended, and lines are appended in index order. So every complete line
+//! names a complete sample, and the samples after the last line are redone from scratch (their
+//! bytes depend only on the seed and the index).
+
+use std::collections::BTreeSet;
+use std::fs;
+use std::io::{BufRead as _, BufReader};
+use std::ops::Range;
+use std::path::Path;
+
+use super::{DATASET_DIRS, GenerateError};
+use crate::dataset::exr::{read_exr, read_location_field};
+use crate::dataset::files::TEMP_SUFFIX;
+use crate::dataset::png::decode_mask;
+use crate::dataset::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation};
+
+/// How many of the last done samples a resume decodes again before trusting them.
+pub const RESUME_REVERIFY_SAMPLES: usize = 4;
+
+/// What a resume found.
+pub(super) struct Recovered {
+    /// Samples of the range already done.
+    pub done: u64,
+    /// Pool indices of the models the done samples use.
+    pub model_ids: BTreeSet<u64>,
+}
+
+fn io_error(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
+    move |source| DatasetError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// The pool index in a procedural model id such as `chair-0007`.
+fn pool_index(id: &str) -> Option<u64> {
+    id.rsplit_once('-')?.1.parse().ok()
+}
+
+/// Whether every file of a sample exists and decodes.
+fn sample_files_decode(root: &Path, record: &ImageAnnotation) -> bool {
+    decode_mask(&root.join(&record.mask)).is_ok()
+        && read_location_field(&root.join(&record.lf)).is_ok()
+        && read_exr(&root.join(&record.depth)).is_ok()
+        && image::open(root.join(&record.rgb)).is_ok()
+}
+
+/// Scans `root` for the done samples of `range` and leaves it ready to append the rest.
+pub(super) fn recover(root: &Path, range: Range<u64>) -> Result<Recovered, GenerateError> {
+    let path = root.join(ANNOTATIONS_FILE);
+    // (byte offset of the line's start, record) for the last few lines.
+    let mut tail: Vec<(u64, ImageAnnotation)> = Vec::new();
+    let mut model_ids = BTreeSet::new();
+    let mut done = 0u64;
+    let mut good_bytes = 0u64;
+    if path.exists() {
+        let file = fs::File::open(&path).map_err(io_error(&path))?;
+        let mut reader = BufReader::new(file);
+        let mut line = String::new();
+        loop {
+            line.clear();
+            let read = reader.read_line(&mut line).map_err(io_error(&path))?;
+            if read == 0 || !line.ends_with('\n') {
+                break;
+            }
+            let Ok(record) = serde_json::from_str::<ImageAnnotation>(&line) else {
+                break;
+            };
+            if record.image_id != range.start + done || record.image_id >= range.end {
+                break;
+            }
+            let line_start = good_bytes;
+            good_bytes += read as u64;
+            done += 1;
+            for object in &record.objects {
+                if let Some(index) = pool_index(&object.model.id) {
+                    model_ids.insert(index);
+                }
+            }
+            tail.push((line_start, record));
+            if tail.len() > RESUME_REVERIFY_SAMPLES {
+                tail.remove(0);
+            }
+        }
+    }
+    // Keep the samples up to the first of the last few whose files do not decode.
+    let mut cut = None;
+    for (k, (_, record)) in tail.iter().enumerate() {
+        if !sample_files_decode(root, record) {
+            cut = Some(k);
+            break;
+        }
+    }
+    if let Some(k) = cut {
+        done -= (tail.len() - k) as u64;
+        good_bytes = tail[k].0;
+    }
+    if path.exists() {
+        let file = fs::OpenOptions::new()
+            .write(true)
+            .open(&path)
+            .map_err(io_error(&path))?;
+        file.set_len(good_bytes).map_err(io_error(&path))?;
+    }
+    for dir in DATASET_DIRS {
+        let dir = root.join(dir);
+        let Ok(entries) = fs::read_dir(&dir) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            if entry.file_name().to_string_lossy().ends_with(TEMP_SUFFIX) {
+                let p = entry.path();
+                fs::remove_file(&p).map_err(io_error(&p))?;
+            }
+        }
+    }
+    Ok(Recovered { done, model_ids })
+}
