@@ -65,8 +65,8 @@ const ROUND_TOP_SEGMENTS: usize = 48;
 const ROUND_SEGMENTS: usize = 16;
 /// Legs reach this far into the top, metres.
 const JOINT_OVERLAP_M: f64 = 0.005;
-/// Rectangular dining tables longer than this stand on two pedestals, metres.
-const TWIN_PEDESTAL_LENGTH_M: f64 = 1.4;
+/// Rectangular tables longer than this stand on two pedestals, metres.
+const TWIN_PEDESTAL_LENGTH_M: f64 = 1.0;
 
 /// What the table is for (sets its size).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -235,7 +235,7 @@ pub(crate) fn generate(seed: u64) -> FamilyOutput {
         let column_r = s.uniform("column_radius_m", COLUMN_RADIUS_M);
         let foot_ratio = s.uniform("foot_radius_ratio", FOOT_RADIUS_RATIO);
         let cross_feet = s.chance(0.4);
-        let twin = !round && kind == Kind::Dining && 2.0 * half_x > TWIN_PEDESTAL_LENGTH_M;
+        let twin = !round && 2.0 * half_x > TWIN_PEDESTAL_LENGTH_M;
         let foot_r = foot_ratio * half_z;
         let centres: Vec<f64> = if twin {
             let x = half_x - foot_r - s.between(0.05, 0.2);
