@@ -1,5 +1,8 @@
 //! synth integration tests: one binary.
 
+mod util;
+
+mod export;
 mod models_cli;
 mod procedural;
 mod render;

@@ -6,8 +6,10 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 pub mod eval;
+pub mod export;
 pub mod generate;
 pub mod models;
+pub mod preview;
 pub mod solve;
 
 /// synth: synthetic data, Stage 2 and focal-length ablations for 3D pose and focal-length
@@ -31,6 +33,10 @@ pub enum Command {
     Solve(solve::SolveArgs),
     /// Score predictions against a dataset's ground truth with the paper's metrics.
     Eval(eval::EvalArgs),
+    /// Write a dataset in an external format: COCO, Pix3D, BOP or NOCS.
+    Export(export::ExportArgs),
+    /// Draw a contact sheet of a dataset's samples with their annotations.
+    Preview(preview::PreviewArgs),
 }
 
 /// Parses the process arguments and runs the command; errors print as one line on stderr.
@@ -52,5 +58,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Models(args) => models::run(args),
         Command::Solve(args) => solve::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Export(args) => export::run(args),
+        Command::Preview(args) => preview::run(args),
     }
 }
