@@ -11,6 +11,7 @@ pub mod category;
 pub mod cli;
 pub mod dataset;
 pub mod export;
+pub mod generate;
 pub mod geometry;
 pub mod mesh;
 pub mod metrics;
@@ -20,6 +21,7 @@ pub mod render;
 pub mod scene;
 pub mod seed;
 pub mod solver;
+pub mod verify;
 
 pub use camera::{Intrinsics, Pose};
 pub use category::Category;

@@ -3,7 +3,10 @@
 mod util;
 
 mod export;
+mod generate;
 mod models_cli;
 mod procedural;
+mod python_clients;
 mod render;
 mod scene;
+mod shaders;
