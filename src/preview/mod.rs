@@ -84,10 +84,11 @@ fn arrange(tiles: &[RgbImage], columns: Option<usize>) -> RgbImage {
     let tile_h = tiles.iter().map(RgbImage::height).max().unwrap_or(1);
     let n = tiles.len().max(1);
     let columns = columns.unwrap_or_else(|| {
-        // Square sheet: columns * tile_w ~ rows * tile_h with rows = n / columns.
+        // About square: columns * tile_w ~ rows * tile_h with rows = n / columns; rounded up,
+        // since sheets read better wide than tall.
         let c = (n as f64 * f64::from(tile_h) / f64::from(tile_w))
             .sqrt()
-            .round() as usize;
+            .ceil() as usize;
         c.clamp(1, n)
     });
     let columns = columns.clamp(1, n);
