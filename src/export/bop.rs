@@ -354,19 +354,20 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<BopSummary, ExportE
             let pose = pose_of(object);
             let points = project_vertices(mesh, &intrinsics, &pose);
             let visible = mask.select(object.instance_id);
+            // One rasterisation on the 3x canvas; the image's part of it is `mask/`. The stored
+            // mask is the truth for visible pixels: the silhouette contains it.
             let image_window = PixelWindow::image(w, h);
-            let mut silhouette = rasterise_silhouette(&points, &mesh.triangles, image_window);
-            // The stored mask is the truth for visible pixels: the silhouette contains it.
-            for (s, &v) in silhouette.iter_mut().zip(&visible) {
-                *s |= v;
-            }
             let margin = PixelWindow::image_with_margin(w, h);
             let mut all = rasterise_silhouette(&points, &mesh.triangles, margin);
-            for (x, y) in set_pixels(image_window, &silhouette) {
+            for (x, y) in set_pixels(image_window, &visible) {
                 if let Some(i) = margin.index(x, y) {
                     all[i] = true;
                 }
             }
+            let silhouette: Vec<bool> = (0..i64::from(h))
+                .flat_map(|y| (0..i64::from(w)).map(move |x| (x, y)))
+                .map(|(x, y)| margin.index(x, y).is_some_and(|i| all[i]))
+                .collect();
             let px_count_all = all.iter().filter(|&&a| a).count() as u64;
             let px_count_visib = visible.iter().filter(|&&v| v).count() as u64;
             let px_count_valid = silhouette

@@ -17,6 +17,7 @@ use super::rle::Rle;
 use super::{ExportError, InstanceMask, SourceDataset, pose_of};
 use crate::category::Category;
 use crate::dataset::{ImageAnnotation, ObjectAnnotation};
+use crate::generate::sample::visible_box;
 use crate::geometry::BOX_EDGES;
 
 /// Default file name of the export, inside the dataset root.
@@ -228,28 +229,6 @@ pub fn corner_visibility(
     }
 }
 
-/// The `[x, y, w, h]` box (pixel edges) of a row-major mask; `None` when it is empty.
-pub fn mask_bbox(width: u32, mask: &[bool]) -> Option<[f64; 4]> {
-    let w = width as usize;
-    let mut bounds: Option<[usize; 4]> = None;
-    for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
-        let (x, y) = (i % w, i / w);
-        let b = bounds.get_or_insert([x, y, x, y]);
-        b[0] = b[0].min(x);
-        b[1] = b[1].min(y);
-        b[2] = b[2].max(x);
-        b[3] = b[3].max(y);
-    }
-    bounds.map(|[x0, y0, x1, y1]| {
-        [
-            x0 as f64,
-            y0 as f64,
-            (x1 + 1 - x0) as f64,
-            (y1 + 1 - y0) as f64,
-        ]
-    })
-}
-
 /// The annotation of one object, or `None` when none of its pixels is visible.
 pub fn annotation(
     id: u64,
@@ -258,8 +237,8 @@ pub fn annotation(
     mask: &InstanceMask,
     depth_m: &[f32],
 ) -> Option<CocoAnnotation> {
+    let visible = visible_box(&mask.ids, mask.width, object.instance_id)?;
     let selected = mask.select(object.instance_id);
-    let bbox = mask_bbox(mask.width, &selected)?;
     let rle = Rle::from_row_major(mask.width, mask.height, &selected);
     let mut keypoints = Vec::with_capacity(3 * 8);
     let mut num_keypoints = 0;
@@ -286,7 +265,12 @@ pub fn annotation(
             counts: rle.to_compressed_string(),
         },
         area: rle.area(),
-        bbox,
+        bbox: [
+            visible.x_min,
+            visible.y_min,
+            visible.width(),
+            visible.height(),
+        ],
         iscrowd: 0,
         keypoints,
         num_keypoints,

@@ -15,10 +15,10 @@ use std::path::Path;
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
-use super::coco::mask_bbox;
 use super::{ExportError, SourceDataset, model, pose_of, rows};
 use crate::category::Category;
 use crate::dataset::{ImageAnnotation, ObjectAnnotation};
+use crate::generate::sample::visible_box;
 
 /// Default file name of the export, inside the dataset root.
 pub const DEFAULT_FILE: &str = "pix3d.json";
@@ -301,16 +301,16 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<Pix3dSummary, Expor
         }
         let mask = dataset.mask(image)?;
         for object in &image.objects {
-            let selected = mask.select(object.instance_id);
-            let Some([x, y, w, h]) = mask_bbox(mask.width, &selected) else {
+            let Some(visible) = visible_box(&mask.ids, mask.width, object.instance_id) else {
                 skipped_invisible += 1;
                 continue;
             };
+            let selected = mask.select(object.instance_id);
             if !categories.contains(&object.category) {
                 categories.push(object.category);
             }
             let source = &dataset.model_info(image.image_id, &object.model.id)?.source;
-            let e = entry(image, object, source, [x, y, x + w, y + h]);
+            let e = entry(image, object, source, visible.into());
             let mask_file = root.join(&e.mask);
             let png = super::encode_gray8(
                 &mask_file,
@@ -323,7 +323,12 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<Pix3dSummary, Expor
                 id: meshrcnn.annotations.len() as u64 + 1,
                 image_id: image.image_id,
                 category_id: object.category.id(),
-                bbox: [x, y, w, h],
+                bbox: [
+                    visible.x_min,
+                    visible.y_min,
+                    visible.width(),
+                    visible.height(),
+                ],
                 area: selected.iter().filter(|&&s| s).count() as u64,
                 iscrowd: 0,
                 segmentation: e.mask.clone(),
