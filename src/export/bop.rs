@@ -14,7 +14,7 @@ use nalgebra::Vector3;
 use serde::{Serialize, Serializer, ser::SerializeMap as _};
 
 use super::raster::{PixelWindow, project_vertices, rasterise_silhouette};
-use super::{ExportError, SourceDataset, intrinsics_of, pose_of};
+use super::{ExportError, MM_PER_M, SourceDataset, intrinsics_of, pose_of};
 use crate::category::Category;
 use crate::mesh::Mesh;
 
@@ -24,8 +24,6 @@ pub const DEFAULT_FOLDER: &str = "bop";
 pub const SPLIT: &str = "train";
 /// Images per scene folder, as in BOP's PBR training sets.
 pub const IMAGES_PER_SCENE: u64 = 1000;
-/// Millimetres per metre.
-pub const MM_PER_M: f64 = 1000.0;
 /// The depth scales tried, smallest first: `depth_png * depth_scale` = mm. 0.1 is what BOP's
 /// PBR sets use (0.1 mm steps up to 6.5 m); farther scenes take the next that fits.
 pub const DEPTH_SCALES: [f64; 3] = [0.1, 1.0, 10.0];
@@ -93,7 +91,7 @@ pub struct SceneGtInfo {
 
 /// `models_info.json` entry (mm).
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ModelInfo {
+pub struct ModelsInfoEntry {
     /// Largest distance between two vertices.
     pub diameter: f64,
     /// Smallest x.
@@ -206,7 +204,7 @@ pub fn diameter(points: &[Vector3<f64>]) -> f64 {
 }
 
 /// The `models_info.json` entry of a mesh given in millimetres.
-pub fn model_info(mesh_mm: &Mesh) -> ModelInfo {
+pub fn model_info(mesh_mm: &Mesh) -> ModelsInfoEntry {
     let points: Vec<Vector3<f64>> = mesh_mm
         .positions
         .iter()
@@ -214,7 +212,7 @@ pub fn model_info(mesh_mm: &Mesh) -> ModelInfo {
         .collect();
     let (min, max) = mesh_mm.aabb();
     let size = max - min;
-    ModelInfo {
+    ModelsInfoEntry {
         diameter: diameter(&points),
         min_x: min.x,
         min_y: min.y,

@@ -246,6 +246,9 @@ impl SourceDataset {
     }
 }
 
+/// Millimetres per metre: BOP and NOCS store millimetres.
+pub const MM_PER_M: f64 = 1000.0;
+
 /// The EXR channel depth maps are stored in.
 pub const DEPTH_CHANNEL: &str = "Y";
 
@@ -384,4 +387,34 @@ fn encode_png(
 /// A binary mask (row-major) as 0/255 8-bit grey pixels, the form Pix3D and BOP store.
 pub fn mask_to_gray(mask: &[bool]) -> Vec<u8> {
     mask.iter().map(|&m| if m { u8::MAX } else { 0 }).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sixteen_bit_pngs_decode_to_the_values_written() {
+        // 0x1234 tells the two byte orders apart.
+        let values = [0u16, 1, 255, 256, 0x1234, u16::MAX];
+        let png = encode_gray16(Path::new("test.png"), 3, 2, &values).expect("encode");
+        let decoded = image::load_from_memory(&png).expect("decode");
+        let decoded = decoded.as_luma16().expect("16-bit grey");
+        assert_eq!(decoded.as_raw().as_slice(), &values);
+    }
+
+    #[test]
+    fn masks_select_one_instance() {
+        let mask = InstanceMask {
+            width: 3,
+            height: 2,
+            ids: vec![0, 1, 2, 2, 1, 0],
+        };
+        assert_eq!(mask.select(2), vec![false, false, true, true, false, false]);
+        assert_eq!(
+            (mask.id_at(1, 1), mask.id_at(-1, 0), mask.id_at(3, 0)),
+            (1, 0, 0)
+        );
+        assert_eq!(mask_to_gray(&mask.select(1)), vec![0, 255, 0, 0, 255, 0]);
+    }
 }

@@ -10,7 +10,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::{ExportError, SourceDataset};
+use super::{ExportError, MM_PER_M, SourceDataset};
 use crate::dataset::ImageAnnotation;
 
 /// Default output folder, inside the dataset root.
@@ -21,8 +21,6 @@ pub const SUBSET: &str = "train";
 pub const IMAGES_PER_FOLDER: u64 = 10;
 /// The mask value of background pixels.
 pub const BACKGROUND_ID: u8 = 255;
-/// Millimetres per metre (NOCS depth PNGs are 16-bit millimetres).
-pub const MM_PER_M: f64 = 1000.0;
 /// Largest value of an 8-bit channel.
 const CHANNEL_MAX: f64 = 255.0;
 
