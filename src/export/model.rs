@@ -125,9 +125,9 @@ pub fn rotated(mesh: &Mesh, rotation: &nalgebra::Matrix3<f64>) -> Mesh {
 mod tests {
     use super::*;
 
-    #[test]
-    fn obj_text_round_trips_through_tobj() {
-        let mesh = Mesh {
+    /// The unit tetrahedron at the origin, outward winding, with computed normals.
+    fn tetrahedron() -> Mesh {
+        let mut mesh = Mesh {
             positions: vec![
                 [0.0, 0.0, 0.0],
                 [1.0, 0.0, 0.0],
@@ -139,8 +139,13 @@ mod tests {
             triangle_materials: vec![0; 4],
             materials: vec![],
         };
-        let mut mesh = mesh;
         mesh.normals = vertex_normals(&mesh);
+        mesh
+    }
+
+    #[test]
+    fn obj_text_round_trips_through_tobj() {
+        let mut mesh = tetrahedron();
         let dir = std::env::temp_dir().join(format!("synth-export-obj-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let path = dir.join("tetra.obj");
@@ -180,19 +185,7 @@ mod tests {
 
     #[test]
     fn a_half_turn_about_y_keeps_the_winding_outward() {
-        let mut mesh = Mesh {
-            positions: vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [0.0, 0.0, 1.0],
-            ],
-            normals: vec![],
-            triangles: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-            triangle_materials: vec![0; 4],
-            materials: vec![],
-        };
-        mesh.normals = vertex_normals(&mesh);
+        let mesh = tetrahedron();
         let turned = rotated(
             &mesh,
             &nalgebra::Matrix3::from_diagonal(&Vector3::new(-1.0, 1.0, -1.0)),
