@@ -208,15 +208,19 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
         generator: "synth tests".into(),
         synth_version: env!("CARGO_PKG_VERSION").into(),
         format_version: MANIFEST_FORMAT_VERSION,
+        complete: true,
         seed: 7,
         n: scenes.len() as u64,
+        shard: None,
         adapter: "ray casting".into(),
         exr_compression: ExrCompression::Rle,
         scene: serde_json::Value::Null,
         conventions: Conventions::current(OCCLUDED_BELOW),
         models: models
             .iter()
-            .map(|m| ModelInfo {
+            .enumerate()
+            .map(|(pool_index, m)| ModelInfo {
+                pool_index: pool_index as u64,
                 id: m.id.into(),
                 source: "procedural".into(),
                 category: Category::Chair,
