@@ -1,1 +1,3 @@
 //! synth integration tests: one binary.
+
+mod solver;
