@@ -1,3 +1,4 @@
 //! synth integration tests: one binary.
 
+mod solve_cli;
 mod solver;

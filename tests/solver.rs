@@ -113,7 +113,10 @@ pub fn random_scene(rng: &mut ChaCha8Rng, shape: Shape, range: Range) -> Scene {
             Rotation3::from_axis_angle(&Vector3::z_axis(), spin)
                 * Rotation3::from_axis_angle(&Vector3::x_axis(), tilt)
                 * toward_camera
-                * Rotation3::from_axis_angle(&Vector3::y_axis(), rng.random_range(0.0..6.28))
+                * Rotation3::from_axis_angle(
+                    &Vector3::y_axis(),
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                )
         }
         _ => random_rotation(rng),
     };
@@ -164,7 +167,12 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn noise_free_round_trip_recovers_pose_and_focal() {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let tolerance = 1e-9;
-    for shape in [Shape::BoxCorners, Shape::Dense, Shape::ThinSlab, Shape::TableTop] {
+    for shape in [
+        Shape::BoxCorners,
+        Shape::Dense,
+        Shape::ThinSlab,
+        Shape::TableTop,
+    ] {
         for range in [Range::Near, Range::Far] {
             let mut worst = [0.0f64; 3];
             for _ in 0..25 {
@@ -244,8 +252,13 @@ fn one_pixel_noise_keeps_the_focal_error_below_one_percent() {
         add_noise(&mut rng, &mut scene.points_2d, 1.0);
         let factor = if trial % 2 == 0 { 1.2 } else { 0.8 };
         let start = with_focal(&scene.intrinsics, scene.intrinsics.f_px * factor);
-        let sol = solver::solve(&scene.points_3d, &scene.points_2d, &start, &Stage2Params::default())
-            .expect("solvable");
+        let sol = solver::solve(
+            &scene.points_3d,
+            &scene.points_2d,
+            &start,
+            &Stage2Params::default(),
+        )
+        .expect("solvable");
         let [r, _, f] = relative_errors(&scene, &sol.pose(), sol.f_px);
         focal.push(f);
         rotation.push(r);
@@ -348,11 +361,20 @@ fn exhaustive_ransac_rejects_bad_box_corners() {
             threshold_px: 5.0,
             ..RansacParams::default()
         };
-        let r = solver::ransac(&scene.points_3d, &scene.points_2d, &scene.intrinsics, &params)
-            .expect("consensus");
+        let r = solver::ransac(
+            &scene.points_3d,
+            &scene.points_2d,
+            &scene.intrinsics,
+            &params,
+        )
+        .expect("consensus");
         assert!(r.exhaustive);
-        assert_eq!(r.hypotheses >= 56, true);
-        assert!(!r.inliers[0] && !r.inliers[1], "outliers flagged: {:?}", r.inliers);
+        assert!(r.hypotheses >= 56);
+        assert!(
+            !r.inliers[0] && !r.inliers[1],
+            "outliers flagged: {:?}",
+            r.inliers
+        );
         ransac.push(rotation_error_rad(&scene.pose.rotation, &r.pose.rotation));
         let e = solver::epnp(&scene.points_3d, &scene.points_2d, &scene.intrinsics).expect("epnp");
         squared.push(rotation_error_rad(&scene.pose.rotation, &e.pose.rotation));
@@ -395,7 +417,11 @@ fn multi_object_refinement_shares_the_focal_length() {
         let start = with_focal(&k, k.f_px * 1.15);
         let initial: Vec<Pose> = scenes
             .iter()
-            .map(|s| solver::epnp(&s.points_3d, &s.points_2d, &start).expect("epnp").pose)
+            .map(|s| {
+                solver::epnp(&s.points_3d, &s.points_2d, &start)
+                    .expect("epnp")
+                    .pose
+            })
             .collect();
         let objects: Vec<ObjectCorrespondences<'_>> = scenes
             .iter()
@@ -406,7 +432,8 @@ fn multi_object_refinement_shares_the_focal_length() {
                 initial: *p,
             })
             .collect();
-        let joint = solver::refine_multi(&objects, &start, &RefineParams::default()).expect("joint");
+        let joint =
+            solver::refine_multi(&objects, &start, &RefineParams::default()).expect("joint");
         assert_eq!(joint.poses.len(), 3);
         if !noisy {
             for (s, p) in scenes.iter().zip(&joint.poses) {
@@ -417,8 +444,14 @@ fn multi_object_refinement_shares_the_focal_length() {
         }
         joint_errors.push((joint.f_px - k.f_px).abs() / k.f_px);
         for (s, p) in scenes.iter().zip(&initial) {
-            let single = solver::refine(&s.points_3d, &s.points_2d, &start, p, &RefineParams::default())
-                .expect("single");
+            let single = solver::refine(
+                &s.points_3d,
+                &s.points_2d,
+                &start,
+                p,
+                &RefineParams::default(),
+            )
+            .expect("single");
             single_errors.push((single.f_px - k.f_px).abs() / k.f_px);
         }
     }
@@ -439,8 +472,13 @@ fn fixed_focal_mode_holds_the_focal_length() {
         },
         ..Stage2Params::default()
     };
-    let sol = solver::solve(&scene.points_3d, &scene.points_2d, &scene.intrinsics, &params)
-        .expect("solvable");
+    let sol = solver::solve(
+        &scene.points_3d,
+        &scene.points_2d,
+        &scene.intrinsics,
+        &params,
+    )
+    .expect("solvable");
     assert_eq!(sol.f_px, scene.intrinsics.f_px);
     let e = relative_errors(&scene, &sol.pose(), sol.f_px);
     assert!(e.iter().all(|v| *v < 1e-9), "{e:?}");
@@ -458,7 +496,10 @@ fn bad_input_is_reported() {
 
     assert!(matches!(
         solver::solve(&p3[..3], &p2[..3], &k, &params),
-        Err(SolverError::TooFewCorrespondences { required: 4, actual: 3 })
+        Err(SolverError::TooFewCorrespondences {
+            required: 4,
+            actual: 3
+        })
     ));
     assert!(matches!(
         solver::solve(p3, &p2[..7], &k, &params),
@@ -474,15 +515,23 @@ fn bad_input_is_reported() {
     nan_2d[5].x = f64::NAN;
     assert_eq!(
         solver::solve(p3, &nan_2d, &k, &params).err(),
-        Some(SolverError::NonFinite { what: "2D point", index: 5 })
+        Some(SolverError::NonFinite {
+            what: "2D point",
+            index: 5
+        })
     );
     let mut nan_3d = p3.clone();
     nan_3d[1].z = f64::INFINITY;
     assert!(matches!(
         solver::solve(&nan_3d, p2, &k, &params),
-        Err(SolverError::NonFinite { what: "3D point", index: 1 })
+        Err(SolverError::NonFinite {
+            what: "3D point",
+            index: 1
+        })
     ));
-    let collinear: Vec<_> = (0..8).map(|i| Vector3::new(0.1 * f64::from(i), 0.0, 0.0)).collect();
+    let collinear: Vec<_> = (0..8)
+        .map(|i| Vector3::new(0.1 * f64::from(i), 0.0, 0.0))
+        .collect();
     assert!(matches!(
         solver::solve(&collinear, p2, &k, &params),
         Err(SolverError::Degenerate { .. })

@@ -14,8 +14,8 @@ mod summary;
 
 pub use summary::{
     ACC_RT_CURVE_STEPS, PAPER_SCALE_MED_ERR_F, PAPER_SCALE_MED_ERR_P, PAPER_SCALE_MED_ERR_R,
-    PAPER_SCALE_MED_ERR_RT, PAPER_SCALE_MED_ERR_T, Summary, Table, TableRow, accuracy,
-    acc_rt_curve, curve_thresholds, median,
+    PAPER_SCALE_MED_ERR_RT, PAPER_SCALE_MED_ERR_T, Summary, Table, TableRow, acc_rt_curve,
+    accuracy, curve_thresholds, median,
 };
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -114,7 +114,7 @@ fn angle_of(m: &Matrix3<f64>) -> f64 {
 /// `e_t = |t_gt - t_pred| / |t_gt|`.
 pub fn translation_error(t_gt: &Vector3<f64>, t_pred: &Vector3<f64>) -> Result<f64, MetricsError> {
     let norm = t_gt.norm();
-    if !(norm > 0.0) {
+    if !is_positive(norm) {
         return Err(MetricsError::ZeroTranslation);
     }
     Ok((t_gt - t_pred).norm() / norm)
@@ -122,7 +122,7 @@ pub fn translation_error(t_gt: &Vector3<f64>, t_pred: &Vector3<f64>) -> Result<f
 
 /// `e_f = |f_gt - f_pred| / f_gt`.
 pub fn focal_error(f_gt_px: f64, f_pred_px: f64) -> Result<f64, MetricsError> {
-    if !(f_gt_px > 0.0) {
+    if !is_positive(f_gt_px) {
         return Err(MetricsError::InvalidFocalLength { f_px: f_gt_px });
     }
     Ok((f_gt_px - f_pred_px).abs() / f_gt_px)
@@ -141,7 +141,7 @@ pub fn pose_error(
         return Err(MetricsError::EmptyModel);
     }
     let t_norm = gt.translation.norm();
-    if !(t_norm > 0.0) {
+    if !is_positive(t_norm) {
         return Err(MetricsError::ZeroTranslation);
     }
     let d_bbox = box_diagonal(gt_box)?;
@@ -179,6 +179,11 @@ pub fn projection_error(
     Ok(sum / model_points.len() as f64 / d_bbox)
 }
 
+/// `x > 0`, false for NaN.
+fn is_positive(x: f64) -> bool {
+    x > 0.0
+}
+
 fn box_diagonal(b: &Box2) -> Result<f64, MetricsError> {
     let d = b.diagonal();
     if !d.is_finite() {
@@ -186,7 +191,7 @@ fn box_diagonal(b: &Box2) -> Result<f64, MetricsError> {
             what: "the ground-truth 2D box",
         });
     }
-    if !(b.width() > 0.0 || b.height() > 0.0) || !(d > 0.0) {
+    if !(is_positive(b.width()) || is_positive(b.height())) || !is_positive(d) {
         return Err(MetricsError::EmptyBox);
     }
     Ok(d)
@@ -255,7 +260,10 @@ mod tests {
         let t_gt = Vector3::new(0.0, 0.0, 4.0);
         let t_pred = Vector3::new(0.0, 3.0, 4.0);
         assert_eq!(translation_error(&t_gt, &t_pred), Ok(0.75));
-        assert_eq!(translation_error(&Vector3::zeros(), &t_pred), Err(MetricsError::ZeroTranslation));
+        assert_eq!(
+            translation_error(&Vector3::zeros(), &t_pred),
+            Err(MetricsError::ZeroTranslation)
+        );
         assert_eq!(focal_error(1000.0, 1200.0), Ok(0.2));
         assert_eq!(focal_error(1000.0, 800.0), Ok(0.2));
         assert!(focal_error(0.0, 1.0).is_err());
@@ -277,7 +285,10 @@ mod tests {
     /// A pure image shift of the principal point by (3, 4) px moves every projection by 5 px.
     #[test]
     fn hand_computed_projection_error() {
-        let pose = Pose::new(Rotation3::from_euler_angles(0.1, 0.2, 0.3), Vector3::new(0.0, 0.0, 3.0));
+        let pose = Pose::new(
+            Rotation3::from_euler_angles(0.1, 0.2, 0.3),
+            Vector3::new(0.0, 0.0, 3.0),
+        );
         let k = Intrinsics::centred(600.0, 640, 480);
         let shifted = Intrinsics {
             cx: k.cx + 3.0,
@@ -286,7 +297,10 @@ mod tests {
         };
         let model = crate::geometry::box_corners(&Vector3::new(0.5, 0.4, 0.3));
         let b = Box2::from([0.0, 0.0, 60.0, 80.0]); // diagonal 100
-        let gt = ProjectionParams { pose, intrinsics: k };
+        let gt = ProjectionParams {
+            pose,
+            intrinsics: k,
+        };
         let pred = ProjectionParams {
             pose,
             intrinsics: shifted,
@@ -298,7 +312,10 @@ mod tests {
             pose: Pose::new(pose.rotation, -pose.translation),
             intrinsics: k,
         };
-        assert_eq!(projection_error(&model, &gt, &behind, &b), Ok(f64::INFINITY));
+        assert_eq!(
+            projection_error(&model, &gt, &behind, &b),
+            Ok(f64::INFINITY)
+        );
         assert_eq!(
             projection_error(&model, &gt, &pred, &Box2::from([1.0, 1.0, 1.0, 1.0])),
             Err(MetricsError::EmptyBox)
@@ -307,9 +324,15 @@ mod tests {
 
     #[test]
     fn object_errors_of_a_perfect_prediction_are_zero() {
-        let pose = Pose::new(Rotation3::from_euler_angles(0.5, -0.2, 0.8), Vector3::new(0.3, -0.1, 4.0));
+        let pose = Pose::new(
+            Rotation3::from_euler_angles(0.5, -0.2, 0.8),
+            Vector3::new(0.3, -0.1, 4.0),
+        );
         let k = Intrinsics::centred(700.0, 640, 480);
-        let p = ProjectionParams { pose, intrinsics: k };
+        let p = ProjectionParams {
+            pose,
+            intrinsics: k,
+        };
         let model = crate::geometry::box_corners(&Vector3::new(1.0, 0.8, 0.6));
         let b = Box2::from([100.0, 100.0, 300.0, 250.0]);
         let e = object_errors(&model, &p, &b, &p, Some(&b)).expect("defined");

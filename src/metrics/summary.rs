@@ -103,7 +103,9 @@ impl Summary {
         Some(Self {
             count: errors.len(),
             acc_d_05: (!ious.is_empty()).then(|| {
-                ious.iter().filter(|v| **v > DETECTION_IOU_THRESHOLD).count() as f64
+                ious.iter()
+                    .filter(|v| **v > DETECTION_IOU_THRESHOLD)
+                    .count() as f64
                     / ious.len() as f64
             }),
             med_err_r_deg: med(rotation.clone()).to_degrees(),
@@ -162,7 +164,9 @@ impl Table {
     pub fn from_groups<'a>(groups: impl IntoIterator<Item = (String, &'a [ObjectErrors])>) -> Self {
         let mut rows: Vec<TableRow> = groups
             .into_iter()
-            .filter_map(|(label, errors)| Summary::of(errors).map(|summary| TableRow { label, summary }))
+            .filter_map(|(label, errors)| {
+                Summary::of(errors).map(|summary| TableRow { label, summary })
+            })
             .collect();
         if rows.len() >= 2 {
             let summaries: Vec<&Summary> = rows.iter().map(|r| &r.summary).collect();
@@ -179,8 +183,16 @@ impl Table {
     /// The table as text, with the paper's columns and scale factors.
     pub fn render(&self) -> String {
         let header = [
-            "Class", "N", "Acc_D0.5", "MedErr_R", "Acc_R(pi/6)", "MedErr_t", "MedErr_Rt",
-            "MedErr_f", "MedErr_P", "Acc_P0.1",
+            "Class",
+            "N",
+            "Acc_D0.5",
+            "MedErr_R",
+            "Acc_R(pi/6)",
+            "MedErr_t",
+            "MedErr_Rt",
+            "MedErr_f",
+            "MedErr_P",
+            "Acc_P0.1",
         ];
         let scales = ["", "", "", "x1 [deg]", "", "x10", "x10", "x10", "x100", ""];
         let percent = |v: f64| format!("{:.1}%", 100.0 * v);
@@ -316,6 +328,10 @@ mod tests {
         assert!(text.contains("MedErr_Rt") && text.contains("x100"));
         let csv = table.to_csv();
         assert_eq!(csv.lines().count(), 4);
-        assert!(csv.lines().nth(2).is_some_and(|l| l.starts_with("table,1,,")));
+        assert!(
+            csv.lines()
+                .nth(2)
+                .is_some_and(|l| l.starts_with("table,1,,"))
+        );
     }
 }

@@ -13,11 +13,13 @@
 //! unobservable, so below a relative thickness of [`NEAR_PLANAR_THICKNESS`] the homography branch
 //! (`planar.rs`) adds its hypothesis, and below [`PLANAR_THICKNESS`] it is the only one.
 
-use nalgebra::{Matrix3, Matrix4, Point2, SMatrix, SVector, SymmetricEigen, Vector2, Vector3, Vector4};
+use nalgebra::{
+    Matrix3, Matrix4, Point2, SMatrix, SVector, SymmetricEigen, Vector2, Vector3, Vector4,
+};
 
 use super::{
-    MIN_CORRESPONDENCES, PrincipalAxes, SolverError, check_image_points, nearest_rotation, planar,
-    reprojection_rmse_px, validate,
+    MIN_CORRESPONDENCES, PrincipalAxes, SolverError, check_image_points, is_positive,
+    nearest_rotation, planar, reprojection_rmse_px, validate,
 };
 use crate::camera::{Intrinsics, Pose};
 
@@ -153,11 +155,17 @@ fn general_hypotheses(
     let eigen = SymmetricEigen::new(mtm);
     let mut order: [usize; 12] = std::array::from_fn(|k| k);
     order.sort_by(|&a, &b| eigen.eigenvalues[a].total_cmp(&eigen.eigenvalues[b]));
-    let null: [SVector<f64, 12>; 4] = std::array::from_fn(|k| eigen.eigenvectors.column(order[k]).into());
+    let null: [SVector<f64, 12>; 4] =
+        std::array::from_fn(|k| eigen.eigenvectors.column(order[k]).into());
 
     let (l, rho) = distance_system(&null, &control_object);
     let mut initial = vec![beta_n1(&null, &control_object)];
-    initial.extend(beta_weak_perspective(&null, &alphas, normalized, &control_object));
+    initial.extend(beta_weak_perspective(
+        &null,
+        &alphas,
+        normalized,
+        &control_object,
+    ));
     initial.extend(beta_n2(&l, &rho));
     initial.extend(beta_n3(&l, &rho));
     initial
@@ -189,13 +197,13 @@ fn m_transpose_m(alphas: &[Vector4<f64>], normalized: &[Vector2<f64>]) -> SMatri
         }
     }
     let mut mtm = SMatrix::<f64, 12, 12>::zeros();
-    for j in 0..4 {
-        for k in j..4 {
-            let [s, sx, sy, sr] = sums[j][k];
+    for (j, row) in sums.iter().enumerate() {
+        for (k, &[s, sx, sy, sr]) in row.iter().enumerate().skip(j) {
             let block = Matrix3::new(s, 0.0, -sx, 0.0, s, -sy, -sx, -sy, sr);
             mtm.fixed_view_mut::<3, 3>(3 * j, 3 * k).copy_from(&block);
             if j != k {
-                mtm.fixed_view_mut::<3, 3>(3 * k, 3 * j).copy_from(&block.transpose());
+                mtm.fixed_view_mut::<3, 3>(3 * k, 3 * j)
+                    .copy_from(&block.transpose());
             }
         }
     }
@@ -297,7 +305,7 @@ fn beta_n3(l: &SMatrix<f64, 6, 10>, rho: &SVector<f64, 6>) -> Option<Vector4<f64
     let l6: SMatrix<f64, 6, 6> = l.fixed_columns::<6>(0).into();
     let b = l6.lu().solve(rho)?;
     let beta1 = b[0].abs().sqrt();
-    if !(beta1 > 0.0) {
+    if !is_positive(beta1) {
         return None;
     }
     let sign = b[0].signum();
@@ -480,7 +488,9 @@ mod tests {
     #[test]
     fn collinear_and_too_few_points_are_errors() {
         let k = Intrinsics::centred(700.0, 640, 480);
-        let line: Vec<_> = (0..5).map(|i| Vector3::new(f64::from(i), 0.0, 0.0)).collect();
+        let line: Vec<_> = (0..5)
+            .map(|i| Vector3::new(f64::from(i), 0.0, 0.0))
+            .collect();
         let image: Vec<_> = (0..5)
             .map(|i| Point2::new(f64::from(i) * 10.0, f64::from(i * i)))
             .collect();

@@ -31,10 +31,11 @@ pub enum RobustForm {
 }
 
 /// The loss of the reprojection error.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
 #[non_exhaustive]
 pub enum Loss {
     /// `rho(z) = z`: least squares, solved by plain Levenberg-Marquardt.
+    #[default]
     Squared,
     /// `rho(z) = s^2 ln(1 + z / s^2)`.
     Cauchy {
@@ -50,12 +51,6 @@ pub enum Loss {
         /// What the loss is applied to.
         form: RobustForm,
     },
-}
-
-impl Default for Loss {
-    fn default() -> Self {
-        Self::Squared
-    }
 }
 
 impl Loss {

@@ -128,6 +128,11 @@ pub enum SolverError {
     },
 }
 
+/// `x > 0`, false for NaN: the form every positivity check takes, so that NaN fails it.
+pub(crate) fn is_positive(x: f64) -> bool {
+    x > 0.0
+}
+
 /// Checks a correspondence set and the intrinsics: equal lengths, at least `required` points,
 /// finite coordinates, a positive focal length and a finite principal point.
 pub(crate) fn validate(
@@ -149,7 +154,10 @@ pub(crate) fn validate(
         });
     }
     validate_intrinsics(intrinsics)?;
-    if let Some(index) = points_3d.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+    if let Some(index) = points_3d
+        .iter()
+        .position(|p| !p.iter().all(|c| c.is_finite()))
+    {
         return Err(SolverError::NonFinite {
             what: "3D point",
             index,
@@ -169,7 +177,7 @@ pub(crate) fn validate(
 
 /// Checks that the focal length is positive and finite and the principal point finite.
 pub(crate) fn validate_intrinsics(intrinsics: &Intrinsics) -> Result<(), SolverError> {
-    if !(intrinsics.f_px.is_finite() && intrinsics.f_px > 0.0) {
+    if !(intrinsics.f_px.is_finite() && is_positive(intrinsics.f_px)) {
         return Err(SolverError::InvalidFocalLength {
             f_px: intrinsics.f_px,
         });
@@ -211,7 +219,7 @@ impl PrincipalAxes {
         let variances = order.map(|k| eigen.eigenvalues[k].max(0.0));
         let first: Vector3<f64> = eigen.eigenvectors.column(order[0]).into();
         let second: Vector3<f64> = eigen.eigenvectors.column(order[1]).into();
-        if !(variances[0] > 0.0) || variances[1] <= COLLINEAR_VARIANCE_RATIO * variances[0] {
+        if !is_positive(variances[0]) || variances[1] <= COLLINEAR_VARIANCE_RATIO * variances[0] {
             return Err(SolverError::Degenerate {
                 reason: "the 3D points are collinear or coincide",
             });
@@ -233,7 +241,11 @@ impl PrincipalAxes {
 /// Checks that the 2D points are not collinear (they would determine no pose).
 pub(crate) fn check_image_points(points_2d: &[Point2<f64>]) -> Result<(), SolverError> {
     let n = points_2d.len() as f64;
-    let mean = points_2d.iter().map(|p| p.coords).sum::<nalgebra::Vector2<f64>>() / n;
+    let mean = points_2d
+        .iter()
+        .map(|p| p.coords)
+        .sum::<nalgebra::Vector2<f64>>()
+        / n;
     let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
     for p in points_2d {
         let d = p.coords - mean;
@@ -244,7 +256,7 @@ pub(crate) fn check_image_points(points_2d: &[Point2<f64>]) -> Result<(), Solver
     let trace = sxx + syy;
     let det = sxx * syy - sxy * sxy;
     // The smaller eigenvalue of the 2x2 scatter is about det / trace.
-    if !(trace > 0.0) || det <= COLLINEAR_VARIANCE_RATIO.sqrt() * trace * trace {
+    if !is_positive(trace) || det <= COLLINEAR_VARIANCE_RATIO.sqrt() * trace * trace {
         return Err(SolverError::Degenerate {
             reason: "the 2D points are collinear or coincide",
         });

@@ -10,7 +10,7 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen, Vector2, Vector3};
 
-use super::{PrincipalAxes, nearest_rotation};
+use super::{PrincipalAxes, is_positive, nearest_rotation};
 use crate::camera::Pose;
 
 /// The pose of `points_3d` from their normalised image coordinates `(u - cx, v - cy) / f`;
@@ -40,7 +40,7 @@ pub(crate) fn homography_pose(
         .sum::<f64>()
         / n)
         .sqrt();
-    if !(image_rms > 0.0) {
+    if !is_positive(image_rms) {
         return None;
     }
     let image_scale = std::f64::consts::SQRT_2 / image_rms;
@@ -70,14 +70,15 @@ pub(crate) fn homography_pose(
         0.0,
         1.0,
     );
-    let normalized_from_plane = Matrix3::new(plane_scale, 0.0, 0.0, 0.0, plane_scale, 0.0, 0.0, 0.0, 1.0);
+    let normalized_from_plane =
+        Matrix3::new(plane_scale, 0.0, 0.0, 0.0, plane_scale, 0.0, 0.0, 0.0, 1.0);
     let homography = image_from_normalized * h_normalized * normalized_from_plane;
 
     let h1: Vector3<f64> = homography.column(0).into();
     let h2: Vector3<f64> = homography.column(1).into();
     let h3: Vector3<f64> = homography.column(2).into();
     let norm_sum = h1.norm() + h2.norm();
-    if !(norm_sum > 0.0) {
+    if !is_positive(norm_sum) {
         return None;
     }
     let mut scale = 2.0 / norm_sum;
@@ -98,5 +99,10 @@ pub(crate) fn homography_pose(
         .iter()
         .chain(translation.iter())
         .all(|v| v.is_finite())
-        .then(|| Pose::new(nalgebra::Rotation3::from_matrix_unchecked(rotation), translation))
+        .then(|| {
+            Pose::new(
+                nalgebra::Rotation3::from_matrix_unchecked(rotation),
+                translation,
+            )
+        })
 }

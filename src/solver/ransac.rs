@@ -11,8 +11,7 @@ use nalgebra::{Point2, Vector3};
 use rand::RngExt as _;
 
 use super::{
-    EpnpBranch, MIN_CORRESPONDENCES, PrincipalAxes, SolverError, check_image_points, epnp,
-    validate,
+    EpnpBranch, MIN_CORRESPONDENCES, PrincipalAxes, SolverError, check_image_points, epnp, validate,
 };
 use crate::camera::{Intrinsics, Pose};
 use crate::seed::rng_from_seed;
@@ -106,7 +105,8 @@ pub fn ransac(
     intrinsics: &Intrinsics,
     params: &RansacParams,
 ) -> Result<RansacResult, SolverError> {
-    let exhaustive = binomial(points_3d.len(), params.sample_size) <= params.exhaustive_limit as u128;
+    let exhaustive =
+        binomial(points_3d.len(), params.sample_size) <= params.exhaustive_limit as u128;
     if exhaustive {
         ransac_exhaustive(points_3d, points_2d, intrinsics, params)
     } else {

@@ -29,7 +29,7 @@
 use nalgebra::{Matrix6, Point2, Rotation3, SMatrix, SVector, Vector3, Vector6};
 
 use super::{
-    Loss, MIN_CORRESPONDENCES, PrincipalAxes, RobustForm, SolverError, validate,
+    Loss, MIN_CORRESPONDENCES, PrincipalAxes, RobustForm, SolverError, is_positive, validate,
     validate_intrinsics,
 };
 use crate::camera::{Intrinsics, Pose};
@@ -93,7 +93,7 @@ impl RefineParams {
                 reason: "must be a finite number >= 0",
             });
         }
-        if !(self.initial_damping.is_finite() && self.initial_damping > 0.0) {
+        if !(self.initial_damping.is_finite() && is_positive(self.initial_damping)) {
             return Err(SolverError::InvalidParameter {
                 name: "initial_damping",
                 reason: "must be a positive finite number",
@@ -318,7 +318,7 @@ impl Problem<'_, '_> {
             let mut gradient = SVector::<f64, 7>::zeros();
             for (x, obs) in o.points_3d.iter().zip(o.points_2d) {
                 let pc = r * x + t;
-                if !(pc.z > 0.0) {
+                if !is_positive(pc.z) {
                     return None;
                 }
                 let iz = 1.0 / pc.z;
@@ -332,24 +332,10 @@ impl Problem<'_, '_> {
                 let a_v = (row1 - row2 * yn) * fiz;
                 let w_u = x.cross(&a_u);
                 let w_v = x.cross(&a_v);
-                let j_u = SVector::<f64, 7>::from([
-                    w_u.x,
-                    w_u.y,
-                    w_u.z,
-                    fiz,
-                    0.0,
-                    -fiz * xn,
-                    f * xn,
-                ]);
-                let j_v = SVector::<f64, 7>::from([
-                    w_v.x,
-                    w_v.y,
-                    w_v.z,
-                    0.0,
-                    fiz,
-                    -fiz * yn,
-                    f * yn,
-                ]);
+                let j_u =
+                    SVector::<f64, 7>::from([w_u.x, w_u.y, w_u.z, fiz, 0.0, -fiz * xn, f * xn]);
+                let j_v =
+                    SVector::<f64, 7>::from([w_v.x, w_v.y, w_v.z, 0.0, fiz, -fiz * yn, f * yn]);
                 let (weight_u, weight_v) = match self.form {
                     RobustForm::ResidualNorm => {
                         let z = ru * ru + rv * rv;
@@ -419,7 +405,7 @@ fn damped_step(lin: &Linearization, lambda: f64, refine_focal: bool) -> Option<(
     }
     let focal = if refine_focal {
         let denominator = focal_diagonal + damp(focal_diagonal) + schur;
-        if !(denominator > 0.0) {
+        if !is_positive(denominator) {
             return None;
         }
         (rhs - focal_gradient) / denominator
@@ -478,7 +464,7 @@ fn scaled_step_norm(state: &State, step: &Step) -> f64 {
 /// The largest scaled gradient entry `|g_k| / sqrt(H_kk * sum w z)`.
 fn scaled_gradient(lin: &Linearization, refine_focal: bool) -> f64 {
     let norm = lin.weighted_sum.sqrt();
-    if !(norm > 0.0) {
+    if !is_positive(norm) {
         return 0.0;
     }
     let mut worst = 0.0f64;
@@ -537,7 +523,7 @@ fn run(
         let behind = o
             .points_3d
             .iter()
-            .filter(|x| !(o.initial.transform(x).z > 0.0))
+            .filter(|x| !is_positive(o.initial.transform(x).z))
             .count();
         if behind > 0 {
             let error = SolverError::PointsBehindCamera {
@@ -655,7 +641,11 @@ mod tests {
         let pts: Vec<_> = (0..20)
             .map(|i| {
                 let a = f64::from(i);
-                Vector3::new((a * 0.9).sin() * 0.4, (a * 1.7).cos() * 0.3, (a * 0.4).sin() * 0.5)
+                Vector3::new(
+                    (a * 0.9).sin() * 0.4,
+                    (a * 1.7).cos() * 0.3,
+                    (a * 0.4).sin() * 0.5,
+                )
             })
             .collect();
         let obs = pts
@@ -708,8 +698,20 @@ mod tests {
             } else {
                 df = h;
             }
-            let plus = apply(&state, &Step { objects: vec![d], focal: df });
-            let minus = apply(&state, &Step { objects: vec![-d], focal: -df });
+            let plus = apply(
+                &state,
+                &Step {
+                    objects: vec![d],
+                    focal: df,
+                },
+            );
+            let minus = apply(
+                &state,
+                &Step {
+                    objects: vec![-d],
+                    focal: -df,
+                },
+            );
             let col = (residual(&plus) - residual(&minus)) / (2.0 * h);
             numeric.set_column(p, &col);
         }

@@ -5,7 +5,7 @@ use nalgebra::{Point2, Rotation3, Vector3};
 
 use super::{
     EpnpBranch, MIN_CORRESPONDENCES, PrincipalAxes, RansacParams, RefineParams, RefineResult,
-    SolverError, check_image_points, epnp::epnp_unchecked, ransac, refine, validate,
+    SolverError, check_image_points, epnp::epnp_unchecked, is_positive, ransac, refine, validate,
 };
 use crate::camera::{Intrinsics, Pose};
 
@@ -75,7 +75,7 @@ pub fn solve(
     // Points behind the camera under the initial pose have no reprojection error; they are
     // outliers of this pose and are left out.
     for (u, x) in used.iter_mut().zip(points_3d) {
-        if !(initial_pose.transform(x).z > 0.0) {
+        if !is_positive(initial_pose.transform(x).z) {
             *u = false;
         }
     }
