@@ -232,6 +232,31 @@ fn epnp_with_the_true_focal_length_is_exact() {
     }
 }
 
+/// The smallest sets EPnP accepts, 4 and 5 points (P3P on every triple joins the EPnP
+/// hypotheses there): noise-free with the true focal length, every pose to 1e-9.
+#[test]
+fn epnp_solves_minimal_point_sets() {
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    for n in [4usize, 5] {
+        let mut failures = 0;
+        let trials = 200;
+        for _ in 0..trials {
+            let mut scene = random_scene(&mut rng, Shape::Dense, Range::Near);
+            scene.points_3d.truncate(n);
+            scene.points_2d.truncate(n);
+            let ok = solver::epnp(&scene.points_3d, &scene.points_2d, &scene.intrinsics)
+                .map(|sol| {
+                    let [r, t, _] = relative_errors(&scene, &sol.pose, scene.intrinsics.f_px);
+                    r < 1e-9 && t < 1e-9
+                })
+                .unwrap_or(false);
+            failures += usize::from(!ok);
+        }
+        eprintln!("EPnP with {n} points: {failures} of {trials} not recovered to 1e-9");
+        assert_eq!(failures, 0, "{n} points: {failures} of {trials} failed");
+    }
+}
+
 /// Adds Gaussian noise of `sigma_px` to every image point.
 fn add_noise(rng: &mut ChaCha8Rng, points: &mut [Point2<f64>], sigma_px: f64) {
     for p in points {

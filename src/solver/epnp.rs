@@ -32,7 +32,19 @@ pub const PLANAR_THICKNESS: f64 = 1e-4;
 pub const NEAR_PLANAR_THICKNESS: f64 = 0.1;
 
 /// Gauss-Newton iterations on the betas (EPnP paper, Sec. 3.4); each is a 4x4 solve.
-const BETA_GAUSS_NEWTON_ITERATIONS: usize = 10;
+const BETA_GAUSS_NEWTON_ITERATIONS: usize = 5;
+
+/// Gauss-Newton iterations on the betas for fewer than [`WEAK_PERSPECTIVE_START_BELOW`] points,
+/// whose starts are further from the solution.
+const BETA_GAUSS_NEWTON_ITERATIONS_FEW_POINTS: usize = 25;
+
+/// Iterations of the fixed-focal polish of each hypothesis for fewer than
+/// [`WEAK_PERSPECTIVE_START_BELOW`] points.
+const FEW_POINTS_POLISH_ITERATIONS: usize = 30;
+
+/// With fewer points than this the null space of `M` has two or more near-zero directions and
+/// the linearised beta starts are arbitrary, so a weak-perspective start joins them.
+const WEAK_PERSPECTIVE_START_BELOW: usize = 6;
 
 /// Halvings of a Gauss-Newton step on the betas before it counts as failed.
 const BETA_BACKTRACKING_STEPS: usize = 12;
@@ -108,9 +120,15 @@ pub(crate) fn epnp_unchecked(
             });
         }
     };
+    let few_points = points_3d.len() < WEAK_PERSPECTIVE_START_BELOW;
     if thickness >= PLANAR_THICKNESS {
         for pose in general_hypotheses(points_3d, &normalized, axes) {
             consider(pose, EpnpBranch::General);
+        }
+        if few_points {
+            for pose in p3p_hypotheses(points_3d, &normalized) {
+                consider(pose, EpnpBranch::General);
+            }
         }
     }
     if thickness < NEAR_PLANAR_THICKNESS
@@ -118,9 +136,58 @@ pub(crate) fn epnp_unchecked(
     {
         consider(pose, EpnpBranch::Planar);
     }
-    best.ok_or(SolverError::Degenerate {
+    let mut best = best.ok_or(SolverError::Degenerate {
         reason: "no EPnP hypothesis puts the points in front of the camera",
-    })
+    })?;
+    // Few points leave the linear solution poorly constrained: polish it on the reprojection
+    // error with the focal length fixed.
+    if few_points && let Some(pose) = polish(points_3d, points_2d, intrinsics, &best.pose) {
+        let reproj_rmse_px = reprojection_rmse_px(points_3d, points_2d, intrinsics, &pose);
+        if reproj_rmse_px < best.reproj_rmse_px {
+            best.pose = pose;
+            best.reproj_rmse_px = reproj_rmse_px;
+        }
+    }
+    Ok(best)
+}
+
+/// A fixed-focal least-squares polish of a pose; `None` when it does not apply (points behind
+/// the camera).
+fn polish(
+    points_3d: &[Vector3<f64>],
+    points_2d: &[Point2<f64>],
+    intrinsics: &Intrinsics,
+    pose: &Pose,
+) -> Option<Pose> {
+    let params = super::RefineParams {
+        refine_focal: false,
+        max_iterations: FEW_POINTS_POLISH_ITERATIONS,
+        ..super::RefineParams::default()
+    };
+    super::refine(points_3d, points_2d, intrinsics, pose, &params)
+        .ok()
+        .map(|r| r.pose())
+}
+
+/// P3P on every triple of the points (4 or 5 of them): up to 4 poses per triple.
+fn p3p_hypotheses(points_3d: &[Vector3<f64>], normalized: &[Vector2<f64>]) -> Vec<Pose> {
+    let bearings: Vec<Vector3<f64>> = normalized
+        .iter()
+        .map(|m| Vector3::new(m.x, m.y, 1.0).normalize())
+        .collect();
+    let n = points_3d.len();
+    let mut poses = Vec::new();
+    for i in 0..n {
+        for j in i + 1..n {
+            for k in j + 1..n {
+                poses.extend(super::p3p::p3p(
+                    &[points_3d[i], points_3d[j], points_3d[k]],
+                    &[bearings[i], bearings[j], bearings[k]],
+                ));
+            }
+        }
+    }
+    poses
 }
 
 /// The pose hypotheses of the general (four control point) branch, one per beta
@@ -168,10 +235,15 @@ fn general_hypotheses(
     ));
     initial.extend(beta_n2(&l, &rho));
     initial.extend(beta_n3(&l, &rho));
+    let iterations = if points_3d.len() < WEAK_PERSPECTIVE_START_BELOW {
+        BETA_GAUSS_NEWTON_ITERATIONS_FEW_POINTS
+    } else {
+        BETA_GAUSS_NEWTON_ITERATIONS
+    };
     initial
         .into_iter()
         .map(|beta| {
-            let beta = gauss_newton_betas(&l, &rho, beta);
+            let beta = gauss_newton_betas(&l, &rho, beta, iterations);
             pose_from_betas(&null, &beta, &alphas, &control_object)
         })
         .collect()
@@ -336,11 +408,12 @@ fn gauss_newton_betas(
     l: &SMatrix<f64, 6, 10>,
     rho: &SVector<f64, 6>,
     start: Vector4<f64>,
+    iterations: usize,
 ) -> Vector4<f64> {
     let error = |beta: &Vector4<f64>| (l * beta_products(beta) - rho).norm_squared();
     let mut beta = start;
     let mut current = error(&beta);
-    for _ in 0..BETA_GAUSS_NEWTON_ITERATIONS {
+    for _ in 0..iterations {
         let residual = l * beta_products(&beta) - rho;
         let [b1, b2, b3, b4] = [beta[0], beta[1], beta[2], beta[3]];
         let mut jacobian = SMatrix::<f64, 6, 4>::zeros();

@@ -10,11 +10,12 @@
 //!
 //! Split by step: `epnp.rs` (general EPnP), `planar.rs` (the homography branch for planar and
 //! near-planar point sets), `loss.rs`, `refine.rs` (the LM core, single and multi-object),
-//! `ransac.rs`, `stage2.rs` (the chained pipeline) and `predictions.rs` (the predictions and
+//! `p3p.rs` (Grunert's P3P, for 4 and 5 points), `ransac.rs`, `stage2.rs` (the chained pipeline) and `predictions.rs` (the predictions and
 //! solutions schema that `synth solve` and `synth eval` read and write).
 
 mod epnp;
 mod loss;
+mod p3p;
 mod planar;
 pub mod predictions;
 mod ransac;
