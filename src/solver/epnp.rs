@@ -87,7 +87,17 @@ pub fn epnp(
     validate(points_3d, points_2d, intrinsics, MIN_CORRESPONDENCES)?;
     let axes = PrincipalAxes::of(points_3d)?;
     check_image_points(points_2d)?;
-    epnp_unchecked(points_3d, points_2d, intrinsics, &axes)
+    epnp_unchecked(points_3d, points_2d, intrinsics, &axes, Thoroughness::Full)
+}
+
+/// How hard EPnP works on 4 and 5 points.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Thoroughness {
+    /// P3P on every triple and a fixed-focal polish of the winner.
+    Full,
+    /// P3P on the first triple only (general EPnP only when that triple is degenerate), no
+    /// polish: a RANSAC hypothesis, which is scored on all correspondences and refined later.
+    Sample,
 }
 
 /// EPnP on validated input with its principal axes already computed.
@@ -96,6 +106,7 @@ pub(crate) fn epnp_unchecked(
     points_2d: &[Point2<f64>],
     intrinsics: &Intrinsics,
     axes: &PrincipalAxes,
+    thoroughness: Thoroughness,
 ) -> Result<EpnpSolution, SolverError> {
     let normalized: Vec<Vector2<f64>> = points_2d
         .iter()
@@ -122,11 +133,18 @@ pub(crate) fn epnp_unchecked(
     };
     let few_points = points_3d.len() < WEAK_PERSPECTIVE_START_BELOW;
     if thickness >= PLANAR_THICKNESS {
-        for pose in general_hypotheses(points_3d, &normalized, axes) {
+        let p3p_poses = if few_points {
+            p3p_hypotheses(points_3d, &normalized, thoroughness)
+        } else {
+            Vec::new()
+        };
+        // A RANSAC sample whose first triple gave P3P poses needs no more hypotheses.
+        let sample_done = thoroughness == Thoroughness::Sample && !p3p_poses.is_empty();
+        for pose in p3p_poses {
             consider(pose, EpnpBranch::General);
         }
-        if few_points {
-            for pose in p3p_hypotheses(points_3d, &normalized) {
+        if !sample_done {
+            for pose in general_hypotheses(points_3d, &normalized, axes) {
                 consider(pose, EpnpBranch::General);
             }
         }
@@ -141,7 +159,10 @@ pub(crate) fn epnp_unchecked(
     })?;
     // Few points leave the linear solution poorly constrained: polish it on the reprojection
     // error with the focal length fixed.
-    if few_points && let Some(pose) = polish(points_3d, points_2d, intrinsics, &best.pose) {
+    if few_points
+        && thoroughness == Thoroughness::Full
+        && let Some(pose) = polish(points_3d, points_2d, intrinsics, &best.pose)
+    {
         let reproj_rmse_px = reprojection_rmse_px(points_3d, points_2d, intrinsics, &pose);
         if reproj_rmse_px < best.reproj_rmse_px {
             best.pose = pose;
@@ -169,8 +190,13 @@ fn polish(
         .map(|r| r.pose())
 }
 
-/// P3P on every triple of the points (4 or 5 of them): up to 4 poses per triple.
-fn p3p_hypotheses(points_3d: &[Vector3<f64>], normalized: &[Vector2<f64>]) -> Vec<Pose> {
+/// P3P on every triple of the points (4 or 5 of them), or on the first triple for a RANSAC
+/// sample: up to 4 poses per triple.
+fn p3p_hypotheses(
+    points_3d: &[Vector3<f64>],
+    normalized: &[Vector2<f64>],
+    thoroughness: Thoroughness,
+) -> Vec<Pose> {
     let bearings: Vec<Vector3<f64>> = normalized
         .iter()
         .map(|m| Vector3::new(m.x, m.y, 1.0).normalize())
@@ -184,6 +210,9 @@ fn p3p_hypotheses(points_3d: &[Vector3<f64>], normalized: &[Vector2<f64>]) -> Ve
                     &[points_3d[i], points_3d[j], points_3d[k]],
                     &[bearings[i], bearings[j], bearings[k]],
                 ));
+                if thoroughness == Thoroughness::Sample {
+                    return poses;
+                }
             }
         }
     }

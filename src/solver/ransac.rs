@@ -10,8 +10,9 @@
 use nalgebra::{Point2, Vector3};
 use rand::RngExt as _;
 
+use super::epnp::{Thoroughness, epnp_unchecked};
 use super::{
-    EpnpBranch, MIN_CORRESPONDENCES, PrincipalAxes, SolverError, check_image_points, epnp, validate,
+    EpnpBranch, MIN_CORRESPONDENCES, PrincipalAxes, SolverError, check_image_points, validate,
 };
 use crate::camera::{Intrinsics, Pose};
 use crate::seed::rng_from_seed;
@@ -255,9 +256,22 @@ impl<'a> Search<'a> {
             self.sample_2d.push(self.points_2d[i]);
         }
         self.hypotheses += 1;
-        epnp(&self.sample_3d, &self.sample_2d, self.intrinsics)
-            .ok()
-            .map(|s| (s.pose, s.branch))
+        let thoroughness = if self.sample_3d.len() == self.params.sample_size {
+            Thoroughness::Sample
+        } else {
+            Thoroughness::Full
+        };
+        let axes = PrincipalAxes::of(&self.sample_3d).ok()?;
+        check_image_points(&self.sample_2d).ok()?;
+        epnp_unchecked(
+            &self.sample_3d,
+            &self.sample_2d,
+            self.intrinsics,
+            &axes,
+            thoroughness,
+        )
+        .ok()
+        .map(|s| (s.pose, s.branch))
     }
 
     /// Scores the hypothesis of one sample; false when the sample was degenerate.

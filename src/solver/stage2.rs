@@ -5,7 +5,9 @@ use nalgebra::{Point2, Rotation3, Vector3};
 
 use super::{
     EpnpBranch, MIN_CORRESPONDENCES, PrincipalAxes, RansacParams, RefineParams, RefineResult,
-    SolverError, check_image_points, epnp::epnp_unchecked, is_positive, ransac, refine, validate,
+    SolverError, check_image_points,
+    epnp::{Thoroughness, epnp_unchecked},
+    is_positive, ransac, refine, validate,
 };
 use crate::camera::{Intrinsics, Pose};
 
@@ -68,7 +70,7 @@ pub fn solve(
             (r.pose, r.branch, r.inliers)
         }
         None => {
-            let e = epnp_unchecked(points_3d, points_2d, intrinsics, &axes)?;
+            let e = epnp_unchecked(points_3d, points_2d, intrinsics, &axes, Thoroughness::Full)?;
             (e.pose, e.branch, vec![true; points_3d.len()])
         }
     };
