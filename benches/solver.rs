@@ -1,10 +1,16 @@
 //! Stage 2 speed: EPnP, EPnP + joint refinement (BB: 8 box corners; LF: 784 points), RANSAC
 //! variants and the multi-object refinement, one thread, 1 px noise, initial focal length 10%
 //! off. Run with `cargo bench --bench solver`.
+//!
+//! Times are the benchmark thread's CPU time (Linux `/proc/thread-self/schedstat`, nanoseconds
+//! on a core), so that a machine shared with other builds does not inflate them; where that file
+//! cannot be read they fall back to wall-clock time. Set `SYNTH_BENCH_WALL_TIME=1` to force
+//! wall-clock time.
 
 use std::hint::black_box;
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::measurement::{Measurement, ValueFormatter};
+use criterion::{Criterion, SamplingMode, Throughput, criterion_group, criterion_main};
 use nalgebra::{Point2, Rotation3, Vector3};
 use rand::RngExt as _;
 use rand::SeedableRng as _;
@@ -20,6 +26,116 @@ const DENSE_POINTS: usize = 784;
 const NOISE_PX: f64 = 1.0;
 /// The initial focal length relative to the true one.
 const INITIAL_FOCAL_FACTOR: f64 = 1.1;
+
+/// The file whose first field is the calling thread's time on a CPU in nanoseconds.
+const SCHEDSTAT: &str = "/proc/thread-self/schedstat";
+
+/// Criterion measurement of the thread's CPU time (or wall-clock time, see the module docs).
+struct ThreadTime {
+    cpu: bool,
+    origin: std::time::Instant,
+}
+
+impl ThreadTime {
+    fn new() -> Self {
+        let cpu = std::env::var_os("SYNTH_BENCH_WALL_TIME").is_none() && read_schedstat().is_some();
+        Self {
+            cpu,
+            origin: std::time::Instant::now(),
+        }
+    }
+
+    fn now_ns(&self) -> u64 {
+        if self.cpu
+            && let Some(ns) = read_schedstat()
+        {
+            return ns;
+        }
+        u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+}
+
+fn read_schedstat() -> Option<u64> {
+    std::fs::read_to_string(SCHEDSTAT)
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
+}
+
+impl Measurement for ThreadTime {
+    type Intermediate = u64;
+    type Value = u64;
+
+    fn start(&self) -> u64 {
+        self.now_ns()
+    }
+
+    fn end(&self, start: u64) -> u64 {
+        self.now_ns().saturating_sub(start)
+    }
+
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+
+    fn zero(&self) -> u64 {
+        0
+    }
+
+    fn to_f64(&self, value: &u64) -> f64 {
+        *value as f64
+    }
+
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &NanosecondFormatter
+    }
+}
+
+/// Formats nanoseconds as ns, µs, ms or s.
+struct NanosecondFormatter;
+
+impl ValueFormatter for NanosecondFormatter {
+    fn scale_values(&self, typical_ns: f64, values: &mut [f64]) -> &'static str {
+        let (factor, unit) = if typical_ns < 1e3 {
+            (1.0, "ns")
+        } else if typical_ns < 1e6 {
+            (1e-3, "µs")
+        } else if typical_ns < 1e9 {
+            (1e-6, "ms")
+        } else {
+            (1e-9, "s")
+        };
+        for v in values {
+            *v *= factor;
+        }
+        unit
+    }
+
+    fn scale_throughputs(
+        &self,
+        typical_ns: f64,
+        throughput: &Throughput,
+        values: &mut [f64],
+    ) -> &'static str {
+        let per_iteration = match throughput {
+            Throughput::Elements(n) | Throughput::Bytes(n) | Throughput::BytesDecimal(n) => {
+                *n as f64
+            }
+            _ => 1.0,
+        };
+        for v in values {
+            *v = per_iteration * 1e9 / *v;
+        }
+        let _ = typical_ns;
+        "elem/s"
+    }
+
+    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
 
 struct Case {
     start: Intrinsics,
@@ -84,10 +200,25 @@ fn case(dense: bool, outlier_fraction: f64, seed: u64) -> Case {
     }
 }
 
-fn bench_epnp(c: &mut Criterion) {
-    for (name, dense) in [("epnp/8", false), ("epnp/784", true)] {
+/// Samples per benchmark: flat sampling with few, long samples, because the thread CPU clock
+/// advances in scheduler ticks (milliseconds).
+const SAMPLES: usize = 20;
+
+/// A group of benchmarks with flat sampling.
+fn group<'a>(
+    c: &'a mut Criterion<ThreadTime>,
+    name: &str,
+) -> criterion::BenchmarkGroup<'a, ThreadTime> {
+    let mut g = c.benchmark_group(name);
+    g.sampling_mode(SamplingMode::Flat).sample_size(SAMPLES);
+    g
+}
+
+fn bench_epnp(c: &mut Criterion<ThreadTime>) {
+    let mut g = group(c, "epnp");
+    for (name, dense) in [("8", false), ("784", true)] {
         let case = case(dense, 0.0, 1);
-        c.bench_function(name, |b| {
+        g.bench_function(name, |b| {
             b.iter(|| {
                 solver::epnp(
                     black_box(&case.points_3d),
@@ -97,9 +228,10 @@ fn bench_epnp(c: &mut Criterion) {
             })
         });
     }
+    g.finish();
 }
 
-fn bench_stage2(c: &mut Criterion) {
+fn bench_stage2(c: &mut Criterion<ThreadTime>) {
     let cauchy = Stage2Params {
         refine: RefineParams {
             loss: Loss::cauchy(2.0),
@@ -107,14 +239,15 @@ fn bench_stage2(c: &mut Criterion) {
         },
         ..Stage2Params::default()
     };
+    let mut g = group(c, "stage2");
     for (name, dense, params) in [
-        ("stage2_squared/8", false, Stage2Params::default()),
-        ("stage2_squared/784", true, Stage2Params::default()),
-        ("stage2_cauchy/8", false, cauchy),
-        ("stage2_cauchy/784", true, cauchy),
+        ("squared/8", false, Stage2Params::default()),
+        ("squared/784", true, Stage2Params::default()),
+        ("cauchy/8", false, cauchy),
+        ("cauchy/784", true, cauchy),
     ] {
         let case = case(dense, 0.0, 2);
-        c.bench_function(name, |b| {
+        g.bench_function(name, |b| {
             b.iter(|| {
                 solver::solve(
                     black_box(&case.points_3d),
@@ -125,15 +258,17 @@ fn bench_stage2(c: &mut Criterion) {
             })
         });
     }
+    g.finish();
 }
 
-fn bench_ransac(c: &mut Criterion) {
+fn bench_ransac(c: &mut Criterion<ThreadTime>) {
     let params = RansacParams {
         threshold_px: 4.0,
         ..RansacParams::default()
     };
+    let mut g = group(c, "ransac");
     let corners = case(false, 0.25, 3);
-    c.bench_function("ransac_exhaustive/8", |b| {
+    g.bench_function("exhaustive/8", |b| {
         b.iter(|| {
             solver::ransac_exhaustive(
                 black_box(&corners.points_3d),
@@ -144,7 +279,7 @@ fn bench_ransac(c: &mut Criterion) {
         })
     });
     let dense = case(true, 0.2, 4);
-    c.bench_function("ransac_lo/784", |b| {
+    g.bench_function("lo/784", |b| {
         b.iter(|| {
             solver::ransac_lo(
                 black_box(&dense.points_3d),
@@ -158,7 +293,7 @@ fn bench_ransac(c: &mut Criterion) {
         ransac: Some(params),
         ..Stage2Params::default()
     };
-    c.bench_function("stage2_ransac/784", |b| {
+    g.bench_function("stage2/784", |b| {
         b.iter(|| {
             solver::solve(
                 black_box(&dense.points_3d),
@@ -168,9 +303,10 @@ fn bench_ransac(c: &mut Criterion) {
             )
         })
     });
+    g.finish();
 }
 
-fn bench_multi(c: &mut Criterion) {
+fn bench_multi(c: &mut Criterion<ThreadTime>) {
     let cases: Vec<Case> = (0..3).map(|i| case(false, 0.0, 10 + i)).collect();
     let initial: Vec<Pose> = cases
         .iter()
@@ -189,7 +325,8 @@ fn bench_multi(c: &mut Criterion) {
             initial: *p,
         })
         .collect();
-    c.bench_function("refine_multi/3x8", |b| {
+    let mut g = group(c, "refine_multi");
+    g.bench_function("3x8", |b| {
         b.iter(|| {
             solver::refine_multi(
                 black_box(&objects),
@@ -198,7 +335,12 @@ fn bench_multi(c: &mut Criterion) {
             )
         })
     });
+    g.finish();
 }
 
-criterion_group!(benches, bench_epnp, bench_stage2, bench_ransac, bench_multi);
+criterion_group! {
+    name = benches;
+    config = Criterion::default().with_measurement(ThreadTime::new());
+    targets = bench_epnp, bench_stage2, bench_ransac, bench_multi
+}
 criterion_main!(benches);

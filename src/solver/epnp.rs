@@ -46,6 +46,10 @@ const FEW_POINTS_POLISH_ITERATIONS: usize = 30;
 /// the linearised beta starts are arbitrary, so a weak-perspective start joins them.
 const WEAK_PERSPECTIVE_START_BELOW: usize = 6;
 
+/// Gauss-Newton on the betas also stops once a step lowers the distance error by less than this
+/// fraction (noisy data: the stationary point is reached).
+const BETA_DECREASE_TOLERANCE: f64 = 1e-10;
+
 /// Halvings of a Gauss-Newton step on the betas before it counts as failed.
 const BETA_BACKTRACKING_STEPS: usize = 12;
 
@@ -473,9 +477,13 @@ fn gauss_newton_betas(
             break;
         };
         let step_norm = (candidate - beta).norm();
+        let decrease = current - candidate_error;
         beta = candidate;
+        let previous = current;
         current = candidate_error;
-        if step_norm <= BETA_STEP_TOLERANCE * beta.norm() {
+        if step_norm <= BETA_STEP_TOLERANCE * beta.norm()
+            || decrease <= BETA_DECREASE_TOLERANCE * previous
+        {
             break;
         }
     }
