@@ -22,12 +22,12 @@ mod ransac;
 mod refine;
 mod stage2;
 
-pub use epnp::{EpnpBranch, EpnpSolution, epnp};
+pub use epnp::{EpnpBranch, EpnpSolution, NEAR_PLANAR_THICKNESS, PLANAR_THICKNESS, epnp};
 pub use loss::{DEFAULT_LOSS_SCALE_PX, Loss, RobustForm};
 pub use ransac::{RansacParams, RansacResult, ransac, ransac_exhaustive, ransac_lo};
 pub use refine::{
-    MultiRefineResult, ObjectCorrespondences, RefineParams, RefineResult, RefineStatus, refine,
-    refine_multi,
+    MAX_DAMPING, MultiRefineResult, ObjectCorrespondences, RefineParams, RefineResult,
+    RefineStatus, refine, refine_multi,
 };
 pub use stage2::{Stage2Params, Stage2Result, solve};
 

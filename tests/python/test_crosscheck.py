@@ -151,17 +151,31 @@ def test_fixed_focal_refinement_matches_opencv_refine_lm(tmp_path):
 
 
 def scipy_refine(K, X, x, R0, t0, f0, loss, f_scale=1.0, norm_residuals=False):
-    """The 7-parameter problem (rotation vector, t, log f) solved by scipy from (R0, t0, f0)."""
+    """The 7-parameter problem (rotation vector, t, log f) solved by scipy from (R0, t0, f0).
+
+    Per-coordinate losses use scipy's own `loss=`. The norm form (rho of each residual's squared
+    norm) is posed as plain least squares on the residuals `e_i sqrt(rho(|e_i|^2) / |e_i|^2)`,
+    whose squared norms are exactly `rho(|e_i|^2)`: smooth, so MINPACK's LM converges tightly."""
     c = K[:2, 2]
+    s2 = f_scale * f_scale
 
     def residuals(p):
         R = Rotation.from_rotvec(p[:3]).as_matrix()
         cam = X @ R.T + p[3:6]
         r = cam[:, :2] / cam[:, 2:3] * np.exp(p[6]) + c - x
-        return np.linalg.norm(r, axis=1) if norm_residuals else r.ravel()
+        if not norm_residuals:
+            return r.ravel()
+        z = np.sum(r * r, axis=1)
+        safe = np.maximum(z, 1e-300)
+        factor = np.where(z > 1e-300, np.sqrt(s2 * np.log1p(safe / s2) / safe), 1.0)
+        return (r * factor[:, None]).ravel()
 
     p0 = np.concatenate([Rotation.from_matrix(R0).as_rotvec(), t0, [np.log(f0)]])
-    method = "lm" if loss == "linear" else "trf"
+    if norm_residuals:
+        assert loss == "cauchy"
+        loss, method = "linear", "lm"
+    else:
+        method = "lm" if loss == "linear" else "trf"
     sol = least_squares(residuals, p0, jac="3-point", method=method, loss=loss, f_scale=f_scale,
                         x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000)
     return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:6], float(np.exp(sol.x[6]))
@@ -192,7 +206,7 @@ def robust_cost(K, X, x, R, t, f, loss, f_scale, norm_residuals):
         (("--loss", "huber", "--loss-scale-px", "3", "--robust-form", "coordinate"),
          "huber", 3.0, False, 1e-6),
         (("--loss", "cauchy", "--loss-scale-px", "2", "--robust-form", "norm"),
-         "cauchy", 2.0, True, 1e-4),
+         "cauchy", 2.0, True, 3e-5),
     ],
     ids=["squared", "cauchy-coordinate", "huber-coordinate", "cauchy-norm"],
 )
@@ -202,9 +216,9 @@ def test_joint_refinement_matches_scipy(tmp_path, flags, loss, f_scale, norm_res
     least_squares reach the same minimum, to `tolerance` in rotation (rad), translation and focal
     length (relative), and synth's cost is never above scipy's (1e-9 relative).
 
-    The norm form is scipy's loss on each residual's norm; scipy's Gauss-Newton model of such a
-    residual is rank one per point and stops short of the minimum by up to ~1e-5, hence 1e-4
-    there; synth's cost is still the lower one."""
+    For the norm form the minimum lies in a flatter valley along the focal length / depth
+    direction, and scipy's LM stops up to ~1e-5 short of it (its cost is then the higher one),
+    hence 3e-5 there."""
     outliers = 0.0 if loss == "linear" else 0.1
     rng = np.random.default_rng(4)
     cases, truth = [], []
