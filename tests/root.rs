@@ -1,4 +1,5 @@
 //! synth integration tests: one binary.
 
+mod metrics;
 mod solve_cli;
 mod solver;
