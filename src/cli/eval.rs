@@ -31,6 +31,9 @@ const EXIT_PARTIAL: u8 = 1;
 
 /// Arguments of `synth eval`.
 #[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Exit status: 0 when every prediction was scored; 1 when some could not be (the table is still\nprinted; stderr and --json list them with reasons); 2 when the run could not start."
+)]
 pub struct EvalArgs {
     /// The dataset root (holds annotations.jsonl and models/).
     #[arg(long)]

@@ -56,6 +56,9 @@ pub enum RobustFormArg {
 
 /// Arguments of `synth solve`.
 #[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Exit status: 0 when every object was solved; 1 when some objects or lines failed (the\nsolutions are still written, failures say why in solver.message and on stderr); 2 when the run\ncould not start."
+)]
 pub struct SolveArgs {
     /// Predictions file: JSON Lines, one image per line (see docs/predictions.md).
     #[arg(long)]
