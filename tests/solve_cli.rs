@@ -525,6 +525,22 @@ fn bad_input_is_reported_per_item() {
     ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("--loss-scale-px"), "{}", stderr(&out));
+    // Writing the solutions over the predictions is refused before anything is touched.
+    let before = fs::read_to_string(&pred).expect("read");
+    let out = synth(&[
+        "solve",
+        "--pred",
+        pred.to_str().expect("utf-8"),
+        "--out",
+        pred.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("destroy the input"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(fs::read_to_string(&pred).expect("read"), before);
 }
 
 /// Ray-casts the box `[-d/2, d/2]` through every pixel centre: the object-frame point hit, or

@@ -198,6 +198,14 @@ pub fn run(args: SolveArgs) -> anyhow::Result<ExitCode> {
     let config = SolveConfig::from_args(&args)?;
     let input = fs::File::open(&args.pred)
         .with_context(|| format!("cannot open predictions {}", args.pred.display()))?;
+    if let (Ok(a), Ok(b)) = (fs::canonicalize(&args.pred), fs::canonicalize(&args.out))
+        && a == b
+    {
+        bail!(
+            "--out {} is the predictions file; writing it would destroy the input",
+            args.out.display()
+        );
+    }
     let output = fs::File::create(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut writer = BufWriter::new(output);
