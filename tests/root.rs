@@ -4,6 +4,7 @@ mod util;
 
 mod export;
 mod generate;
+mod metrics;
 mod models_cli;
 mod procedural;
 mod python_clients;
@@ -11,3 +12,5 @@ mod render;
 mod scale;
 mod scene;
 mod shaders;
+mod solve_cli;
+mod solver;
