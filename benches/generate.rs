@@ -1,91 +1,147 @@
-//! Throughput of `synth generate` per backend: samples/s end to end at 512x512 with all outputs
-//! and one object, and the per-sample render / readback / encode split.
+//! Throughput and memory of `synth generate`: samples/s end to end at 512x512 with all outputs
+//! and one object, the per-sample render / readback / encode split, how close the run comes to
+//! the bound its stage costs set on this machine's cores, and peak RSS, per backend and per n
+//! (memory must not grow with n).
 //!
-//! `cargo bench --bench generate` (env `SYNTH_BENCH_N`, default 300 samples; `SYNTH_BENCH_RUNS`,
-//! default 3 runs per backend; the median run is reported).
+//! `cargo bench --bench generate`; env `SYNTH_BENCH_NS` (default `1000,10000`),
+//! `SYNTH_BENCH_RUNS` (default 1; the median run is reported), `SYNTH_BENCH_BACKENDS`
+//! (default `vulkan,gl`). Each run is a child process, so that its peak RSS is its own.
 
-use std::time::Duration;
+use std::process::Command;
+use std::sync::atomic::AtomicBool;
 
 use synth::dataset::exr::ExrCompression;
-use synth::generate::{GenerateConfig, GenerateSummary, generate};
+use synth::generate::{DEFAULT_MODEL_CACHE_BYTES, GenerateConfig, generate};
 use synth::render::BackendChoice;
 use synth::scene::SceneSpec;
 
-fn env_u64(name: &str, default: u64) -> u64 {
+const CHILD_ENV: &str = "SYNTH_BENCH_CHILD";
+
+fn list(name: &str, default: &str) -> Vec<String> {
     std::env::var(name)
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
+        .unwrap_or_else(|_| default.to_owned())
+        .split(',')
+        .map(|s| s.trim().to_owned())
+        .filter(|s| !s.is_empty())
+        .collect()
 }
 
-fn per_sample_ms(total: Duration, n: u64) -> f64 {
-    total.as_secs_f64() * 1e3 / n.max(1) as f64
-}
-
-fn main() {
-    let n = env_u64("SYNTH_BENCH_N", 300);
-    let runs = env_u64("SYNTH_BENCH_RUNS", 3).max(1);
-    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+/// Runs one configuration in this process and prints its figures as one tab-separated line.
+fn child(spec: &str) {
+    let mut parts = spec.split(':');
+    let backend: BackendChoice = parts.next().unwrap_or("vulkan").parse().expect("backend");
+    let n: u64 = parts.next().and_then(|v| v.parse().ok()).expect("n");
+    let seed: u64 = parts.next().and_then(|v| v.parse().ok()).unwrap_or(0);
     let scene = SceneSpec::preset("chair")
         .and_then(|s| s.with_image_size(512, 512, "bench"))
         .expect("chair preset");
-    println!("synth generate benchmark: {n} samples x {runs} runs, 512x512, chair, {cores} cores");
+    let out = std::env::temp_dir().join(format!("synth-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let config = GenerateConfig {
+        scene,
+        n,
+        seed,
+        out_dir: out.clone(),
+        backend,
+        exr_compression: ExrCompression::default(),
+        encoder_threads: None,
+        shard: None,
+        resume: false,
+        model_cache_bytes: DEFAULT_MODEL_CACHE_BYTES,
+    };
+    let result = generate(&config, &|_| {}, &AtomicBool::new(false));
+    let _ = std::fs::remove_dir_all(&out);
+    match result {
+        Ok(s) => {
+            let per = |d: std::time::Duration| d.as_secs_f64() * 1e3 / s.samples.max(1) as f64;
+            println!(
+                "ok\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}",
+                s.samples as f64 / s.elapsed.as_secs_f64(),
+                per(s.render),
+                per(s.readback),
+                per(s.encode),
+                s.bytes_written as f64 / 1e6 / s.samples.max(1) as f64,
+                s.peak_rss_bytes.unwrap_or(0) as f64 / 1e6,
+                s.encoder_threads,
+                s.adapter
+            );
+        }
+        Err(e) => println!("err\t{e}"),
+    }
+}
+
+fn main() {
+    if let Ok(spec) = std::env::var(CHILD_ENV) {
+        child(&spec);
+        return;
+    }
+    let ns = list("SYNTH_BENCH_NS", "1000,10000");
+    let runs: usize = std::env::var("SYNTH_BENCH_RUNS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1)
+        .max(1);
+    let backends = list("SYNTH_BENCH_BACKENDS", "vulkan,gl");
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let exe = std::env::current_exe().expect("bench executable");
     println!(
-        "{:<8} {:>10} {:>10} {:>11} {:>10} {:>12} {:>9}  adapter",
+        "synth generate benchmark: 512x512, chair preset, one object, {cores} cores, {runs} run(s) each"
+    );
+    println!(
+        "{:<7} {:>6} {:>9} {:>9} {:>11} {:>9} {:>12} {:>9} {:>8}  adapter",
         "backend",
+        "n",
         "samples/s",
         "render ms",
         "readback ms",
         "encode ms",
         "bound samp/s",
-        "MB/sample"
+        "MB/sample",
+        "RSS MB"
     );
-    for backend in [BackendChoice::Vulkan, BackendChoice::Gl] {
-        let mut results: Vec<GenerateSummary> = Vec::new();
-        for run in 0..runs {
-            let out = std::env::temp_dir().join(format!(
-                "synth-bench-{}-{backend}-{run}",
-                std::process::id()
-            ));
-            let _ = std::fs::remove_dir_all(&out);
-            let config = GenerateConfig {
-                scene: scene.clone(),
-                n,
-                seed: run,
-                out_dir: out.clone(),
-                backend,
-                exr_compression: ExrCompression::default(),
-                encoder_threads: None,
-                shard: None,
-                resume: false,
-            };
-            match generate(&config, &|_| {}, &std::sync::atomic::AtomicBool::new(false)) {
-                Ok(summary) => results.push(summary),
-                Err(e) => {
-                    println!("{backend:<8} unavailable: {e}");
+    for backend in &backends {
+        for n in &ns {
+            let mut rows: Vec<Vec<String>> = Vec::new();
+            for run in 0..runs {
+                let output = Command::new(&exe)
+                    .env(CHILD_ENV, format!("{backend}:{n}:{run}"))
+                    .env("NODEVICE_SELECT", "1")
+                    .output()
+                    .expect("run bench child");
+                let line = String::from_utf8_lossy(&output.stdout)
+                    .lines()
+                    .find(|l| l.starts_with("ok\t") || l.starts_with("err\t"))
+                    .unwrap_or("err\tno output")
+                    .to_owned();
+                let fields: Vec<String> = line.split('\t').map(str::to_owned).collect();
+                if fields[0] != "ok" {
+                    println!(
+                        "{backend:<7} {n:>6} unavailable: {}",
+                        fields.get(1).cloned().unwrap_or_default()
+                    );
                     break;
                 }
+                rows.push(fields);
             }
-            let _ = std::fs::remove_dir_all(&out);
+            if rows.is_empty() {
+                continue;
+            }
+            let rate = |r: &Vec<String>| r[1].parse::<f64>().unwrap_or(0.0);
+            rows.sort_by(|a, b| rate(a).total_cmp(&rate(b)));
+            let r = &rows[rows.len() / 2];
+            let f = |k: usize| r[k].parse::<f64>().unwrap_or(f64::NAN);
+            // If every stage kept every core busy: cores / (sum of per-sample stage costs).
+            let bound = cores as f64 * 1e3 / (f(2) + f(3) + f(4));
+            println!(
+                "{backend:<7} {n:>6} {:>9.1} {:>9.2} {:>11.2} {:>9.2} {bound:>12.1} {:>9.2} {:>8.0}  {}",
+                f(1),
+                f(2),
+                f(3),
+                f(4),
+                f(5),
+                f(6),
+                r[8]
+            );
         }
-        if results.is_empty() {
-            continue;
-        }
-        results.sort_by_key(|s| s.elapsed);
-        let s = &results[results.len() / 2];
-        let rate = s.samples as f64 / s.elapsed.as_secs_f64();
-        let (render, readback, encode) = (
-            per_sample_ms(s.render, s.samples),
-            per_sample_ms(s.readback, s.samples),
-            per_sample_ms(s.encode, s.samples),
-        );
-        // If every stage ran on all cores with no stalls: cores / (sum of stage costs).
-        let bound = cores as f64 * 1e3 / (render + readback + encode);
-        println!(
-            "{:<8} {rate:>10.1} {render:>10.2} {readback:>11.2} {encode:>10.2} {bound:>12.1} {:>9.2}  {}",
-            backend.to_string(),
-            s.bytes_written as f64 / 1e6 / s.samples as f64,
-            s.adapter
-        );
     }
 }

@@ -92,7 +92,7 @@ fn every_category_writes_self_consistent_samples() {
 }
 
 #[test]
-fn same_seed_same_bytes_whatever_the_thread_count() {
+fn same_seed_same_bytes_whatever_the_thread_count_and_cache_size() {
     let dir = TempDir::new("determinism");
     let (a, b, c) = (
         dir.path().join("a"),
@@ -101,7 +101,11 @@ fn same_seed_same_bytes_whatever_the_thread_count() {
     );
     let common = ["--n", "6", "--size", "96x80", "--seed", "11"];
     generate(&a, &[&common[..], &["--threads", "1"]].concat());
-    generate(&b, &[&common[..], &["--threads", "3"]].concat());
+    // Three encoders, and a model cache too small to keep any model between samples.
+    generate(
+        &b,
+        &[&common[..], &["--threads", "3", "--model-cache-mb", "0"]].concat(),
+    );
     let (ta, tb) = (tree(&a), tree(&b));
     assert!(ta.len() > 6 * 4);
     assert_eq!(

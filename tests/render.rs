@@ -118,3 +118,99 @@ fn location_field_reprojects_onto_pixel_centres() {
         }
     }
 }
+
+/// A UV sphere of radius `r` with `rings x segments` quads (2 triangles each), outward winding.
+fn sphere(r: f32, rings: u32, segments: u32) -> Mesh {
+    let mut mesh = Mesh {
+        materials: vec![Material {
+            name: "sphere".into(),
+            base_color: [0.5, 0.6, 0.7],
+        }],
+        ..Default::default()
+    };
+    for i in 0..=rings {
+        let theta = std::f32::consts::PI * i as f32 / rings as f32;
+        for j in 0..=segments {
+            let phi = std::f32::consts::TAU * j as f32 / segments as f32;
+            let n = [
+                theta.sin() * phi.cos(),
+                theta.cos(),
+                theta.sin() * phi.sin(),
+            ];
+            mesh.positions.push(n.map(|c| c * r));
+            mesh.normals.push(n);
+        }
+    }
+    let row = segments + 1;
+    for i in 0..rings {
+        for j in 0..segments {
+            let (a, b, c, d) = (
+                i * row + j,
+                i * row + j + 1,
+                (i + 1) * row + j,
+                (i + 1) * row + j + 1,
+            );
+            for t in [[a, b, c], [b, d, c]] {
+                mesh.triangles.push(t);
+                mesh.triangle_materials.push(0);
+            }
+        }
+    }
+    mesh
+}
+
+#[test]
+fn a_million_triangles_render_exactly() {
+    let mesh = sphere(0.5, 708, 708);
+    assert!(mesh.triangle_count() >= 1_000_000);
+    let (choice, mut renderer) = backends().remove(0);
+    let model = renderer.upload(&mesh).expect("upload 1M triangles");
+    let intrinsics = Intrinsics::centred(300.0, 256, 192);
+    let pose = Pose::new(
+        Rotation3::from_euler_angles(0.3, 0.2, 0.1),
+        Vector3::new(0.0, 0.0, 2.0),
+    );
+    let objects = [ObjectInstance {
+        model,
+        camera_from_object: pose,
+        instance_id: 1,
+    }];
+    let frame = renderer
+        .render(&FrameSpec {
+            intrinsics,
+            lighting: lighting(),
+            objects: &objects,
+        })
+        .expect("render");
+    let mut max_err_px: f64 = 0.0;
+    let mut foreground = 0u64;
+    for (i, (&id, p)) in frame
+        .instance_ids
+        .iter()
+        .zip(&frame.points_in_object)
+        .enumerate()
+    {
+        if id == 0 {
+            continue;
+        }
+        foreground += 1;
+        let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        // Every location-field point lies on the sphere (to its tessellation) ...
+        assert!(
+            (x.norm() - 0.5).abs() < 1e-4,
+            "{choice}: |X| = {}",
+            x.norm()
+        );
+        let uv = intrinsics.project(&pose.transform(&x)).expect("in front");
+        let (col, row) = ((i % 256) as f64 + 0.5, (i / 256) as f64 + 0.5);
+        max_err_px = max_err_px.max((uv.x - col).hypot(uv.y - row));
+    }
+    // ... and projects onto its pixel centre.
+    assert!(max_err_px < 0.01, "{choice}: {max_err_px} px");
+    // The sphere's disc: radius f r / sqrt(z^2 - r^2) pixels.
+    let disc_px = std::f64::consts::PI * (300.0f64 * 0.5 / (4.0f64 - 0.25).sqrt()).powi(2);
+    assert!(
+        (foreground as f64 / disc_px - 1.0).abs() < 0.02,
+        "{choice}: {foreground} px against a disc of {disc_px:.0}"
+    );
+}

@@ -13,7 +13,9 @@ use crate::category::Category;
 use crate::dataset::exr::ExrCompression;
 use crate::dataset::manifest::Manifest;
 use crate::dataset::{ANNOTATIONS_FILE, MANIFEST_FILE};
-use crate::generate::{DATASET_DIRS, GenerateConfig, GenerateSummary, Shard, generate};
+use crate::generate::{
+    DATASET_DIRS, DEFAULT_MODEL_CACHE_BYTES, GenerateConfig, GenerateSummary, Shard, generate,
+};
 use crate::render::BackendChoice;
 use crate::scene::SceneSpec;
 
@@ -76,6 +78,10 @@ pub struct GenerateArgs {
     /// result is byte-identical to an uninterrupted run.
     #[arg(long)]
     pub resume: bool,
+    /// Memory budget in MiB for cached models (CPU and device copies); the least recently used
+    /// are evicted and regenerated when drawn again. Output bytes do not depend on it.
+    #[arg(long, value_name = "MIB", default_value_t = DEFAULT_MODEL_CACHE_BYTES >> 20)]
+    pub model_cache_mb: u64,
     /// Encoder threads [default: one per core]. Output bytes do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -307,6 +313,7 @@ pub fn config_from_args(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
         encoder_threads: args.threads,
         shard,
         resume: false,
+        model_cache_bytes: args.model_cache_mb * 1024 * 1024,
     })
 }
 
@@ -360,6 +367,7 @@ fn resume_config(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
             count: s.count,
         }),
         resume: true,
+        model_cache_bytes: args.model_cache_mb * 1024 * 1024,
     })
 }
 

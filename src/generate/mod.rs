@@ -5,10 +5,13 @@
 //! files atomically; a collector appends annotation lines in index order. The queue bounds
 //! memory, and rendering overlaps encoding. Sample `i` depends only on `(seed, i)`.
 
+mod models;
 mod resume;
+
+pub use models::DEFAULT_MODEL_CACHE_BYTES;
 pub mod sample;
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::fs;
 use std::io::Write as _;
 use std::ops::Range;
@@ -26,9 +29,7 @@ use crate::dataset::manifest::{
 };
 use crate::dataset::{ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef};
 use crate::mesh::Mesh;
-use crate::render::{
-    BackendChoice, FrameSpec, Lighting, ModelHandle, ObjectInstance, RenderError, Renderer,
-};
+use crate::render::{BackendChoice, FrameSpec, Lighting, ObjectInstance, RenderError, Renderer};
 use crate::scene::{SampledView, SceneSpec};
 use crate::seed::{rng_from_seed, sample_seed};
 use sample::{OCCLUDED_BELOW_VISIB_FRACT, PlacedObject, SampleError, SampleInput, encode_sample};
@@ -78,6 +79,8 @@ pub struct GenerateConfig {
     pub shard: Option<Shard>,
     /// Continue the interrupted run in `out_dir` instead of starting a new one.
     pub resume: bool,
+    /// Memory budget for cached models (CPU and device copies), bytes.
+    pub model_cache_bytes: u64,
 }
 
 impl GenerateConfig {
@@ -147,13 +150,6 @@ pub enum GenerateError {
     /// An encoder thread stopped unexpectedly.
     #[error("an encoder thread stopped unexpectedly")]
     EncoderLost,
-}
-
-/// A model of the run's pool, generated on first use.
-struct PoolEntry {
-    info: ModelInfo,
-    mesh: Arc<Mesh>,
-    handle: ModelHandle,
 }
 
 /// A rendered frame on its way to an encoder.
@@ -283,7 +279,7 @@ pub fn generate(
         .max(1);
     let pool_size = u64::from(config.scene.objects().procedural_models);
 
-    let mut pool: HashMap<u64, PoolEntry> = HashMap::new();
+    let mut pool = models::ModelCache::new(config.model_cache_bytes);
     let stop = AtomicBool::new(false);
     let first_error: Mutex<Option<(u64, GenerateError)>> = Mutex::new(None);
     let record_error = |image_id: u64, error: GenerateError| {
@@ -401,10 +397,10 @@ pub fn generate(
     let interrupted = done_before + written < range.end - range.start;
     if !interrupted {
         let mut models = Vec::new();
-        used_models.extend(pool.keys().copied());
+        used_models.extend(pool.infos().keys().copied());
         for index in used_models {
-            let info = match pool.get(&index) {
-                Some(entry) => entry.info.clone(),
+            let info = match pool.infos().get(&index) {
+                Some(info) => info.clone(),
                 None => pool_model_info(config, index)?.0,
             };
             models.push(info);
@@ -463,7 +459,7 @@ fn pool_model_info(
 fn render_sample(
     config: &GenerateConfig,
     renderer: &mut Renderer,
-    pool: &mut HashMap<u64, PoolEntry>,
+    pool: &mut models::ModelCache,
     image_id: u64,
     pool_size: u64,
 ) -> Result<(Job, Duration, Duration), GenerateError> {
@@ -471,24 +467,7 @@ fn render_sample(
     let mut rng = rng_from_seed(seed);
     let category = config.scene.objects().category;
     let index = rng.random_range(0..pool_size);
-    let entry = match pool.entry(index) {
-        std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-        std::collections::hash_map::Entry::Vacant(e) => {
-            let (info, mesh) = pool_model_info(config, index)?;
-            let handle = renderer.upload(&mesh)?;
-            let comment = format!("synth procedural model {} ({})", info.id, info.variant);
-            crate::mesh::obj::write_obj(&mesh, &config.out_dir.join(&info.file), &comment)
-                .map_err(|err| GenerateError::Model {
-                    id: info.id.clone(),
-                    detail: err.to_string(),
-                })?;
-            e.insert(PoolEntry {
-                info,
-                mesh: Arc::new(mesh),
-                handle,
-            })
-        }
-    };
+    let entry = pool.get(config, renderer, index)?;
     let dims = nalgebra::Vector3::from(entry.info.dims);
     let mut view = None;
     for _ in 0..MAX_VIEW_ATTEMPTS {

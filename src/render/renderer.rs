@@ -152,7 +152,7 @@ pub struct Renderer {
     object_buffer: wgpu::Buffer,
     object_group: wgpu::BindGroup,
     object_capacity: u64,
-    models: Vec<GpuModel>,
+    models: Vec<Option<GpuModel>>,
     targets: Option<Targets>,
 }
 
@@ -436,14 +436,21 @@ impl Renderer {
         );
         let (min, max) = mesh.aabb();
         let radius_m = min.abs().sup(&max.abs()).norm();
-        self.models.push(GpuModel {
+        self.models.push(Some(GpuModel {
             vertices: vertex_buffer,
             indices: index_buffer,
             draws,
             materials,
             radius_m,
-        });
+        }));
         Ok(ModelHandle(self.models.len() - 1))
+    }
+
+    /// Frees an uploaded model's buffers; its handle becomes invalid.
+    pub fn remove(&mut self, model: ModelHandle) {
+        if let Some(slot) = self.models.get_mut(model.0) {
+            *slot = None;
+        }
     }
 
     fn ensure_targets(&mut self, width: u32, height: u32) -> Result<(), RenderError> {
@@ -504,7 +511,11 @@ impl Renderer {
         let mut nearest = f64::INFINITY;
         let mut farthest: f64 = 0.0;
         for object in spec.objects {
-            let radius = self.models.get(object.model.0).map_or(0.0, |m| m.radius_m);
+            let radius = self
+                .models
+                .get(object.model.0)
+                .and_then(Option::as_ref)
+                .map_or(0.0, |m| m.radius_m);
             let z = object.camera_from_object.translation.z;
             nearest = nearest.min(z - radius);
             farthest = farthest.max(z + radius);
@@ -517,7 +528,7 @@ impl Renderer {
     /// Renders a frame and reads it back.
     pub fn render(&mut self, spec: &FrameSpec<'_>) -> Result<RenderedFrame, RenderError> {
         for object in spec.objects {
-            if object.model.0 >= self.models.len() {
+            if self.models.get(object.model.0).is_none_or(Option::is_none) {
                 return Err(RenderError::UnknownModel(object.model.0));
             }
         }
@@ -667,7 +678,7 @@ impl Renderer {
             pass.set_bind_group(0, &self.frame_group, &[]);
             for &(k, handle) in objects {
                 // Object k of the frame spec has its uniforms at slot k.
-                let Some(model) = self.models.get(handle.0) else {
+                let Some(Some(model)) = self.models.get(handle.0) else {
                     continue;
                 };
                 pass.set_bind_group(1, &self.object_group, &[(k as u64 * UNIFORM_STRIDE) as u32]);

@@ -1,0 +1,136 @@
+//! The run's models: generated (or loaded) on first use, uploaded once, and kept within a memory
+//! budget by evicting the least recently used. A model is a pure function of the run seed and its
+//! pool index, so an evicted model comes back bit for bit when a later sample draws it again.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
+
+use super::{GenerateConfig, GenerateError};
+use crate::dataset::manifest::ModelInfo;
+use crate::mesh::Mesh;
+use crate::render::{ModelHandle, Renderer};
+
+/// Default budget for cached models, CPU and GPU copies together.
+pub const DEFAULT_MODEL_CACHE_BYTES: u64 = 256 << 20;
+
+/// A cached model.
+pub(super) struct PoolEntry {
+    /// What the manifest says about it.
+    pub info: ModelInfo,
+    /// The mesh, shared with encoder threads (amodal boxes).
+    pub mesh: Arc<Mesh>,
+    /// Its buffers on the device.
+    pub handle: ModelHandle,
+    bytes: u64,
+    last_used: u64,
+}
+
+/// Approximate bytes a mesh occupies on the CPU and on the device.
+fn mesh_bytes(mesh: &Mesh) -> u64 {
+    let vertex = std::mem::size_of::<[f32; 3]>() * 2 + std::mem::size_of::<[f32; 2]>();
+    let triangle = std::mem::size_of::<[u32; 3]>() + std::mem::size_of::<u32>();
+    let per_copy = mesh.positions.len() * vertex + mesh.triangles.len() * triangle;
+    2 * per_copy as u64
+}
+
+/// The cache of a run's models.
+pub(super) struct ModelCache {
+    budget_bytes: u64,
+    used_bytes: u64,
+    clock: u64,
+    entries: HashMap<u64, PoolEntry>,
+    /// Every model drawn so far, by pool index, cached or not.
+    infos: BTreeMap<u64, ModelInfo>,
+}
+
+impl ModelCache {
+    /// An empty cache with a budget.
+    pub fn new(budget_bytes: u64) -> Self {
+        Self {
+            budget_bytes,
+            used_bytes: 0,
+            clock: 0,
+            entries: HashMap::new(),
+            infos: BTreeMap::new(),
+        }
+    }
+
+    /// Every model drawn so far.
+    pub fn infos(&self) -> &BTreeMap<u64, ModelInfo> {
+        &self.infos
+    }
+
+    /// Model `index`, generated, written to the dataset and uploaded if it is not cached.
+    pub fn get(
+        &mut self,
+        config: &GenerateConfig,
+        renderer: &mut Renderer,
+        index: u64,
+    ) -> Result<&PoolEntry, GenerateError> {
+        self.clock += 1;
+        if !self.entries.contains_key(&index) {
+            let (info, mesh) = super::pool_model_info(config, index)?;
+            let path = config.out_dir.join(&info.file);
+            if !self.infos.contains_key(&index) && !path.exists() {
+                let comment = format!("synth procedural model {} ({})", info.id, info.variant);
+                crate::mesh::obj::write_obj(&mesh, &path, &comment).map_err(|err| {
+                    GenerateError::Model {
+                        id: info.id.clone(),
+                        detail: err.to_string(),
+                    }
+                })?;
+            }
+            let bytes = mesh_bytes(&mesh);
+            self.evict_for(bytes, renderer);
+            let handle = renderer.upload(&mesh)?;
+            self.infos.insert(index, info.clone());
+            self.used_bytes += bytes;
+            self.entries.insert(
+                index,
+                PoolEntry {
+                    info,
+                    mesh: Arc::new(mesh),
+                    handle,
+                    bytes,
+                    last_used: 0,
+                },
+            );
+        }
+        let clock = self.clock;
+        let entry = self
+            .entries
+            .get_mut(&index)
+            .ok_or(GenerateError::EncoderLost)?;
+        entry.last_used = clock;
+        Ok(entry)
+    }
+
+    /// Evicts least recently used models until `incoming` more bytes fit (or nothing is left).
+    fn evict_for(&mut self, incoming: u64, renderer: &mut Renderer) {
+        while self.used_bytes + incoming > self.budget_bytes {
+            let Some((&oldest, _)) = self.entries.iter().min_by_key(|(_, e)| e.last_used) else {
+                break;
+            };
+            if let Some(entry) = self.entries.remove(&oldest) {
+                renderer.remove(entry.handle);
+                self.used_bytes -= entry.bytes;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mesh_bytes_grow_with_the_mesh() {
+        let small = crate::procedural::generate(crate::Category::Table, 1).mesh;
+        let big = crate::procedural::generate(crate::Category::Sofa, 1).mesh;
+        assert!(mesh_bytes(&small) > 0);
+        assert_eq!(
+            mesh_bytes(&small) < mesh_bytes(&big),
+            small.triangle_count() < big.triangle_count()
+        );
+    }
+}
