@@ -1,7 +1,10 @@
 //! Throughput and memory of `synth generate`: samples/s end to end at 512x512 with all outputs
 //! and one object, the per-sample render / readback / encode split, how close the run comes to
 //! the bound its stage costs set on this machine's cores, and peak RSS, per backend and per n
-//! (memory must not grow with n).
+//! (memory must not grow with n). Stage times are per sample: render and readback on the render
+//! thread (wall clock), encode summed over encoder threads; "CPU ms" is the whole process's CPU
+//! time per sample (driver threads included), so "limit/s" = cores / CPU ms is the most this
+//! machine can do at that cost, and "of limit" says how close the run comes.
 //!
 //! `cargo bench --bench generate`; env `SYNTH_BENCH_NS` (default `1000,10000`),
 //! `SYNTH_BENCH_RUNS` (default 1; the median run is reported), `SYNTH_BENCH_BACKENDS`
@@ -44,6 +47,8 @@ fn child(spec: &str) {
         out_dir: out.clone(),
         backend,
         exr_compression: ExrCompression::default(),
+        lf_precision: Default::default(),
+        lf_crop: false,
         encoder_threads: None,
         shard: None,
         resume: false,
@@ -55,7 +60,7 @@ fn child(spec: &str) {
         Ok(s) => {
             let per = |d: std::time::Duration| d.as_secs_f64() * 1e3 / s.samples.max(1) as f64;
             println!(
-                "ok\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}",
+                "ok\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}\t{}",
                 s.samples as f64 / s.elapsed.as_secs_f64(),
                 per(s.render),
                 per(s.readback),
@@ -63,6 +68,7 @@ fn child(spec: &str) {
                 s.bytes_written as f64 / 1e6 / s.samples.max(1) as f64,
                 s.peak_rss_bytes.unwrap_or(0) as f64 / 1e6,
                 s.encoder_threads,
+                s.cpu_time.map_or(f64::NAN, per),
                 s.adapter
             );
         }
@@ -88,14 +94,16 @@ fn main() {
         "synth generate benchmark: 512x512, chair preset, one object, {cores} cores, {runs} run(s) each"
     );
     println!(
-        "{:<7} {:>6} {:>9} {:>9} {:>11} {:>9} {:>12} {:>9} {:>8}  adapter",
+        "{:<7} {:>6} {:>9} {:>9} {:>11} {:>9} {:>8} {:>8} {:>8} {:>9} {:>7}  adapter",
         "backend",
         "n",
         "samples/s",
         "render ms",
         "readback ms",
         "encode ms",
-        "bound samp/s",
+        "CPU ms",
+        "limit/s",
+        "of limit",
         "MB/sample",
         "RSS MB"
     );
@@ -130,17 +138,19 @@ fn main() {
             rows.sort_by(|a, b| rate(a).total_cmp(&rate(b)));
             let r = &rows[rows.len() / 2];
             let f = |k: usize| r[k].parse::<f64>().unwrap_or(f64::NAN);
-            // If every stage kept every core busy: cores / (sum of per-sample stage costs).
-            let bound = cores as f64 * 1e3 / (f(2) + f(3) + f(4));
+            // The limit: every core busy at the run's CPU cost per sample (all threads).
+            let cpu_ms = f(8);
+            let limit = cores as f64 * 1e3 / cpu_ms;
             println!(
-                "{backend:<7} {n:>6} {:>9.1} {:>9.2} {:>11.2} {:>9.2} {bound:>12.1} {:>9.2} {:>8.0}  {}",
+                "{backend:<7} {n:>6} {:>9.1} {:>9.2} {:>11.2} {:>9.2} {cpu_ms:>8.2} {limit:>8.1} {:>7.0}% {:>9.2} {:>7.0}  {}",
                 f(1),
                 f(2),
                 f(3),
                 f(4),
+                100.0 * f(1) / limit,
                 f(5),
                 f(6),
-                r[8]
+                r[9]
             );
         }
     }

@@ -214,6 +214,8 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
         shard: None,
         adapter: "ray casting".into(),
         exr_compression: ExrCompression::Rle,
+        lf_precision: Default::default(),
+        lf_crop: false,
         scene: serde_json::Value::Null,
         conventions: Conventions::current(OCCLUDED_BELOW),
         models: models

@@ -247,3 +247,58 @@ fn overwrite_replaces_a_dataset() {
         "old samples must be gone"
     );
 }
+
+#[test]
+fn cropped_and_half_precision_location_fields() {
+    let dir = TempDir::new("lf-options");
+    let common = [
+        "--n",
+        "3",
+        "--size",
+        "128x96",
+        "--seed",
+        "5",
+        "--category",
+        "car",
+    ];
+    let (full, cropped, half) = (
+        dir.path().join("full"),
+        dir.path().join("cropped"),
+        dir.path().join("half"),
+    );
+    generate(&full, &common);
+    generate(&cropped, &[&common[..], &["--lf-crop"]].concat());
+    generate(&half, &[&common[..], &["--lf-precision", "f16"]].concat());
+    let annotations = read_annotations(&cropped).expect("annotations");
+    for a in &annotations {
+        // Cropping changes nothing a reader sees: same values, smaller files.
+        let c = check_sample(&cropped, a).expect("check cropped");
+        assert!(
+            c.lf_reprojection_max_px < LF_TOLERANCE_PX && c.depth_max_rel < DEPTH_TOLERANCE_REL
+        );
+        let (_, _, lf_full) =
+            synth::dataset::exr::read_location_field(&full.join(&a.lf)).expect("lf");
+        let (_, _, lf_crop) =
+            synth::dataset::exr::read_location_field(&cropped.join(&a.lf)).expect("lf");
+        assert_eq!(lf_full, lf_crop);
+        let size =
+            |root: &std::path::Path| std::fs::metadata(root.join(&a.lf)).expect("meta").len();
+        assert!(size(&cropped) < size(&full));
+        for file in [&a.rgb, &a.mask, &a.depth] {
+            assert_eq!(
+                std::fs::read(full.join(file)).expect("read"),
+                std::fs::read(cropped.join(file)).expect("read")
+            );
+        }
+        // Half floats keep 11 bits: the error scales with the object's size in pixels.
+        let h = check_sample(&half, a).expect("check half");
+        let diagonal_px = a.objects[0].bbox_visible.expect("visible").diagonal();
+        assert!(
+            h.lf_reprojection_max_px < 2e-3 * diagonal_px,
+            "f16: {} px for an object of {diagonal_px} px",
+            h.lf_reprojection_max_px
+        );
+    }
+    let manifest = std::fs::read_to_string(half.join("manifest.json")).expect("manifest");
+    assert!(manifest.contains("\"lf_precision\": \"f16\""));
+}

@@ -62,6 +62,15 @@ pub struct GenerateArgs {
     /// writes files about 30% smaller at about 4x the encoding time [default: rle].
     #[arg(long)]
     pub exr_compression: Option<String>,
+    /// Location-field sample type: f32 (exact) or f16 (half the size; reprojects within a few
+    /// hundredths of a pixel) [default: f32].
+    #[arg(long, value_name = "f32|f16")]
+    pub lf_precision: Option<String>,
+    /// Store each location field cropped to its foreground rectangle (the EXR data window; the
+    /// display window stays the whole image). Readers that honour data windows (OpenEXR, synth)
+    /// see zeros outside it; OpenCV returns the data window alone.
+    #[arg(long)]
+    pub lf_crop: bool,
     /// Render only shard K of N (K in 0..N): a contiguous block of the run's samples, which
     /// `synth merge` combines into the dataset one run would write.
     #[arg(long, value_name = "K/N", conflicts_with = "shard_from_env")]
@@ -310,6 +319,14 @@ pub fn config_from_args(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
         out_dir,
         backend,
         exr_compression,
+        lf_precision: args
+            .lf_precision
+            .as_deref()
+            .map(str::parse)
+            .transpose()
+            .map_err(|e: String| anyhow::anyhow!("--lf-precision: {e}"))?
+            .unwrap_or_default(),
+        lf_crop: args.lf_crop,
         encoder_threads: args.threads,
         shard,
         resume: false,
@@ -326,6 +343,8 @@ fn resume_config(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
         ("--size", args.size.is_some()),
         ("--scene", args.scene.is_some()),
         ("--exr-compression", args.exr_compression.is_some()),
+        ("--lf-precision", args.lf_precision.is_some()),
+        ("--lf-crop", args.lf_crop),
         ("--shard", args.shard.is_some() || args.shard_from_env),
         ("--overwrite", args.overwrite),
     ]
@@ -361,6 +380,8 @@ fn resume_config(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
         out_dir,
         backend: parse_backend(&args.backend)?,
         exr_compression: manifest.exr_compression,
+        lf_precision: manifest.lf_precision,
+        lf_crop: manifest.lf_crop,
         encoder_threads: args.threads,
         shard: manifest.shard.map(|s| Shard {
             index: s.index,

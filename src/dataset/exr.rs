@@ -56,28 +56,82 @@ impl std::str::FromStr for ExrCompression {
     }
 }
 
-/// Encodes named float32 channels of a `width x height` image into EXR bytes, scan lines in
-/// increasing order so the bytes are a pure function of the input.
-pub fn encode_f32_channels(
+/// Sample type of location-field channels.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LfPrecision {
+    /// 32-bit floats: exact (the default).
+    #[default]
+    F32,
+    /// 16-bit floats: half the size; coordinates keep 11 significant bits (about 0.25 mm at
+    /// 0.5 m from the object's centre), so the location field reprojects within a few
+    /// hundredths of a pixel rather than exactly.
+    F16,
+}
+
+impl std::str::FromStr for LfPrecision {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "f32" => Ok(Self::F32),
+            "f16" => Ok(Self::F16),
+            other => Err(format!("unknown precision '{other}' (known: f32, f16)")),
+        }
+    }
+}
+
+/// A sub-rectangle of an image in pixels: columns `x..x + width`, rows `y..y + height`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PixelRect {
+    /// First column.
+    pub x: u32,
+    /// First row.
+    pub y: u32,
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+}
+
+/// Encodes named channels of a `width x height` image into EXR bytes, scan lines in increasing
+/// order so the bytes are a pure function of the input. With `window`, only that rectangle is
+/// stored (the EXR data window) while the display window stays the whole image.
+pub fn encode_channels(
     width: u32,
     height: u32,
-    channels: Vec<(&str, Vec<f32>)>,
+    channels: Vec<(&str, FlatSamples)>,
     compression: ExrCompression,
+    window: Option<PixelRect>,
 ) -> Result<Vec<u8>, DatasetError> {
+    let window = window.unwrap_or(PixelRect {
+        x: 0,
+        y: 0,
+        width,
+        height,
+    });
     let list: Vec<AnyChannel<FlatSamples>> = channels
         .into_iter()
-        .map(|(name, samples)| AnyChannel::new(name, FlatSamples::F32(samples)))
+        .map(|(name, samples)| AnyChannel::new(name, samples))
         .collect();
     let encoding = Encoding {
         compression: compression.to_exr(),
         blocks: exr::image::Blocks::ScanLines,
         line_order: LineOrder::Increasing,
     };
-    let image = Image::from_encoded_channels(
-        (width as usize, height as usize),
+    let layer_attributes = exr::meta::header::LayerAttributes {
+        layer_position: exr::math::Vec2(window.x as i32, window.y as i32),
+        ..Default::default()
+    };
+    let layer = exr::image::Layer::new(
+        (window.width as usize, window.height as usize),
+        layer_attributes,
         encoding,
         AnyChannels::sort(SmallVec::from_vec(list)),
     );
+    let display =
+        exr::meta::attribute::IntegerBounds::new((0, 0), (width as usize, height as usize));
+    let image = Image::new(exr::meta::header::ImageAttributes::new(display), layer);
     let mut bytes = Cursor::new(Vec::new());
     image
         .write()
@@ -90,33 +144,109 @@ pub fn encode_f32_channels(
     Ok(bytes.into_inner())
 }
 
-/// Encodes a location field: per pixel object XYZ as channels R, G, B.
+/// How location fields are stored.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LfEncoding {
+    /// Compression.
+    pub compression: ExrCompression,
+    /// Sample type.
+    pub precision: LfPrecision,
+    /// Store only the rectangle holding the foreground (the EXR data window); readers that
+    /// honour data windows (OpenEXR, synth) see zeros elsewhere.
+    pub crop_to_foreground: bool,
+}
+
+/// The smallest rectangle holding every pixel where `foreground` is true; a 1x1 rectangle at
+/// the origin when there is none (EXR data windows cannot be empty).
+pub fn foreground_rect(width: u32, foreground: impl Iterator<Item = bool>) -> PixelRect {
+    let mut bounds: Option<(u32, u32, u32, u32)> = None;
+    for (i, _) in foreground.enumerate().filter(|(_, f)| *f) {
+        let (col, row) = (i as u32 % width, i as u32 / width);
+        bounds = Some(match bounds {
+            None => (col, row, col, row),
+            Some((c0, r0, c1, r1)) => (c0.min(col), r0.min(row), c1.max(col), r1.max(row)),
+        });
+    }
+    let (c0, r0, c1, r1) = bounds.unwrap_or((0, 0, 0, 0));
+    PixelRect {
+        x: c0,
+        y: r0,
+        width: c1 - c0 + 1,
+        height: r1 - r0 + 1,
+    }
+}
+
+/// Encodes a location field: per pixel object XYZ as channels R, G, B. `foreground` (one flag
+/// per pixel) sets the data window when cropping.
+pub fn encode_location_field_with(
+    width: u32,
+    height: u32,
+    points_in_object: &[[f32; 3]],
+    foreground: &[bool],
+    encoding: LfEncoding,
+) -> Result<Vec<u8>, DatasetError> {
+    let window = encoding
+        .crop_to_foreground
+        .then(|| foreground_rect(width, foreground.iter().copied()));
+    let rect = window.unwrap_or(PixelRect {
+        x: 0,
+        y: 0,
+        width,
+        height,
+    });
+    let channel = |axis: usize| -> FlatSamples {
+        let values = (rect.y..rect.y + rect.height).flat_map(|row| {
+            let start = (row * width + rect.x) as usize;
+            points_in_object[start..start + rect.width as usize]
+                .iter()
+                .map(move |p| p[axis])
+        });
+        match encoding.precision {
+            LfPrecision::F32 => FlatSamples::F32(values.collect()),
+            LfPrecision::F16 => FlatSamples::F16(values.map(exr::prelude::f16::from_f32).collect()),
+        }
+    };
+    encode_channels(
+        width,
+        height,
+        vec![("R", channel(0)), ("G", channel(1)), ("B", channel(2))],
+        encoding.compression,
+        window,
+    )
+}
+
+/// Encodes a full-size float32 location field: per pixel object XYZ as channels R, G, B.
 pub fn encode_location_field(
     width: u32,
     height: u32,
     points_in_object: &[[f32; 3]],
     compression: ExrCompression,
 ) -> Result<Vec<u8>, DatasetError> {
-    let channel = |axis: usize| points_in_object.iter().map(|p| p[axis]).collect();
-    encode_f32_channels(
-        width,
-        height,
-        vec![("R", channel(0)), ("G", channel(1)), ("B", channel(2))],
+    let encoding = LfEncoding {
         compression,
-    )
+        ..Default::default()
+    };
+    encode_location_field_with(width, height, points_in_object, &[], encoding)
 }
 
-/// Encodes a depth map as channel Y.
+/// Encodes a depth map as float32 channel Y.
 pub fn encode_depth(
     width: u32,
     height: u32,
     depth_m: Vec<f32>,
     compression: ExrCompression,
 ) -> Result<Vec<u8>, DatasetError> {
-    encode_f32_channels(width, height, vec![("Y", depth_m)], compression)
+    encode_channels(
+        width,
+        height,
+        vec![("Y", FlatSamples::F32(depth_m))],
+        compression,
+        None,
+    )
 }
 
-/// A decoded EXR: size and every channel as f32, by name.
+/// A decoded EXR: display-window size and every channel as f32, by name, expanded to the display
+/// window (zeros outside the data window).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExrChannels {
     /// Width in pixels.
@@ -140,21 +270,39 @@ pub fn read_exr(path: &Path) -> Result<ExrChannels, DatasetError> {
             path: path.to_owned(),
             detail: e.to_string(),
         })?;
+    let display = image.attributes.display_window;
     let layer = image.layer_data;
+    let (width, height) = (display.size.width(), display.size.height());
+    let origin = layer.attributes.layer_position - display.position;
+    let (data_w, data_h) = (layer.size.width(), layer.size.height());
+    let inside = origin.x() >= 0
+        && origin.y() >= 0
+        && origin.x() as usize + data_w <= width
+        && origin.y() as usize + data_h <= height;
+    if !inside {
+        return Err(DatasetError::Decode {
+            path: path.to_owned(),
+            detail: "the data window leaves the display window".into(),
+        });
+    }
+    let (x0, y0) = (origin.x() as usize, origin.y() as usize);
     let channels = layer
         .channel_data
         .list
         .iter()
         .map(|c| {
-            (
-                c.name.to_string(),
-                c.sample_data.values_as_f32().collect::<Vec<f32>>(),
-            )
+            let data: Vec<f32> = c.sample_data.values_as_f32().collect();
+            let mut full = vec![0f32; width * height];
+            for (row, chunk) in data.chunks_exact(data_w.max(1)).enumerate() {
+                let start = (y0 + row) * width + x0;
+                full[start..start + data_w].copy_from_slice(chunk);
+            }
+            (c.name.to_string(), full)
         })
         .collect();
     Ok(ExrChannels {
-        width: layer.size.width() as u32,
-        height: layer.size.height() as u32,
+        width: width as u32,
+        height: height as u32,
         channels,
     })
 }
@@ -213,6 +361,64 @@ mod tests {
                 bytes,
                 encode_location_field(w, h, &points, c).expect("again")
             );
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn cropped_and_half_location_fields_read_back() {
+        let (w, h) = (40u32, 30u32);
+        let foreground: Vec<bool> = (0..w * h)
+            .map(|i| (5..17).contains(&(i % w)) && (8..21).contains(&(i / w)))
+            .collect();
+        let points: Vec<[f32; 3]> = foreground
+            .iter()
+            .enumerate()
+            .map(|(i, &f)| {
+                if f {
+                    [i as f32 * 1e-3, 0.25, -0.125]
+                } else {
+                    [0.0; 3]
+                }
+            })
+            .collect();
+        let rect = foreground_rect(w, foreground.iter().copied());
+        assert_eq!(
+            rect,
+            PixelRect {
+                x: 5,
+                y: 8,
+                width: 12,
+                height: 13
+            }
+        );
+        let dir = std::env::temp_dir().join(format!("synth-exr-crop-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        for precision in [LfPrecision::F32, LfPrecision::F16] {
+            let encoding = LfEncoding {
+                compression: ExrCompression::Rle,
+                precision,
+                crop_to_foreground: true,
+            };
+            let bytes =
+                encode_location_field_with(w, h, &points, &foreground, encoding).expect("encode");
+            let path = dir.join(format!("{precision:?}.exr"));
+            std::fs::write(&path, &bytes).expect("write");
+            let (rw, rh, back) = read_location_field(&path).expect("read");
+            assert_eq!((rw, rh), (w, h));
+            for (a, b) in points.iter().zip(&back) {
+                for k in 0..3 {
+                    // f16 keeps 11 significant bits: relative error below 2^-11.
+                    let tolerance = match precision {
+                        LfPrecision::F32 => 0.0,
+                        LfPrecision::F16 => a[k].abs() * 2f32.powi(-11),
+                    };
+                    assert!(
+                        (a[k] - b[k]).abs() <= tolerance,
+                        "{precision:?}: {a:?} vs {b:?}"
+                    );
+                }
+            }
         }
         std::fs::remove_dir_all(&dir).ok();
     }

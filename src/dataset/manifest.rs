@@ -123,6 +123,12 @@ pub struct Manifest {
     pub adapter: String,
     /// EXR compression of location fields and depth.
     pub exr_compression: crate::dataset::exr::ExrCompression,
+    /// Sample type of the location fields (`f32` unless `--lf-precision f16`).
+    #[serde(default)]
+    pub lf_precision: crate::dataset::exr::LfPrecision,
+    /// Whether location fields store only their foreground rectangle (EXR data window).
+    #[serde(default)]
+    pub lf_crop: bool,
     /// The resolved scene.
     pub scene: serde_json::Value,
     /// The conventions.

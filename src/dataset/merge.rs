@@ -112,6 +112,8 @@ pub fn merged_manifest(shards: &[PathBuf]) -> Result<Manifest, MergeError> {
             && m.n == first.n
             && m.scene == first.scene
             && m.exr_compression == first.exr_compression
+            && m.lf_precision == first.lf_precision
+            && m.lf_crop == first.lf_crop
             && m.synth_version == first.synth_version
             && m.shard.map(|s| s.count) == Some(count);
         if !same_run {

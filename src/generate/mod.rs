@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 
 use rand::RngExt as _;
 
-use crate::dataset::exr::ExrCompression;
+use crate::dataset::exr::{ExrCompression, LfEncoding, LfPrecision};
 use crate::dataset::files::write_atomic;
 use crate::dataset::manifest::{
     Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo, ShardInfo,
@@ -73,6 +73,10 @@ pub struct GenerateConfig {
     pub backend: BackendChoice,
     /// EXR compression for location fields and depth.
     pub exr_compression: ExrCompression,
+    /// Sample type of the location fields.
+    pub lf_precision: LfPrecision,
+    /// Store location fields cropped to the foreground (the EXR data window).
+    pub lf_crop: bool,
     /// Encoder threads; `None` for one per core.
     pub encoder_threads: Option<usize>,
     /// The shard this process renders; `None` for the whole run.
@@ -115,6 +119,9 @@ pub struct GenerateSummary {
     pub encoder_threads: usize,
     /// Peak resident memory of the process in bytes, where the OS reports it.
     pub peak_rss_bytes: Option<u64>,
+    /// CPU time the whole process (renderer, driver and encoder threads) spent on the run,
+    /// where the OS reports it.
+    pub cpu_time: Option<Duration>,
 }
 
 /// Why a run failed.
@@ -194,6 +201,18 @@ pub fn create_layout(out_dir: &Path) -> Result<(), DatasetError> {
     Ok(())
 }
 
+/// User + system CPU time of this process so far (Linux `/proc/self/stat`), if the OS tells.
+pub fn process_cpu_time() -> Option<Duration> {
+    /// Linux reports these times in USER_HZ ticks, 100 per second on every architecture.
+    const TICKS_PER_SECOND: u64 = 100;
+    let stat = fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
+    Some(Duration::from_millis(ticks * 1000 / TICKS_PER_SECOND))
+}
+
 /// Peak resident set size of this process (Linux `VmHWM`), if the OS tells.
 pub fn peak_rss_bytes() -> Option<u64> {
     let status = fs::read_to_string("/proc/self/status").ok()?;
@@ -233,6 +252,8 @@ fn manifest_of(
         }),
         adapter: adapter.to_owned(),
         exr_compression: config.exr_compression,
+        lf_precision: config.lf_precision,
+        lf_crop: config.lf_crop,
         scene: serde_json::to_value(&config.scene).map_err(|e| DatasetError::Encode {
             what: "manifest",
             detail: e.to_string(),
@@ -251,6 +272,7 @@ pub fn generate(
     cancel: &AtomicBool,
 ) -> Result<GenerateSummary, GenerateError> {
     let start = Instant::now();
+    let cpu_at_start = process_cpu_time();
     let range = config.range();
     let mut renderer = Renderer::new(config.backend)?;
     let adapter = renderer.adapter().to_string();
@@ -423,6 +445,9 @@ pub fn generate(
         encode: encode_time.into_inner().unwrap_or_else(|e| e.into_inner()),
         encoder_threads,
         peak_rss_bytes: peak_rss_bytes(),
+        cpu_time: process_cpu_time()
+            .zip(cpu_at_start)
+            .map(|(end, start)| end.saturating_sub(start)),
     })
 }
 
@@ -528,7 +553,11 @@ fn encode_and_write(config: &GenerateConfig, job: &Job) -> Result<Done, Generate
             background_rgb: background.as_raw(),
             objects: &job.objects,
         },
-        config.exr_compression,
+        LfEncoding {
+            compression: config.exr_compression,
+            precision: config.lf_precision,
+            crop_to_foreground: config.lf_crop,
+        },
     )?;
     let mut bytes = 0;
     for (relative, data) in &encoded.files {

@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 
 use crate::camera::{Intrinsics, Pose};
 use crate::category::Category;
-use crate::dataset::exr::{self, ExrCompression};
+use crate::dataset::exr::{self, LfEncoding};
 use crate::dataset::{DatasetError, ImageAnnotation, ModelRef, ObjectAnnotation, png};
 use crate::geometry::{Box2, box_corners, project_box_corners, vector19};
 use crate::mesh::Mesh;
@@ -231,7 +231,7 @@ pub fn composite_rgb(frame: &RenderedFrame, background_rgb: &[u8]) -> Vec<u8> {
 /// Assembles and encodes a sample.
 pub fn encode_sample(
     input: &SampleInput<'_>,
-    exr_compression: ExrCompression,
+    lf_encoding: LfEncoding,
 ) -> Result<EncodedSample, SampleError> {
     let paths = SamplePaths::of(input.image_id);
     let annotation = annotate(input, &paths)?;
@@ -243,12 +243,22 @@ pub fn encode_sample(
         (paths.rgb, png::encode_rgb(w, h, &rgb)?),
         (
             paths.lf,
-            exr::encode_location_field(w, h, &frame.points_in_object, exr_compression)?,
+            exr::encode_location_field_with(
+                w,
+                h,
+                &frame.points_in_object,
+                &frame
+                    .instance_ids
+                    .iter()
+                    .map(|&id| id != 0)
+                    .collect::<Vec<_>>(),
+                lf_encoding,
+            )?,
         ),
         (paths.mask, png::encode_mask(w, h, &frame.instance_ids)?),
         (
             paths.depth,
-            exr::encode_depth(w, h, depth, exr_compression)?,
+            exr::encode_depth(w, h, depth, lf_encoding.compression)?,
         ),
     ];
     Ok(EncodedSample { annotation, files })
