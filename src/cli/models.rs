@@ -1,4 +1,10 @@
-//! `synth models`: the built-in procedural model families, exported for inspection.
+//! `synth models`: the built-in procedural model families, exported for inspection, and
+//! real model files inspected the way the generator will load them.
+//!
+//! `synth models inspect PATH` loads a model file or a directory of them through
+//! [`crate::mesh::library`] and prints what synth will use: triangles, materials, textures
+//! found and missing, extents before and after normalisation, the scale and where it came
+//! from, and warnings.
 //!
 //! `synth models export` writes models `0..n` of a category's model pool for a run seed, so a
 //! dataset generated with `--seed S` uses exactly the models `models export --seed S` writes.
@@ -15,6 +21,10 @@ use rayon::prelude::*;
 
 use crate::category::Category;
 use crate::mesh::glb::{GlbMetadata, write_glb};
+use crate::mesh::library::{
+    self, LibraryOptions, LoadOptions, ModelLibrary, ModelReport, OnBadModel, ScaleFrom,
+};
+use crate::mesh::normalise::{Axis, AxisConvention, SizePrior};
 use crate::mesh::obj::write_obj;
 use crate::procedural::{self, ProceduralModel};
 
@@ -39,6 +49,62 @@ pub enum ModelsCommand {
     /// Write procedural models of one category as OBJ (+ MTL) or GLB files, named
     /// `<category>-<index>` (e.g. chair-0007.obj), for inspection in any viewer.
     Export(ExportArgs),
+    /// Load an OBJ, glTF or GLB file, or every model file under a directory, and print what
+    /// synth will use: triangles, materials, textures, extents before and after
+    /// normalisation, scale, warnings.
+    Inspect(InspectArgs),
+}
+
+/// Where `synth models inspect` takes the scale from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScaleFromArg {
+    /// The sidecar or catalog size, else the category's size prior (with --category), else
+    /// the file's units.
+    Auto,
+    /// The sidecar `<model>.json` or `catalog.json` size; an error where there is none.
+    Catalog,
+    /// The category's size range (needs --category).
+    Prior,
+    /// The file's own units times --unit-m.
+    File,
+}
+
+/// What `synth models inspect` does with a file that fails to load.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OnBadModelArg {
+    /// Stop with the first error, naming the file.
+    Fail,
+    /// Report the file as skipped and go on.
+    Skip,
+}
+
+/// Arguments of `synth models inspect`.
+#[derive(Debug, clap::Args)]
+pub struct InspectArgs {
+    /// A model file (.obj, .gltf, .glb) or a directory searched recursively.
+    pub path: PathBuf,
+    /// The files' up axis (+x, -x, +y, -y, +z, -z) [default: the catalog's, else +y].
+    #[arg(long, allow_hyphen_values = true)]
+    pub up: Option<String>,
+    /// The axis the files' fronts face [default: the catalog's, else +z].
+    #[arg(long, allow_hyphen_values = true)]
+    pub front: Option<String>,
+    /// Where the real-world scale comes from.
+    #[arg(long, value_enum, default_value_t = ScaleFromArg::Auto)]
+    pub scale_from: ScaleFromArg,
+    /// Metres per file unit, for --scale-from file and prior [default: the catalog's, else 1].
+    #[arg(long)]
+    pub unit_m: Option<f64>,
+    /// Only models of this category (a directory's catalog lists categories); also sets the
+    /// size prior.
+    #[arg(long)]
+    pub category: Option<String>,
+    /// What to do with a file that fails to load.
+    #[arg(long, value_enum, default_value_t = OnBadModelArg::Fail)]
+    pub on_bad_model: OnBadModelArg,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// File formats of `synth models export`.
@@ -96,6 +162,7 @@ pub struct ExportArgs {
 pub fn run(args: ModelsArgs) -> anyhow::Result<ExitCode> {
     match args.command {
         ModelsCommand::Export(args) => export(args),
+        ModelsCommand::Inspect(args) => inspect(&args),
     }
 }
 
@@ -318,6 +385,171 @@ fn export(args: ExportArgs) -> anyhow::Result<ExitCode> {
             seconds,
             plan.n as f64 / seconds.max(1e-9)
         );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Load options from `inspect` flags.
+fn load_options(args: &InspectArgs, category: Option<Category>) -> anyhow::Result<LoadOptions> {
+    let parse_axis = |flag: &str, text: &Option<String>| -> anyhow::Result<Option<Axis>> {
+        text.as_deref()
+            .map(|t| t.parse::<Axis>().with_context(|| format!("--{flag}")))
+            .transpose()
+    };
+    let up = parse_axis("up", &args.up)?;
+    let front = parse_axis("front", &args.front)?;
+    let axes = match (up, front) {
+        (None, None) => None,
+        (up, front) => {
+            let axes = AxisConvention {
+                up: up.unwrap_or(AxisConvention::CANONICAL.up),
+                front: front.unwrap_or(AxisConvention::CANONICAL.front),
+            };
+            axes.canonical_from_source()?;
+            Some(axes)
+        }
+    };
+    if let Some(unit_m) = args.unit_m
+        && !(unit_m.is_finite() && unit_m > 0.0)
+    {
+        bail!("--unit-m must be positive (got {unit_m})");
+    }
+    let scale_from = match args.scale_from {
+        ScaleFromArg::Auto => ScaleFrom::Auto,
+        ScaleFromArg::Catalog => ScaleFrom::Catalog,
+        ScaleFromArg::Prior => ScaleFrom::Prior,
+        ScaleFromArg::File => ScaleFrom::File,
+    };
+    if scale_from == ScaleFrom::Prior && category.is_none() {
+        bail!("--scale-from prior needs --category (the prior is the category's size range)");
+    }
+    Ok(LoadOptions {
+        axes,
+        scale_from,
+        unit_m: args.unit_m,
+        size_prior: category.map(|c| SizePrior::from(procedural::dims_range(c))),
+        ..LoadOptions::default()
+    })
+}
+
+fn fmt_dims(d: [f64; 3]) -> String {
+    format!("{:.4} x {:.4} x {:.4}", d[0], d[1], d[2])
+}
+
+fn fmt_list(items: &[String]) -> String {
+    if items.is_empty() {
+        "none".to_owned()
+    } else {
+        items.join(", ")
+    }
+}
+
+/// The text block `inspect` prints for one model.
+fn describe_report(id: &str, report: &ModelReport) -> String {
+    let mut out = format!(
+        "{id} ({})\n  triangles {}, vertices {}, materials {}, normals {}\n",
+        report.format,
+        report.triangles,
+        report.vertices,
+        report.materials,
+        if report.normals_computed {
+            "computed"
+        } else {
+            "from the file"
+        }
+    );
+    if let Some(category) = &report.category {
+        out += &format!("  category {category}\n");
+    }
+    out += &format!(
+        "  textures found: {}\n  textures missing: {}\n",
+        fmt_list(&report.textures_found),
+        fmt_list(&report.textures_missing)
+    );
+    out += &format!(
+        "  axes: {}\n  extents before: {} (file units and axes)\n  extents after:  {} m (x y z)\n",
+        report.axes,
+        fmt_dims(report.extents_before),
+        fmt_dims(report.extents_after_m)
+    );
+    out += &format!(
+        "  scale: x {:.6}, y {:.6}, z {:.6} from {}\n",
+        report.scale[0], report.scale[1], report.scale[2], report.scale_source
+    );
+    if report.degenerate_triangles > 0 {
+        out += &format!(
+            "  degenerate triangles dropped: {}\n",
+            report.degenerate_triangles
+        );
+    }
+    for w in &report.warnings {
+        out += &format!("  warning: {w}\n");
+    }
+    out
+}
+
+/// The JSON `inspect --json` prints.
+fn library_json(library: &ModelLibrary) -> serde_json::Value {
+    serde_json::json!({
+        "dir": library.dir,
+        "category": library.category.map(Category::name),
+        "models": library.models.iter().map(|m| serde_json::json!({
+            "id": m.id,
+            "path": m.model.source,
+            "report": m.model.report,
+        })).collect::<Vec<_>>(),
+        "skipped": library.skipped.iter().map(|s| serde_json::json!({
+            "id": s.id,
+            "path": s.error.path(),
+            "error": s.error.to_string(),
+        })).collect::<Vec<_>>(),
+        "other_category": library.other_category,
+    })
+}
+
+/// `synth models inspect`.
+fn inspect(args: &InspectArgs) -> anyhow::Result<ExitCode> {
+    let category: Option<Category> = args.category.as_deref().map(str::parse).transpose()?;
+    let load = load_options(args, category)?;
+    if !args.path.exists() {
+        bail!("{} does not exist", args.path.display());
+    }
+    let library = if args.path.is_dir() {
+        let options = LibraryOptions {
+            load,
+            on_bad_model: match args.on_bad_model {
+                OnBadModelArg::Fail => OnBadModel::Fail,
+                OnBadModelArg::Skip => OnBadModel::Skip,
+            },
+        };
+        library::load_models(&args.path, category, &options)?
+    } else {
+        let model = library::load_model(&args.path, &load)?;
+        let id = args
+            .path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        ModelLibrary {
+            dir: args.path.parent().map(Path::to_owned).unwrap_or_default(),
+            category,
+            models: vec![library::LibraryModel { id, model }],
+            skipped: Vec::new(),
+            other_category: Vec::new(),
+        }
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&library_json(&library))?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    for m in &library.models {
+        print!("{}", describe_report(&m.id, &m.model.report));
+    }
+    for s in &library.skipped {
+        println!("skipped {}: {}", s.id, s.error);
+    }
+    if args.path.is_dir() {
+        println!("{}", library.summary());
     }
     Ok(ExitCode::SUCCESS)
 }

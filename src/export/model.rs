@@ -30,12 +30,14 @@ pub fn load_obj(path: &Path) -> Result<Mesh, ExportError> {
         .map(|m| Material {
             name: m.name,
             base_color: m.diffuse.unwrap_or([1.0; 3]),
+            base_color_texture: None,
         })
         .collect();
     let default_material = materials.len() as u32;
     materials.push(Material {
         name: "default".into(),
         base_color: [1.0; 3],
+        base_color_texture: None,
     });
     let mut mesh = Mesh {
         materials,
@@ -135,6 +137,7 @@ mod tests {
                 [0.0, 0.0, 1.0],
             ],
             normals: vec![],
+            uvs: vec![],
             triangles: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
             triangle_materials: vec![0; 4],
             materials: vec![],
@@ -152,6 +155,7 @@ mod tests {
         mesh.materials = vec![Material {
             name: "red paint".into(),
             base_color: [0.8, 0.1, 0.1],
+            base_color_texture: None,
         }];
         crate::mesh::obj::write_obj(&mesh, &path, "a tetrahedron\nin metres").expect("write");
         let back = load_obj(&path).expect("load");

@@ -5,17 +5,37 @@
 //! 3D box, +y up, front towards +z, +x = y cross z; metres at real-world scale.
 
 pub mod glb;
+pub mod gltf;
+pub mod library;
+pub mod normalise;
 pub mod obj;
+pub mod texture;
+
+use std::sync::Arc;
 
 use nalgebra::Vector3;
 
-/// A surface material: a name and a diffuse colour.
+/// A decoded colour texture, shared between the materials that use it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texture {
+    /// Where it came from: the file name, or the glTF image's name or index.
+    pub name: String,
+    /// The texels, sRGB 8-bit with straight alpha; row 0 is the top of the image.
+    pub image: Arc<image::RgbaImage>,
+}
+
+/// A surface material: a name, a diffuse colour and an optional colour texture.
+///
+/// The surface colour is `base_color` times the texel (decoded from sRGB to linear) where a
+/// texture is attached, glTF's `baseColorFactor` times `baseColorTexture` rule.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {
     /// Material name (the part it colours, for procedural models).
     pub name: String,
     /// Diffuse base colour, linear RGB in [0, 1].
     pub base_color: [f32; 3],
+    /// Colour texture, sampled by the mesh's `uvs` (u to the right, v down the image).
+    pub base_color_texture: Option<Texture>,
 }
 
 /// An indexed triangle mesh with per-vertex normals and per-triangle materials.
@@ -27,6 +47,9 @@ pub struct Mesh {
     pub positions: Vec<[f32; 3]>,
     /// Unit vertex normals, one per position.
     pub normals: Vec<[f32; 3]>,
+    /// Texture coordinates, one per position, or empty when the mesh has none. glTF's
+    /// convention: (0, 0) is the top-left corner of the image, v points down.
+    pub uvs: Vec<[f32; 2]>,
     /// Vertex indices, three per triangle.
     pub triangles: Vec<[u32; 3]>,
     /// Index into `materials` for each triangle.
@@ -77,7 +100,7 @@ pub enum MeshError {
     NonFinite {
         /// The vertex.
         vertex: usize,
-        /// "position" or "normal".
+        /// "position", "normal" or "uv".
         what: &'static str,
     },
     /// The mesh has no extent along some axis.
@@ -105,6 +128,13 @@ impl Mesh {
             return Err(MeshError::LengthMismatch {
                 what: "normals",
                 actual: self.normals.len(),
+                expected: self.positions.len(),
+            });
+        }
+        if !self.uvs.is_empty() && self.uvs.len() != self.positions.len() {
+            return Err(MeshError::LengthMismatch {
+                what: "uvs",
+                actual: self.uvs.len(),
                 expected: self.positions.len(),
             });
         }
@@ -147,6 +177,13 @@ impl Mesh {
                     what: "normal",
                 });
             }
+        }
+        if let Some(vertex) = self
+            .uvs
+            .iter()
+            .position(|uv| !uv.iter().all(|v| v.is_finite()))
+        {
+            return Err(MeshError::NonFinite { vertex, what: "uv" });
         }
         let dims = self.dims();
         for (axis, d) in ["x", "y", "z"].into_iter().zip(dims.iter()) {
@@ -212,11 +249,13 @@ mod tests {
         Mesh {
             positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 3.0]],
             normals: vec![[0.0, 0.0, 1.0]; 3],
+            uvs: Vec::new(),
             triangles: vec![[0, 1, 2]],
             triangle_materials: vec![0],
             materials: vec![Material {
                 name: "m".into(),
                 base_color: [1.0; 3],
+                base_color_texture: None,
             }],
         }
     }
