@@ -13,6 +13,7 @@ pub fn cuboid(dims: [f32; 3]) -> Mesh {
         materials: vec![Material {
             name: "box".into(),
             base_color: [0.8, 0.3, 0.2],
+            base_color_texture: None,
         }],
         ..Default::default()
     };

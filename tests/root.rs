@@ -4,6 +4,7 @@ mod util;
 
 mod export;
 mod generate;
+mod loaders;
 mod models_cli;
 mod procedural;
 mod python_clients;

@@ -1,0 +1,862 @@
+//! Real model files: the OBJ and glTF readers, normalisation to catalog sizes, textures,
+//! node transforms, the malformed corpus in tests/data/models under both policies, and
+//! `synth models inspect`.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::Cursor;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix4, Translation3, UnitQuaternion, Vector3, Vector4};
+use serde_json::{Value, json};
+use synth::category::Category;
+use synth::mesh::Mesh;
+use synth::mesh::glb::{GlbMetadata, glb_bytes, write_glb};
+use synth::mesh::library::{
+    CatalogChoice, LibraryOptions, LoadError, LoadOptions, OnBadModel, ScaleFrom, ScaleSource,
+    import_model, load_library, load_model, load_models,
+};
+use synth::mesh::normalise::{Axis, AxisConvention, SizePrior};
+use synth::mesh::obj::{FALLBACK_BASE_COLOR, decode_text, write_obj};
+use synth::procedural;
+
+use crate::util::{TempDir, stderr, synth};
+
+/// Largest relative difference between a normalised extent and the catalog's.
+const SIZE_TOLERANCE_RATIO: f64 = 0.01;
+/// Largest allowed difference of a position after a round trip, metres.
+const POSITION_TOLERANCE_M: f32 = 1e-6;
+/// Largest allowed difference of a transformed position, file units.
+const TRANSFORM_TOLERANCE: f64 = 1e-5;
+
+fn shared_models() -> Option<PathBuf> {
+    let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/models"));
+    if dir.is_dir() {
+        Some(dir.to_owned())
+    } else {
+        println!(
+            "{} not found: skipping the real-model checks",
+            dir.display()
+        );
+        None
+    }
+}
+
+fn corpus(part: &str) -> PathBuf {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/models")).join(part)
+}
+
+fn file_units() -> LoadOptions {
+    LoadOptions {
+        scale_from: ScaleFrom::File,
+        catalog: CatalogChoice::Ignore,
+        ..LoadOptions::default()
+    }
+}
+
+/// Each triangle as its three corner positions, rotated so the smallest corner comes first,
+/// then sorted: a vertex-order independent description of a mesh.
+fn triangle_soup(mesh: &Mesh) -> Vec<[[f32; 3]; 3]> {
+    let mut soup: Vec<[[f32; 3]; 3]> = mesh
+        .triangles
+        .iter()
+        .map(|t| {
+            let corners = t.map(|i| mesh.positions[i as usize]);
+            let first = (0..3)
+                .min_by(|&a, &b| corners[a].partial_cmp(&corners[b]).expect("finite"))
+                .expect("three corners");
+            [0, 1, 2].map(|k| corners[(first + k) % 3])
+        })
+        .collect();
+    soup.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
+    soup
+}
+
+fn assert_same_soup(a: &Mesh, b: &Mesh, what: &str) {
+    let (a, b) = (triangle_soup(a), triangle_soup(b));
+    assert_eq!(a.len(), b.len(), "{what}: triangle count");
+    for (ta, tb) in a.iter().zip(&b) {
+        for (pa, pb) in ta.iter().zip(tb) {
+            for (x, y) in pa.iter().zip(pb) {
+                assert!(
+                    (x - y).abs() <= POSITION_TOLERANCE_M,
+                    "{what}: {ta:?} vs {tb:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn real_models_normalise_to_their_catalog_sizes() {
+    let Some(dir) = shared_models() else { return };
+    let catalog: Value =
+        serde_json::from_slice(&fs::read(dir.join("catalog.json")).expect("catalog"))
+            .expect("catalog JSON");
+    let mut expected: BTreeMap<String, (String, [f64; 3])> = BTreeMap::new();
+    for entry in catalog["models"].as_array().expect("models") {
+        let cm = |k: &str| entry[k].as_f64().expect("size") / 100.0;
+        expected.insert(
+            entry["path"].as_str().expect("path").to_owned(),
+            (
+                entry["category"].as_str().expect("category").to_owned(),
+                [cm("width_cm"), cm("height_cm"), cm("depth_cm")],
+            ),
+        );
+    }
+    let mut seen = 0;
+    for category in Category::ALL {
+        let library = load_library(&dir, category, &LibraryOptions::default()).expect("loads");
+        assert!(library.skipped.is_empty());
+        let want: Vec<&String> = expected
+            .iter()
+            .filter(|(_, (c, _))| c == category.name())
+            .map(|(p, _)| p)
+            .collect();
+        let got: Vec<&String> = library.models.iter().map(|m| &m.id).collect();
+        assert_eq!(got, want, "{category}: the catalog's models, sorted by id");
+        for m in &library.models {
+            let (_, dims) = &expected[&m.id];
+            let report = &m.model.report;
+            assert!(matches!(report.scale_source, ScaleSource::Catalog { .. }));
+            for (a, (got, want)) in report.extents_after_m.iter().zip(dims).enumerate() {
+                assert!(
+                    (got / want - 1.0).abs() < SIZE_TOLERANCE_RATIO,
+                    "{}: axis {a} is {got} m, catalog {want} m",
+                    m.id,
+                );
+            }
+            let mesh = &m.model.mesh;
+            mesh.validate().expect("valid mesh");
+            let (min, max) = mesh.aabb();
+            assert!((min + max).norm() < 1e-5, "{}: centred on its box", m.id);
+            let measured = mesh.dims();
+            for a in 0..3 {
+                assert!((measured[a] - report.extents_after_m[a]).abs() < 1e-9);
+            }
+            seen += 1;
+        }
+    }
+    assert_eq!(seen, expected.len(), "every catalog model loads");
+}
+
+#[test]
+fn a_textured_real_model_gets_its_textures_and_uvs() {
+    let Some(dir) = shared_models() else { return };
+    let model = load_model(&dir.join("chair/chair.obj"), &LoadOptions::default()).expect("loads");
+    assert_eq!(
+        model.report.textures_found,
+        vec!["tecido.jpg".to_owned(), "wood.jpg".to_owned()]
+    );
+    assert!(model.report.textures_missing.is_empty());
+    let mesh = &model.mesh;
+    assert_eq!(mesh.uvs.len(), mesh.positions.len());
+    for material in &mesh.materials {
+        let texture = material
+            .base_color_texture
+            .as_ref()
+            .expect("both materials are textured");
+        let file = image::open(dir.join("chair").join(&texture.name))
+            .expect("decode the texture independently")
+            .to_rgba8();
+        assert_eq!(*texture.image, file, "{}: same texels", texture.name);
+        // A loaded texture carries the colour (Kd 0 0 0 in this MTL).
+        assert_eq!(material.base_color, [1.0; 3]);
+    }
+}
+
+#[test]
+fn missing_textures_fall_back_without_an_error() {
+    if let Some(dir) = shared_models() {
+        // bed2.mtl names textures by absolute Windows paths that do not exist.
+        let model = load_model(&dir.join("bed2/bed2.obj"), &LoadOptions::default()).expect("loads");
+        assert_eq!(model.report.textures_missing.len(), 2);
+        let couch = model
+            .mesh
+            .materials
+            .iter()
+            .find(|m| m.name == "couch")
+            .expect("material couch");
+        assert!(couch.base_color_texture.is_none());
+        assert_eq!(couch.base_color, [0.555969, 0.588949, 0.662492], "its Kd");
+    }
+    let model = load_model(&corpus("tolerated/missing-texture.obj"), &file_units()).expect("loads");
+    assert_eq!(
+        model.report.textures_missing,
+        vec![r"C:\Users\someone\textures\paint.jpg".to_owned()]
+    );
+    assert_eq!(model.mesh.materials[0].base_color, [0.8, 0.2, 0.1]);
+    assert!(model.mesh.materials[0].base_color_texture.is_none());
+}
+
+/// A glTF document with one tetrahedron mesh in a base64 buffer, nodes supplied by the caller.
+fn tetra_gltf(nodes: Value, scene_nodes: Value) -> (Value, Vec<[f32; 3]>) {
+    let positions: Vec<[f32; 3]> = vec![
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+    ];
+    let indices: [u16; 12] = [0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3];
+    let mut buffer: Vec<u8> = positions
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let position_bytes = buffer.len();
+    buffer.extend(indices.iter().flat_map(|i| i.to_le_bytes()));
+    let doc = json!({
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": scene_nodes}],
+        "nodes": nodes,
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+        "buffers": [{"byteLength": buffer.len(), "uri": format!("data:application/octet-stream;base64,{}", base64(&buffer))}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": position_bytes},
+            {"buffer": 0, "byteOffset": position_bytes, "byteLength": 24}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 1]},
+            {"bufferView": 1, "componentType": 5123, "count": 12, "type": "SCALAR"}
+        ]
+    });
+    (doc, positions)
+}
+
+/// Standard base64 with padding.
+fn base64(bytes: &[u8]) -> String {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::new();
+    for chunk in bytes.chunks(3) {
+        let b = [
+            chunk[0],
+            chunk.get(1).copied().unwrap_or(0),
+            chunk.get(2).copied().unwrap_or(0),
+        ];
+        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
+        for k in 0..4 {
+            if k <= chunk.len() {
+                out.push(ALPHABET[((n >> (18 - 6 * k)) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn gltf_node_transforms_are_applied() {
+    let rotation = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.7)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.3);
+    let q = rotation.quaternion();
+    let nodes = json!([
+        {"name": "parent", "translation": [1.0, 2.0, 3.0], "scale": [2.0, 2.0, 2.0], "children": [1]},
+        {"name": "child", "rotation": [q.i, q.j, q.k, q.w], "translation": [0.0, 0.5, 0.0], "mesh": 0},
+        {"name": "mirrored", "matrix": [-1, 0, 0, 0,  0, 1, 0, 0,  0, 0, 1, 0,  10, 0, 0, 1], "mesh": 0}
+    ]);
+    let (doc, positions) = tetra_gltf(nodes, json!([0, 2]));
+    let temp = TempDir::new("gltf-transforms");
+    let path = temp.path().join("transforms.gltf");
+    fs::write(&path, serde_json::to_vec(&doc).expect("json")).expect("write");
+
+    let (_, imported) = import_model(&path).expect("loads");
+    let mesh = &imported.mesh;
+    assert_eq!(mesh.triangle_count(), 8, "the mesh twice");
+    let parent = Translation3::new(1.0, 2.0, 3.0).to_homogeneous() * Matrix4::new_scaling(2.0);
+    let child = Translation3::new(0.0, 0.5, 0.0).to_homogeneous() * rotation.to_homogeneous();
+    let mirror = Translation3::new(10.0, 0.0, 0.0).to_homogeneous()
+        * Matrix4::from_diagonal(&Vector4::new(-1.0, 1.0, 1.0, 1.0));
+    for (k, world) in [parent * child, mirror].iter().enumerate() {
+        for (i, p) in positions.iter().enumerate() {
+            let want = world * Vector4::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]), 1.0);
+            let got = mesh.positions[4 * k + i];
+            for a in 0..3 {
+                assert!(
+                    (f64::from(got[a]) - want[a]).abs() < TRANSFORM_TOLERANCE,
+                    "instance {k} vertex {i}: {got:?} vs {want:?}"
+                );
+            }
+        }
+    }
+    // The mirrored instance keeps outward winding: same signed volume as the original.
+    let volume = |tris: &[[u32; 3]]| -> f64 {
+        tris.iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| {
+                    let p = mesh.positions[i as usize];
+                    Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+                });
+                a.dot(&b.cross(&c)) / 6.0
+            })
+            .sum()
+    };
+    let (first, second) = mesh.triangles.split_at(4);
+    assert!((volume(first) - 8.0 / 6.0).abs() < 1e-5, "scaled by 2^3");
+    assert!(
+        (volume(second) - 1.0 / 6.0).abs() < 1e-5,
+        "winding flipped back"
+    );
+}
+
+#[test]
+fn node_cycles_are_an_error() {
+    let nodes = json!([{"children": [1]}, {"children": [2], "mesh": 0}, {"children": [1]}]);
+    let (doc, _) = tetra_gltf(nodes, json!([0]));
+    let temp = TempDir::new("gltf-cycle");
+    let path = temp.path().join("cycle.gltf");
+    fs::write(&path, serde_json::to_vec(&doc).expect("json")).expect("write");
+    match load_model(&path, &file_units()) {
+        Err(LoadError::NodeCycle { node, cycle, .. }) => {
+            assert_eq!(node, 1);
+            assert_eq!(cycle, vec![0, 1, 2, 1]);
+        }
+        other => panic!("expected a node cycle, got {other:?}"),
+    }
+}
+
+/// The JSON and BIN chunks of a GLB file.
+fn glb_chunks(bytes: &[u8]) -> (Value, Vec<u8>) {
+    let word =
+        |at: usize| u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes")) as usize;
+    let json_length = word(12);
+    let json: Value = serde_json::from_slice(&bytes[20..20 + json_length]).expect("json chunk");
+    let bin_at = 20 + json_length;
+    let bin_length = word(bin_at);
+    (json, bytes[bin_at + 8..bin_at + 8 + bin_length].to_vec())
+}
+
+#[test]
+fn glb_external_and_embedded_gltf_round_trip_procedural_models() {
+    let temp = TempDir::new("gltf-variants");
+    for category in Category::ALL {
+        let original = procedural::generate(category, 11).mesh;
+        let glb_path = temp.path().join(format!("{category}.glb"));
+        write_glb(&original, &glb_path, &GlbMetadata::default()).expect("write glb");
+        let (json, bin) = glb_chunks(&fs::read(&glb_path).expect("read glb"));
+
+        let mut external = json.clone();
+        external["buffers"][0]["uri"] = json!(format!("{category} data.bin"));
+        let external_path = temp.path().join(format!("{category}-external.gltf"));
+        fs::write(temp.path().join(format!("{category} data.bin")), &bin).expect("bin");
+        fs::write(&external_path, serde_json::to_vec(&external).expect("json")).expect("gltf");
+
+        let mut embedded = json.clone();
+        embedded["buffers"][0]["uri"] = json!(format!(
+            "data:application/octet-stream;base64,{}",
+            base64(&bin)
+        ));
+        let embedded_path = temp.path().join(format!("{category}-embedded.gltf"));
+        fs::write(&embedded_path, serde_json::to_vec(&embedded).expect("json")).expect("gltf");
+
+        for path in [&glb_path, &external_path, &embedded_path] {
+            let model = load_model(path, &file_units()).expect("loads");
+            assert_same_soup(&model.mesh, &original, &path.display().to_string());
+            assert!(
+                !model.report.normals_computed,
+                "{}: normals kept",
+                path.display()
+            );
+            let colours: Vec<[f32; 3]> =
+                model.mesh.materials.iter().map(|m| m.base_color).collect();
+            let want: Vec<[f32; 3]> = original.materials.iter().map(|m| m.base_color).collect();
+            assert_eq!(colours, want, "{}: base colours", path.display());
+        }
+    }
+}
+
+#[test]
+fn obj_round_trips_procedural_models() {
+    let temp = TempDir::new("obj-round-trip");
+    for category in Category::ALL {
+        for seed in [0, 5] {
+            let original = procedural::generate(category, seed).mesh;
+            let path = temp.path().join(format!("{category}-{seed}.obj"));
+            write_obj(&original, &path, "round trip").expect("write obj");
+            let model = load_model(&path, &file_units()).expect("loads");
+            assert_same_soup(&model.mesh, &original, &path.display().to_string());
+            assert_eq!(model.report.scale, [1.0; 3]);
+            assert_eq!(model.report.degenerate_triangles, 0);
+            assert!(
+                model.report.warnings.is_empty(),
+                "{:?}",
+                model.report.warnings
+            );
+        }
+    }
+}
+
+/// A 2 x 2 texture with four distinct texels, as PNG bytes.
+fn texture_png() -> (image::RgbaImage, Vec<u8>) {
+    let image = image::RgbaImage::from_fn(2, 2, |x, y| {
+        image::Rgba([200 * x as u8 + 10, 150 * y as u8 + 20, 90, 255])
+    });
+    let mut bytes = Vec::new();
+    image
+        .write_to(&mut Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .expect("encode png");
+    (image, bytes)
+}
+
+#[test]
+fn gltf_base_color_textures_load_from_buffer_views_and_data_uris() {
+    let (texels, png) = texture_png();
+    let mut mesh = procedural::generate(Category::Table, 3).mesh;
+    mesh.uvs = mesh
+        .positions
+        .iter()
+        .map(|p| [p[0].rem_euclid(1.0), p[2].rem_euclid(1.0)])
+        .collect();
+    let glb = glb_bytes(&mesh, &GlbMetadata::default()).expect("glb");
+    let (mut json, mut bin) = glb_chunks(&glb);
+    // Append UVs and the PNG to the buffer, and texture material 0 with them.
+    let uv_offset = bin.len();
+    bin.extend(mesh.uvs.iter().flatten().flat_map(|v| v.to_le_bytes()));
+    let png_offset = bin.len();
+    bin.extend(&png);
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let views = json["bufferViews"].as_array_mut().expect("views");
+    views.push(json!({"buffer": 0, "byteOffset": uv_offset, "byteLength": png_offset - uv_offset}));
+    views.push(json!({"buffer": 0, "byteOffset": png_offset, "byteLength": png.len()}));
+    let uv_view = views.len() - 2;
+    let png_view = views.len() - 1;
+    let accessors = json["accessors"].as_array_mut().expect("accessors");
+    accessors.push(json!({"bufferView": uv_view, "componentType": 5126, "count": mesh.uvs.len(), "type": "VEC2"}));
+    let uv_accessor = accessors.len() - 1;
+    for primitive in json["meshes"][0]["primitives"]
+        .as_array_mut()
+        .expect("primitives")
+    {
+        primitive["attributes"]["TEXCOORD_0"] = json!(uv_accessor);
+    }
+    json["buffers"][0]["byteLength"] = json!(bin.len());
+    json["textures"] = json!([{"source": 0}]);
+    json["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": 0});
+
+    let temp = TempDir::new("gltf-textures");
+    let mut in_view = json.clone();
+    in_view["images"] =
+        json!([{"name": "checker", "bufferView": png_view, "mimeType": "image/png"}]);
+    in_view["buffers"][0]["uri"] = json!(format!(
+        "data:application/octet-stream;base64,{}",
+        base64(&bin)
+    ));
+    let mut as_uri = in_view.clone();
+    as_uri["images"] = json!([{"uri": format!("data:image/png;base64,{}", base64(&png))}]);
+    for (name, doc) in [("view.gltf", in_view), ("uri.gltf", as_uri)] {
+        let path = temp.path().join(name);
+        fs::write(&path, serde_json::to_vec(&doc).expect("json")).expect("write");
+        let model = load_model(&path, &file_units()).expect("loads");
+        assert_eq!(model.report.textures_found.len(), 1, "{name}");
+        let material = &model.mesh.materials[0];
+        let texture = material.base_color_texture.as_ref().expect("attached");
+        assert_eq!(*texture.image, texels, "{name}: same texels");
+        assert!(
+            model.mesh.materials[1..]
+                .iter()
+                .all(|m| m.base_color_texture.is_none())
+        );
+        // Every vertex keeps its uv: match by position.
+        let uv_of: BTreeMap<[u32; 3], [f32; 2]> = mesh
+            .positions
+            .iter()
+            .zip(&mesh.uvs)
+            .map(|(p, uv)| (p.map(f32::to_bits), *uv))
+            .collect();
+        assert_eq!(model.mesh.uvs.len(), model.mesh.positions.len());
+        for (p, uv) in model.mesh.positions.iter().zip(&model.mesh.uvs) {
+            assert_eq!(uv_of.get(&p.map(f32::to_bits)), Some(uv), "{name}");
+        }
+    }
+}
+
+#[test]
+fn obj_texture_coordinates_point_down_the_image() {
+    let temp = TempDir::new("obj-uv");
+    let (_, png) = texture_png();
+    fs::write(temp.path().join("t.png"), &png).expect("png");
+    fs::write(
+        temp.path().join("m.mtl"),
+        "newmtl t\nKd 0.5 0.5 0.5\nmap_Kd -s 1 1 1 t.png\n",
+    )
+    .expect("mtl");
+    fs::write(
+        temp.path().join("m.obj"),
+        "mtllib m.mtl\nusemtl t\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 0 0.25\nvt 1 1\nf 1/1 3/3 2/2\nf 1/1 2/2 4/4\nf 1/1 4/4 3/3\nf 2/2 3/3 4/4\n",
+    )
+    .expect("obj");
+    let model = load_model(&temp.path().join("m.obj"), &file_units()).expect("loads");
+    assert_eq!(model.report.textures_found, vec!["t.png".to_owned()]);
+    let mut uvs: Vec<[f32; 2]> = model.mesh.uvs.clone();
+    uvs.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
+    uvs.dedup();
+    // vt (0, 0), (1, 0), (0, 0.25), (1, 1) with v flipped.
+    assert_eq!(uvs, vec![[0.0, 0.75], [0.0, 1.0], [1.0, 0.0], [1.0, 1.0]]);
+}
+
+/// What each file of the malformed corpus must give.
+fn expected_error(name: &str, error: &LoadError) -> bool {
+    match name {
+        "glb-truncated.glb"
+        | "gltf-accessor-out-of-bounds.gltf"
+        | "gltf-view-out-of-bounds.gltf"
+        | "gltf-not-json.gltf" => matches!(error, LoadError::Gltf { .. }),
+        "gltf-draco.gltf" => {
+            matches!(error, LoadError::UnsupportedExtension { extension, .. } if extension == "KHR_draco_mesh_compression")
+        }
+        "gltf-mesh-quantization.gltf" => {
+            matches!(error, LoadError::UnsupportedExtension { extension, .. } if extension == "KHR_mesh_quantization")
+        }
+        "gltf-meshopt.gltf" => {
+            matches!(error, LoadError::UnsupportedExtension { extension, .. } if extension == "EXT_meshopt_compression")
+        }
+        "gltf-image-without-source.gltf" => {
+            matches!(error, LoadError::ImageWithoutSource { image: 0, .. })
+        }
+        "gltf-index-out-of-range.gltf" => {
+            matches!(
+                error,
+                LoadError::IndexOutOfRange {
+                    index: 7,
+                    count: 4,
+                    ..
+                }
+            )
+        }
+        "gltf-nan-vertex.gltf" | "obj-nan-vertex.obj" | "obj-inf-vertex.obj" => {
+            matches!(error, LoadError::NonFiniteVertex { .. })
+        }
+        "gltf-node-cycle.gltf" => matches!(error, LoadError::NodeCycle { .. }),
+        "gltf-version-1.gltf" => {
+            matches!(error, LoadError::GltfVersion { version, .. } if version == "1.0")
+        }
+        "obj-index-out-of-range.obj" => matches!(
+            error,
+            LoadError::IndexOutOfRange { index: 5, count: 4, location, .. } if location == "line 7"
+        ),
+        "obj-zero-area.obj" => matches!(error, LoadError::NoTriangles { degenerate: 2, .. }),
+        "obj-no-faces.obj" => matches!(error, LoadError::NoTriangles { degenerate: 0, .. }),
+        "obj-zero-extent.obj" => matches!(error, LoadError::Normalise { .. }),
+        _ => panic!("{name} is in the corpus but has no expected error"),
+    }
+}
+
+fn corpus_files(part: &str) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = fs::read_dir(corpus(part))
+        .expect("corpus")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| synth::mesh::library::ModelFormat::from_path(p).is_some())
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn every_malformed_file_gives_its_documented_error_and_never_panics() {
+    let files = corpus_files("bad");
+    assert!(files.len() >= 18, "the corpus is in place");
+    for path in &files {
+        let name = path
+            .file_name()
+            .expect("name")
+            .to_string_lossy()
+            .into_owned();
+        let result = catch_unwind(AssertUnwindSafe(|| load_model(path, &file_units())))
+            .unwrap_or_else(|_| panic!("{name}: the loader panicked"));
+        let error = result.expect_err(&name);
+        assert!(expected_error(&name, &error), "{name}: got {error}");
+        assert_eq!(
+            error.path(),
+            path.as_path(),
+            "{name}: the error names the file"
+        );
+        assert!(error.to_string().contains(&name), "{name}: {error}");
+    }
+}
+
+#[test]
+fn library_policies_fail_on_the_first_bad_file_or_skip_them_all() {
+    let temp = TempDir::new("library-policies");
+    let bad = corpus_files("bad");
+    for path in &bad {
+        fs::copy(path, temp.path().join(path.file_name().expect("name"))).expect("copy");
+    }
+    fs::create_dir_all(temp.path().join("good")).expect("dir");
+    write_obj(
+        &procedural::generate(Category::Chair, 1).mesh,
+        &temp.path().join("good/chair.obj"),
+        "",
+    )
+    .expect("write the good model");
+
+    let fail = LibraryOptions {
+        load: file_units(),
+        on_bad_model: OnBadModel::Fail,
+    };
+    let error = load_library(temp.path(), Category::Chair, &fail).expect_err("fails");
+    let first = temp.path().join(bad[0].file_name().expect("name"));
+    assert_eq!(
+        error.path(),
+        first.as_path(),
+        "the first bad file in sorted order"
+    );
+
+    let skip = LibraryOptions {
+        load: file_units(),
+        on_bad_model: OnBadModel::Skip,
+    };
+    let library = load_library(temp.path(), Category::Chair, &skip).expect("skips");
+    assert_eq!(
+        library
+            .models
+            .iter()
+            .map(|m| m.id.as_str())
+            .collect::<Vec<_>>(),
+        vec!["good/chair.obj"]
+    );
+    assert_eq!(library.skipped.len(), bad.len());
+    for skipped in &library.skipped {
+        assert!(
+            expected_error(&skipped.id, &skipped.error),
+            "{}",
+            skipped.id
+        );
+    }
+    assert!(
+        library
+            .summary()
+            .contains(&format!("{} skipped", bad.len()))
+    );
+
+    fs::remove_dir_all(temp.path().join("good")).expect("remove the good model");
+    match load_library(temp.path(), Category::Chair, &skip) {
+        Err(LoadError::NoUsableModel { found, skipped, .. }) => {
+            assert_eq!((found, skipped), (bad.len(), bad.len()));
+        }
+        other => panic!("expected no usable model, got {other:?}"),
+    }
+    let empty = TempDir::new("library-empty");
+    assert!(matches!(
+        load_library(empty.path(), Category::Chair, &skip),
+        Err(LoadError::NoUsableModel { found: 0, .. })
+    ));
+}
+
+#[test]
+fn tolerated_files_load_with_warnings() {
+    let cases: [(&str, &str); 8] = [
+        ("missing-mtl.obj", "nowhere.mtl"),
+        ("missing-texture.obj", "paint.jpg"),
+        ("broken-texture.obj", "cannot decode"),
+        ("utf16.obj", "UTF-16LE"),
+        ("latin1.obj", "Latin-1"),
+        ("degenerate-and-ngon.obj", "3 zero-area"),
+        ("gltf-lines-primitive.gltf", "Lines skipped"),
+        ("gltf-missing-texture.gltf", "missing texture.png"),
+    ];
+    assert_eq!(
+        cases.len(),
+        corpus_files("tolerated").len(),
+        "every file checked"
+    );
+    for (name, warning) in cases {
+        let model = load_model(&corpus("tolerated").join(name), &file_units())
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(
+            model.report.warnings.iter().any(|w| w.contains(warning)),
+            "{name}: {:?}",
+            model.report.warnings
+        );
+        model.mesh.validate().expect("valid mesh");
+    }
+    let fallback = load_model(&corpus("tolerated/missing-mtl.obj"), &file_units()).expect("loads");
+    assert_eq!(fallback.mesh.materials.len(), 1);
+    assert_eq!(fallback.mesh.materials[0].base_color, FALLBACK_BASE_COLOR);
+    let utf16 = load_model(&corpus("tolerated/utf16.obj"), &file_units()).expect("loads");
+    assert_eq!(utf16.mesh.materials[0].name, "matériau");
+    assert_eq!(utf16.mesh.materials[0].base_color, [0.3, 0.4, 0.5]);
+    let latin1 = load_model(&corpus("tolerated/latin1.obj"), &file_units()).expect("loads");
+    assert_eq!(latin1.mesh.materials[0].name, "Stoff_grün");
+    let ngon =
+        load_model(&corpus("tolerated/degenerate-and-ngon.obj"), &file_units()).expect("loads");
+    assert_eq!(ngon.report.degenerate_triangles, 3);
+    assert_eq!(ngon.report.triangles, 12, "a closed cube is left");
+}
+
+#[test]
+fn text_decoding_handles_boms_utf16_and_latin1() {
+    let text = "v 1 2 3\n# ü\n";
+    let le: Vec<u8> = text.encode_utf16().flat_map(u16::to_le_bytes).collect();
+    let be: Vec<u8> = text.encode_utf16().flat_map(u16::to_be_bytes).collect();
+    assert_eq!(decode_text(&le).0, text, "UTF-16LE without a BOM");
+    assert_eq!(decode_text(&be).0, text, "UTF-16BE without a BOM");
+    assert_eq!(decode_text(&[&[0xFE, 0xFF][..], &be].concat()).0, text);
+    assert_eq!(
+        decode_text(&[&[0xEF, 0xBB, 0xBF][..], text.as_bytes()].concat()).0,
+        text
+    );
+    assert_eq!(decode_text(b"# \xfc\n").0, "# ü\n", "Latin-1");
+}
+
+#[test]
+fn sidecars_and_catalogs_give_axes_sizes_and_categories() {
+    let temp = TempDir::new("sidecar");
+    // A table file read as Z-up (front at -y), scaled by its sidecar to a 1.6 m height.
+    let mesh = procedural::generate(Category::Table, 2).mesh;
+    let path = temp.path().join("zup.obj");
+    write_obj(&mesh, &path, "").expect("write");
+    fs::write(
+        temp.path().join("zup.json"),
+        r#"{"height_m": 1.6, "up": "+z", "front": "-y", "category": "table"}"#,
+    )
+    .expect("sidecar");
+    let model = load_model(&path, &LoadOptions::default()).expect("loads");
+    let dims = mesh.dims();
+    assert_eq!(
+        model.report.axes,
+        AxisConvention {
+            up: Axis::PosZ,
+            front: Axis::NegY
+        }
+    );
+    let s = 1.6 / dims.z;
+    let want = [dims.x * s, 1.6, dims.y * s];
+    for (got, want) in model.report.extents_after_m.iter().zip(want) {
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+    }
+    assert!(matches!(
+        model.report.scale_source,
+        ScaleSource::Sidecar { .. }
+    ));
+
+    // A catalog one level up lists a chair and a table; a chair library keeps the chair.
+    let chairs = temp.path().join("lib/chairs");
+    fs::create_dir_all(&chairs).expect("dir");
+    let chair = procedural::generate(Category::Chair, 4).mesh;
+    write_obj(&chair, &chairs.join("a.obj"), "").expect("write");
+    write_obj(&mesh, &chairs.join("b.obj"), "").expect("write");
+    fs::write(
+        temp.path().join("lib/catalog.json"),
+        r#"{"models": [
+            {"path": "chairs/a.obj", "category": "chair", "width_cm": 50, "height_cm": 90, "depth_cm": 55},
+            {"path": "chairs/b.obj", "category": "table", "height_cm": 75}
+        ]}"#,
+    )
+    .expect("catalog");
+    let library =
+        load_library(&chairs, Category::Chair, &LibraryOptions::default()).expect("loads");
+    assert_eq!(library.models.len(), 1);
+    assert_eq!(library.models[0].id, "a.obj");
+    assert_eq!(library.other_category, vec!["b.obj".to_owned()]);
+    let report = &library.models[0].model.report;
+    for (got, want) in report.extents_after_m.iter().zip([0.5, 0.9, 0.55]) {
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+    }
+    let all = load_models(&chairs, None, &LibraryOptions::default()).expect("loads");
+    assert_eq!(all.models.len(), 2);
+
+    // --scale-from catalog without an entry is an error; a prior scales uniformly.
+    let lone = temp.path().join("lone.obj");
+    write_obj(&chair, &lone, "").expect("write");
+    let catalog_only = LoadOptions {
+        scale_from: ScaleFrom::Catalog,
+        ..LoadOptions::default()
+    };
+    assert!(matches!(
+        load_model(&lone, &catalog_only),
+        Err(LoadError::NoKnownSize { .. })
+    ));
+    let prior = LoadOptions {
+        scale_from: ScaleFrom::Prior,
+        unit_m: Some(10.0),
+        size_prior: Some(SizePrior::from(procedural::dims_range(Category::Chair))),
+        ..LoadOptions::default()
+    };
+    let scaled = load_model(&lone, &prior).expect("loads");
+    let range = procedural::dims_range(Category::Chair);
+    let height = scaled.report.extents_after_m[1];
+    assert!(height <= range.max_m[1] + 1e-6 && height >= range.min_m[1] - 1e-6);
+    assert_eq!(scaled.report.scale[0], scaled.report.scale[2], "uniform");
+}
+
+#[test]
+fn inspect_prints_what_synth_uses_and_fails_naming_the_file() {
+    if let Some(dir) = shared_models() {
+        let chair = dir.join("chair/chair.obj");
+        let output = synth(&["models", "inspect", chair.to_str().expect("utf-8")]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        let text = String::from_utf8_lossy(&output.stdout);
+        for part in [
+            "triangles",
+            "wood.jpg",
+            "extents after:  0.5130 x 0.8000 x 0.5310 m",
+        ] {
+            assert!(text.contains(part), "{part:?} in {text}");
+        }
+        let output = synth(&[
+            "models",
+            "inspect",
+            dir.to_str().expect("utf-8"),
+            "--category",
+            "car",
+            "--json",
+        ]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        let json: Value = serde_json::from_slice(&output.stdout).expect("json");
+        let ids: Vec<&str> = json["models"]
+            .as_array()
+            .expect("models")
+            .iter()
+            .map(|m| m["id"].as_str().expect("id"))
+            .collect();
+        assert_eq!(
+            ids,
+            vec!["seat_leon/seat_leon.obj", "smart-car/smart-car.obj"]
+        );
+        assert_eq!(json["other_category"].as_array().expect("list").len(), 8);
+    }
+    let bad = corpus("bad/gltf-node-cycle.gltf");
+    let output = synth(&["models", "inspect", bad.to_str().expect("utf-8")]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("gltf-node-cycle.gltf"),
+        "{}",
+        stderr(&output)
+    );
+
+    let dir = corpus("bad");
+    let dir = dir.to_str().expect("utf-8");
+    let output = synth(&["models", "inspect", dir, "--scale-from", "file"]);
+    assert_eq!(output.status.code(), Some(2), "fail is the default");
+    assert!(
+        stderr(&output).contains("glb-truncated.glb"),
+        "{}",
+        stderr(&output)
+    );
+    let output = synth(&["models", "inspect", dir, "--on-bad-model", "skip"]);
+    assert_eq!(output.status.code(), Some(2), "no usable model");
+    assert!(stderr(&output).contains("no usable"), "{}", stderr(&output));
+
+    let dir = corpus("tolerated");
+    let output = synth(&[
+        "models",
+        "inspect",
+        dir.to_str().expect("utf-8"),
+        "--up",
+        "+z",
+        "--front",
+        "-y",
+        "--json",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let json: Value = serde_json::from_slice(&output.stdout).expect("json");
+    for m in json["models"].as_array().expect("models") {
+        assert_eq!(m["report"]["axes"], json!({"up": "+z", "front": "-y"}));
+    }
+    let output = synth(&["models", "inspect", "/nonexistent/model.obj"]);
+    assert_eq!(output.status.code(), Some(2));
+}
