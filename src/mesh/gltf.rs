@@ -719,9 +719,9 @@ impl Builder<'_> {
 
 /// Reads a `.gltf` or `.glb` file (see the module docs).
 pub fn read_gltf(path: &Path) -> Result<ImportedMesh, LoadError> {
-    let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
+    let bytes = std::fs::read(path).map_err(|error| LoadError::Io {
         path: path.to_owned(),
-        source,
+        error,
     })?;
     let gltf_error = |reason: String| LoadError::Gltf {
         path: path.to_owned(),

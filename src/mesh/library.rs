@@ -95,12 +95,12 @@ impl fmt::Display for ModelFormat {
 #[non_exhaustive]
 pub enum LoadError {
     /// A file could not be read.
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {error}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The extension is not one synth reads.
     #[error("{path}: not a model file synth reads (expected .obj, .gltf or .glb)")]
@@ -193,20 +193,20 @@ pub enum LoadError {
         degenerate: usize,
     },
     /// Axes, scale or extents are unusable.
-    #[error("{path}: {source}")]
+    #[error("{path}: {problem}")]
     Normalise {
         /// The file.
         path: PathBuf,
         /// What is wrong.
-        source: NormaliseError,
+        problem: NormaliseError,
     },
     /// The finished mesh fails validation (a bug in a reader if it ever happens).
-    #[error("{path}: {source}")]
+    #[error("{path}: {problem}")]
     Mesh {
         /// The file.
         path: PathBuf,
         /// What is wrong.
-        source: MeshError,
+        problem: MeshError,
     },
     /// A catalog or sidecar file is malformed.
     #[error("{path}: invalid size file: {reason}")]
@@ -532,9 +532,9 @@ fn comparable(path: &Path) -> PathBuf {
 impl Catalog {
     /// Reads a catalog file.
     pub fn read(path: &Path) -> Result<Self, LoadError> {
-        let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
+        let bytes = std::fs::read(path).map_err(|error| LoadError::Io {
             path: path.to_owned(),
-            source,
+            error,
         })?;
         let file: CatalogFile = serde_json::from_slice(&bytes).map_err(|e| LoadError::Catalog {
             path: path.to_owned(),
@@ -597,9 +597,9 @@ pub fn read_sidecar(model: &Path) -> Result<Option<SizeEntry>, LoadError> {
     if !path.is_file() {
         return Ok(None);
     }
-    let bytes = std::fs::read(&path).map_err(|source| LoadError::Io {
+    let bytes = std::fs::read(&path).map_err(|error| LoadError::Io {
         path: path.clone(),
-        source,
+        error,
     })?;
     serde_json::from_slice(&bytes)
         .map(Some)
@@ -726,14 +726,14 @@ pub fn load_model(path: &Path, options: &LoadOptions) -> Result<LoadedModel, Loa
         }
     };
     let normalised =
-        normalise::normalise(&mut mesh, axes, &target).map_err(|source| LoadError::Normalise {
+        normalise::normalise(&mut mesh, axes, &target).map_err(|problem| LoadError::Normalise {
             path: path.to_owned(),
-            source,
+            problem,
         })?;
     warnings.extend(normalised.warnings);
-    mesh.validate().map_err(|source| LoadError::Mesh {
+    mesh.validate().map_err(|problem| LoadError::Mesh {
         path: path.to_owned(),
-        source,
+        problem,
     })?;
 
     let report = ModelReport {
@@ -852,9 +852,9 @@ pub fn find_model_files(dir: &Path) -> Result<Vec<PathBuf>, LoadError> {
         if depth > MAX_LIBRARY_DEPTH || !seen.insert(comparable(dir)) {
             return Ok(());
         }
-        let entries = std::fs::read_dir(dir).map_err(|source| LoadError::Io {
+        let entries = std::fs::read_dir(dir).map_err(|error| LoadError::Io {
             path: dir.to_owned(),
-            source,
+            error,
         })?;
         let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok()).map(|e| e.path()).collect();
         paths.sort();

@@ -194,6 +194,17 @@ pub enum TextEncoding {
     Latin1,
 }
 
+impl std::fmt::Display for TextEncoding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            TextEncoding::Utf8 => "UTF-8",
+            TextEncoding::Utf16Le => "UTF-16LE",
+            TextEncoding::Utf16Be => "UTF-16BE",
+            TextEncoding::Latin1 => "Latin-1",
+        })
+    }
+}
+
 /// Decodes the bytes of an OBJ or MTL file: a UTF-8 or UTF-16 byte-order mark decides; then
 /// UTF-16 is recognised by its zero high bytes; then valid UTF-8 is UTF-8; anything else is
 /// read as Latin-1 (every byte a code point), which cannot fail.
@@ -249,7 +260,7 @@ fn read_text(path: &Path, warnings: &mut Vec<String>) -> io::Result<String> {
     let (text, encoding) = decode_text(&bytes);
     if encoding != TextEncoding::Utf8 {
         warnings.push(format!(
-            "{} is not UTF-8; read as {encoding:?}",
+            "{} is not UTF-8; read as {encoding}",
             path.file_name()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default()
@@ -358,9 +369,9 @@ fn map_file_name(value: &str) -> &str {
 /// where every vertex has one.
 pub fn read_obj(path: &Path) -> Result<ImportedMesh, LoadError> {
     let mut warnings = Vec::new();
-    let text = read_text(path, &mut warnings).map_err(|source| LoadError::Io {
+    let text = read_text(path, &mut warnings).map_err(|error| LoadError::Io {
         path: path.to_owned(),
-        source,
+        error,
     })?;
     if let Some(bad) = check_face_indices(&text) {
         return Err(LoadError::IndexOutOfRange {
