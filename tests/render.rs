@@ -126,6 +126,7 @@ fn sphere(r: f32, rings: u32, segments: u32) -> Mesh {
         materials: vec![Material {
             name: "sphere".into(),
             base_color: [0.5, 0.6, 0.7],
+            base_color_texture: None,
         }],
         ..Default::default()
     };
