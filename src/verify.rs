@@ -4,12 +4,12 @@
 
 use std::path::Path;
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Vector3};
 
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::Pose;
 use crate::dataset::exr::{read_exr, read_location_field};
 use crate::dataset::png::decode_mask;
-use crate::dataset::{DatasetError, ImageAnnotation, ObjectAnnotation};
+use crate::dataset::{DatasetError, ImageAnnotation};
 use crate::generate::sample::visible_box;
 use crate::geometry::{Box2, box_corners, vector19};
 
@@ -67,21 +67,6 @@ pub enum VerifyError {
     },
 }
 
-fn pose_of(object: &ObjectAnnotation) -> Pose {
-    let m = Matrix3::from_fn(|r, c| object.rotation[r][c]);
-    Pose::new(Rotation3::from_matrix_unchecked(m), Vector3::from(object.t))
-}
-
-fn intrinsics_of(a: &ImageAnnotation) -> Intrinsics {
-    Intrinsics {
-        f_px: a.k[0][0],
-        cx: a.k[0][2],
-        cy: a.k[1][2],
-        width: a.width,
-        height: a.height,
-    }
-}
-
 /// Checks one sample of the dataset at `root`.
 pub fn check_sample(root: &Path, annotation: &ImageAnnotation) -> Result<SampleCheck, VerifyError> {
     let (w, h) = (annotation.width, annotation.height);
@@ -107,7 +92,7 @@ pub fn check_sample(root: &Path, annotation: &ImageAnnotation) -> Result<SampleC
     size_check(&annotation.depth, depth.width, depth.height)?;
     let depth_y = depth.channels.get("Y").cloned().unwrap_or_default();
 
-    let intrinsics = intrinsics_of(annotation);
+    let intrinsics = annotation.intrinsics();
     let mut check = SampleCheck {
         image_id: annotation.image_id,
         ..Default::default()
@@ -123,7 +108,7 @@ pub fn check_sample(root: &Path, annotation: &ImageAnnotation) -> Result<SampleC
     let poses: Vec<(u32, Pose)> = annotation
         .objects
         .iter()
-        .map(|o| (o.instance_id, pose_of(o)))
+        .map(|o| (o.instance_id, o.pose()))
         .collect();
     for (i, (&id, p)) in ids.iter().zip(&points).enumerate() {
         if id == 0 {
@@ -150,7 +135,7 @@ pub fn check_sample(root: &Path, annotation: &ImageAnnotation) -> Result<SampleC
     }
 
     for object in &annotation.objects {
-        let pose = pose_of(object);
+        let pose = object.pose();
         let r = pose.rotation.matrix();
         let ortho = (r.transpose() * r - Matrix3::identity()).abs().max();
         check.rotation_orthonormality_max = check

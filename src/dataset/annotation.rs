@@ -6,6 +6,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+use crate::camera::{Intrinsics, Pose};
 use crate::category::Category;
 use crate::geometry::Box2;
 
@@ -84,4 +87,25 @@ pub struct ImageAnnotation {
     pub seed: u64,
     /// The objects in the image, by `instance_id`.
     pub objects: Vec<ObjectAnnotation>,
+}
+
+impl ObjectAnnotation {
+    /// The pose (`camera_from_object`) the record holds; `R` is taken as written.
+    pub fn pose(&self) -> Pose {
+        let m = Matrix3::from_fn(|r, c| self.rotation[r][c]);
+        Pose::new(Rotation3::from_matrix_unchecked(m), Vector3::from(self.t))
+    }
+}
+
+impl ImageAnnotation {
+    /// The intrinsics the record holds (focal length and principal point from `K`).
+    pub fn intrinsics(&self) -> Intrinsics {
+        Intrinsics {
+            f_px: self.k[0][0],
+            cx: self.k[0][2],
+            cy: self.k[1][2],
+            width: self.width,
+            height: self.height,
+        }
+    }
 }

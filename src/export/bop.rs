@@ -14,7 +14,7 @@ use nalgebra::Vector3;
 use serde::{Serialize, Serializer, ser::SerializeMap as _};
 
 use super::raster::{PixelWindow, project_vertices, rasterise_silhouette};
-use super::{ExportError, MM_PER_M, SourceDataset, intrinsics_of, pose_of};
+use super::{ExportError, MM_PER_M, SourceDataset};
 use crate::category::Category;
 use crate::mesh::Mesh;
 
@@ -293,7 +293,7 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<BopSummary, ExportE
         let im_id = image.image_id;
         let scene_dir = out.join(SPLIT).join(format!("{scene_id:06}"));
         let (w, h) = (image.width, image.height);
-        let intrinsics = intrinsics_of(image);
+        let intrinsics = image.intrinsics();
 
         super::copy_file(
             &dataset.root.join(&image.rgb),
@@ -349,7 +349,7 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<BopSummary, ExportE
                 problem: "missing".into(),
             })?;
             let (_, mesh) = &models[&object.model.id];
-            let pose = pose_of(object);
+            let pose = object.pose();
             let points = project_vertices(mesh, &intrinsics, &pose);
             let visible = mask.select(object.instance_id);
             // One rasterisation on the 3x canvas; the image's part of it is `mask/`. The stored

@@ -14,7 +14,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::rle::Rle;
-use super::{ExportError, InstanceMask, SourceDataset, pose_of};
+use super::{ExportError, InstanceMask, SourceDataset};
 use crate::category::Category;
 use crate::dataset::{ImageAnnotation, ObjectAnnotation};
 use crate::generate::sample::visible_box;
@@ -217,7 +217,9 @@ pub fn corner_visibility(
         return VISIBILITY_VISIBLE;
     }
     let c = object.box_corners_3d[corner];
-    let corner_in_camera = pose_of(object).transform(&nalgebra::Vector3::new(c[0], c[1], c[2]));
+    let corner_in_camera = object
+        .pose()
+        .transform(&nalgebra::Vector3::new(c[0], c[1], c[2]));
     let surface_z = depth_m
         .get(y as usize * image.width as usize + x as usize)
         .copied()

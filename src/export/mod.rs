@@ -21,12 +21,11 @@ use std::path::{Path, PathBuf};
 
 use image::ImageEncoder as _;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::Matrix3;
 use serde::Serialize;
 
-use crate::camera::{Intrinsics, Pose};
 use crate::dataset::manifest::{Manifest, ModelInfo};
-use crate::dataset::{self, DatasetError, ImageAnnotation, ObjectAnnotation};
+use crate::dataset::{self, DatasetError, ImageAnnotation};
 use crate::mesh::Mesh;
 
 pub use rle::{Rle, RleError};
@@ -269,31 +268,6 @@ fn check_size(
             actual_height,
         })
     }
-}
-
-/// The intrinsics an image annotation records.
-pub fn intrinsics_of(image: &ImageAnnotation) -> Intrinsics {
-    Intrinsics {
-        f_px: image.f_px,
-        cx: image.k[0][2],
-        cy: image.k[1][2],
-        width: image.width,
-        height: image.height,
-    }
-}
-
-/// The pose (`camera_from_object`) an object annotation records.
-pub fn pose_of(object: &ObjectAnnotation) -> Pose {
-    let r = &object.rotation;
-    let m = Matrix3::new(
-        r[0][0], r[0][1], r[0][2], //
-        r[1][0], r[1][1], r[1][2], //
-        r[2][0], r[2][1], r[2][2],
-    );
-    Pose::new(
-        Rotation3::from_matrix_unchecked(m),
-        Vector3::new(object.t[0], object.t[1], object.t[2]),
-    )
 }
 
 /// A 3x3 matrix as three rows.

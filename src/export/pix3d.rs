@@ -15,7 +15,7 @@ use std::path::Path;
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
-use super::{ExportError, SourceDataset, model, pose_of, rows};
+use super::{ExportError, SourceDataset, model, rows};
 use crate::category::Category;
 use crate::dataset::{ImageAnnotation, ObjectAnnotation};
 use crate::generate::sample::visible_box;
@@ -46,7 +46,7 @@ pub fn pix3d_from_opencv_camera() -> Matrix3<f64> {
 
 /// `(rot_mat, trans_mat)` of an object: Pix3D model frame to Pix3D camera frame.
 pub fn pix3d_pose(object: &ObjectAnnotation) -> (Matrix3<f64>, Vector3<f64>) {
-    let pose = pose_of(object);
+    let pose = object.pose();
     let c = pix3d_from_opencv_camera();
     (
         c * pose.rotation.matrix() * pix3d_from_synth_object(),
@@ -386,8 +386,8 @@ mod tests {
         let r = Rotation3::from_euler_angles(0.3, -1.1, 0.25);
         object.rotation = rows(r.matrix());
         object.t = [0.2, -0.1, 4.0];
-        let pose = pose_of(&object);
-        let k = super::super::intrinsics_of(&image);
+        let pose = object.pose();
+        let k = image.intrinsics();
         for p in [Vector3::new(0.4, -0.3, 0.2), Vector3::new(-0.5, 0.5, -0.5)] {
             let expected = crate::camera::project_object_point(&k, &pose, &p).expect("in front");
             let got = meshrcnn_project(&image, &object, &p);
