@@ -504,7 +504,8 @@ fn expected_error(name: &str, error: &LoadError) -> bool {
         "glb-truncated.glb"
         | "gltf-accessor-out-of-bounds.gltf"
         | "gltf-view-out-of-bounds.gltf"
-        | "gltf-not-json.gltf" => matches!(error, LoadError::Gltf { .. }),
+        | "gltf-not-json.gltf"
+        | "gltf-attribute-out-of-range.gltf" => matches!(error, LoadError::Gltf { .. }),
         "gltf-draco.gltf" => {
             matches!(error, LoadError::UnsupportedExtension { extension, .. } if extension == "KHR_draco_mesh_compression")
         }
@@ -558,7 +559,7 @@ fn corpus_files(part: &str) -> Vec<PathBuf> {
 #[test]
 fn every_malformed_file_gives_its_documented_error_and_never_panics() {
     let files = corpus_files("bad");
-    assert!(files.len() >= 18, "the corpus is in place");
+    assert!(files.len() >= 19, "the corpus is in place");
     for path in &files {
         let name = path
             .file_name()
@@ -648,7 +649,7 @@ fn library_policies_fail_on_the_first_bad_file_or_skip_them_all() {
 
 #[test]
 fn tolerated_files_load_with_warnings() {
-    let cases: [(&str, &str); 8] = [
+    let cases: [(&str, &str); 9] = [
         ("missing-mtl.obj", "nowhere.mtl"),
         ("missing-texture.obj", "paint.jpg"),
         ("broken-texture.obj", "cannot decode"),
@@ -657,6 +658,7 @@ fn tolerated_files_load_with_warnings() {
         ("degenerate-and-ngon.obj", "3 zero-area"),
         ("gltf-lines-primitive.gltf", "Lines skipped"),
         ("gltf-missing-texture.gltf", "missing texture.png"),
+        ("gltf-no-position-bounds.gltf", "no min/max"),
     ];
     assert_eq!(
         cases.len(),
@@ -859,4 +861,103 @@ fn inspect_prints_what_synth_uses_and_fails_naming_the_file() {
     }
     let output = synth(&["models", "inspect", "/nonexistent/model.obj"]);
     assert_eq!(output.status.code(), Some(2));
+}
+
+/// Every numeric leaf of a JSON value, as a path of keys and indices.
+fn numeric_leaves(value: &Value, path: &mut Vec<Value>, out: &mut Vec<Vec<Value>>) {
+    match value {
+        Value::Number(_) => out.push(path.clone()),
+        Value::Array(items) => {
+            for (k, item) in items.iter().enumerate() {
+                path.push(json!(k));
+                numeric_leaves(item, path, out);
+                path.pop();
+            }
+        }
+        Value::Object(map) => {
+            for (key, item) in map {
+                path.push(json!(key));
+                numeric_leaves(item, path, out);
+                path.pop();
+            }
+        }
+        _ => {}
+    }
+}
+
+fn leaf_mut<'a>(value: &'a mut Value, path: &[Value]) -> &'a mut Value {
+    path.iter().fold(value, |v, key| match key {
+        Value::String(k) => &mut v[k.as_str()],
+        _ => &mut v[key.as_u64().expect("index") as usize],
+    })
+}
+
+/// Seeded mutants of valid files (numbers in the glTF JSON replaced by hostile values, bytes
+/// of GLB and OBJ files flipped or cut) load or fail, but never panic, not even inside the
+/// `catch_unwind` of the readers.
+#[test]
+fn mutated_files_never_panic() {
+    use rand::{RngExt as _, SeedableRng as _};
+    /// Mutants per source file.
+    const MUTANTS: usize = 150;
+    const HOSTILE: [f64; 9] = [0.0, 1.0, -1.0, 3.0, 7.0, 5126.0, 4_294_967_295.0, 1e12, 0.5];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let temp = TempDir::new("mutants");
+    let (_, png) = texture_png();
+    fs::write(temp.path().join("t.png"), &png).expect("png");
+
+    let mesh = procedural::generate(Category::Chair, 8).mesh;
+    let glb = glb_bytes(&mesh, &GlbMetadata::default()).expect("glb");
+    let (mut json, bin) = glb_chunks(&glb);
+    json["buffers"][0]["uri"] = json!(format!(
+        "data:application/octet-stream;base64,{}",
+        base64(&bin)
+    ));
+    json["images"] = json!([{"uri": "t.png"}]);
+    json["textures"] = json!([{"source": 0}]);
+    json["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": 0});
+    json["nodes"] =
+        json!([{"children": [1], "translation": [0, 1, 0]}, {"mesh": 0, "scale": [1, 2, 1]}]);
+    json["scenes"] = json!([{"nodes": [0]}]);
+    let mut leaves = Vec::new();
+    numeric_leaves(&json, &mut Vec::new(), &mut leaves);
+
+    let check = |path: &Path| {
+        let outcome = catch_unwind(AssertUnwindSafe(|| load_model(path, &file_units())))
+            .unwrap_or_else(|_| panic!("{} panicked", path.display()));
+        // The checks before the gltf crate runs keep its panics from happening at all.
+        if let Err(e @ LoadError::ReaderPanic { .. }) = outcome {
+            panic!("{}: a reader panicked (caught): {e}", path.display());
+        }
+    };
+    for k in 0..MUTANTS {
+        let mut doc = json.clone();
+        for _ in 0..rng.random_range(1..4) {
+            let path = &leaves[rng.random_range(0..leaves.len())];
+            *leaf_mut(&mut doc, path) = json!(HOSTILE[rng.random_range(0..HOSTILE.len())]);
+        }
+        let path = temp.path().join(format!("mutant-{k}.gltf"));
+        fs::write(&path, serde_json::to_vec(&doc).expect("json")).expect("write");
+        check(&path);
+    }
+    let obj_text = fs::read(corpus("tolerated/degenerate-and-ngon.obj")).expect("obj");
+    for (k, source) in [glb.clone(), obj_text].into_iter().enumerate() {
+        for m in 0..MUTANTS {
+            let mut bytes = source.clone();
+            if rng.random_bool(0.3) {
+                bytes.truncate(rng.random_range(0..bytes.len()));
+            }
+            for _ in 0..rng.random_range(1..8) {
+                if bytes.is_empty() {
+                    break;
+                }
+                let at = rng.random_range(0..bytes.len());
+                bytes[at] = rng.random::<u8>();
+            }
+            let extension = if k == 0 { "glb" } else { "obj" };
+            let path = temp.path().join(format!("mutant-{m}.{extension}"));
+            fs::write(&path, &bytes).expect("write");
+            check(&path);
+        }
+    }
 }

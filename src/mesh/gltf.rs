@@ -257,6 +257,7 @@ fn check_json(path: &Path, root: &Value) -> Result<(), LoadError> {
         }
     }
     check_node_graph(path, root)?;
+    check_primitive_references(path, root)?;
 
     let buffers = array(root, "buffers");
     let views = array(root, "bufferViews");
@@ -344,6 +345,89 @@ fn check_json(path: &Path, root: &Value) -> Result<(), LoadError> {
         }
     }
     Ok(())
+}
+
+/// Fails on a primitive whose accessor or material index does not exist (the `gltf` crate's
+/// validation indexes the POSITION accessor before checking it).
+fn check_primitive_references(path: &Path, root: &Value) -> Result<(), LoadError> {
+    let accessors = array(root, "accessors").len();
+    let materials = array(root, "materials").len();
+    for (m, mesh) in array(root, "meshes").iter().enumerate() {
+        for (p, primitive) in array(mesh, "primitives").iter().enumerate() {
+            let mut references: Vec<(String, &Value)> = Vec::new();
+            if let Some(attributes) = primitive.get("attributes").and_then(Value::as_object) {
+                references.extend(
+                    attributes
+                        .iter()
+                        .map(|(k, v)| (format!("attribute {k}"), v)),
+                );
+            }
+            for (t, target) in array(primitive, "targets").iter().enumerate() {
+                if let Some(target) = target.as_object() {
+                    references.extend(
+                        target
+                            .iter()
+                            .map(|(k, v)| (format!("morph target {t} attribute {k}"), v)),
+                    );
+                }
+            }
+            if let Some(indices) = primitive.get("indices") {
+                references.push(("indices".to_owned(), indices));
+            }
+            for (what, value) in references {
+                if as_index(value).is_none_or(|a| a >= accessors) {
+                    return Err(LoadError::Gltf {
+                        path: path.to_owned(),
+                        reason: format!(
+                            "meshes[{m}].primitives[{p}] {what} names accessor {value}, but there are {accessors}"
+                        ),
+                    });
+                }
+            }
+            if let Some(material) = primitive.get("material")
+                && as_index(material).is_none_or(|k| k >= materials)
+            {
+                return Err(LoadError::Gltf {
+                    path: path.to_owned(),
+                    reason: format!(
+                        "meshes[{m}].primitives[{p}] names material {material}, but there are {materials}"
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Gives POSITION accessors without `min`/`max` (required by the specification, left out by
+/// some exporters) placeholder bounds so that validation passes; synth computes the box from
+/// the positions and never reads them.
+fn fill_missing_position_bounds(root: &mut Value, warnings: &mut Vec<String>) {
+    let positions: BTreeSet<usize> = array(root, "meshes")
+        .iter()
+        .flat_map(|mesh| array(mesh, "primitives"))
+        .filter_map(|p| p.get("attributes")?.get("POSITION").and_then(as_index))
+        .collect();
+    let Some(accessors) = root.get_mut("accessors").and_then(Value::as_array_mut) else {
+        return;
+    };
+    for k in positions {
+        let Some(accessor) = accessors.get_mut(k).and_then(Value::as_object_mut) else {
+            continue;
+        };
+        let mut filled = false;
+        for key in ["min", "max"] {
+            if !accessor.contains_key(key) {
+                accessor.insert(key.to_owned(), serde_json::json!([0.0, 0.0, 0.0]));
+                filled = true;
+            }
+        }
+        if filled {
+            warnings.push(format!(
+                "POSITION accessor {k} has no min/max (the specification requires them); ignored"
+            ));
+        }
+    }
 }
 
 /// Fails on a node that is its own ancestor, or a child index that does not exist.
@@ -741,9 +825,11 @@ pub fn read_gltf(path: &Path) -> Result<ImportedMesh, LoadError> {
     let json_bytes = json_bytes
         .strip_prefix(&[0xEF, 0xBB, 0xBF])
         .unwrap_or(json_bytes);
-    let root: Value =
+    let mut root: Value =
         serde_json::from_slice(json_bytes).map_err(|e| gltf_error(format!("not JSON: {e}")))?;
     check_json(path, &root)?;
+    let mut early_warnings = Vec::new();
+    fill_missing_position_bounds(&mut root, &mut early_warnings);
     let base_dir = path.parent().unwrap_or(Path::new(".")).to_owned();
     let buffers = load_buffers(path, &root, bin, &base_dir)?;
 
@@ -763,7 +849,7 @@ pub fn read_gltf(path: &Path) -> Result<ImportedMesh, LoadError> {
             images: HashMap::new(),
             textures_found: BTreeSet::new(),
             textures_missing: BTreeSet::new(),
-            warnings: Vec::new(),
+            warnings: early_warnings,
         };
         builder.scene(&document)?;
         Ok(builder)

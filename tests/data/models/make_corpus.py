@@ -200,3 +200,13 @@ d["materials"] = [{"name": "painted", "pbrMetallicRoughness": {
     "baseColorFactor": [0.2, 0.4, 0.6, 1.0], "baseColorTexture": {"index": 0}}}]
 d["meshes"][0]["primitives"][0]["material"] = 0
 dump("tolerated/gltf-missing-texture.gltf", d)
+# POSITION without min/max (the specification requires them; some exporters leave them out).
+d = gltf_doc(pos, idx)
+del d["accessors"][0]["min"]
+del d["accessors"][0]["max"]
+dump("tolerated/gltf-no-position-bounds.gltf", d)
+
+# A primitive whose POSITION names an accessor that does not exist.
+d = gltf_doc(pos, idx)
+d["meshes"][0]["primitives"][0]["attributes"]["POSITION"] = 9
+dump("bad/gltf-attribute-out-of-range.gltf", d)
