@@ -761,6 +761,19 @@ fn sidecars_and_catalogs_give_axes_sizes_and_categories() {
     let all = load_models(&chairs, None, &LibraryOptions::default()).expect("loads");
     assert_eq!(all.models.len(), 2);
 
+    // A JSON file beside a model that says nothing synth reads is not a sidecar.
+    fs::write(
+        chairs.join("a.json"),
+        r#"{"id": "a", "numVertices": 8, "min": [0, 0, 0], "max": [1, 1, 1]}"#,
+    )
+    .expect("unrelated json");
+    let library =
+        load_library(&chairs, Category::Chair, &LibraryOptions::default()).expect("loads");
+    assert!(matches!(
+        library.models[0].model.report.scale_source,
+        ScaleSource::Catalog { .. }
+    ));
+
     // --scale-from catalog without an entry is an error; a prior scales uniformly.
     let lone = temp.path().join("lone.obj");
     write_obj(&chair, &lone, "").expect("write");

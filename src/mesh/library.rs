@@ -498,6 +498,16 @@ impl SizeEntry {
         self.known_size().dims_m.iter().any(Option::is_some)
     }
 
+    /// Whether it gives a size, an axis, a unit or a category. A JSON file beside a model that
+    /// gives none of them (ShapeNet's `model_normalized.json`, say) is not taken for a sidecar.
+    pub fn says_anything(&self) -> bool {
+        self.has_size()
+            || self.up.is_some()
+            || self.front.is_some()
+            || self.unit_m.is_some()
+            || self.category.is_some()
+    }
+
     /// The axis convention it gives, if it names either axis (the other keeps its default).
     pub fn axes(&self) -> Option<AxisConvention> {
         if self.up.is_none() && self.front.is_none() {
@@ -614,7 +624,7 @@ fn size_entry(
     path: &Path,
     options: &LoadOptions,
 ) -> Result<Option<(SizeEntry, ScaleSource)>, LoadError> {
-    if let Some(entry) = read_sidecar(path)? {
+    if let Some(entry) = read_sidecar(path)?.filter(SizeEntry::says_anything) {
         return Ok(Some((
             entry,
             ScaleSource::Sidecar {
@@ -921,7 +931,7 @@ pub fn load_models(
         };
     }
     let listed_category = |path: &Path| -> Result<Option<String>, LoadError> {
-        if let Some(entry) = read_sidecar(path)? {
+        if let Some(entry) = read_sidecar(path)?.filter(SizeEntry::says_anything) {
             return Ok(entry.category);
         }
         Ok(match &load.catalog {
