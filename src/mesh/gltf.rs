@@ -19,7 +19,7 @@
 
 use std::collections::{BTreeSet, HashMap};
 use std::panic::AssertUnwindSafe;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::{Matrix3, Matrix4, Vector3, Vector4};
 use serde_json::Value;
@@ -883,14 +883,6 @@ pub fn read_gltf(path: &Path) -> Result<ImportedMesh, LoadError> {
         textures_missing: textures_missing.into_iter().collect(),
         warnings,
     })
-}
-
-/// The path of a buffer or image a glTF file refers to, resolved like the reader does.
-pub fn referenced_path(model: &Path, uri: &str) -> PathBuf {
-    model
-        .parent()
-        .unwrap_or(Path::new("."))
-        .join(percent_decode(uri))
 }
 
 #[cfg(test)]
