@@ -151,6 +151,12 @@ fn command_line_errors_are_one_line_and_touch_nothing() {
         (vec!["--size", "100000x64"], "image.width"),
         (vec!["--size", "big"], "expected WIDTHxHEIGHT"),
         (vec!["--backend", "directx9"], "unknown backend"),
+        // No Metal adapter exists on Linux: the error says what to install.
+        #[cfg(target_os = "linux")]
+        (
+            vec!["--backend", "metal"],
+            "apt-get install mesa-vulkan-drivers",
+        ),
         (
             vec!["--scene", bad_scene.to_str().expect("utf-8")],
             "colour",
