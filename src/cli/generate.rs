@@ -447,11 +447,12 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let summary = generate(&config, &progress, &cancel).with_context(|| {
-        format!(
-            "generate into {} (the dataset is resumable: synth generate --resume --out {})",
-            config.out_dir.display(),
-            config.out_dir.display()
-        )
+        let out = config.out_dir.display();
+        if config.out_dir.join(MANIFEST_FILE).exists() {
+            format!("generate into {out} (the dataset is resumable: synth generate --resume --out {out})")
+        } else {
+            format!("generate into {out}")
+        }
     })?;
     if let Some(bar) = &bar {
         bar.finish_and_clear();
