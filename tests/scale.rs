@@ -269,9 +269,12 @@ fn a_full_disk_stops_with_a_clear_error_and_a_resumable_dataset() {
     assert!(err.contains("No space left on device"), "{err}");
     assert!(err.contains("--resume"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "{err}");
-    // What is there is a consistent prefix: every annotated sample's files decode.
-    let annotations = synth::dataset::read_annotations(&out).expect("annotations readable");
-    for a in &annotations {
-        synth::verify::check_sample(&out, a).expect("annotated samples are complete");
+    // What is there is a consistent prefix: every complete annotation line names a sample whose
+    // files decode (the disk may have filled in the middle of the last line, which --resume cuts).
+    let text = std::fs::read_to_string(out.join("annotations.jsonl")).unwrap_or_default();
+    let complete_lines = text.split_inclusive('\n').filter(|l| l.ends_with('\n'));
+    for line in complete_lines {
+        let a: synth::dataset::ImageAnnotation = serde_json::from_str(line).expect("record");
+        synth::verify::check_sample(&out, &a).expect("annotated samples are complete");
     }
 }
