@@ -12,10 +12,8 @@ use std::path::{Path, PathBuf};
 
 use super::files::write_atomic;
 use super::manifest::{Manifest, ModelInfo};
-use super::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE};
+use super::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, SAMPLE_DIRS};
 
-/// Folders of sample and model files a dataset holds.
-pub const SAMPLE_DIRS: [&str; 5] = ["rgb", "lf", "mask", "depth", "models"];
 
 /// Why shards cannot be merged.
 #[derive(Debug, thiserror::Error)]

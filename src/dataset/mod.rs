@@ -20,6 +20,8 @@ pub use annotation::{ImageAnnotation, ModelRef, ObjectAnnotation};
 
 /// File name of the annotation index inside a dataset root.
 pub const ANNOTATIONS_FILE: &str = "annotations.jsonl";
+/// Folders of sample and model files a dataset root holds.
+pub const SAMPLE_DIRS: [&str; 5] = ["rgb", "lf", "mask", "depth", "models"];
 /// File name of the manifest inside a dataset root.
 pub const MANIFEST_FILE: &str = "manifest.json";
 

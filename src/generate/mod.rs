@@ -35,7 +35,7 @@ use crate::seed::{rng_from_seed, sample_seed};
 use sample::{OCCLUDED_BELOW_VISIB_FRACT, PlacedObject, SampleError, SampleInput, encode_sample};
 
 /// Directories a dataset root holds.
-pub const DATASET_DIRS: [&str; 5] = ["rgb", "lf", "mask", "depth", "models"];
+pub use crate::dataset::SAMPLE_DIRS as DATASET_DIRS;
 /// How many times a sample redraws its view when a box corner falls behind the camera.
 pub const MAX_VIEW_ATTEMPTS: u32 = 64;
 /// Frames queued between the renderer and the encoders, per encoder thread.
