@@ -4,7 +4,7 @@
 use nalgebra::{Rotation3, Vector3};
 use synth::camera::{Intrinsics, Pose};
 use synth::mesh::{Material, Mesh};
-use synth::render::{BackendChoice, FrameSpec, Lighting, ObjectInstance, Renderer};
+use synth::render::{BackendChoice, FrameSpec, Lighting, ObjectInstance, RenderedFrame, Renderer};
 
 /// An axis-aligned box with flat normals, outward CCW winding.
 pub fn cuboid(dims: [f32; 3]) -> Mesh {
@@ -65,6 +65,54 @@ fn backends() -> Vec<(BackendChoice, Renderer)> {
     out
 }
 
+/// Renders one object with the test lighting.
+fn render_one(
+    renderer: &mut Renderer,
+    model: synth::render::ModelHandle,
+    intrinsics: Intrinsics,
+    pose: Pose,
+) -> RenderedFrame {
+    let objects = [ObjectInstance {
+        model,
+        camera_from_object: pose,
+        instance_id: 1,
+    }];
+    renderer
+        .render(&FrameSpec {
+            intrinsics,
+            lighting: lighting(),
+            objects: &objects,
+        })
+        .expect("render")
+}
+
+/// Every foreground pixel's location-field point and the distance in pixels between its
+/// projection and the pixel centre.
+fn reprojections(
+    frame: &RenderedFrame,
+    intrinsics: &Intrinsics,
+    pose: &Pose,
+) -> Vec<(Vector3<f64>, f64)> {
+    let width = frame.width as usize;
+    frame
+        .instance_ids
+        .iter()
+        .zip(&frame.points_in_object)
+        .enumerate()
+        .filter(|(_, (id, _))| **id != 0)
+        .map(|(i, (_, p))| {
+            let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let uv = intrinsics.project(&pose.transform(&x)).expect("in front");
+            let (col, row) = ((i % width) as f64 + 0.5, (i / width) as f64 + 0.5);
+            (x, (uv.x - col).hypot(uv.y - row))
+        })
+        .collect()
+}
+
+fn max_error_px(points: &[(Vector3<f64>, f64)]) -> f64 {
+    points.iter().map(|(_, e)| *e).fold(0.0, f64::max)
+}
+
 #[test]
 fn location_field_reprojects_onto_pixel_centres() {
     let mesh = cuboid([0.5, 0.8, 0.4]);
@@ -76,36 +124,9 @@ fn location_field_reprojects_onto_pixel_centres() {
                 Rotation3::from_euler_angles(0.4, -0.7, 0.2),
                 Vector3::new(0.1, -0.05, 3.0),
             );
-            let objects = [ObjectInstance {
-                model,
-                camera_from_object: pose,
-                instance_id: 1,
-            }];
-            let frame = renderer
-                .render(&FrameSpec {
-                    intrinsics,
-                    lighting: lighting(),
-                    objects: &objects,
-                })
-                .expect("render");
-            let mut max_err_px: f64 = 0.0;
-            let mut foreground = 0;
-            for (i, (&id, p)) in frame
-                .instance_ids
-                .iter()
-                .zip(&frame.points_in_object)
-                .enumerate()
-            {
-                if id == 0 {
-                    continue;
-                }
-                foreground += 1;
-                let (col, row) = (i % width as usize, i / width as usize);
-                let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-                let uv = intrinsics.project(&pose.transform(&x)).expect("in front");
-                let err = (uv.x - (col as f64 + 0.5)).hypot(uv.y - (row as f64 + 0.5));
-                max_err_px = max_err_px.max(err);
-            }
+            let frame = render_one(&mut renderer, model, intrinsics, pose);
+            let points = reprojections(&frame, &intrinsics, &pose);
+            let (foreground, max_err_px) = (points.len(), max_error_px(&points));
             assert!(
                 foreground > 500,
                 "{choice}: only {foreground} foreground pixels"
@@ -172,47 +193,24 @@ fn a_million_triangles_render_exactly() {
         Rotation3::from_euler_angles(0.3, 0.2, 0.1),
         Vector3::new(0.0, 0.0, 2.0),
     );
-    let objects = [ObjectInstance {
-        model,
-        camera_from_object: pose,
-        instance_id: 1,
-    }];
-    let frame = renderer
-        .render(&FrameSpec {
-            intrinsics,
-            lighting: lighting(),
-            objects: &objects,
-        })
-        .expect("render");
-    let mut max_err_px: f64 = 0.0;
-    let mut foreground = 0u64;
-    for (i, (&id, p)) in frame
-        .instance_ids
-        .iter()
-        .zip(&frame.points_in_object)
-        .enumerate()
-    {
-        if id == 0 {
-            continue;
-        }
-        foreground += 1;
-        let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        // Every location-field point lies on the sphere (to its tessellation) ...
+    let frame = render_one(&mut renderer, model, intrinsics, pose);
+    let points = reprojections(&frame, &intrinsics, &pose);
+    // Every location-field point lies on the sphere (to its tessellation) ...
+    for (x, _) in &points {
         assert!(
             (x.norm() - 0.5).abs() < 1e-4,
             "{choice}: |X| = {}",
             x.norm()
         );
-        let uv = intrinsics.project(&pose.transform(&x)).expect("in front");
-        let (col, row) = ((i % 256) as f64 + 0.5, (i / 256) as f64 + 0.5);
-        max_err_px = max_err_px.max((uv.x - col).hypot(uv.y - row));
     }
     // ... and projects onto its pixel centre.
+    let max_err_px = max_error_px(&points);
     assert!(max_err_px < 0.01, "{choice}: {max_err_px} px");
     // The sphere's disc: radius f r / sqrt(z^2 - r^2) pixels.
     let disc_px = std::f64::consts::PI * (300.0f64 * 0.5 / (4.0f64 - 0.25).sqrt()).powi(2);
+    let foreground = points.len() as f64;
     assert!(
-        (foreground as f64 / disc_px - 1.0).abs() < 0.02,
+        (foreground / disc_px - 1.0).abs() < 0.02,
         "{choice}: {foreground} px against a disc of {disc_px:.0}"
     );
 }

@@ -14,7 +14,6 @@ use super::files::write_atomic;
 use super::manifest::{Manifest, ModelInfo};
 use super::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, SAMPLE_DIRS};
 
-
 /// Why shards cannot be merged.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
