@@ -8,8 +8,8 @@ use super::RenderError;
 /// Which graphics backend to render with.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum BackendChoice {
-    /// The first that works: a hardware adapter on any backend, else Vulkan (lavapipe), else GL
-    /// (llvmpipe through EGL).
+    /// The first that works: a hardware adapter on any backend, else GL (llvmpipe through EGL),
+    /// else Vulkan (lavapipe).
     #[default]
     Auto,
     /// Vulkan only.
@@ -97,8 +97,10 @@ pub(crate) struct GpuContext {
     pub summary: AdapterSummary,
 }
 
-/// Ranks adapters: hardware first, then CPU rasterisers (Vulkan before GL, since lavapipe is the
-/// reference CPU backend), anything else last.
+/// Ranks adapters: hardware first (Vulkan, Metal or DX12 before GL), then CPU rasterisers with
+/// GL (llvmpipe) before Vulkan (lavapipe): on a 2-core machine llvmpipe renders synth's frames in
+/// about 9 ms against lavapipe's 15 and runs `generate` at ~79 against ~50 samples/s
+/// (`cargo bench --bench generate`). Anything else last.
 fn adapter_rank(info: &wgpu::AdapterInfo) -> u32 {
     let type_rank = match info.device_type {
         wgpu::DeviceType::DiscreteGpu => 0,
@@ -107,7 +109,10 @@ fn adapter_rank(info: &wgpu::AdapterInfo) -> u32 {
         wgpu::DeviceType::Cpu => 3,
         wgpu::DeviceType::Other => 4,
     };
+    let cpu = info.device_type == wgpu::DeviceType::Cpu;
     let backend_rank = match info.backend {
+        wgpu::Backend::Gl if cpu => 0,
+        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 if cpu => 1,
         wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
         wgpu::Backend::Gl => 1,
         _ => 2,
