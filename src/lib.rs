@@ -8,6 +8,7 @@
 
 pub mod camera;
 pub mod category;
+pub mod check;
 pub mod cli;
 pub mod dataset;
 pub mod export;
@@ -20,6 +21,7 @@ pub mod procedural;
 pub mod render;
 pub mod scene;
 pub mod seed;
+pub mod simulate;
 pub mod solver;
 pub mod verify;
 

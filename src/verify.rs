@@ -14,7 +14,7 @@ use crate::generate::sample::visible_box;
 use crate::geometry::{Box2, box_corners, vector19};
 
 /// The largest deviations found in one sample; all zero for a perfect sample.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct SampleCheck {
     /// Image id.
     pub image_id: u64,

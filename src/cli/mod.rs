@@ -5,12 +5,16 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod ablate;
+pub mod ambiguity;
+pub mod check;
 pub mod eval;
 pub mod export;
 pub mod generate;
 pub mod merge;
 pub mod models;
 pub mod preview;
+pub mod simulate;
 pub mod solve;
 
 /// synth: synthetic data, Stage 2 and focal-length ablations for 3D pose and focal-length
@@ -40,6 +44,14 @@ pub enum Command {
     Export(export::ExportArgs),
     /// Draw a contact sheet of a dataset's samples with their annotations.
     Preview(preview::PreviewArgs),
+    /// Verify every sample of a dataset, Stage 2 from its own ground truth included.
+    Check(check::CheckArgs),
+    /// Simulated Stage 1 (a noise preset), Stage 2 and the paper's metrics table.
+    Simulate(simulate::SimulateArgs),
+    /// The paper's focal-length experiments on simulated Stage-1 predictions.
+    Ablate(ablate::AblateArgs),
+    /// Render one object at focal lengths and distances that keep its apparent size.
+    Ambiguity(ambiguity::AmbiguityArgs),
 }
 
 /// Parses the process arguments and runs the command; errors print as one line on stderr.
@@ -64,5 +76,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Eval(args) => eval::run(args),
         Command::Export(args) => export::run(args),
         Command::Preview(args) => preview::run(args),
+        Command::Check(args) => check::run(args),
+        Command::Simulate(args) => simulate::run(args),
+        Command::Ablate(args) => ablate::run(args),
+        Command::Ambiguity(args) => ambiguity::run(args),
     }
 }

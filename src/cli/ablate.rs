@@ -1,0 +1,149 @@
+//! `synth ablate focal DATASET --noise PRESET`: the paper's focal-length experiments on
+//! simulated Stage-1 predictions (Figure 6, Tables 3 and 4), joint multi-object refinement and
+//! the sweeps; writes a Markdown report with the paper's numbers beside the simulated ones, CSV
+//! and JSON data and PNG plots.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context as _;
+
+use crate::metrics::ACC_RT_CURVE_STEPS;
+use crate::simulate::ablation::{DEFAULT_FOCAL_SIGMAS, DEFAULT_MULTI_GROUPS, DEFAULT_NOISE_SCALES};
+use crate::simulate::report::{csv_files, markdown, plot_files};
+use crate::simulate::{AblationOptions, Method, NoisePreset, SimDataset, run_focal_ablation};
+
+use super::simulate::{MethodArg, with_threads};
+
+/// Default output folder.
+const DEFAULT_OUT: &str = "generated/ablate-focal";
+
+/// The report's file names.
+const REPORT_MD: &str = "report.md";
+const REPORT_JSON: &str = "report.json";
+
+/// Arguments of `synth ablate`.
+#[derive(Debug, clap::Args)]
+pub struct AblateArgs {
+    /// Which ablation.
+    #[command(subcommand)]
+    pub command: AblateCommand,
+}
+
+/// The ablations.
+#[derive(Debug, clap::Subcommand)]
+pub enum AblateCommand {
+    /// Initial focal length (GT / predicted / median), PnP strategies, initial against refined,
+    /// joint multi-object refinement, and sweeps over focal and correspondence noise.
+    Focal(AblateFocalArgs),
+}
+
+/// Arguments of `synth ablate focal`.
+#[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Writes report.md, report.json, CSV files and PNG plots into --out (files of the same name are\nreplaced). Exit status: 0 on success; 2 when the run could not start."
+)]
+pub struct AblateFocalArgs {
+    /// Dataset roots (each holds annotations.jsonl, models/, lf/ and mask/); several are
+    /// simulated as one, e.g. one per category for a per-category table.
+    #[arg(required = true)]
+    pub datasets: Vec<PathBuf>,
+    /// The noise preset: a built-in name (none, pix3d, outliers) or a TOML file.
+    #[arg(long)]
+    pub noise: String,
+    /// Output folder.
+    #[arg(long, default_value = DEFAULT_OUT)]
+    pub out: PathBuf,
+    /// Seed of the simulated noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Methods to run, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [MethodArg::Lf, MethodArg::Bb])]
+    pub methods: Vec<MethodArg>,
+    /// Focal spreads (log_sigma) of the focal sweep, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = DEFAULT_FOCAL_SIGMAS)]
+    pub focal_sigmas: Vec<f64>,
+    /// Factors on the correspondence noise of the noise sweep, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = DEFAULT_NOISE_SCALES)]
+    pub noise_scales: Vec<f64>,
+    /// Simulated multi-object images (0: skip the experiment).
+    #[arg(long, default_value_t = DEFAULT_MULTI_GROUPS)]
+    pub multi_groups: usize,
+    /// Steps of the Acc_Rt curves over [0, 1].
+    #[arg(long, default_value_t = ACC_RT_CURVE_STEPS)]
+    pub curve_steps: usize,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Worker threads (default: one per core); the result does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// Runs `synth ablate`.
+pub fn run(args: AblateArgs) -> anyhow::Result<ExitCode> {
+    match args.command {
+        AblateCommand::Focal(a) => run_focal(a),
+    }
+}
+
+fn write(dir: &Path, name: &str, bytes: &[u8]) -> anyhow::Result<()> {
+    let path = dir.join(name);
+    crate::dataset::files::write_atomic(&path, bytes)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn run_focal(args: AblateFocalArgs) -> anyhow::Result<ExitCode> {
+    let preset = NoisePreset::resolve(&args.noise).context("--noise")?;
+    let mut methods: Vec<Method> = args.methods.iter().map(|&m| m.into()).collect();
+    methods.sort();
+    methods.dedup();
+    let options = AblationOptions {
+        seed: args.seed,
+        methods,
+        curve_steps: args.curve_steps,
+        focal_sigmas: args.focal_sigmas.clone(),
+        noise_scales: args.noise_scales.clone(),
+        multi_groups: args.multi_groups,
+    };
+    let dataset = SimDataset::load_many(&args.datasets).context("cannot read the datasets")?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let report = with_threads(args.threads, || {
+        run_focal_ablation(&dataset, &preset, &options)
+    })?
+    .with_context(|| format!("cannot run the ablation on {}", dataset.describe()))?;
+    let csvs = csv_files(&report);
+    let plots = if args.no_plots {
+        Vec::new()
+    } else {
+        plot_files(&report)?
+    };
+    let mut names: Vec<String> = vec![REPORT_JSON.to_owned()];
+    names.extend(csvs.iter().map(|(n, _)| n.clone()));
+    names.extend(plots.iter().map(|(n, _)| n.clone()));
+    let md = markdown(&report, &names);
+    write(&args.out, REPORT_MD, md.as_bytes())?;
+    let json = serde_json::to_string_pretty(&report).context("cannot encode the report")?;
+    write(&args.out, REPORT_JSON, (json + "\n").as_bytes())?;
+    for (name, text) in &csvs {
+        write(&args.out, name, text.as_bytes())?;
+    }
+    for (name, bytes) in &plots {
+        write(&args.out, name, bytes)?;
+    }
+    for m in &report.main {
+        println!(
+            "Ours-{} (simulated, predicted focal length):",
+            m.method.name()
+        );
+        print!("{}", m.table.render());
+    }
+    println!(
+        "wrote {} and {} more files to {}",
+        REPORT_MD,
+        names.len(),
+        args.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

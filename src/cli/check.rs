@@ -1,0 +1,73 @@
+//! `synth check DATASET`: verifies every sample of a dataset (files against annotations,
+//! visibility fields, and Stage 2 from the ground truth's own correspondences giving back the
+//! annotated R, t and f), prints a summary with the worst samples, optionally writes it as JSON.
+//! Exit code 0 when every sample passes, 1 when any fails.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context as _;
+
+use crate::check::{CheckOptions, DEFAULT_WORST, check_dataset, summary_text};
+
+/// Exit code when a sample fails a check.
+const EXIT_FAILED: u8 = 1;
+
+/// Arguments of `synth check`.
+#[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Exit status: 0 when every sample passes; 1 when any sample fails a check (the summary and\n--json list them); 2 when the dataset could not be read."
+)]
+pub struct CheckArgs {
+    /// The dataset root (holds annotations.jsonl).
+    pub dataset: PathBuf,
+    /// Write the full report (tolerances, maxima, worst samples, failed ids) as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// How many of the worst samples to list.
+    #[arg(long, default_value_t = DEFAULT_WORST)]
+    pub worst: usize,
+    /// Worker threads (default: one per core); the result does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Print only the one-line verdict.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs `synth check`.
+pub fn run(args: CheckArgs) -> anyhow::Result<ExitCode> {
+    let options = CheckOptions {
+        worst: args.worst,
+        ..CheckOptions::default()
+    };
+    let started = Instant::now();
+    let report =
+        super::simulate::with_threads(args.threads, || check_dataset(&args.dataset, &options))?
+            .with_context(|| format!("cannot check {}", args.dataset.display()))?;
+    let seconds = started.elapsed().as_secs_f64();
+    if args.quiet {
+        println!(
+            "{}: {} samples, {} passed, {} failed",
+            report.root, report.samples, report.passed, report.failed
+        );
+    } else {
+        print!("{}", summary_text(&report));
+        println!(
+            "checked {} samples in {seconds:.1} s ({:.0} samples/s)",
+            report.samples,
+            report.samples as f64 / seconds.max(1e-9)
+        );
+    }
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&report).context("cannot encode the report")?;
+        std::fs::write(path, text + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(if report.failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(EXIT_FAILED)
+    })
+}
