@@ -2,6 +2,7 @@
 
 mod util;
 
+mod check;
 mod export;
 mod generate;
 mod metrics;
@@ -12,5 +13,6 @@ mod render;
 mod scale;
 mod scene;
 mod shaders;
+mod simulate;
 mod solve_cli;
 mod solver;

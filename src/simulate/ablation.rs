@@ -113,6 +113,8 @@ pub struct SummaryRow {
 pub struct SweepRow {
     /// The method.
     pub method: Method,
+    /// Whether the refinement also refined the focal length (else it held the initial one).
+    pub refine_focal: bool,
     /// The swept value (`log_sigma`, or the noise factor).
     pub level: f64,
     /// Median relative error of the initial focal length at this level.
@@ -231,6 +233,14 @@ fn build_plan(preset: &NoisePreset, options: &AblationOptions, keep_images: usiz
                 label: label(method, &format!("focal-sweep/{i}")),
                 preset: focal_base + i,
                 settings: standard,
+            });
+            variants.push(Variant {
+                label: label(method, &format!("focal-sweep-fixed-f/{i}")),
+                preset: focal_base + i,
+                settings: SolveSettings {
+                    refine_focal: false,
+                    ..standard
+                },
             });
         }
         for i in 0..options.noise_scales.len() {
@@ -358,16 +368,19 @@ pub fn run_focal_ablation(
             let v = find(&result, &label(method, role)).ok_or_else(missing)?;
             report.initial_refined.extend(mean_row(v, method, name));
         }
-        for (i, &level) in options.focal_sigmas.iter().enumerate() {
-            let v =
-                find(&result, &label(method, &format!("focal-sweep/{i}"))).ok_or_else(missing)?;
-            if let Some(summary) = v.mean_summary() {
-                report.focal_sweep.push(SweepRow {
-                    method,
-                    level,
-                    median_initial_focal_error: v.median_initial_focal_error(),
-                    summary,
-                });
+        for (role, refine_focal) in [("focal-sweep", true), ("focal-sweep-fixed-f", false)] {
+            for (i, &level) in options.focal_sigmas.iter().enumerate() {
+                let v =
+                    find(&result, &label(method, &format!("{role}/{i}"))).ok_or_else(missing)?;
+                if let Some(summary) = v.mean_summary() {
+                    report.focal_sweep.push(SweepRow {
+                        method,
+                        refine_focal,
+                        level,
+                        median_initial_focal_error: v.median_initial_focal_error(),
+                        summary,
+                    });
+                }
             }
         }
         for (i, &level) in options.noise_scales.iter().enumerate() {
@@ -376,6 +389,7 @@ pub fn run_focal_ablation(
             if let Some(summary) = v.mean_summary() {
                 report.noise_sweep.push(SweepRow {
                     method,
+                    refine_focal: true,
                     level,
                     median_initial_focal_error: v.median_initial_focal_error(),
                     summary,

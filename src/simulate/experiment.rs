@@ -132,7 +132,8 @@ pub struct Plan {
     /// The run seed of the noise.
     pub seed: u64,
     /// Keep the Stage-1 predictions of preset 0 for the objects of the first this many images
-    /// (the multi-object experiment replays them).
+    /// (the multi-object experiment replays them); they hold the correspondences of the
+    /// methods the plan's variants use with preset 0.
     pub keep_predictions_for_images: usize,
 }
 
@@ -407,9 +408,6 @@ fn run_image(
             Method::Lf => r.lf = true,
             Method::Bb => r.bb = true,
         }
-    }
-    if keep {
-        requests[0] = Stage1Request { lf: true, bb: true };
     }
     let field: Option<LoadedField> = if requests.iter().any(|r| r.lf) && !image.objects.is_empty() {
         Some(load_field(dataset.root_of(image_index), image)?)

@@ -9,7 +9,9 @@
 //! place in the image. Its Stage-1 prediction is replayed under that camera: the same predicted
 //! 3D points (LF) and predicted dimensions (BB), the 2D positions re-projected from the true
 //! surface points or corners plus the same pixel noise. The image's predicted focal length is
-//! the first member's. Occlusion between members is not simulated (nothing is rendered).
+//! the first member's. Occlusion between members is not simulated (nothing is rendered), and a
+//! member's ground-truth 2D box (for `d_bbox` and the IoU) is its visible box in its own image,
+//! which the move keeps to first order (same centre, same apparent size).
 
 use serde::Serialize;
 
@@ -147,12 +149,6 @@ fn place_members<'a>(
             let scale = shared.f_px / truth.intrinsics.f_px;
             truth.pose = Pose::new(truth.pose.rotation, truth.pose.translation * scale);
             truth.intrinsics = shared;
-            let projected: Option<Vec<[f64; 2]>> = truth
-                .model_points
-                .iter()
-                .map(|x| shared.project(&truth.pose.transform(x)).map(|p| [p.x, p.y]))
-                .collect();
-            truth.gt_box = Box2::from_points(projected?)?;
             let source = match method {
                 Method::Lf => &k.prediction.lf,
                 Method::Bb => &k.prediction.bb,

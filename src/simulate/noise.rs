@@ -91,6 +91,22 @@ pub struct ViewpointNoise {
     pub rotation_sigma_deg: f64,
 }
 
+/// `[perspective]`: how strongly the predicted correspondences are foreshortened. They are the
+/// ones the object would give seen through the focal length `f_c = f_gt * exp(log_sigma * z)`
+/// from the distance that keeps its apparent size (`t * f_c / f_gt`, a dolly zoom): the
+/// network cannot tell perspective apart any better than it can tell the focal length. `z`
+/// has correlation `focal_correlation` with the focal prediction's draw. Box corners are
+/// projected through that camera; location-field points keep their 3D point and move to
+/// where that camera sees it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PerspectiveNoise {
+    /// Standard deviation of `ln(f_c / f_gt)`.
+    pub log_sigma: f64,
+    /// Correlation in `[0, 1]` of `ln(f_c / f_gt)` with the focal prediction's error.
+    pub focal_correlation: f64,
+}
+
 /// `[box_corners]`: noise on the 8 projected box corners (the BB method's 16 values). Each
 /// coordinate of corner `k` moves by `s * (sqrt(rho) * a + sqrt(1 - rho) * b_k)` pixels, with
 /// `a` one 2D draw shared by all corners, `b_k` one per corner, and `s = sigma_rel * diagonal`
@@ -194,6 +210,8 @@ pub struct NoisePreset {
     pub focal: FocalNoise,
     /// Viewpoint error (both methods).
     pub viewpoint: ViewpointNoise,
+    /// Perspective error (both methods).
+    pub perspective: PerspectiveNoise,
     /// Box-corner projections (BB).
     pub box_corners: BoxCornerNoise,
     /// 3D dimensions (BB).
@@ -273,8 +291,9 @@ impl NoisePreset {
             value,
             reason,
         };
-        let non_negative: [(&'static str, f64); 10] = [
+        let non_negative: [(&'static str, f64); 11] = [
             ("focal.log_sigma", self.focal.log_sigma),
+            ("perspective.log_sigma", self.perspective.log_sigma),
             (
                 "viewpoint.rotation_sigma_deg",
                 self.viewpoint.rotation_sigma_deg,
@@ -311,7 +330,11 @@ impl NoisePreset {
         if !self.focal.log_bias.is_finite() {
             return Err(err("focal.log_bias", self.focal.log_bias, "must be finite"));
         }
-        let unit: [(&'static str, f64); 7] = [
+        let unit: [(&'static str, f64); 8] = [
+            (
+                "perspective.focal_correlation",
+                self.perspective.focal_correlation,
+            ),
             ("outliers.flip_probability", self.outliers.flip_probability),
             ("box_corners.correlation", self.box_corners.correlation),
             ("dims.correlation", self.dims.correlation),
@@ -342,12 +365,13 @@ impl NoisePreset {
         Ok(())
     }
 
-    /// The preset with every correspondence error (viewpoint, box corners, dimensions,
+    /// The preset with every correspondence error (viewpoint, perspective, box corners, dimensions,
     /// location-field errors and corrupted-region offsets) multiplied by `factor`;
     /// probabilities, erosion, the focal length and detection are unchanged.
     pub fn with_correspondence_scale(&self, factor: f64) -> Self {
         let mut p = self.clone();
         p.viewpoint.rotation_sigma_deg *= factor;
+        p.perspective.log_sigma *= factor;
         p.box_corners.sigma_rel *= factor;
         p.dims.log_sigma *= factor;
         p.location_field.smooth_sigma_rel *= factor;

@@ -350,7 +350,8 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
         w,
         "Sweep: focal-prediction error",
         "The preset with `focal.log_sigma` set to each level (bias kept), everything else fixed; \
-         the same noise draws at every level.",
+         the same noise draws at every level. Stage 2 refines R, t and f, or R and t with f held \
+         at the prediction.",
         "log_sigma",
         &report.focal_sweep,
         files,
@@ -359,8 +360,10 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
     sweep_section(
         w,
         "Sweep: correspondence noise",
-        "Every correspondence error of the preset (box corners, dimensions, location-field \
-         errors, corrupted-region offsets) times a factor; the focal prediction fixed.",
+        "Every correspondence error of the preset (viewpoint, perspective, box corners, \
+         dimensions, location-field errors, corrupted-region offsets) times a factor; the focal \
+         prediction, detection and the probabilities of corruption and confusion fixed. Stage 2 \
+         refines R, t and f.",
         "factor",
         &report.noise_sweep,
         files,
@@ -391,14 +394,15 @@ fn sweep_section(
     let _ = writeln!(w, "{explanation}\n");
     let _ = writeln!(
         w,
-        "| Method | {level_name} | initial MedErr_f x10 | {METRIC_HEADER} |"
+        "| Method | Refinement | {level_name} | initial MedErr_f x10 | {METRIC_HEADER} |"
     );
-    let _ = writeln!(w, "|---|---:|---:|{}", "---:|".repeat(8));
+    let _ = writeln!(w, "|---|---|---:|---:|{}", "---:|".repeat(8));
     for r in rows {
         let _ = writeln!(
             w,
-            "| {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} |",
             r.method.name(),
+            refinement_label(r.refine_focal),
             num(r.level, 3),
             num(r.median_initial_focal_error * PAPER_SCALE_MED_ERR_F, 2),
             summary_cells(&r.summary)
@@ -444,12 +448,15 @@ fn rows_csv(rows: &[SummaryRow]) -> String {
 }
 
 fn sweep_csv(level_name: &str, rows: &[SweepRow]) -> String {
-    let mut out = format!("method,{level_name},median_initial_focal_error,{SUMMARY_CSV_HEADER}\n");
+    let mut out = format!(
+        "method,refine_focal,{level_name},median_initial_focal_error,{SUMMARY_CSV_HEADER}\n"
+    );
     for r in rows {
         let _ = writeln!(
             out,
-            "{},{},{},{}",
+            "{},{},{},{},{}",
             r.method.name(),
+            r.refine_focal,
             r.level,
             r.median_initial_focal_error,
             summary_csv(&r.summary)
@@ -533,21 +540,24 @@ fn sweep_plot(title: &str, x_label: &str, rows: &[SweepRow]) -> Option<LinePlot>
         ("1 - Acc_P0.1", |s| 1.0 - s.acc_p_01),
     ];
     for (mi, &method) in Method::ALL.iter().enumerate() {
-        for (k, (name, f)) in metrics.iter().enumerate() {
-            let points: Vec<[f64; 2]> = rows
-                .iter()
-                .filter(|r| r.method == method)
-                .map(|r| [r.level, f(&r.summary)])
-                .collect();
-            if points.is_empty() {
-                continue;
+        for refine_focal in [true, false] {
+            for (k, (name, f)) in metrics.iter().enumerate() {
+                let points: Vec<[f64; 2]> = rows
+                    .iter()
+                    .filter(|r| r.method == method && r.refine_focal == refine_focal)
+                    .map(|r| [r.level, f(&r.summary)])
+                    .collect();
+                if points.is_empty() {
+                    continue;
+                }
+                let held = if refine_focal { "" } else { ", f held" };
+                series.push(Series {
+                    label: format!("{} {name}{held}", method.name()),
+                    points,
+                    colour: PALETTE[k + if refine_focal { 0 } else { 3 }],
+                    dashed: mi == 1,
+                });
             }
-            series.push(Series {
-                label: format!("{} {name}", method.name()),
-                points,
-                colour: PALETTE[k],
-                dashed: mi == 1,
-            });
         }
     }
     let x_max = rows.iter().map(|r| r.level).fold(0.0, f64::max);

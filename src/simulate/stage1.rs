@@ -82,6 +82,8 @@ pub struct NoiseDraws {
     pub focal: f64,
     /// Standard normals of the viewpoint error's rotation vector.
     pub viewpoint: [f64; 3],
+    /// Standard normal of the object's own part of the perspective error.
+    pub perspective: f64,
     /// Standard normals of the dimensions: shared, then x, y, z.
     pub dims: [f64; 4],
     /// Standard normals of the corners: the shared (u, v), then (u, v) per corner.
@@ -136,6 +138,7 @@ impl NoiseDraws {
         ));
         let r = &mut rng;
         let viewpoint = std::array::from_fn(|_| standard_normal(r));
+        let perspective = standard_normal(r);
         let dims = std::array::from_fn(|_| standard_normal(r));
         let corners = std::array::from_fn(|_| standard_normal(r));
         let miss = open_unit(r);
@@ -153,6 +156,7 @@ impl NoiseDraws {
         Self {
             focal,
             viewpoint,
+            perspective,
             dims,
             corners,
             miss,
@@ -256,14 +260,20 @@ pub fn simulate_object(
     );
     let dims = predicted_dims(&truth.dims, preset, &draws.dims);
     let turn = viewpoint_error(preset, draws);
+    let seen_by = perspective_camera(truth, preset, draws);
     let lf = match (request.lf, field) {
         (true, Some(view)) => {
-            simulate_location_field(truth, view, &bbox, &turn, flipped, preset, draws)
+            let mut lf = simulate_location_field(truth, view, &bbox, &turn, flipped, preset, draws);
+            if let Some((k, pose)) = &seen_by {
+                foreshorten_location_field(&mut lf, truth, k, pose);
+            }
+            lf
         }
         _ => SimulatedCorrespondences::default(),
     };
     let bb = if request.bb {
-        simulate_box_corners(truth, &dims, &turn, flipped, preset, draws)
+        let (k, pose) = seen_by.unwrap_or((truth.intrinsics, truth.pose));
+        simulate_box_corners(truth, &k, &pose, &dims, &turn, flipped, preset, draws)
     } else {
         SimulatedCorrespondences::default()
     };
@@ -275,6 +285,55 @@ pub fn simulate_object(
         dims,
         lf,
         bb,
+    }
+}
+
+/// The dolly-zoom camera the correspondences are foreshortened by; `None` without perspective
+/// error.
+fn perspective_camera(
+    truth: &ObjectTruth<'_>,
+    preset: &NoisePreset,
+    draws: &NoiseDraws,
+) -> Option<(Intrinsics, Pose)> {
+    let p = &preset.perspective;
+    if p.log_sigma <= 0.0 {
+        return None;
+    }
+    let rho = p.focal_correlation;
+    let z = rho * draws.focal + (1.0 - rho * rho).sqrt() * draws.perspective;
+    let ratio = (p.log_sigma * z).exp();
+    Some((
+        Intrinsics {
+            f_px: truth.intrinsics.f_px * ratio,
+            ..truth.intrinsics
+        },
+        Pose::new(truth.pose.rotation, truth.pose.translation * ratio),
+    ))
+}
+
+/// Moves each location-field point's image position to where the dolly-zoom camera sees its
+/// true surface point.
+fn foreshorten_location_field(
+    lf: &mut SimulatedCorrespondences,
+    truth: &ObjectTruth<'_>,
+    intrinsics: &Intrinsics,
+    pose: &Pose,
+) {
+    for ((p2, x), offset) in lf
+        .points_2d
+        .iter_mut()
+        .zip(&lf.true_points_3d)
+        .zip(lf.offsets_2d.iter_mut())
+    {
+        let (Some(seen), Some(true_2d)) = (
+            intrinsics.project(&pose.transform(x)),
+            truth.intrinsics.project(&truth.pose.transform(x)),
+        ) else {
+            continue;
+        };
+        *p2 = seen;
+        // The offset is kept relative to the true projection for replays.
+        *offset = seen - true_2d;
     }
 }
 
@@ -311,8 +370,11 @@ fn predicted_dims(dims: &Vector3<f64>, preset: &NoisePreset, z: &[f64; 4]) -> Ve
     })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn simulate_box_corners(
     truth: &ObjectTruth<'_>,
+    seen_k: &Intrinsics,
+    seen_pose: &Pose,
     dims_pred: &Vector3<f64>,
     turn: &Rotation3<f64>,
     flipped: bool,
@@ -324,12 +386,19 @@ fn simulate_box_corners(
     };
     // The corners as the network sees them: turned by the viewpoint error.
     let turned_3d: Vec<Vector3<f64>> = box_corners(&truth.dims).iter().map(|c| turn * c).collect();
+    // Where the network puts them (through the perspective camera), and where the true camera
+    // sees them (offsets are recorded against the latter, for replays under other cameras).
     let mut turned_2d = Vec::with_capacity(8);
+    let mut true_turned_2d = Vec::with_capacity(8);
     for c in &turned_3d {
-        let Some(p) = truth.intrinsics.project(&truth.pose.transform(c)) else {
+        let (Some(p), Some(q)) = (
+            seen_k.project(&seen_pose.transform(c)),
+            truth.intrinsics.project(&truth.pose.transform(c)),
+        ) else {
             return SimulatedCorrespondences::default();
         };
         turned_2d.push(p);
+        true_turned_2d.push(q);
     }
     let pred_3d = box_corners(dims_pred);
     let extent =
@@ -341,11 +410,11 @@ fn simulate_box_corners(
     for (k, predicted_corner) in pred_3d.iter().enumerate() {
         // Under a half turn, the network puts corner k where corner k ^ 5 is seen.
         let seen = if flipped { k ^ FLIP_CORNER_BITS } else { k };
-        let mut offset = Vector2::new(
+        let noise = Vector2::new(
             scale_px * (shared * draws.corners[0] + own * draws.corners[2 + 2 * k]),
             scale_px * (shared * draws.corners[1] + own * draws.corners[3 + 2 * k]),
         );
-        let mut p2 = turned_2d[seen] + offset;
+        let mut p2 = turned_2d[seen] + noise;
         if draws.bb_outlier_pick[k] < preset.outliers.bb_fraction {
             let (w, h) = (extent.width(), extent.height());
             let u = extent.x_min - BB_OUTLIER_MARGIN * w
@@ -353,8 +422,8 @@ fn simulate_box_corners(
             let v = extent.y_min - BB_OUTLIER_MARGIN * h
                 + (1.0 + 2.0 * BB_OUTLIER_MARGIN) * h * draws.bb_outlier_value[2 * k + 1];
             p2 = Point2::new(u, v);
-            offset = p2 - turned_2d[seen];
         }
+        let offset = p2 - true_turned_2d[seen];
         out.points_3d.push(*predicted_corner);
         out.points_2d.push(p2);
         out.true_points_3d.push(turned_3d[seen]);

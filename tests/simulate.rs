@@ -1,0 +1,426 @@
+//! The Stage-1 simulator end to end on generated datasets: noise-free simulation is exact,
+//! more noise never improves the medians, the ground-truth focal length beats the constant one,
+//! reports are byte-deterministic for a seed, and the CLI commands run as documented.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use synth::metrics::{accuracy, median};
+use synth::simulate::experiment::{Plan, Variant, VariantResult};
+use synth::simulate::{FocalInit, Method, NoisePreset, SimDataset, SolveSettings, run_plan};
+
+use crate::util::{TempDir, stderr, synth, tree};
+
+/// Exact recovery bound of the noise-free simulation (the location field's own rasterisation
+/// error, about 4e-5 px, is the largest error left).
+const NOISE_FREE_TOLERANCE: f64 = 1e-6;
+
+/// A chair and a table dataset shared by the tests of this file (generated once).
+fn datasets() -> &'static [PathBuf] {
+    static DATASETS: OnceLock<(TempDir, Vec<PathBuf>)> = OnceLock::new();
+    &DATASETS
+        .get_or_init(|| {
+            let dir = TempDir::new("simulate-data");
+            let roots: Vec<PathBuf> = [("chair", "12"), ("table", "12")]
+                .iter()
+                .map(|(category, n)| {
+                    let out = dir.path().join(category);
+                    let output = synth(&[
+                        "generate",
+                        "--category",
+                        category,
+                        "--n",
+                        n,
+                        "--size",
+                        "160x120",
+                        "--seed",
+                        "2",
+                        "--out",
+                        out.to_str().expect("utf-8"),
+                        "--quiet",
+                    ]);
+                    assert!(output.status.success(), "generate: {}", stderr(&output));
+                    out
+                })
+                .collect();
+            (dir, roots)
+        })
+        .1
+}
+
+fn load() -> SimDataset {
+    SimDataset::load_many(datasets()).expect("datasets load")
+}
+
+fn plan(presets: Vec<NoisePreset>, variants: Vec<(String, usize, SolveSettings)>) -> Plan {
+    Plan {
+        presets,
+        variants: variants
+            .into_iter()
+            .map(|(label, preset, settings)| Variant {
+                label,
+                preset,
+                settings,
+            })
+            .collect(),
+        seed: 7,
+        keep_predictions_for_images: 0,
+    }
+}
+
+fn medians(v: &VariantResult) -> [f64; 4] {
+    let col = |f: fn(&synth::metrics::ObjectErrors) -> f64| {
+        let values: Vec<f64> = v.objects.iter().map(|o| f(&o.errors)).collect();
+        median(&values).expect("objects")
+    };
+    [
+        col(|e| e.rotation_rad),
+        col(|e| e.translation),
+        col(|e| e.pose),
+        col(|e| e.projection),
+    ]
+}
+
+#[test]
+fn noise_free_simulation_is_exact() {
+    let dataset = load();
+    let variants = Method::ALL
+        .iter()
+        .map(|&m| (m.name().to_owned(), 0, SolveSettings::standard(m)))
+        .collect();
+    let result =
+        run_plan(&dataset, &plan(vec![NoisePreset::noise_free()], variants)).expect("runs");
+    for v in &result.variants {
+        assert_eq!(v.objects.len(), 24);
+        for o in &v.objects {
+            let e = &o.errors;
+            assert!(o.failure.is_none(), "{}: {:?}", v.variant.label, o.failure);
+            for (name, value) in [
+                ("e_R", e.rotation_rad),
+                ("e_t", e.translation),
+                ("e_Rt", e.pose),
+                ("e_f", e.focal),
+                ("e_P", e.projection),
+            ] {
+                assert!(
+                    value < NOISE_FREE_TOLERANCE,
+                    "{} image {} {name} = {value}",
+                    v.variant.label,
+                    o.image_id
+                );
+            }
+            assert_eq!(e.iou, Some(1.0));
+        }
+        for row in &v.table().rows {
+            let s = &row.summary;
+            assert_eq!((s.acc_d_05, s.acc_r_pi6, s.acc_p_01), (Some(1.0), 1.0, 1.0));
+        }
+        assert_eq!(v.table().rows.len(), 3, "chair, table and their mean");
+    }
+}
+
+#[test]
+fn more_noise_never_improves_the_medians() {
+    let dataset = load();
+    let base = NoisePreset::resolve("pix3d").expect("preset");
+    let factors = [0.0, 1.0, 3.0];
+    let mut presets: Vec<NoisePreset> = factors
+        .iter()
+        .map(|&k| base.with_correspondence_scale(k))
+        .collect();
+    let focal_sigmas = [0.0, 0.2, 0.6];
+    presets.extend(focal_sigmas.iter().map(|&s| base.with_focal_sigma(s)));
+    let mut variants = Vec::new();
+    for m in Method::ALL {
+        for i in 0..factors.len() {
+            variants.push((
+                format!("{} noise {i}", m.name()),
+                i,
+                SolveSettings::standard(m),
+            ));
+        }
+        // The focal spread acts on the initial pose (EPnP at the predicted focal length).
+        for i in 0..focal_sigmas.len() {
+            let settings = SolveSettings {
+                refine: false,
+                ..SolveSettings::standard(m)
+            };
+            variants.push((
+                format!("{} focal {i}", m.name()),
+                factors.len() + i,
+                settings,
+            ));
+        }
+    }
+    let result = run_plan(&dataset, &plan(presets, variants)).expect("runs");
+    for chunk in result.variants.chunks(3) {
+        let m: Vec<[f64; 4]> = chunk.iter().map(medians).collect();
+        // A wrong focal length moves the translation and the projection; the rotation of the
+        // initial pose is not ordered by it.
+        let checked: &[usize] = if chunk[0].variant.label.contains("focal") {
+            &[1, 2, 3]
+        } else {
+            &[0, 1, 2, 3]
+        };
+        for w in m.windows(2) {
+            for &k in checked {
+                let name = ["R", "t", "Rt", "P"][k];
+                assert!(
+                    w[1][k] >= w[0][k],
+                    "{}: MedErr_{name} fell from {} to {} with more noise",
+                    chunk[0].variant.label,
+                    w[0][k],
+                    w[1][k]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn ground_truth_focal_beats_the_constant_one() {
+    let dataset = load();
+    let preset = NoisePreset::resolve("pix3d").expect("preset");
+    let mut variants = Vec::new();
+    for m in Method::ALL {
+        for (refine, refine_focal) in [(false, false), (true, false)] {
+            for focal_init in [FocalInit::GroundTruth, FocalInit::Constant] {
+                let settings = SolveSettings {
+                    focal_init,
+                    refine,
+                    refine_focal,
+                    ..SolveSettings::standard(m)
+                };
+                variants.push((format!("{} {focal_init:?} {refine}", m.name()), 0, settings));
+            }
+        }
+    }
+    let result = run_plan(&dataset, &plan(vec![preset], variants)).expect("runs");
+    let thresholds = synth::metrics::curve_thresholds(20);
+    for pair in result.variants.chunks(2) {
+        let area = |v: &VariantResult| {
+            let pose: Vec<f64> = v.objects.iter().map(|o| o.errors.pose).collect();
+            thresholds.iter().map(|&t| accuracy(&pose, t)).sum::<f64>()
+        };
+        let (gt, constant) = (area(&pair[0]), area(&pair[1]));
+        assert!(
+            gt > constant,
+            "{}: area under Acc_Rt {gt} (f GT) is not above {constant} (f constant)",
+            pair[0].variant.label
+        );
+    }
+}
+
+fn ablate(out: &Path, seed: &str, threads: &str) {
+    let mut args: Vec<String> = vec!["ablate".into(), "focal".into()];
+    args.extend(datasets().iter().map(|p| p.display().to_string()));
+    args.extend(
+        [
+            "--noise",
+            "pix3d",
+            "--out",
+            out.to_str().expect("utf-8"),
+            "--seed",
+            seed,
+            "--threads",
+            threads,
+            "--focal-sigmas",
+            "0,0.3",
+            "--noise-scales",
+            "0,1",
+            "--multi-groups",
+            "3",
+            "--methods",
+            "bb",
+        ]
+        .map(String::from),
+    );
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let output = synth(&refs);
+    assert!(output.status.success(), "ablate: {}", stderr(&output));
+}
+
+#[test]
+fn ablation_reports_are_byte_deterministic_for_a_seed() {
+    let dir = TempDir::new("ablate");
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
+    ablate(&a, "5", "1");
+    ablate(&b, "5", "2");
+    let (ta, tb) = (tree(&a), tree(&b));
+    let names: Vec<&str> = ta.iter().map(|(n, _)| n.as_str()).collect();
+    for expected in [
+        "report.md",
+        "report.json",
+        "table_bb.csv",
+        "acc_rt_curves.csv",
+        "pnp.csv",
+        "initial_refined.csv",
+        "multi_object.csv",
+        "sweep_focal.csv",
+        "sweep_noise.csv",
+        "acc_rt_bb.png",
+        "acc_rt_bb_fixed_f.png",
+        "sweep_noise.png",
+    ] {
+        assert!(
+            names.contains(&expected),
+            "{expected} missing from {names:?}"
+        );
+    }
+    assert_eq!(ta, tb, "same seed, different thread counts: same bytes");
+    ablate(&c, "6", "2");
+    let md = |t: &[(String, Vec<u8>)]| {
+        t.iter()
+            .find(|(n, _)| n == "report.md")
+            .expect("md")
+            .1
+            .clone()
+    };
+    assert_ne!(md(&ta), md(&tree(&c)), "another seed draws other noise");
+    let report = String::from_utf8(md(&ta)).expect("utf-8");
+    for section in [
+        "beside the paper's Pix3D numbers",
+        "Figure 6",
+        "Table 3",
+        "Table 4",
+        "multi-object",
+        "| chair | paper |",
+        "| mean | paper |",
+    ] {
+        assert!(report.contains(section), "report lacks '{section}'");
+    }
+    let png = image::open(a.join("acc_rt_bb.png")).expect("valid PNG");
+    assert_eq!((png.width(), png.height()), (720, 480));
+}
+
+#[test]
+fn location_field_simulation_is_byte_deterministic() {
+    let dir = TempDir::new("simulate-lf");
+    let run = |name: &str, threads: &str| {
+        let json = dir.path().join(name);
+        let mut args: Vec<String> = vec!["simulate".into()];
+        args.extend(datasets().iter().map(|p| p.display().to_string()));
+        args.extend(
+            [
+                "--noise",
+                "pix3d",
+                "--method",
+                "lf",
+                "--seed",
+                "3",
+                "--threads",
+                threads,
+                "--json",
+            ]
+            .map(String::from),
+        );
+        args.push(json.display().to_string());
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        let output = synth(&refs);
+        assert!(output.status.success(), "simulate: {}", stderr(&output));
+        (fs::read(&json).expect("json"), output.stdout)
+    };
+    let (a, out_a) = run("a.json", "1");
+    let (b, out_b) = run("b.json", "2");
+    assert!(
+        a == b && out_a == out_b,
+        "same seed, different thread counts: same bytes"
+    );
+    let text = String::from_utf8(out_a).expect("utf-8");
+    assert!(text.contains("table") && text.contains("mean"), "{text}");
+}
+
+#[test]
+fn simulate_cli_prints_the_table_and_rejects_bad_presets() {
+    let dir = TempDir::new("simulate-cli");
+    let json = dir.path().join("sim.json");
+    let root = datasets()[0].to_str().expect("utf-8");
+    let output = synth(&[
+        "simulate",
+        root,
+        "--noise",
+        "none",
+        "--method",
+        "bb",
+        "--json",
+        json.to_str().expect("utf-8"),
+    ]);
+    assert!(output.status.success(), "simulate: {}", stderr(&output));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        stdout.contains("MedErr_Rt") && stdout.contains("chair"),
+        "{stdout}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&json).expect("json")).expect("valid");
+    assert_eq!(report["objects"].as_array().expect("objects").len(), 12);
+    assert_eq!(report["table"]["rows"][0]["summary"]["acc_p_01"], 1.0);
+
+    let bad = dir.path().join("bad.toml");
+    fs::write(&bad, "[focal]\nlog_sigma = -0.5\n").expect("write");
+    let output = synth(&["simulate", root, "--noise", bad.to_str().expect("utf-8")]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("focal.log_sigma"),
+        "{}",
+        stderr(&output)
+    );
+    let output = synth(&["simulate", root, "--noise", "no-such-preset"]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr(&output).contains("pix3d"), "{}", stderr(&output));
+}
+
+#[test]
+fn ambiguity_series_keeps_the_silhouette_and_moves_the_object() {
+    let dir = TempDir::new("ambiguity");
+    let out = dir.path().join("sheet.png");
+    let output = synth(&[
+        "ambiguity",
+        "--category",
+        "chair",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--size",
+        "96x96",
+        "--focals",
+        "24,50,100",
+    ]);
+    assert!(output.status.success(), "ambiguity: {}", stderr(&output));
+    let sheet = image::open(&out).expect("contact sheet");
+    assert!(sheet.width() > 3 * 96 && sheet.height() > 2 * 96);
+    let series: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.with_extension("json")).expect("json"))
+            .expect("valid");
+    let frames = series["frames"].as_array().expect("frames");
+    assert_eq!(frames.len(), 3);
+    let reference = series["reference"].as_u64().expect("index") as usize;
+    assert_eq!(frames[reference]["f_mm"], 50.0);
+    for (i, f) in frames.iter().enumerate() {
+        let get = |k: &str| f[k].as_f64().expect(k);
+        // f / distance is the same for every frame: the dolly zoom.
+        let ratio = get("f_px") / get("distance_m");
+        let ref_ratio = frames[reference]["f_px"].as_f64().expect("f")
+            / frames[reference]["distance_m"].as_f64().expect("d");
+        assert!((ratio / ref_ratio - 1.0).abs() < 1e-12);
+        // e_t is exactly the relative change of distance along the same ray.
+        let expected_t = (get("f_px") / frames[reference]["f_px"].as_f64().expect("f") - 1.0).abs();
+        assert!(
+            (get("translation_error") - expected_t).abs() < 1e-9,
+            "frame {i}"
+        );
+        assert!(get("mask_iou") > 0.6, "frame {i}: IoU {}", get("mask_iou"));
+        // Exact correspondences recover each frame's own focal length.
+        assert!(get("refined_focal_error") < 1e-4, "frame {i}");
+    }
+    assert_eq!(frames[reference]["mask_iou"], 1.0);
+    assert!(
+        fs::read_to_string(out.with_extension("md"))
+            .expect("md")
+            .contains("| f [mm] |")
+    );
+}
