@@ -2,6 +2,7 @@
 
 mod util;
 
+mod check;
 mod export;
 mod generate;
 mod loaders;
@@ -13,5 +14,6 @@ mod render;
 mod scale;
 mod scene;
 mod shaders;
+mod simulate;
 mod solve_cli;
 mod solver;
