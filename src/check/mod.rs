@@ -18,9 +18,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::camera::Intrinsics;
-use crate::dataset::exr::read_location_field;
 use crate::dataset::manifest::Manifest;
-use crate::dataset::png::decode_mask;
 use crate::dataset::{DatasetError, ImageAnnotation, MANIFEST_FILE, read_annotations};
 use crate::generate::sample::OCCLUDED_BELOW_VISIB_FRACT;
 use crate::geometry::box_corners;
@@ -28,7 +26,7 @@ use crate::metrics::{rotation_error_rad, translation_error};
 use crate::simulate::data::{intrinsics_of, pose_of};
 use crate::solver::predictions::{LOCATION_FIELD_GRID, LocationFieldView, sample_location_field};
 use crate::solver::{self, Stage2Params};
-use crate::verify::{SampleCheck, check_sample};
+use crate::verify::{SampleCheck, SampleFiles, check_loaded, load_sample_files};
 
 /// Stage 2 starts from the annotated focal length times `1 + STAGE2_FOCAL_OFFSET`, so that the
 /// refinement has to recover the focal length rather than keep it.
@@ -61,6 +59,8 @@ pub struct CheckTolerances {
     pub rotation_orthonormality: f64,
     /// `K`, `f_mm` and `f_px` against each other.
     pub intrinsics: f64,
+    /// How far a location-field point may lie outside its object's 3D box, metres.
+    pub lf_outside_box_m: f64,
     /// Stage 2 from the location field: rotation error, radians.
     pub lf_rotation_rad: f64,
     /// Stage 2 from the location field: relative translation error.
@@ -87,9 +87,10 @@ impl Default for CheckTolerances {
             vector19: 1e-9,
             rotation_orthonormality: 1e-9,
             intrinsics: 1e-9,
-            lf_rotation_rad: 2e-3,
-            lf_translation_rel: 5e-3,
-            lf_focal_rel: 5e-3,
+            lf_outside_box_m: 1e-3,
+            lf_rotation_rad: 1e-4,
+            lf_translation_rel: 1e-3,
+            lf_focal_rel: 1e-3,
             bb_rotation_rad: 1e-6,
             bb_translation_rel: 1e-6,
             bb_focal_rel: 1e-6,
@@ -130,6 +131,9 @@ impl Stage2Recovery {
 pub struct ObjectCheck {
     /// The object.
     pub instance_id: u32,
+    /// The largest distance of one of its location-field points outside its 3D box, metres
+    /// (the points lie on the model's surface, so inside its box).
+    pub lf_outside_box_m: f64,
     /// From the location field.
     pub lf: Stage2Recovery,
     /// From the box corners.
@@ -297,6 +301,10 @@ fn maxima(reports: &[SampleReport]) -> Vec<(String, f64)> {
             files(|c| c.rotation_orthonormality_max),
         ),
         ("intrinsics".to_owned(), files(|c| c.intrinsics_max)),
+        (
+            "lf_outside_box_m".to_owned(),
+            objects(|o| o.lf_outside_box_m),
+        ),
         ("lf_rotation_rad".to_owned(), objects(|o| o.lf.rotation_rad)),
         (
             "lf_translation_rel".to_owned(),
@@ -375,13 +383,14 @@ pub fn check_one(
         score: 0.0,
         tolerances,
     };
-    let files = match check_sample(root, annotation) {
-        Ok(c) => Some(c),
+    let loaded = match load_sample_files(root, annotation) {
+        Ok(f) => Some(f),
         Err(e) => {
             v.fail(format!("files: {e}"));
             None
         }
     };
+    let files = loaded.as_ref().map(|f| check_loaded(annotation, f));
     if let Some(c) = &files {
         let t = v.tolerances;
         let measures = [
@@ -434,7 +443,7 @@ pub fn check_one(
         }
     }
     check_visibility(annotation, occluded_below_visib_fract, &mut v);
-    let objects = stage2_checks(root, annotation, files.is_some(), &mut v);
+    let objects = stage2_checks(annotation, loaded.as_ref(), &mut v);
     SampleReport {
         image_id: annotation.image_id,
         files,
@@ -518,25 +527,20 @@ fn check_visibility(annotation: &ImageAnnotation, occluded_below: f64, v: &mut V
 }
 
 fn stage2_checks(
-    root: &Path,
     annotation: &ImageAnnotation,
-    files_readable: bool,
+    loaded: Option<&SampleFiles>,
     v: &mut Verdict<'_>,
 ) -> Vec<ObjectCheck> {
     let k = intrinsics_of(annotation);
-    // The field and mask were read by the file checks already when they succeeded; read again
-    // here (the verify API returns measures, not buffers).
-    let field = files_readable
-        .then(|| {
-            let (lw, lh, xyz) = read_location_field(&root.join(&annotation.lf)).ok()?;
-            let (_, _, ids) = decode_mask(&root.join(&annotation.mask)).ok()?;
-            let mask: Vec<u16> = ids
-                .into_iter()
-                .map(|id| u16::try_from(id).unwrap_or(u16::MAX))
-                .collect();
-            Some((lw as usize, lh as usize, xyz, mask))
-        })
-        .flatten();
+    let (w, h) = (annotation.width as usize, annotation.height as usize);
+    let field = loaded.map(|f| {
+        let mask: Vec<u16> = f
+            .ids
+            .iter()
+            .map(|&id| u16::try_from(id).unwrap_or(u16::MAX))
+            .collect();
+        (w, h, &f.points, mask)
+    });
     let t = *v.tolerances;
     let mut out = Vec::new();
     for o in &annotation.objects {
@@ -568,6 +572,22 @@ fn stage2_checks(
             .collect();
         let bb = recover(&corners_3d, &corners_2d, &k, &pose);
         let id = o.instance_id;
+        let half = Vector3::from(o.dims) / 2.0;
+        let lf_outside_box_m = loaded.map_or(0.0, |f| {
+            f.ids
+                .iter()
+                .zip(&f.points)
+                .filter(|(i, _)| **i == id)
+                .map(|(_, p)| {
+                    Vector3::from_fn(|c, _| (f64::from(p[c]).abs() - half[c]).max(0.0)).norm()
+                })
+                .fold(0.0, f64::max)
+        });
+        v.measure(
+            &format!("object {id}: location-field point outside the 3D box [m]"),
+            lf_outside_box_m,
+            t.lf_outside_box_m,
+        );
         // An object with too few visible pixels for a pose is not an annotation error.
         let lf_measurable = lf.error.is_none() || lf.correspondences >= solver::MIN_CORRESPONDENCES;
         for (name, r, tol, measurable) in [
@@ -609,6 +629,7 @@ fn stage2_checks(
         }
         out.push(ObjectCheck {
             instance_id: id,
+            lf_outside_box_m,
             lf,
             bb,
         });

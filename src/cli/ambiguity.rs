@@ -24,7 +24,7 @@ pub struct AmbiguityArgs {
     /// The object category.
     #[arg(long, default_value = "chair")]
     pub category: Category,
-    /// The contact sheet (PNG); default generated/ambiguity-<category>.png.
+    /// The contact sheet (PNG); default `generated/ambiguity-<category>.png`.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Focal lengths in mm on the 32 mm sensor, comma-separated.

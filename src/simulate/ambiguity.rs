@@ -18,7 +18,7 @@ use serde::Serialize;
 
 use super::SimulateError;
 use super::font::{draw_text, text_height};
-use crate::camera::{Intrinsics, Pose, f_mm_to_px};
+use crate::camera::{Intrinsics, f_mm_to_px};
 use crate::category::Category;
 use crate::geometry::Box2;
 use crate::metrics::{self, ProjectionParams};
@@ -247,7 +247,7 @@ pub fn render_series(
         };
         let pred = ProjectionParams { pose, intrinsics };
         let errors = metrics::object_errors(&model_points, &gt, &ref_box, &pred, None).ok();
-        let (count, rmse, focal_error) = stage2_on_frame(frame, &intrinsics, &pose, ref_k.f_px);
+        let (count, rmse, focal_error) = stage2_on_frame(frame, &intrinsics, ref_k.f_px);
         rows.push(AmbiguityFrame {
             f_mm: intrinsics.f_mm(),
             f_px: intrinsics.f_px,
@@ -303,7 +303,6 @@ fn composite(frame: &RenderedFrame, i: usize) -> [u8; 3] {
 fn stage2_on_frame(
     frame: &RenderedFrame,
     intrinsics: &Intrinsics,
-    _pose: &Pose,
     reference_f_px: f64,
 ) -> (usize, f64, f64) {
     let mask: Vec<u16> = frame
