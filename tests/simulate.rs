@@ -424,3 +424,38 @@ fn ambiguity_series_keeps_the_silhouette_and_moves_the_object() {
             .contains("| f [mm] |")
     );
 }
+
+#[test]
+fn noise_free_multi_object_groups_are_exact_both_ways() {
+    let dataset = load();
+    let variants = Method::ALL
+        .iter()
+        .map(|&m| (m.name().to_owned(), 0, SolveSettings::standard(m)))
+        .collect();
+    let mut p = plan(vec![NoisePreset::noise_free()], variants);
+    p.keep_predictions_for_images = dataset.images.len();
+    let result = run_plan(&dataset, &p).expect("runs");
+    assert_eq!(result.kept.len(), 24);
+    let multi = synth::simulate::multi::run_multi(&dataset, &result.kept, &Method::ALL, 4, 7);
+    // Groups of 2, 3, 4 and 2 objects from consecutive images.
+    assert_eq!((multi.groups, multi.objects), (4, 11));
+    assert_eq!(multi.rows.len(), 4, "per-object and joint for LF and BB");
+    for row in &multi.rows {
+        let s = &row.summary;
+        assert_eq!(s.count, 11);
+        for (name, value) in [
+            ("MedErr_R", s.med_err_r_deg.to_radians()),
+            ("MedErr_t", s.med_err_t),
+            ("MedErr_f", s.med_err_f),
+            ("MedErr_P", s.med_err_p),
+        ] {
+            assert!(
+                value < NOISE_FREE_TOLERANCE,
+                "{:?} {}: {name} = {value}",
+                row.method,
+                row.mode
+            );
+        }
+        assert_eq!((s.acc_r_pi6, s.acc_p_01), (1.0, 1.0));
+    }
+}

@@ -785,6 +785,53 @@ mod tests {
     }
 
     #[test]
+    fn replay_under_a_dolly_camera_keeps_the_offsets() {
+        let truth = ObjectTruth {
+            image_id: 2,
+            instance_id: 1,
+            category: Category::Sofa,
+            intrinsics: Intrinsics::centred(400.0, 320, 240),
+            pose: Pose::new(
+                nalgebra::Rotation3::from_euler_angles(0.1, 0.8, -0.05),
+                Vector3::new(-0.2, 0.1, 5.0),
+            ),
+            dims: Vector3::new(2.0, 0.9, 0.9),
+            gt_box: Box2::from([60.0, 80.0, 260.0, 170.0]),
+            model_points: &[],
+        };
+        let preset = NoisePreset::resolve("pix3d").expect("preset");
+        let draws = NoiseDraws::draw(3, 2, 1, 28);
+        let request = Stage1Request {
+            lf: false,
+            bb: true,
+        };
+        let p = simulate_object(&truth, None, &preset, &draws, request);
+        // Under its own camera the replay is the prediction itself.
+        let same =
+            p.bb.replayed(&truth.intrinsics, &truth.pose, 1.0)
+                .expect("in front");
+        for (a, b) in same.points_2d.iter().zip(&p.bb.points_2d) {
+            assert!((a - b).norm() < 1e-9);
+        }
+        // Under a camera with twice the focal length at twice the distance the offsets stay.
+        let k2 = Intrinsics {
+            f_px: 800.0,
+            ..truth.intrinsics
+        };
+        let pose2 = Pose::new(truth.pose.rotation, truth.pose.translation * 2.0);
+        let moved = p.bb.replayed(&k2, &pose2, 1.0).expect("in front");
+        for ((q, x), o) in moved
+            .points_2d
+            .iter()
+            .zip(&p.bb.true_points_3d)
+            .zip(&p.bb.offsets_2d)
+        {
+            let seen = k2.project(&pose2.transform(x)).expect("in front");
+            assert!((q - seen - o).norm() < 1e-9);
+        }
+    }
+
+    #[test]
     fn flipped_corners_are_matched_a_half_turn_away() {
         let truth = ObjectTruth {
             image_id: 0,
