@@ -89,6 +89,10 @@ fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> Fragm
     return out;
 }
 
+// The largest move from the interpolated point to the ray/plane hit, as a fraction of the
+// point's distance from the camera, that is trusted.
+const MAX_HIT_MOVE_OVER_DISTANCE: f32 = 1e-3;
+
 // The point of the fragment's triangle plane on the ray through the pixel centre `pixel`
 // (framebuffer coordinates, already at the centre), given the interpolated point.
 fn point_on_pixel_ray(interpolated: vec3<f32>, pixel: vec2<f32>) -> vec3<f32> {
@@ -102,11 +106,12 @@ fn point_on_pixel_ray(interpolated: vec3<f32>, pixel: vec2<f32>) -> vec3<f32> {
     let denominator = dot(plane_normal, ray);
     let scale = dot(plane_normal, interpolated - origin) / denominator;
     let hit = origin + scale * ray;
-    // Ill-conditioned (degenerate triangle, ray within the plane): keep the interpolated point.
-    // The hit moves the point by a fraction of a pixel footprint; more means the plane is wrong.
-    let footprint = length(du) + length(dv);
+    // Ill-conditioned (degenerate triangle, a ray within the plane, derivatives of a face seen
+    // edge-on at a silhouette): keep the interpolated point. A sound hit moves the point by a
+    // sub-pixel step, far below 0.1% of its distance from the camera.
     let moved = length(hit - interpolated);
-    if (!(moved <= footprint)) {
+    let distance = length(interpolated - origin);
+    if (!(moved <= MAX_HIT_MOVE_OVER_DISTANCE * distance)) {
         return interpolated;
     }
     return hit;

@@ -265,6 +265,9 @@ pub fn read_exr(path: &Path) -> Result<ExrChannels, DatasetError> {
         .all_channels()
         .first_valid_layer()
         .all_attributes()
+        // Callers decode many files in parallel; one file per thread is faster than the
+        // crate's own thread pool per file.
+        .non_parallel()
         .from_file(path)
         .map_err(|e| DatasetError::Decode {
             path: path.to_owned(),
