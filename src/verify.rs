@@ -7,7 +7,6 @@ use std::path::Path;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::camera::Pose;
-use crate::dataset::exr::ExrChannels;
 use crate::dataset::png::decode_mask;
 use crate::dataset::{DatasetError, ImageAnnotation};
 use crate::generate::sample::visible_box;
@@ -67,42 +66,6 @@ pub enum VerifyError {
     },
 }
 
-/// Reads the first layer of an EXR file on the calling thread (see
-/// [`crate::dataset::exr::read_exr`], which decodes without a thread pool per file: that halved
-/// `synth check`'s time on 512 x 512 samples).
-fn read_exr_serial(path: &Path) -> Result<ExrChannels, DatasetError> {
-    crate::dataset::exr::read_exr(path)
-}
-
-/// Reads a location field as [`crate::dataset::exr::read_location_field`] does, decoding on the
-/// calling thread (the exr crate's parallel decoder builds a thread pool per file): for readers
-/// that go through many samples in parallel.
-pub fn read_location_field_serial(path: &Path) -> Result<(u32, u32, Vec<[f32; 3]>), DatasetError> {
-    location_field_of(path, read_exr_serial(path)?)
-}
-
-/// The location field of a file written by [`crate::dataset::exr::encode_location_field`]:
-/// channels R, G, B = X, Y, Z.
-fn location_field_of(
-    path: &Path,
-    exr: ExrChannels,
-) -> Result<(u32, u32, Vec<[f32; 3]>), DatasetError> {
-    let get = |name: &str| {
-        exr.channels.get(name).ok_or_else(|| DatasetError::Decode {
-            path: path.to_owned(),
-            detail: format!("no channel '{name}' (a location field has channels R, G, B)"),
-        })
-    };
-    let (r, g, b) = (get("R")?, get("G")?, get("B")?);
-    let points = r
-        .iter()
-        .zip(g)
-        .zip(b)
-        .map(|((&x, &y), &z)| [x, y, z])
-        .collect();
-    Ok((exr.width, exr.height, points))
-}
-
 /// A sample's mask, location field and depth, read and size-checked.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SampleFiles {
@@ -137,9 +100,9 @@ pub fn load_sample_files(
     let (mw, mh, ids) = decode_mask(&root.join(&annotation.mask))?;
     size_check(&annotation.mask, mw, mh)?;
     let lf_path = root.join(&annotation.lf);
-    let (lw, lh, points) = location_field_of(&lf_path, read_exr_serial(&lf_path)?)?;
+    let (lw, lh, points) = crate::dataset::exr::read_location_field(&lf_path)?;
     size_check(&annotation.lf, lw, lh)?;
-    let mut depth = read_exr_serial(&root.join(&annotation.depth))?;
+    let mut depth = crate::dataset::exr::read_exr(&root.join(&annotation.depth))?;
     size_check(&annotation.depth, depth.width, depth.height)?;
     let depth = depth.channels.remove("Y").unwrap_or_default();
     Ok(SampleFiles { ids, points, depth })

@@ -11,12 +11,12 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use super::SimulateError;
 use super::stage1::ObjectTruth;
 use crate::camera::{Intrinsics, Pose};
+use crate::dataset::exr::read_location_field;
 use crate::dataset::png::decode_mask;
 use crate::dataset::{ImageAnnotation, ObjectAnnotation, read_annotations};
 use crate::geometry::box_corners;
 use crate::seed::{Stream, derive_seed};
 use crate::solver::predictions::LocationFieldView;
-use crate::verify::read_location_field_serial;
 
 /// Folder of a dataset's models, OBJ files named `<model.id>.obj`.
 pub const MODELS_DIR: &str = "models";
@@ -221,7 +221,7 @@ impl LoadedField {
 /// annotation.
 pub fn load_field(root: &Path, image: &ImageAnnotation) -> Result<LoadedField, SimulateError> {
     let lf_path = root.join(&image.lf);
-    let (lw, lh, xyz) = read_location_field_serial(&lf_path)?;
+    let (lw, lh, xyz) = read_location_field(&lf_path)?;
     let mask_path = root.join(&image.mask);
     let (mw, mh, ids) = decode_mask(&mask_path)?;
     for (path, w, h) in [(&lf_path, lw, lh), (&mask_path, mw, mh)] {
