@@ -1,6 +1,7 @@
 // Object pass: shaded colour, object-frame XYZ and instance id per pixel.
 //
-// Target 0 (Rgba8UnormSrgb): Lambert + ambient in linear RGB; the target encodes sRGB.
+// Target 0 (Rgba8UnormSrgb): Lambert + ambient in linear RGB on the material's colour (its base
+// colour times its sRGB texture, sampled by UV); the target encodes sRGB.
 // Target 1 (Rgba32Uint): bitcast<u32> of the object-frame XYZ (metres) of the surface point whose
 // projection is the pixel centre, in r, g, b, and the instance id in a. Float targets are not
 // renderable on GL, so floats travel as their bits.
@@ -8,9 +9,12 @@
 // The location field must be exact at pixel centres: no multisampling on this pass, ever. The
 // rasteriser's interpolated position drifts from the pixel's ray by its sub-pixel snapping, and
 // on faces seen at grazing angles by much more; so the fragment intersects the exact ray through
-// its pixel centre with the triangle's plane (spanned by the screen derivatives of the position)
-// and keeps the interpolated point only where that intersection is ill-conditioned.
-
+// its pixel centre with its triangle. Vertices are not shared between triangles, so every vertex
+// carries its triangle's three corners, flat-interpolated: they are exact whichever vertex
+// provokes them. The rasteriser snaps vertices to its sub-pixel grid, so a pixel centre can lie
+// a fraction of a snapping step outside the triangle that covers it; on a face seen edge-on that
+// step is long in 3D. There the location field takes the point of the ray nearest the
+// triangle's edges: on the ray, and off the surface by no more than the snapping step.
 struct Frame {
     // Camera coordinates (OpenCV axes, metres) to clip coordinates.
     clip_from_camera: mat4x4<f32>,
@@ -31,6 +35,9 @@ struct Object {
     object_from_camera_rotation: mat3x3<f32>,
     // The camera centre in object coordinates: -R^T t.
     camera_centre_in_object: vec4<f32>,
+    // Per-channel factor on the material colours of this instance (colour jitter), linear RGB
+    // (w unused).
+    albedo_scale: vec4<f32>,
     // 1-based instance id written to the id target.
     instance_id: u32,
     _pad0: u32,
@@ -39,30 +46,47 @@ struct Object {
 };
 
 struct Material {
-    // Diffuse colour, linear RGB (w unused).
+    // Diffuse colour, linear RGB (w unused); multiplies the texel.
     base_color: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
 @group(1) @binding(0) var<uniform> object: Object;
 @group(2) @binding(0) var<uniform> material: Material;
+// The material's colour texture (sRGB texels, decoded to linear by sampling); 1x1 white when it
+// has none.
+@group(2) @binding(1) var base_color_texture: texture_2d<f32>;
+@group(2) @binding(2) var base_color_sampler: sampler;
 
 struct VertexOutput {
     @builtin(position) clip_position: vec4<f32>,
     @location(0) point_in_object: vec3<f32>,
     @location(1) normal_in_camera: vec3<f32>,
+    @location(2) uv: vec2<f32>,
+    // The triangle's corners in object coordinates.
+    @location(3) @interpolate(flat) corner_a: vec3<f32>,
+    @location(4) @interpolate(flat) corner_b: vec3<f32>,
+    @location(5) @interpolate(flat) corner_c: vec3<f32>,
 };
 
 @vertex
 fn vs_main(
     @location(0) position_in_object: vec3<f32>,
     @location(1) normal_in_object: vec3<f32>,
+    @location(2) uv: vec2<f32>,
+    @location(3) corner_a: vec3<f32>,
+    @location(4) corner_b: vec3<f32>,
+    @location(5) corner_c: vec3<f32>,
 ) -> VertexOutput {
     var out: VertexOutput;
     let point_in_camera = object.camera_from_object * vec4<f32>(position_in_object, 1.0);
     out.clip_position = frame.clip_from_camera * point_in_camera;
     out.point_in_object = position_in_object;
     out.normal_in_camera = (object.camera_from_object * vec4<f32>(normal_in_object, 0.0)).xyz;
+    out.uv = uv;
+    out.corner_a = corner_a;
+    out.corner_b = corner_b;
+    out.corner_c = corner_c;
     return out;
 }
 
@@ -81,38 +105,78 @@ fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> Fragm
     }
     let lambert = max(dot(normal, frame.light_direction_in_camera.xyz), 0.0);
     let shading = frame.ambient.rgb + frame.light_radiance.rgb * lambert;
-    out.color = vec4<f32>(material.base_color.rgb * shading, 1.0);
+    let texel = textureSample(base_color_texture, base_color_sampler, in.uv).rgb;
+    let albedo = material.base_color.rgb * texel * object.albedo_scale.rgb;
+    out.color = vec4<f32>(albedo * shading, 1.0);
     out.xyz_and_id = vec4<u32>(
-        bitcast<vec3<u32>>(point_on_pixel_ray(in.point_in_object, in.clip_position.xy)),
+        bitcast<vec3<u32>>(
+            point_on_pixel_ray(in.corner_a, in.corner_b, in.corner_c, in.clip_position.xy),
+        ),
         object.instance_id,
     );
     return out;
 }
 
-// The largest move from the interpolated point to the ray/plane hit, as a fraction of the
-// point's distance from the camera, that is trusted.
-const MAX_HIT_MOVE_OVER_DISTANCE: f32 = 1e-3;
+// A ray/plane hit counts as inside the triangle down to this barycentric coordinate: rounding,
+// not snapping.
+const INSIDE_BARYCENTRIC: f32 = -1e-4;
 
-// The point of the fragment's triangle plane on the ray through the pixel centre `pixel`
-// (framebuffer coordinates, already at the centre), given the interpolated point.
-fn point_on_pixel_ray(interpolated: vec3<f32>, pixel: vec2<f32>) -> vec3<f32> {
-    let du = dpdxFine(interpolated);
-    let dv = dpdyFine(interpolated);
-    let plane_normal = cross(du, dv);
+// The surface point on the ray through the pixel centre `pixel` (framebuffer coordinates,
+// already at the centre) for the triangle (a, b, c): the ray's hit with the triangle where it
+// hits it, else the point of the ray nearest the triangle's edges. Either lies on the ray, so it
+// projects onto the pixel centre. Computed relative to the camera centre, where f32 keeps the
+// most precision.
+fn point_on_pixel_ray(a: vec3<f32>, b: vec3<f32>, c: vec3<f32>, pixel: vec2<f32>) -> vec3<f32> {
     let k = frame.intrinsics;
     let ray_in_camera = vec3<f32>((pixel.x - k.y) / k.x, (pixel.y - k.z) / k.x, 1.0);
     let ray = object.object_from_camera_rotation * ray_in_camera;
     let origin = object.camera_centre_in_object.xyz;
-    let denominator = dot(plane_normal, ray);
-    let scale = dot(plane_normal, interpolated - origin) / denominator;
-    let hit = origin + scale * ray;
-    // Ill-conditioned (degenerate triangle, a ray within the plane, derivatives of a face seen
-    // edge-on at a silhouette): keep the interpolated point. A sound hit moves the point by a
-    // sub-pixel step, far below 0.1% of its distance from the camera.
-    let moved = length(hit - interpolated);
-    let distance = length(interpolated - origin);
-    if (!(moved <= MAX_HIT_MOVE_OVER_DISTANCE * distance)) {
-        return interpolated;
+    let pa = a - origin;
+    let pb = b - origin;
+    let pc = c - origin;
+    let normal = cross(pb - pa, pc - pa);
+    let area2 = dot(normal, normal);
+    let scale = dot(normal, pa) / dot(normal, ray);
+    let hit = scale * ray;
+    // Barycentric coordinates of the hit (NaN or infinite for a degenerate case, which fails
+    // every comparison below and falls through).
+    let wa = dot(cross(pc - pb, hit - pb), normal) / area2;
+    let wb = dot(cross(pa - pc, hit - pc), normal) / area2;
+    let wc = 1.0 - wa - wb;
+    if (scale > 0.0 && wa >= INSIDE_BARYCENTRIC && wb >= INSIDE_BARYCENTRIC
+        && wc >= INSIDE_BARYCENTRIC) {
+        return origin + hit;
     }
-    return hit;
+    var best = nearest_on_ray_to_segment(ray, pa, pb);
+    let from_bc = nearest_on_ray_to_segment(ray, pb, pc);
+    if (from_bc.y < best.y) {
+        best = from_bc;
+    }
+    let from_ca = nearest_on_ray_to_segment(ray, pc, pa);
+    if (from_ca.y < best.y) {
+        best = from_ca;
+    }
+    return origin + best.x * ray;
+}
+
+// For the ray s * ray (s >= 0, from the origin) and the segment p..q: the ray parameter s of the
+// ray's point nearest the segment, and that point's squared distance from the segment.
+fn nearest_on_ray_to_segment(ray: vec3<f32>, p: vec3<f32>, q: vec3<f32>) -> vec2<f32> {
+    let e = q - p;
+    let rr = dot(ray, ray);
+    let re = dot(ray, e);
+    let ee = dot(e, e);
+    let rp = dot(ray, p);
+    let ep = dot(e, p);
+    let denominator = rr * ee - re * re;
+    var t = 0.0;
+    if (denominator > 1e-12 * rr * ee) {
+        t = clamp((re * rp - rr * ep) / denominator, 0.0, 1.0);
+    }
+    let on_segment = p + t * e;
+    let s = max(dot(on_segment, ray) / rr, 0.0);
+    // The segment point nearest the chosen ray point, for the distance.
+    let t_back = clamp(dot(s * ray - p, e) / max(ee, 1e-30), 0.0, 1.0);
+    let d = s * ray - (p + t_back * e);
+    return vec2<f32>(s, dot(d, d));
 }

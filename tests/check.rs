@@ -247,3 +247,57 @@ fn library_check_agrees_with_the_thread_count() {
     assert_eq!(one.samples, 6);
     assert!(check_dataset(&dir.path().join("missing"), &CheckOptions::default()).is_err());
 }
+
+#[test]
+fn half_precision_location_fields_pass_within_their_rounding_and_errors_still_fail() {
+    let dir = TempDir::new("check-f16");
+    let root = dir.path().join("f16");
+    let output = synth(&[
+        "generate",
+        "--n",
+        SAMPLES,
+        "--size",
+        "128x96",
+        "--seed",
+        "4",
+        "--lf-precision",
+        "f16",
+        "--out",
+        root.to_str().expect("utf-8 path"),
+        "--quiet",
+    ]);
+    assert!(output.status.success(), "generate: {}", stderr(&output));
+    let (code, report) = check(&root, dir.path());
+    assert_eq!(code, 0, "f16 dataset: {report:#}");
+    assert_eq!(report["lf_precision"], "f16");
+    // The rounding is really there: the f32 bound alone would not hold.
+    let reprojection = report["maxima"]
+        .as_array()
+        .expect("maxima")
+        .iter()
+        .find(|m| m[0] == "lf_reprojection_px")
+        .and_then(|m| m[1].as_f64())
+        .expect("lf_reprojection_px");
+    assert!(
+        reprojection
+            > report["tolerances"]["lf_reprojection_px"]
+                .as_f64()
+                .expect("tol"),
+        "f16 rounding moved no point by more than the f32 tolerance: {reprojection}"
+    );
+
+    // A focal length 1% off, written consistently, is still caught.
+    let broken = dir.path().join("broken");
+    copy_dataset(&root, &broken);
+    edit_annotation(&broken, 2, |v| {
+        let f = v["f_px"].as_f64().expect("f_px") * 1.01;
+        let width = v["width"].as_f64().expect("width");
+        v["f_px"] = Value::from(f);
+        v["f_mm"] = Value::from(f * 32.0 / width);
+        v["K"][0][0] = Value::from(f);
+        v["K"][1][1] = Value::from(f);
+    });
+    let (code, report) = check(&broken, dir.path());
+    assert_eq!(code, 1, "a 1% focal error passed: {report:#}");
+    assert_eq!(report["failed_ids"], serde_json::json!([2]));
+}

@@ -18,6 +18,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::camera::Intrinsics;
+use crate::dataset::exr::LfPrecision;
 use crate::dataset::manifest::Manifest;
 use crate::dataset::{DatasetError, ImageAnnotation, MANIFEST_FILE, read_annotations};
 use crate::generate::sample::OCCLUDED_BELOW_VISIB_FRACT;
@@ -41,6 +42,13 @@ const VISIBLE_IN_AMODAL_SLACK_PX: f64 = 1.0;
 
 /// `visib_fract` is a ratio of counts; it is compared with this tolerance.
 const VISIB_FRACT_TOLERANCE: f64 = 1e-12;
+
+/// Rounding of a half-precision float, relative to its magnitude: half its 10-bit mantissa's
+/// spacing.
+const HALF_ROUNDING_REL: f64 = 1.0 / 2048.0;
+
+/// Stage 2 from a half-precision location field meets its tolerances times this.
+const HALF_STAGE2_FACTOR: f64 = 10.0;
 
 /// The thresholds a sample must meet.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -80,7 +88,7 @@ impl Default for CheckTolerances {
     /// cases in docs/simulate.md).
     fn default() -> Self {
         Self {
-            lf_reprojection_px: 0.02,
+            lf_reprojection_px: 0.01,
             depth_rel: 1e-5,
             corner_px: 1e-6,
             corner_3d_m: 1e-9,
@@ -95,6 +103,35 @@ impl Default for CheckTolerances {
             bb_translation_rel: 1e-6,
             bb_focal_rel: 1e-6,
         }
+    }
+}
+
+impl CheckTolerances {
+    /// The tolerances for one sample whose location field is stored in half precision: the
+    /// location-field measures widen by the largest effect of rounding each coordinate (at most
+    /// [`HALF_ROUNDING_REL`] of the object's largest half extent) at the object's nearest
+    /// depth; the other measures are unchanged.
+    pub fn for_half_precision(&self, annotation: &ImageAnnotation) -> Self {
+        let mut out = *self;
+        let (mut extra_px, mut extra_rel, mut extra_m) = (0.0f64, 0.0f64, 0.0f64);
+        for o in &annotation.objects {
+            let half = Vector3::from(o.dims) / 2.0;
+            // A coordinate of magnitude at most `half.max()` moves by at most this, in 3D.
+            let moved_m = 3f64.sqrt() * HALF_ROUNDING_REL * half.max();
+            let nearest_m = (o.t[2] - half.norm()).max(f64::EPSILON);
+            // A point at depth z moved by d projects at most f d (1 + |x/z|) / z away; the
+            // factor 2 bounds (1 + |x/z|) inside any image whose field of view is below 90 deg.
+            extra_px = extra_px.max(2.0 * annotation.f_px * moved_m / nearest_m);
+            extra_rel = extra_rel.max(moved_m / nearest_m);
+            extra_m = extra_m.max(moved_m);
+        }
+        out.lf_reprojection_px += extra_px;
+        out.depth_rel += extra_rel;
+        out.lf_outside_box_m += extra_m;
+        out.lf_rotation_rad *= HALF_STAGE2_FACTOR;
+        out.lf_translation_rel *= HALF_STAGE2_FACTOR;
+        out.lf_focal_rel *= HALF_STAGE2_FACTOR;
+        out
     }
 }
 
@@ -178,6 +215,9 @@ pub struct DatasetReport {
     pub tolerances: CheckTolerances,
     /// The `occluded` threshold (from the manifest, else synth's).
     pub occluded_below_visib_fract: f64,
+    /// The location fields' sample type (from the manifest, else f32); with f16 each sample's
+    /// location-field tolerances widen ([`CheckTolerances::for_half_precision`]).
+    pub lf_precision: LfPrecision,
     /// The largest value of each measure over the dataset.
     pub maxima: Vec<(String, f64)>,
     /// The worst samples, worst first.
@@ -219,11 +259,16 @@ impl Default for CheckOptions {
     }
 }
 
-/// The `occluded` threshold the manifest records (`visib_fract < X`), else synth's.
-fn occluded_threshold(root: &Path) -> f64 {
+/// The dataset's manifest, where it can be read.
+fn read_manifest(root: &Path) -> Option<Manifest> {
     std::fs::read_to_string(root.join(MANIFEST_FILE))
         .ok()
         .and_then(|text| serde_json::from_str::<Manifest>(&text).ok())
+}
+
+/// The `occluded` threshold the manifest records (`visib_fract < X`), else synth's.
+fn occluded_threshold(manifest: Option<&Manifest>) -> f64 {
+    manifest
         .and_then(|m| {
             m.conventions
                 .occluded
@@ -242,10 +287,18 @@ pub fn check_dataset(root: &Path, options: &CheckOptions) -> Result<DatasetRepor
             root: root.to_owned(),
         });
     }
-    let threshold = occluded_threshold(root);
+    let manifest = read_manifest(root);
+    let threshold = occluded_threshold(manifest.as_ref());
+    let lf_precision = manifest.map_or(LfPrecision::F32, |m| m.lf_precision);
     let reports: Vec<SampleReport> = annotations
         .par_iter()
-        .map(|a| check_one(root, a, &options.tolerances, threshold))
+        .map(|a| {
+            let tolerances = match lf_precision {
+                LfPrecision::F32 => options.tolerances,
+                LfPrecision::F16 => options.tolerances.for_half_precision(a),
+            };
+            check_one(root, a, &tolerances, threshold)
+        })
         .collect();
     let failed_ids: Vec<u64> = reports
         .iter()
@@ -267,6 +320,7 @@ pub fn check_dataset(root: &Path, options: &CheckOptions) -> Result<DatasetRepor
         failed: failed_ids.len(),
         tolerances: options.tolerances,
         occluded_below_visib_fract: threshold,
+        lf_precision,
         maxima,
         worst,
         failed_ids,
@@ -646,6 +700,13 @@ pub fn summary_text(report: &DatasetReport) -> String {
         "{}: {} samples, {} passed, {} failed",
         report.root, report.samples, report.passed, report.failed
     );
+    if report.lf_precision == LfPrecision::F16 {
+        let _ = writeln!(
+            out,
+            "location fields are f16: each sample's location-field tolerances widen by its \
+             half-precision rounding"
+        );
+    }
     let _ = writeln!(out, "largest deviations (tolerance):");
     let t = serde_json::to_value(report.tolerances).unwrap_or_default();
     for (name, value) in &report.maxima {

@@ -518,6 +518,7 @@ fn render_sample(
         model: entry.handle,
         camera_from_object: view.pose,
         instance_id: 1,
+        albedo_scale: ObjectInstance::UNIT_ALBEDO,
     }];
     let frame = renderer.render(&FrameSpec {
         intrinsics: view.intrinsics,

@@ -27,6 +27,9 @@ const MIN_NEAR_OVER_FAR: f64 = 1e-3;
 struct GpuVertex {
     position: [f32; 3],
     normal: [f32; 3],
+    uv: [f32; 2],
+    /// The corners of the vertex's triangle, for the location field's ray/triangle hit.
+    corners: [[f32; 3]; 3],
 }
 
 #[repr(C)]
@@ -46,6 +49,7 @@ struct ObjectUniform {
     /// mat3x3 columns, each padded to 16 bytes as WGSL lays them out.
     object_from_camera_rotation: [[f32; 4]; 3],
     camera_centre_in_object: [f32; 4],
+    albedo_scale: [f32; 4],
     instance_id: u32,
     pad: [u32; 3],
 }
@@ -71,7 +75,7 @@ pub struct Lighting {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct ModelHandle(usize);
 
-/// One object to draw: which model, where, and its instance id.
+/// One object to draw: which model, where, its instance id and its colour factor.
 #[derive(Clone, Copy, Debug)]
 pub struct ObjectInstance {
     /// The uploaded model.
@@ -80,6 +84,24 @@ pub struct ObjectInstance {
     pub camera_from_object: Pose,
     /// 1-based id written into the instance mask.
     pub instance_id: u32,
+    /// Per-channel factor on every material colour of this instance, linear RGB
+    /// ([`ObjectInstance::UNIT_ALBEDO`] draws the model's own colours).
+    pub albedo_scale: [f32; 3],
+}
+
+impl ObjectInstance {
+    /// The albedo scale that keeps a model's own colours.
+    pub const UNIT_ALBEDO: [f32; 3] = [1.0; 3];
+
+    /// An instance drawn in its model's own colours.
+    pub fn new(model: ModelHandle, camera_from_object: Pose, instance_id: u32) -> Self {
+        Self {
+            model,
+            camera_from_object,
+            instance_id,
+            albedo_scale: Self::UNIT_ALBEDO,
+        }
+    }
 }
 
 /// What to render: camera, light and objects.
@@ -123,11 +145,12 @@ pub struct RenderTimings {
 }
 
 struct GpuModel {
+    /// Three vertices per triangle, triangles sorted by material.
     vertices: wgpu::Buffer,
-    indices: wgpu::Buffer,
-    /// `(first index, index count, material slot)` per material, triangles sorted by material.
+    /// `(first vertex, vertex count, material slot)` per material.
     draws: Vec<(u32, u32, u32)>,
-    materials: wgpu::BindGroup,
+    /// One bind group per material slot: uniform, texture, sampler.
+    materials: Vec<wgpu::BindGroup>,
     radius_m: f64,
 }
 
@@ -149,6 +172,9 @@ pub struct Renderer {
     frame_group: wgpu::BindGroup,
     object_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
+    /// Bound for materials without a texture: one white texel.
+    white_texture: wgpu::TextureView,
+    sampler: wgpu::Sampler,
     object_buffer: wgpu::Buffer,
     object_group: wgpu::BindGroup,
     object_capacity: u64,
@@ -195,6 +221,90 @@ fn uniform_group(
             }),
         }],
     })
+}
+
+/// The material group: colour uniform, colour texture, its sampler.
+fn material_layout(device: &wgpu::Device, uniform_size: u64) -> wgpu::BindGroupLayout {
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("material"),
+        entries: &[
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: NonZeroU64::new(uniform_size),
+                },
+                count: None,
+            },
+            wgpu::BindGroupLayoutEntry {
+                binding: 1,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                },
+                count: None,
+            },
+            wgpu::BindGroupLayoutEntry {
+                binding: 2,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                count: None,
+            },
+        ],
+    })
+}
+
+/// The texture scaled down (keeping its aspect) to fit the device's largest 2D texture.
+fn fit_texture(
+    image: &image::RgbaImage,
+    max_dimension: u32,
+) -> std::borrow::Cow<'_, image::RgbaImage> {
+    let (w, h) = image.dimensions();
+    if w <= max_dimension && h <= max_dimension {
+        return std::borrow::Cow::Borrowed(image);
+    }
+    let scale = f64::from(max_dimension) / f64::from(w.max(h));
+    let fit = |x: u32| ((f64::from(x) * scale).floor() as u32).clamp(1, max_dimension);
+    std::borrow::Cow::Owned(image::imageops::resize(
+        image,
+        fit(w),
+        fit(h),
+        image::imageops::FilterType::Triangle,
+    ))
+}
+
+/// Uploads an sRGB8 image as a sampled texture.
+fn upload_texture(gpu: &GpuContext, image: &image::RgbaImage, label: &str) -> wgpu::TextureView {
+    let size = wgpu::Extent3d {
+        width: image.width(),
+        height: image.height(),
+        depth_or_array_layers: 1,
+    };
+    let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size,
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba8UnormSrgb,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    gpu.queue.write_texture(
+        texture.as_image_copy(),
+        image.as_raw(),
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(4 * image.width()),
+            rows_per_image: Some(image.height()),
+        },
+        size,
+    );
+    texture.create_view(&Default::default())
 }
 
 fn padded_row_bytes(width: u32, bytes_per_pixel: u32) -> u32 {
@@ -251,7 +361,7 @@ impl Renderer {
         let material_size = std::mem::size_of::<MaterialUniform>() as u64;
         let frame_layout = uniform_layout(device, "frame", false, frame_size);
         let object_layout = uniform_layout(device, "object", true, object_size);
-        let material_layout = uniform_layout(device, "material", true, material_size);
+        let material_layout = material_layout(device, material_size);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("object.wgsl"),
             source: wgpu::ShaderSource::Wgsl(shaders::OBJECT_WGSL.into()),
@@ -265,7 +375,10 @@ impl Renderer {
             ],
             immediate_size: 0,
         });
-        let attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
+        let attributes = wgpu::vertex_attr_array![
+            0 => Float32x3, 1 => Float32x3, 2 => Float32x2,
+            3 => Float32x3, 4 => Float32x3, 5 => Float32x3
+        ];
         let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("object"),
             layout: Some(&layout),
@@ -323,12 +436,26 @@ impl Renderer {
         });
         let frame_group = uniform_group(device, &frame_layout, &frame_buffer, frame_size);
         let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
+        let white = image::RgbaImage::from_pixel(1, 1, image::Rgba([255; 4]));
+        let white_texture = upload_texture(&gpu, &white, "white");
+        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("base colour"),
+            address_mode_u: wgpu::AddressMode::Repeat,
+            address_mode_v: wgpu::AddressMode::Repeat,
+            address_mode_w: wgpu::AddressMode::Repeat,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            mipmap_filter: wgpu::MipmapFilterMode::Nearest,
+            ..Default::default()
+        });
         Ok(Self {
             pipeline,
             frame_buffer,
             frame_group,
             object_layout,
             material_layout,
+            white_texture,
+            sampler,
             object_buffer,
             object_group,
             object_capacity: 1,
@@ -364,39 +491,43 @@ impl Renderer {
     }
 
     /// Uploads a mesh (validated first) and returns its handle.
+    ///
+    /// Vertices are not shared on the device: each triangle gets its own three, which carry its
+    /// corners for the location field. Textures shared by several materials are uploaded once.
     pub fn upload(&mut self, mesh: &Mesh) -> Result<ModelHandle, RenderError> {
         mesh.validate()?;
-        let device = &self.gpu.device;
-        let limits = device.limits();
-        let vertices: Vec<GpuVertex> = mesh
-            .positions
-            .iter()
-            .zip(&mesh.normals)
-            .map(|(&position, &normal)| GpuVertex { position, normal })
-            .collect();
+        let limits = self.gpu.device.limits();
         let mut order: Vec<usize> = (0..mesh.triangles.len()).collect();
         order.sort_by_key(|&t| mesh.triangle_materials[t]);
-        let mut indices = Vec::with_capacity(mesh.triangles.len() * 3);
+        let vertex_bytes = (order.len() * 3 * std::mem::size_of::<GpuVertex>()) as u64;
+        if vertex_bytes > limits.max_buffer_size {
+            return Err(RenderError::MeshTooLarge {
+                bytes: vertex_bytes,
+                limit: limits.max_buffer_size,
+            });
+        }
+        let mut vertices = Vec::with_capacity(order.len() * 3);
         let mut draws: Vec<(u32, u32, u32)> = Vec::new();
         for &t in &order {
             let material = mesh.triangle_materials[t];
-            let first = indices.len() as u32;
+            let first = vertices.len() as u32;
             match draws.last_mut() {
                 Some((_, count, m)) if *m == material => *count += 3,
                 _ => draws.push((first, 3, material)),
             }
-            indices.extend_from_slice(&mesh.triangles[t]);
+            let triangle = mesh.triangles[t];
+            let corners = triangle.map(|v| mesh.positions[v as usize]);
+            vertices.extend(triangle.map(|v| {
+                let v = v as usize;
+                GpuVertex {
+                    position: mesh.positions[v],
+                    normal: mesh.normals[v],
+                    uv: mesh.uvs.get(v).copied().unwrap_or_default(),
+                    corners,
+                }
+            }));
         }
-        let vertex_bytes = std::mem::size_of_val(vertices.as_slice()) as u64;
-        let index_bytes = std::mem::size_of_val(indices.as_slice()) as u64;
-        for bytes in [vertex_bytes, index_bytes] {
-            if bytes > limits.max_buffer_size {
-                return Err(RenderError::MeshTooLarge {
-                    bytes,
-                    limit: limits.max_buffer_size,
-                });
-            }
-        }
+        let device = &self.gpu.device;
         let create = |label: &str, contents: &[u8], usage: wgpu::BufferUsages| {
             let buffer = device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -412,12 +543,9 @@ impl Renderer {
             bytemuck::cast_slice(&vertices),
             wgpu::BufferUsages::VERTEX,
         );
-        let index_buffer = create(
-            "indices",
-            bytemuck::cast_slice(&indices),
-            wgpu::BufferUsages::INDEX,
-        );
-        let mut material_bytes = vec![0u8; mesh.materials.len().max(1) * UNIFORM_STRIDE as usize];
+        drop(vertices);
+        let slots = mesh.materials.len().max(1);
+        let mut material_bytes = vec![0u8; slots * UNIFORM_STRIDE as usize];
         for (slot, material) in mesh.materials.iter().enumerate() {
             let [r, g, b] = material.base_color;
             let uniform = MaterialUniform {
@@ -428,17 +556,60 @@ impl Renderer {
                 .copy_from_slice(bytemuck::bytes_of(&uniform));
         }
         let material_buffer = create("materials", &material_bytes, wgpu::BufferUsages::UNIFORM);
-        let materials = uniform_group(
-            device,
-            &self.material_layout,
-            &material_buffer,
-            std::mem::size_of::<MaterialUniform>() as u64,
-        );
+        // Without UVs every texel lookup would read one corner: such a mesh keeps its colours.
+        let textured = !mesh.uvs.is_empty();
+        let mut views: Vec<(*const image::RgbaImage, wgpu::TextureView)> = Vec::new();
+        let mut materials = Vec::with_capacity(slots);
+        for slot in 0..slots {
+            let texture = mesh
+                .materials
+                .get(slot)
+                .and_then(|m| m.base_color_texture.as_ref())
+                .filter(|_| textured);
+            let view = match texture {
+                None => &self.white_texture,
+                Some(texture) => {
+                    let key = std::sync::Arc::as_ptr(&texture.image);
+                    let k = match views.iter().position(|(k, _)| *k == key) {
+                        Some(k) => k,
+                        None => {
+                            let fitted =
+                                fit_texture(&texture.image, limits.max_texture_dimension_2d);
+                            let view = upload_texture(&self.gpu, &fitted, &texture.name);
+                            views.push((key, view));
+                            views.len() - 1
+                        }
+                    };
+                    &views[k].1
+                }
+            };
+            materials.push(device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("material"),
+                layout: &self.material_layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                            buffer: &material_buffer,
+                            offset: slot as u64 * UNIFORM_STRIDE,
+                            size: NonZeroU64::new(std::mem::size_of::<MaterialUniform>() as u64),
+                        }),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: wgpu::BindingResource::TextureView(view),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: wgpu::BindingResource::Sampler(&self.sampler),
+                    },
+                ],
+            }));
+        }
         let (min, max) = mesh.aabb();
         let radius_m = min.abs().sup(&max.abs()).norm();
         self.models.push(Some(GpuModel {
             vertices: vertex_buffer,
-            indices: index_buffer,
             draws,
             materials,
             radius_m,
@@ -577,6 +748,12 @@ impl Renderer {
                     [m[(0, c)] as f32, m[(1, c)] as f32, m[(2, c)] as f32, 0.0]
                 }),
                 camera_centre_in_object: [centre.x as f32, centre.y as f32, centre.z as f32, 0.0],
+                albedo_scale: [
+                    object.albedo_scale[0],
+                    object.albedo_scale[1],
+                    object.albedo_scale[2],
+                    0.0,
+                ],
                 instance_id: object.instance_id,
                 pad: [0; 3],
             };
@@ -683,14 +860,11 @@ impl Renderer {
                 };
                 pass.set_bind_group(1, &self.object_group, &[(k as u64 * UNIFORM_STRIDE) as u32]);
                 pass.set_vertex_buffer(0, model.vertices.slice(..));
-                pass.set_index_buffer(model.indices.slice(..), wgpu::IndexFormat::Uint32);
                 for &(first, count, material) in &model.draws {
-                    pass.set_bind_group(
-                        2,
-                        &model.materials,
-                        &[(u64::from(material) * UNIFORM_STRIDE) as u32],
-                    );
-                    pass.draw_indexed(first..first + count, 0, 0..1);
+                    let group =
+                        &model.materials[(material as usize).min(model.materials.len() - 1)];
+                    pass.set_bind_group(2, group, &[]);
+                    pass.draw(first..first + count, 0..1);
                 }
             }
         }

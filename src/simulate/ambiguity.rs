@@ -210,6 +210,7 @@ pub fn render_series(
                 model: handle,
                 camera_from_object: pose,
                 instance_id: 1,
+                albedo_scale: ObjectInstance::UNIT_ALBEDO,
             }],
         })?;
         cameras.push((intrinsics, pose, distance_m));
