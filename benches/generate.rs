@@ -53,6 +53,7 @@ fn child(spec: &str) {
         shard: None,
         resume: false,
         model_cache_bytes: DEFAULT_MODEL_CACHE_BYTES,
+        models: Default::default(),
     };
     let result = generate(&config, &|_| {}, &AtomicBool::new(false));
     let _ = std::fs::remove_dir_all(&out);

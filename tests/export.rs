@@ -230,8 +230,12 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
                 triangles: 12,
                 dims: m.dims.into(),
                 file: format!("models/{}.obj", m.id),
+                scale: None,
+                scale_source: None,
+                textures: Vec::new(),
             })
             .collect(),
+        library: None,
     };
     std::fs::write(
         root.join("manifest.json"),

@@ -10,12 +10,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context as _, bail};
 
 use crate::category::Category;
+use crate::cli::models::{OnBadModelArg, ScaleFromArg};
 use crate::dataset::exr::ExrCompression;
-use crate::dataset::manifest::Manifest;
+use crate::dataset::manifest::{LibraryRecord, Manifest};
 use crate::dataset::{ANNOTATIONS_FILE, MANIFEST_FILE};
 use crate::generate::{
-    DATASET_DIRS, DEFAULT_MODEL_CACHE_BYTES, GenerateConfig, GenerateSummary, Shard, generate,
+    DATASET_DIRS, DEFAULT_MODEL_CACHE_BYTES, GenerateConfig, GenerateSummary, LibrarySpec,
+    ModelSource, ModelWeights, RunLibrary, Shard, generate,
 };
+use crate::mesh::library::{OnBadModel, ScaleFrom};
+use crate::mesh::normalise::{Axis, AxisConvention};
 use crate::render::BackendChoice;
 use crate::scene::SceneSpec;
 
@@ -94,6 +98,35 @@ pub struct GenerateArgs {
     /// Encoder threads [default: one per core]. Output bytes do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Draw the category's models from the OBJ, glTF and GLB files under DIR (searched
+    /// recursively; a catalog.json or sidecar files give sizes and categories, see
+    /// docs/models.md) instead of procedural ones. With --resume: where the run's library is
+    /// now, if it moved.
+    #[arg(long, value_name = "DIR")]
+    pub models: Option<PathBuf>,
+    /// The model files' up axis (+x, -x, +y, -y, +z, -z) [default: the catalog's, else +y].
+    #[arg(long, allow_hyphen_values = true, requires = "models")]
+    pub up: Option<String>,
+    /// The axis the model files' fronts face [default: the catalog's, else +z].
+    #[arg(long, allow_hyphen_values = true, requires = "models")]
+    pub front: Option<String>,
+    /// Where the models' real-world scale comes from: auto (catalog or sidecar size, else the
+    /// category's size range), catalog, prior (the category's size range) or file (the files'
+    /// units times --unit-m) [default: auto].
+    #[arg(long, value_enum, requires = "models")]
+    pub scale_from: Option<ScaleFromArg>,
+    /// Metres per model file unit [default: the catalog's, else 1].
+    #[arg(long, value_name = "M", requires = "models")]
+    pub unit_m: Option<f64>,
+    /// What to do with a model file that fails to load: fail (stop before writing anything,
+    /// naming the file) or skip (one line per skipped file on stderr) [default: fail].
+    #[arg(long, value_enum, requires = "models")]
+    pub on_bad_model: Option<OnBadModelArg>,
+    /// Sampling weights of the models: lines `ID WEIGHT`, ID the file's path relative to
+    /// --models (as `synth models inspect` prints it); unlisted models weigh 1 [default: every
+    /// model equally likely].
+    #[arg(long, value_name = "FILE", requires = "models")]
+    pub model_weights: Option<PathBuf>,
 }
 
 fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
@@ -267,10 +300,80 @@ fn parse_backend(text: &str) -> anyhow::Result<BackendChoice> {
         .map_err(|e: String| anyhow::anyhow!("--backend: {e}"))
 }
 
-/// Validates the flags into a configuration without touching the file system.
+/// The library a new run's flags ask for, if any (nothing is read yet).
+pub fn library_spec(
+    args: &GenerateArgs,
+    category: Category,
+) -> anyhow::Result<Option<LibrarySpec>> {
+    let Some(dir) = &args.models else {
+        return Ok(None);
+    };
+    let parse_axis = |flag: &str, text: &Option<String>| -> anyhow::Result<Option<Axis>> {
+        text.as_deref()
+            .map(|t| t.parse::<Axis>().with_context(|| format!("--{flag}")))
+            .transpose()
+    };
+    let up = parse_axis("up", &args.up)?;
+    let front = parse_axis("front", &args.front)?;
+    if up.is_some() || front.is_some() {
+        AxisConvention {
+            up: up.unwrap_or(AxisConvention::CANONICAL.up),
+            front: front.unwrap_or(AxisConvention::CANONICAL.front),
+        }
+        .canonical_from_source()
+        .context("--up/--front")?;
+    }
+    if let Some(unit_m) = args.unit_m
+        && !(unit_m.is_finite() && unit_m > 0.0)
+    {
+        bail!("--unit-m must be positive (got {unit_m})");
+    }
+    Ok(Some(LibrarySpec {
+        dir: dir.clone(),
+        category,
+        up,
+        front,
+        scale_from: match args.scale_from.unwrap_or(ScaleFromArg::Auto) {
+            ScaleFromArg::Auto => ScaleFrom::Auto,
+            ScaleFromArg::Catalog => ScaleFrom::Catalog,
+            ScaleFromArg::Prior => ScaleFrom::Prior,
+            ScaleFromArg::File => ScaleFrom::File,
+        },
+        unit_m: args.unit_m,
+        on_bad_model: match args.on_bad_model.unwrap_or(OnBadModelArg::Fail) {
+            OnBadModelArg::Fail => OnBadModel::Fail,
+            OnBadModelArg::Skip => OnBadModel::Skip,
+        },
+        weights: args
+            .model_weights
+            .clone()
+            .map_or(ModelWeights::Uniform, ModelWeights::File),
+    }))
+}
+
+/// Validates the flags into a configuration without touching the file system; the model
+/// library, if any, is loaded by [`load_library`].
 pub fn config_from_args(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
+    Ok(plan(args)?.0)
+}
+
+/// The configuration and the library to load into it.
+fn plan(args: &GenerateArgs) -> anyhow::Result<(GenerateConfig, Option<LibrarySpec>)> {
     if args.resume {
-        return resume_config(args);
+        let (config, record) = resume_config(args)?;
+        let spec = record
+            .map(|record| -> anyhow::Result<LibrarySpec> {
+                let mut spec = LibrarySpec::from_record(&record)?;
+                if let Some(dir) = &args.models {
+                    spec.dir = dir.clone();
+                }
+                Ok(spec)
+            })
+            .transpose()?;
+        if spec.is_none() && args.models.is_some() {
+            bail!("--resume --models: the run in --out draws procedural models, not a library");
+        }
+        return Ok((config, spec));
     }
     let n = args.n.unwrap_or(DEFAULT_N);
     if n == 0 {
@@ -305,6 +408,7 @@ pub fn config_from_args(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
         );
     }
     let scene = resolve_scene(args)?;
+    let spec = library_spec(args, scene.objects().category)?;
     let out_dir = args.out.clone().unwrap_or_else(|| {
         let root = Path::new(DEFAULT_OUTPUT_ROOT).join(scene.objects().category.name());
         match shard {
@@ -312,30 +416,48 @@ pub fn config_from_args(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
             None => root,
         }
     });
-    Ok(GenerateConfig {
-        scene,
-        n,
-        seed: args.seed.unwrap_or(0),
-        out_dir,
-        backend,
-        exr_compression,
-        lf_precision: args
-            .lf_precision
-            .as_deref()
-            .map(str::parse)
-            .transpose()
-            .map_err(|e: String| anyhow::anyhow!("--lf-precision: {e}"))?
-            .unwrap_or_default(),
-        lf_crop: args.lf_crop,
-        encoder_threads: args.threads,
-        shard,
-        resume: false,
-        model_cache_bytes: args.model_cache_mb * 1024 * 1024,
-    })
+    Ok((
+        GenerateConfig {
+            scene,
+            n,
+            seed: args.seed.unwrap_or(0),
+            out_dir,
+            backend,
+            exr_compression,
+            lf_precision: args
+                .lf_precision
+                .as_deref()
+                .map(str::parse)
+                .transpose()
+                .map_err(|e: String| anyhow::anyhow!("--lf-precision: {e}"))?
+                .unwrap_or_default(),
+            lf_crop: args.lf_crop,
+            encoder_threads: args.threads,
+            shard,
+            resume: false,
+            model_cache_bytes: args.model_cache_mb * 1024 * 1024,
+            models: ModelSource::Procedural,
+        },
+        spec,
+    ))
 }
 
-/// The configuration of the interrupted run in --out, from its manifest.
-fn resume_config(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
+/// Loads the library `spec` names into `config`; prints one line per bad file skipped.
+pub fn load_library(config: &mut GenerateConfig, spec: &LibrarySpec) -> anyhow::Result<()> {
+    let library = RunLibrary::load(spec, config.model_cache_bytes)
+        .with_context(|| format!("--models {}", spec.dir.display()))?;
+    for skipped in &library.record().skipped {
+        eprintln!(
+            "synth: skipped bad model {}: {}",
+            skipped.source, skipped.error
+        );
+    }
+    config.models = ModelSource::Library(std::sync::Arc::new(library));
+    Ok(())
+}
+
+/// The configuration of the interrupted run in --out, from its manifest, and its library.
+fn resume_config(args: &GenerateArgs) -> anyhow::Result<(GenerateConfig, Option<LibraryRecord>)> {
     let given: Vec<&str> = [
         ("--category", args.category.is_some()),
         ("--n", args.n.is_some()),
@@ -357,6 +479,24 @@ fn resume_config(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
             given.join(", ")
         );
     }
+    let loader_flags: Vec<&str> = [
+        ("--up", args.up.is_some()),
+        ("--front", args.front.is_some()),
+        ("--scale-from", args.scale_from.is_some()),
+        ("--unit-m", args.unit_m.is_some()),
+        ("--on-bad-model", args.on_bad_model.is_some()),
+        ("--model-weights", args.model_weights.is_some()),
+    ]
+    .into_iter()
+    .filter_map(|(flag, set)| set.then_some(flag))
+    .collect();
+    if !loader_flags.is_empty() {
+        bail!(
+            "--resume loads the run's model library with the options in its manifest.json; \
+             drop {}",
+            loader_flags.join(", ")
+        );
+    }
     let Some(out_dir) = args.out.clone() else {
         bail!("--resume needs --out DIR, the dataset to continue");
     };
@@ -373,23 +513,27 @@ fn resume_config(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
         .with_context(|| format!("--resume: {}: bad scene", path.display()))?;
     let origin = path.display().to_string();
     let scene = SceneSpec::from_toml_str(&scene.to_toml_string()?, &origin)?;
-    Ok(GenerateConfig {
-        scene,
-        n: manifest.n,
-        seed: manifest.seed,
-        out_dir,
-        backend: parse_backend(&args.backend)?,
-        exr_compression: manifest.exr_compression,
-        lf_precision: manifest.lf_precision,
-        lf_crop: manifest.lf_crop,
-        encoder_threads: args.threads,
-        shard: manifest.shard.map(|s| Shard {
-            index: s.index,
-            count: s.count,
-        }),
-        resume: true,
-        model_cache_bytes: args.model_cache_mb * 1024 * 1024,
-    })
+    Ok((
+        GenerateConfig {
+            scene,
+            n: manifest.n,
+            seed: manifest.seed,
+            out_dir,
+            backend: parse_backend(&args.backend)?,
+            exr_compression: manifest.exr_compression,
+            lf_precision: manifest.lf_precision,
+            lf_crop: manifest.lf_crop,
+            encoder_threads: args.threads,
+            shard: manifest.shard.map(|s| Shard {
+                index: s.index,
+                count: s.count,
+            }),
+            resume: true,
+            model_cache_bytes: args.model_cache_mb * 1024 * 1024,
+            models: ModelSource::Procedural,
+        },
+        manifest.library,
+    ))
 }
 
 /// The one-line summary printed at the end of a run.
@@ -405,12 +549,22 @@ pub fn summary_line(summary: &GenerateSummary, out: &Path) -> String {
     } else {
         String::new()
     };
+    let library = if summary.library_models > 0 {
+        let skipped = match summary.skipped_models {
+            0 => String::new(),
+            1 => ", 1 bad file skipped".to_owned(),
+            k => format!(", {k} bad files skipped"),
+        };
+        format!(" from {} library models{skipped}", summary.library_models)
+    } else {
+        String::new()
+    };
     let rss = summary
         .peak_rss_bytes
         .map(|b| format!(", peak RSS {:.0} MB", b as f64 / 1e6))
         .unwrap_or_default();
     format!(
-        "synth: wrote {} samples{resumed} to {} in {seconds:.1} s ({rate:.1} samples/s, {:.1} MB{rss}) on {}",
+        "synth: wrote {} samples{resumed}{library} to {} in {seconds:.1} s ({rate:.1} samples/s, {:.1} MB{rss}) on {}",
         summary.samples,
         out.display(),
         summary.bytes_written as f64 / 1e6,
@@ -420,7 +574,12 @@ pub fn summary_line(summary: &GenerateSummary, out: &Path) -> String {
 
 /// Runs `synth generate`.
 pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
-    let config = config_from_args(&args)?;
+    let (mut config, spec) = plan(&args)?;
+    // The library is loaded and checked before the output directory is touched: a bad model
+    // under the default policy leaves everything as it was.
+    if let Some(spec) = &spec {
+        load_library(&mut config, spec)?;
+    }
     if !config.resume {
         prepare_out_dir(&config.out_dir, args.overwrite)?;
     }

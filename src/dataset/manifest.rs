@@ -83,8 +83,75 @@ pub struct ModelInfo {
     pub dims: [f64; 3],
     /// The model's mesh inside the dataset (OBJ, canonical frame, metres).
     pub file: String,
-    /// The model's index in the run's procedural pool.
+    /// The model's index in the run's procedural pool, or in the library's sorted model list.
     pub pool_index: u64,
+    /// Library models: scale factors along canonical x, y, z applied to the file (metres per
+    /// file unit).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<[f64; 3]>,
+    /// Library models: where the scale came from (`catalog ...`, `sidecar ...`, `size prior`,
+    /// `file units ...`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale_source: Option<String>,
+    /// Texture files written beside the model's OBJ, relative to the dataset root.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub textures: Vec<String>,
+}
+
+/// A run's model library: the directory and loader options it was generated with, the models
+/// it held and a fingerprint of their contents, so a resumed run or a shard can tell whether
+/// it sees the same library.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LibraryRecord {
+    /// The library directory as it was given (`--models`).
+    pub dir: String,
+    /// The category whose models were taken.
+    pub category: Category,
+    /// The files' up axis, where one was given (`--up`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub up: Option<crate::mesh::normalise::Axis>,
+    /// The files' front axis, where one was given (`--front`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub front: Option<crate::mesh::normalise::Axis>,
+    /// Where the scale comes from: `auto`, `catalog`, `prior` or `file`.
+    pub scale_from: String,
+    /// Metres per file unit, where one was given (`--unit-m`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unit_m: Option<f64>,
+    /// `fail` or `skip`.
+    pub on_bad_model: String,
+    /// The weights file as it was given (`--model-weights`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights_file: Option<String>,
+    /// Fingerprint of the whole library: every model's id, weight and content fingerprint.
+    pub fingerprint: String,
+    /// The usable models, in library id order (their `pool_index` order).
+    pub models: Vec<LibraryModelRecord>,
+    /// Files left out as bad under `on_bad_model = skip`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub skipped: Vec<SkippedModelRecord>,
+}
+
+/// One usable model of a [`LibraryRecord`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LibraryModelRecord {
+    /// The model id in this dataset (annotations' `model.id`).
+    pub id: String,
+    /// The model file, relative to the library directory.
+    pub source: String,
+    /// Its sampling weight (1 unless a weights file says otherwise).
+    pub weight: f64,
+    /// Fingerprint of the loaded, normalised mesh (geometry, materials, texels): 16 hex digits.
+    pub fingerprint: String,
+}
+
+/// A model file left out of a library as bad.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SkippedModelRecord {
+    /// The file, relative to the library directory.
+    pub source: String,
+    /// Why it could not be used.
+    pub error: String,
 }
 
 /// Which part of a run a shard's dataset holds.
@@ -135,4 +202,7 @@ pub struct Manifest {
     pub conventions: Conventions,
     /// Every model the samples use, sorted by id.
     pub models: Vec<ModelInfo>,
+    /// The model library the run drew from (`--models`); absent for procedural models.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub library: Option<LibraryRecord>,
 }

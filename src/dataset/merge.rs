@@ -112,11 +112,13 @@ pub fn merged_manifest(shards: &[PathBuf]) -> Result<Manifest, MergeError> {
             && m.lf_precision == first.lf_precision
             && m.lf_crop == first.lf_crop
             && m.synth_version == first.synth_version
-            && m.shard.map(|s| s.count) == Some(count);
+            && m.shard.map(|s| s.count) == Some(count)
+            && m.library.as_ref().map(|l| &l.fingerprint)
+                == first.library.as_ref().map(|l| &l.fingerprint);
         if !same_run {
             return Err(MergeError::Mismatch(format!(
                 "{} is shard {index} of another run (seed, n, scene, compression, synth \
-                 version and shard count must agree)",
+                 version, shard count and model library must agree)",
                 root.display()
             )));
         }

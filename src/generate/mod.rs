@@ -8,7 +8,10 @@
 mod models;
 mod resume;
 
-pub use models::DEFAULT_MODEL_CACHE_BYTES;
+pub use models::{
+    DEFAULT_MODEL_CACHE_BYTES, LibraryError, LibrarySpec, ModelSampler, ModelSource, ModelWeights,
+    RunLibrary, WeightLine, dataset_model_ids, draw_model_index, read_weights_file,
+};
 pub mod sample;
 
 use std::collections::BTreeMap;
@@ -19,8 +22,6 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
-
-use rand::RngExt as _;
 
 use crate::dataset::exr::{ExrCompression, LfEncoding, LfPrecision};
 use crate::dataset::files::write_atomic;
@@ -85,6 +86,8 @@ pub struct GenerateConfig {
     pub resume: bool,
     /// Memory budget for cached models (CPU and device copies), bytes.
     pub model_cache_bytes: u64,
+    /// Where the models come from: the procedural pool or a loaded library.
+    pub models: ModelSource,
 }
 
 impl GenerateConfig {
@@ -122,6 +125,10 @@ pub struct GenerateSummary {
     /// CPU time the whole process (renderer, driver and encoder threads) spent on the run,
     /// where the OS reports it.
     pub cpu_time: Option<Duration>,
+    /// Models of the run's library (0 for procedural models).
+    pub library_models: usize,
+    /// Library files left out as bad (`--on-bad-model skip`).
+    pub skipped_models: usize,
 }
 
 /// Why a run failed.
@@ -152,6 +159,17 @@ pub enum GenerateError {
         /// Model id.
         id: String,
         /// What is wrong.
+        detail: String,
+    },
+    /// The model library cannot be used.
+    #[error(transparent)]
+    Library(#[from] LibraryError),
+    /// A resumed run's dataset was begun with another model source.
+    #[error("{path}: {detail}")]
+    ResumeMismatch {
+        /// The manifest.
+        path: PathBuf,
+        /// What differs.
         detail: String,
     },
     /// An encoder thread stopped unexpectedly.
@@ -260,6 +278,7 @@ fn manifest_of(
         })?,
         conventions: Conventions::current(OCCLUDED_BELOW_VISIB_FRACT),
         models,
+        library: config.models.record(),
     })
 }
 
@@ -274,6 +293,9 @@ pub fn generate(
     let start = Instant::now();
     let cpu_at_start = process_cpu_time();
     let range = config.range();
+    if config.resume {
+        check_resumed_library(config)?;
+    }
     let mut renderer = Renderer::new(config.backend)?;
     let adapter = renderer.adapter().to_string();
     create_layout(&config.out_dir)?;
@@ -282,7 +304,18 @@ pub fn generate(
     let annotations_path = config.out_dir.join(ANNOTATIONS_FILE);
     let (done_before, mut used_models) = if config.resume {
         let state = resume::recover(&config.out_dir, range.clone())?;
-        (state.done, state.model_ids)
+        let category = config.scene.objects().category;
+        let mut indices = std::collections::BTreeSet::new();
+        for id in &state.model_ids {
+            let index = config.models.index_of(category, id).ok_or_else(|| {
+                GenerateError::ResumeMismatch {
+                    path: annotations_path.clone(),
+                    detail: format!("annotations use model {id}, which the run's models lack"),
+                }
+            })?;
+            indices.insert(index);
+        }
+        (state.done, indices)
     } else {
         write_atomic(
             &manifest_path,
@@ -299,7 +332,9 @@ pub fn generate(
         .encoder_threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    let pool_size = u64::from(config.scene.objects().procedural_models);
+    let sampler = config
+        .models
+        .sampler(config.scene.objects().procedural_models);
 
     let mut pool = models::ModelCache::new(config.model_cache_bytes);
     let stop = AtomicBool::new(false);
@@ -387,7 +422,7 @@ pub fn generate(
             if stop.load(Ordering::SeqCst) || cancel.load(Ordering::SeqCst) {
                 break;
             }
-            match render_sample(config, &mut renderer, &mut pool, image_id, pool_size) {
+            match render_sample(config, &mut renderer, &mut pool, image_id, &sampler) {
                 Ok((job, render, readback)) => {
                     render_time += render;
                     readback_time += readback;
@@ -418,15 +453,8 @@ pub fn generate(
     }
     let interrupted = done_before + written < range.end - range.start;
     if !interrupted {
-        let mut models = Vec::new();
         used_models.extend(pool.infos().keys().copied());
-        for index in used_models {
-            let info = match pool.infos().get(&index) {
-                Some(info) => info.clone(),
-                None => pool_model_info(config, index)?.0,
-            };
-            models.push(info);
-        }
+        let mut models = pool.write_remaining(config, used_models)?;
         models.sort_by(|a, b| a.id.cmp(&b.id));
         let bytes = json_bytes(&manifest_of(config, &adapter, models, true)?, "manifest")?;
         write_atomic(&manifest_path, &bytes)?;
@@ -448,7 +476,44 @@ pub fn generate(
         cpu_time: process_cpu_time()
             .zip(cpu_at_start)
             .map(|(end, start)| end.saturating_sub(start)),
+        library_models: config.models.library().map_or(0, RunLibrary::len),
+        skipped_models: config
+            .models
+            .library()
+            .map_or(0, |l| l.record().skipped.len()),
     })
+}
+
+/// Refuses to resume a dataset begun with another model source or library.
+fn check_resumed_library(config: &GenerateConfig) -> Result<(), GenerateError> {
+    let path = config.out_dir.join(MANIFEST_FILE);
+    let text = fs::read_to_string(&path).map_err(|source| DatasetError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let manifest: Manifest =
+        serde_json::from_str(&text).map_err(|e| GenerateError::ResumeMismatch {
+            path: path.clone(),
+            detail: format!("not a synth manifest: {e}"),
+        })?;
+    match (&manifest.library, config.models.library()) {
+        (None, None) => Ok(()),
+        (Some(recorded), Some(library)) => Ok(library.check_matches(recorded)?),
+        (Some(recorded), None) => Err(GenerateError::ResumeMismatch {
+            path,
+            detail: format!(
+                "the run draws from the model library {}, not procedural models",
+                recorded.dir
+            ),
+        }),
+        (None, Some(library)) => Err(GenerateError::ResumeMismatch {
+            path,
+            detail: format!(
+                "the run draws procedural models, not the library {}",
+                library.record().dir
+            ),
+        }),
+    }
 }
 
 /// Generates pool model `index` of the run and describes it.
@@ -475,6 +540,9 @@ fn pool_model_info(
             triangles: mesh.triangle_count(),
             dims: dims.into(),
             pool_index: index,
+            scale: None,
+            scale_source: None,
+            textures: Vec::new(),
         },
         mesh,
     ))
@@ -486,12 +554,13 @@ fn render_sample(
     renderer: &mut Renderer,
     pool: &mut models::ModelCache,
     image_id: u64,
-    pool_size: u64,
+    sampler: &ModelSampler,
 ) -> Result<(Job, Duration, Duration), GenerateError> {
     let seed = sample_seed(config.seed, image_id);
     let mut rng = rng_from_seed(seed);
     let category = config.scene.objects().category;
-    let index = rng.random_range(0..pool_size);
+    // The model is the sample's first draw (see `draw_model_index`).
+    let index = sampler.draw(&mut rng) as u64;
     let entry = pool.get(config, renderer, index)?;
     let dims = nalgebra::Vector3::from(entry.info.dims);
     let mut view = None;

@@ -25,8 +25,8 @@ pub const RESUME_REVERIFY_SAMPLES: usize = 4;
 pub(super) struct Recovered {
     /// Samples of the range already done.
     pub done: u64,
-    /// Pool indices of the models the done samples use.
-    pub model_ids: BTreeSet<u64>,
+    /// Ids of the models the done samples use.
+    pub model_ids: BTreeSet<String>,
 }
 
 fn io_error(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
@@ -34,11 +34,6 @@ fn io_error(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
         path: path.to_owned(),
         source,
     }
-}
-
-/// The pool index in a procedural model id such as `chair-0007`.
-fn pool_index(id: &str) -> Option<u64> {
-    id.rsplit_once('-')?.1.parse().ok()
 }
 
 /// Whether every file of a sample exists and decodes.
@@ -77,9 +72,7 @@ pub(super) fn recover(root: &Path, range: Range<u64>) -> Result<Recovered, Gener
             good_bytes += read as u64;
             done += 1;
             for object in &record.objects {
-                if let Some(index) = pool_index(&object.model.id) {
-                    model_ids.insert(index);
-                }
+                model_ids.insert(object.model.id.clone());
             }
             tail.push((line_start, record));
             if tail.len() > RESUME_REVERIFY_SAMPLES {
