@@ -751,6 +751,72 @@ mod tests {
     }
 
     #[test]
+    fn textured_meshes_write_their_textures_and_read_back() {
+        let mut mesh = procedural::generate(Category::Car, 2).mesh;
+        assert!(mesh.materials.len() > 3);
+        // UVs from the positions, two textures shared by three materials.
+        mesh.uvs = mesh
+            .positions
+            .iter()
+            .map(|p| [p[0].rem_euclid(1.0), p[2].rem_euclid(1.0)])
+            .collect();
+        let checker = |size: u32, k: u8| {
+            Arc::new(image::RgbaImage::from_fn(size, size, |x, y| {
+                image::Rgba([(x * 17) as u8 ^ k, (y * 29) as u8, k, 255])
+            }))
+        };
+        let (a, b) = (checker(8, 3), checker(4, 200));
+        for (k, m) in mesh.materials.iter_mut().enumerate().take(3) {
+            m.base_color = [1.0; 3];
+            m.base_color_texture = Some(Texture {
+                name: format!("t{k}"),
+                image: if k == 1 {
+                    Arc::clone(&b)
+                } else {
+                    Arc::clone(&a)
+                },
+            });
+        }
+        let dir = std::env::temp_dir().join(format!("synth-obj-textures-{}", std::process::id()));
+        fs::create_dir_all(&dir).expect("mkdir");
+        let files = write_obj(&mesh, &dir.join("m.obj"), "textured").expect("write");
+        assert_eq!(
+            files.textures,
+            vec![dir.join("m-texture0.png"), dir.join("m-texture1.png")]
+        );
+        let read = read_obj(&dir.join("m.obj")).expect("read back");
+        let _ = fs::remove_dir_all(&dir);
+        assert!(
+            read.textures_missing.is_empty(),
+            "{:?}",
+            read.textures_missing
+        );
+        assert_eq!(read.mesh.triangle_count(), mesh.triangle_count());
+        for (k, m) in read.mesh.materials.iter().enumerate().take(3) {
+            let texture = m.base_color_texture.as_ref().expect("textured");
+            let expected = if k == 1 { &b } else { &a };
+            assert_eq!(texture.image.as_raw(), expected.as_raw(), "material {k}");
+        }
+        assert!(read.mesh.materials[3].base_color_texture.is_none());
+        // UVs survive the flip to OBJ's v-up and back, to f32 rounding. Vertices may be
+        // reordered, so each read vertex is matched by its (exactly written) position.
+        let mut uvs_at: HashMap<[u32; 3], Vec<[f32; 2]>> = HashMap::new();
+        for (p, uv) in mesh.positions.iter().zip(&mesh.uvs) {
+            uvs_at.entry(p.map(f32::to_bits)).or_default().push(*uv);
+        }
+        assert_eq!(read.mesh.uvs.len(), read.mesh.positions.len());
+        for (p, uv) in read.mesh.positions.iter().zip(&read.mesh.uvs) {
+            let candidates = &uvs_at[&p.map(f32::to_bits)];
+            assert!(
+                candidates
+                    .iter()
+                    .any(|c| (c[0] - uv[0]).abs() < 1e-6 && (c[1] - uv[1]).abs() < 1e-6),
+                "uv {uv:?} at {p:?} not among {candidates:?}"
+            );
+        }
+    }
+
+    #[test]
     fn an_invalid_mesh_is_refused_with_the_file_name() {
         let mut mesh = procedural::generate(Category::Chair, 0).mesh;
         mesh.normals.pop();
