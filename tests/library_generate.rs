@@ -555,7 +555,7 @@ fn library_runs_are_deterministic_resumable_and_shardable() {
     assert_same_tree(&full, &merged);
 
     // Killed runs resume into the uninterrupted bytes.
-    for (k, delay_ms) in [300u64, 900].into_iter().enumerate() {
+    for (k, delay_ms) in [300u64, 900, 1100].into_iter().enumerate() {
         let out = dir.path().join(format!("killed{k}"));
         let args = library_run(&lib, &out, &[]);
         let mut child = Command::new(env!("CARGO_BIN_EXE_synth"))
