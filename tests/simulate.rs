@@ -12,9 +12,10 @@ use synth::simulate::{FocalInit, Method, NoisePreset, SimDataset, SolveSettings,
 
 use crate::util::{TempDir, stderr, synth, tree};
 
-/// Exact recovery bound of the noise-free simulation (the location field's own rasterisation
-/// error, about 4e-5 px, is the largest error left).
-const NOISE_FREE_TOLERANCE: f64 = 1e-6;
+/// Exact recovery bound of the noise-free simulation: the location field's f32 rounding (its
+/// points reproject within about 1e-4 px, which moves a pose recovered from a 28 x 28 grid of a
+/// 160 x 120 image by about 1e-6) is the only error left.
+const NOISE_FREE_TOLERANCE: f64 = 1e-5;
 
 /// A chair and a table dataset shared by the tests of this file (generated once).
 fn datasets() -> &'static [PathBuf] {

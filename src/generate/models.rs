@@ -481,7 +481,7 @@ fn mesh_cpu_bytes(mesh: &Mesh) -> u64 {
 
 /// Approximate bytes a cached mesh occupies, its CPU and device copies together.
 fn mesh_bytes(mesh: &Mesh) -> u64 {
-    2 * mesh_cpu_bytes(mesh)
+    mesh_cpu_bytes(mesh) + crate::render::device_bytes(mesh)
 }
 
 /// Dataset model ids for library ids (in library id order): safe as file names, unique.

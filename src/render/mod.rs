@@ -12,7 +12,7 @@ pub mod shaders;
 pub use context::{AdapterSummary, BackendChoice};
 pub use renderer::{
     FrameSpec, Lighting, ModelHandle, ObjectInstance, RenderTimings, RenderedFrame, Renderer,
-    clip_from_camera,
+    clip_from_camera, device_bytes,
 };
 
 use crate::mesh::MeshError;

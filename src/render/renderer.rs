@@ -223,6 +223,27 @@ fn uniform_group(
     })
 }
 
+/// Approximate bytes a mesh occupies on the device once uploaded: three vertices per triangle,
+/// the material uniforms and the decoded textures (shared ones counted once).
+pub fn device_bytes(mesh: &Mesh) -> u64 {
+    let vertices = mesh.triangles.len() * 3 * std::mem::size_of::<GpuVertex>();
+    let uniforms = mesh.materials.len().max(1) * UNIFORM_STRIDE as usize;
+    let mut seen: Vec<*const image::RgbaImage> = Vec::new();
+    let mut texels = 0u64;
+    for texture in mesh
+        .materials
+        .iter()
+        .filter_map(|m| m.base_color_texture.as_ref())
+    {
+        let key = std::sync::Arc::as_ptr(&texture.image);
+        if !seen.contains(&key) {
+            seen.push(key);
+            texels += u64::from(texture.image.width()) * u64::from(texture.image.height()) * 4;
+        }
+    }
+    (vertices + uniforms) as u64 + texels
+}
+
 /// The material group: colour uniform, colour texture, its sampler.
 fn material_layout(device: &wgpu::Device, uniform_size: u64) -> wgpu::BindGroupLayout {
     device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
