@@ -46,6 +46,10 @@ pub struct GenerateArgs {
     /// Image size as WIDTHxHEIGHT (overrides the scene's [image]).
     #[arg(long, value_name = "WxH")]
     pub size: Option<String>,
+    /// Objects per image as MIN..MAX (each image draws its count uniformly) or N (overrides the
+    /// scene's objects.min and objects.max; at most 16).
+    #[arg(long, value_name = "MIN..MAX")]
+    pub objects: Option<String>,
     /// Scene file (TOML; see docs/scene.md) [default: scenes/CATEGORY.toml, built in].
     #[arg(long)]
     pub scene: Option<PathBuf>,
@@ -104,7 +108,22 @@ fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
     parse().with_context(|| format!("--size {text}: expected WIDTHxHEIGHT, e.g. 512x512"))
 }
 
-/// Resolves the scene from --scene, --category and --size.
+/// Parses `MIN..MAX` or `N` into the smallest and largest object counts (range checks are the
+/// scene's).
+fn parse_objects(text: &str) -> anyhow::Result<(u32, u32)> {
+    let parse = || -> Option<(u32, u32)> {
+        match text.split_once("..") {
+            Some((min, max)) => Some((min.trim().parse().ok()?, max.trim().parse().ok()?)),
+            None => {
+                let n = text.trim().parse().ok()?;
+                Some((n, n))
+            }
+        }
+    };
+    parse().with_context(|| format!("--objects {text}: expected MIN..MAX or N, e.g. 2..4 or 3"))
+}
+
+/// Resolves the scene from --scene, --category, --size and --objects.
 fn resolve_scene(args: &GenerateArgs) -> anyhow::Result<SceneSpec> {
     let category = args
         .category
@@ -122,6 +141,10 @@ fn resolve_scene(args: &GenerateArgs) -> anyhow::Result<SceneSpec> {
     if let Some(size) = &args.size {
         let (width, height) = parse_size(size)?;
         scene = scene.with_image_size(width, height, "--size")?;
+    }
+    if let Some(objects) = &args.objects {
+        let (min, max) = parse_objects(objects)?;
+        scene = scene.with_objects_per_image(min, max, &format!("--objects {objects}"))?;
     }
     Ok(scene)
 }
@@ -342,6 +365,7 @@ fn resume_config(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
         ("--seed", args.seed.is_some()),
         ("--size", args.size.is_some()),
         ("--scene", args.scene.is_some()),
+        ("--objects", args.objects.is_some()),
         ("--exr-compression", args.exr_compression.is_some()),
         ("--lf-precision", args.lf_precision.is_some()),
         ("--lf-crop", args.lf_crop),

@@ -30,8 +30,9 @@ use crate::dataset::manifest::{
 use crate::dataset::{ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef};
 use crate::mesh::Mesh;
 use crate::render::{BackendChoice, FrameSpec, Lighting, ObjectInstance, RenderError, Renderer};
+use crate::scene::layout::{compose, layout_on_ground};
 use crate::scene::{SampledView, SceneSpec};
-use crate::seed::{rng_from_seed, sample_seed};
+use crate::seed::{SynthRng, rng_from_seed, sample_seed};
 use sample::{OCCLUDED_BELOW_VISIB_FRACT, PlacedObject, SampleError, SampleInput, encode_sample};
 
 /// Directories a dataset root holds.
@@ -185,11 +186,11 @@ fn lighting_of(view: &SampledView) -> Lighting {
     }
 }
 
-/// Whether every 3D box corner lies in front of the camera.
-fn corners_in_front(view: &SampledView, dims: &nalgebra::Vector3<f64>) -> bool {
+/// Whether every 3D box corner of an object lies in front of the camera.
+fn corners_in_front(camera_from_object: &crate::camera::Pose, dims: &nalgebra::Vector3<f64>) -> bool {
     crate::geometry::box_corners(dims)
         .iter()
-        .all(|c| view.pose.transform(c).z > 0.0)
+        .all(|c| camera_from_object.transform(c).z > 0.0)
 }
 
 /// Creates the dataset directories under `out_dir` (which must exist or be creatable).
@@ -299,8 +300,6 @@ pub fn generate(
         .encoder_threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    let pool_size = u64::from(config.scene.objects().procedural_models);
-
     let mut pool = models::ModelCache::new(config.model_cache_bytes);
     let stop = AtomicBool::new(false);
     let first_error: Mutex<Option<(u64, GenerateError)>> = Mutex::new(None);
@@ -387,7 +386,7 @@ pub fn generate(
             if stop.load(Ordering::SeqCst) || cancel.load(Ordering::SeqCst) {
                 break;
             }
-            match render_sample(config, &mut renderer, &mut pool, image_id, pool_size) {
+            match render_sample(config, &mut renderer, &mut pool, image_id) {
                 Ok((job, render, readback)) => {
                     render_time += render;
                     readback_time += readback;
@@ -480,45 +479,100 @@ fn pool_model_info(
     ))
 }
 
-/// Draws sample `image_id`'s model and view and renders it.
+/// Draws the pool index of one object's model: uniform over the run's pool.
+fn draw_model_index(config: &GenerateConfig, rng: &mut SynthRng) -> u64 {
+    rng.random_range(0..u64::from(config.scene.objects().procedural_models))
+}
+
+/// Draws how many objects sample's image holds: uniform in `objects.min..=objects.max`, no draw
+/// when they are equal.
+fn draw_object_count(config: &GenerateConfig, rng: &mut SynthRng) -> u32 {
+    let objects = config.scene.objects();
+    if objects.min == objects.max {
+        objects.min
+    } else {
+        rng.random_range(objects.min..=objects.max)
+    }
+}
+
+/// Draws sample `image_id`'s objects, their layout and the view, and renders it.
+///
+/// Draw order: the object count (only when `objects.min < objects.max`), one model index per
+/// object, the ground-plane layout (only for two or more objects; see
+/// [`crate::scene::layout`]), then the view of the group's box. One object is its own group, so
+/// a one-object scene draws exactly the model index and the view.
 fn render_sample(
     config: &GenerateConfig,
     renderer: &mut Renderer,
     pool: &mut models::ModelCache,
     image_id: u64,
-    pool_size: u64,
 ) -> Result<(Job, Duration, Duration), GenerateError> {
     let seed = sample_seed(config.seed, image_id);
     let mut rng = rng_from_seed(seed);
     let category = config.scene.objects().category;
-    let index = rng.random_range(0..pool_size);
-    let entry = pool.get(config, renderer, index)?;
-    let dims = nalgebra::Vector3::from(entry.info.dims);
+    let count = draw_object_count(config, &mut rng);
+    let indices: Vec<u64> = (0..count)
+        .map(|_| draw_model_index(config, &mut rng))
+        .collect();
+    pool.begin_sample();
+    let mut models = Vec::with_capacity(indices.len());
+    for &index in &indices {
+        let entry = pool.get(config, renderer, index)?;
+        models.push((
+            ModelRef {
+                id: entry.info.id.clone(),
+                source: entry.info.source.clone(),
+            },
+            Arc::clone(&entry.mesh),
+            entry.handle,
+            nalgebra::Vector3::from(entry.info.dims),
+        ));
+    }
+    let all_dims: Vec<nalgebra::Vector3<f64>> = models.iter().map(|m| m.3).collect();
+    let layout = (all_dims.len() > 1).then(|| layout_on_ground(&mut rng, &all_dims));
+    let group_dims = layout.as_ref().map_or(all_dims[0], |l| l.dims);
+    let poses_of = |view: &SampledView| -> Vec<crate::camera::Pose> {
+        match &layout {
+            None => vec![view.pose],
+            Some(l) => l
+                .group_from_object
+                .iter()
+                .map(|g| compose(&view.pose, g))
+                .collect(),
+        }
+    };
     let mut view = None;
     for _ in 0..MAX_VIEW_ATTEMPTS {
-        let candidate = config.scene.sample_view(&mut rng, dims);
-        if corners_in_front(&candidate, &dims) {
-            view = Some(candidate);
+        let candidate = config.scene.sample_view(&mut rng, group_dims);
+        let poses = poses_of(&candidate);
+        if poses
+            .iter()
+            .zip(&all_dims)
+            .all(|(pose, dims)| corners_in_front(pose, dims))
+        {
+            view = Some((candidate, poses));
             break;
         }
     }
-    let view = view.ok_or(GenerateError::NoValidView { image_id })?;
-    let objects = vec![PlacedObject {
-        instance_id: 1,
-        category,
-        model: ModelRef {
-            id: entry.info.id.clone(),
-            source: entry.info.source.clone(),
-        },
-        mesh: Arc::clone(&entry.mesh),
-        dims,
-        camera_from_object: view.pose,
-    }];
-    let instances = [ObjectInstance {
-        model: entry.handle,
-        camera_from_object: view.pose,
-        instance_id: 1,
-    }];
+    let (view, poses) = view.ok_or(GenerateError::NoValidView { image_id })?;
+    let mut objects = Vec::with_capacity(models.len());
+    let mut instances = Vec::with_capacity(models.len());
+    for (k, ((model, mesh, handle, dims), pose)) in models.into_iter().zip(poses).enumerate() {
+        let instance_id = k as u32 + 1;
+        objects.push(PlacedObject {
+            instance_id,
+            category,
+            model,
+            mesh,
+            dims,
+            camera_from_object: pose,
+        });
+        instances.push(ObjectInstance {
+            model: handle,
+            camera_from_object: pose,
+            instance_id,
+        });
+    }
     let frame = renderer.render(&FrameSpec {
         intrinsics: view.intrinsics,
         lighting: lighting_of(&view),

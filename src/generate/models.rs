@@ -38,6 +38,8 @@ pub(super) struct ModelCache {
     budget_bytes: u64,
     used_bytes: u64,
     clock: u64,
+    /// Entries used at or after this clock belong to the sample being drawn: never evicted.
+    pinned_from: u64,
     entries: HashMap<u64, PoolEntry>,
     /// Every model drawn so far, by pool index, cached or not.
     infos: BTreeMap<u64, ModelInfo>,
@@ -50,6 +52,7 @@ impl ModelCache {
             budget_bytes,
             used_bytes: 0,
             clock: 0,
+            pinned_from: 1,
             entries: HashMap::new(),
             infos: BTreeMap::new(),
         }
@@ -58,6 +61,12 @@ impl ModelCache {
     /// Every model drawn so far.
     pub fn infos(&self) -> &BTreeMap<u64, ModelInfo> {
         &self.infos
+    }
+
+    /// Starts a new sample: models fetched from now on stay cached (even over the budget) until
+    /// the next call, so that every model of one image is on the device together.
+    pub fn begin_sample(&mut self) {
+        self.pinned_from = self.clock + 1;
     }
 
     /// Model `index`, generated, written to the dataset and uploaded if it is not cached.
@@ -108,7 +117,13 @@ impl ModelCache {
     /// Evicts least recently used models until `incoming` more bytes fit (or nothing is left).
     fn evict_for(&mut self, incoming: u64, renderer: &mut Renderer) {
         while self.used_bytes + incoming > self.budget_bytes {
-            let Some((&oldest, _)) = self.entries.iter().min_by_key(|(_, e)| e.last_used) else {
+            let pinned_from = self.pinned_from;
+            let Some((&oldest, _)) = self
+                .entries
+                .iter()
+                .filter(|(_, e)| e.last_used < pinned_from)
+                .min_by_key(|(_, e)| e.last_used)
+            else {
                 break;
             };
             if let Some(entry) = self.entries.remove(&oldest) {

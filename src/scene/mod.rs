@@ -9,11 +9,13 @@
 //!
 //! Split: `spec` (the file's structure, presets, TOML in and out), `validate` (ranges),
 //! `distribution` (intervals and focal distributions), `sample` (the per-sample draws and the
-//! pose construction), `background` (CPU backgrounds), `error`.
+//! pose construction), `layout` (several objects on one ground plane), `background` (CPU
+//! backgrounds), `error`.
 
 mod background;
 mod distribution;
 mod error;
+pub mod layout;
 mod sample;
 mod spec;
 pub mod validate;

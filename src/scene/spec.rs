@@ -15,7 +15,7 @@ use crate::scene::error::SceneError;
 use crate::scene::validate;
 
 /// Names of the built-in presets, each embedded from `scenes/<name>.toml`.
-pub const PRESET_NAMES: [&str; 6] = ["default", "chair", "table", "sofa", "bed", "car"];
+pub const PRESET_NAMES: [&str; 7] = ["default", "chair", "table", "sofa", "bed", "car", "multi"];
 
 /// The text of a built-in preset.
 fn preset_text(name: &str) -> Option<&'static str> {
@@ -26,6 +26,7 @@ fn preset_text(name: &str) -> Option<&'static str> {
         "sofa" => include_str!("../../scenes/sofa.toml"),
         "bed" => include_str!("../../scenes/bed.toml"),
         "car" => include_str!("../../scenes/car.toml"),
+        "multi" => include_str!("../../scenes/multi.toml"),
         _ => return None,
     })
 }
@@ -73,8 +74,12 @@ impl Default for ImageSpec {
 pub struct ObjectsSpec {
     /// The object category.
     pub category: Category,
-    /// How many procedural models the run generates; each sample picks one of them.
+    /// How many procedural models the run generates; each object of a sample picks one of them.
     pub procedural_models: u32,
+    /// The fewest objects per image.
+    pub min: u32,
+    /// The most objects per image; each sample draws its count uniformly from `min..=max`.
+    pub max: u32,
 }
 
 impl Default for ObjectsSpec {
@@ -82,6 +87,8 @@ impl Default for ObjectsSpec {
         Self {
             category: Category::Chair,
             procedural_models: 64,
+            min: 1,
+            max: 1,
         }
     }
 }
@@ -267,6 +274,20 @@ impl SceneSpec {
     pub fn with_category(mut self, category: Category) -> Self {
         self.objects.category = category;
         self
+    }
+
+    /// The scene with another number of objects per image (e.g. from `--objects MIN..MAX`),
+    /// validated like a file value; `origin` names where the override came from in errors.
+    pub fn with_objects_per_image(
+        mut self,
+        min: u32,
+        max: u32,
+        origin: &str,
+    ) -> Result<Self, SceneError> {
+        self.objects.min = min;
+        self.objects.max = max;
+        validate::validate(&self, origin)?;
+        Ok(self)
     }
 
     /// The scene with another model pool size, validated like a file value.

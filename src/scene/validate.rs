@@ -11,6 +11,11 @@ use crate::scene::spec::SceneSpec;
 pub const IMAGE_SIZE_PX: Interval = Interval::new(16.0, 8192.0);
 /// Allowed size of the procedural model pool.
 pub const PROCEDURAL_MODELS: Interval = Interval::new(1.0, 100_000.0);
+/// The most objects one image may hold: each is rendered once more alone for its
+/// `px_count_all`, so the cost of a sample grows with the count.
+pub const MAX_OBJECTS_PER_IMAGE: u32 = 16;
+/// Allowed objects per image (`objects.min`, `objects.max`).
+pub const OBJECTS_PER_IMAGE: Interval = Interval::new(1.0, MAX_OBJECTS_PER_IMAGE as f64);
 /// Allowed focal lengths in millimetres on the 32 mm sensor.
 pub const FOCAL_MM: Interval = Interval::new(1.0, 5000.0);
 /// Allowed `sigma` (standard deviation of `ln f`) of the log-normal focal distribution.
@@ -52,6 +57,13 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
         "objects.procedural_models",
         f64::from(spec.objects().procedural_models),
         PROCEDURAL_MODELS,
+    )?;
+    let objects = spec.objects();
+    check.bounds(
+        "objects",
+        f64::from(objects.min),
+        f64::from(objects.max),
+        OBJECTS_PER_IMAGE,
     )?;
 
     match spec.camera().focal_mm {
