@@ -8,6 +8,7 @@ mod generate;
 mod loaders;
 mod metrics;
 mod models_cli;
+mod multi_object;
 mod procedural;
 mod python_clients;
 mod render;

@@ -48,8 +48,9 @@ fn pair(min: f64, max: f64) -> toml::Value {
 fn every_preset_loads_with_its_category() {
     for name in PRESET_NAMES {
         let spec = SceneSpec::preset(name).unwrap_or_else(|e| panic!("{name}: {e}"));
-        if name != "default" {
-            assert_eq!(spec.objects().category.name(), name);
+        // Category presets are named after their category; `default` and `multi` are not.
+        if let Ok(category) = name.parse::<synth::Category>() {
+            assert_eq!(spec.objects().category, category);
         }
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("scenes")

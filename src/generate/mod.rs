@@ -187,7 +187,10 @@ fn lighting_of(view: &SampledView) -> Lighting {
 }
 
 /// Whether every 3D box corner of an object lies in front of the camera.
-fn corners_in_front(camera_from_object: &crate::camera::Pose, dims: &nalgebra::Vector3<f64>) -> bool {
+fn corners_in_front(
+    camera_from_object: &crate::camera::Pose,
+    dims: &nalgebra::Vector3<f64>,
+) -> bool {
     crate::geometry::box_corners(dims)
         .iter()
         .all(|c| camera_from_object.transform(c).z > 0.0)

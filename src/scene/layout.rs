@@ -86,9 +86,7 @@ impl Footprint {
         self.axes
             .iter()
             .chain(&other.axes)
-            .map(|axis| {
-                offset.dot(axis).abs() - self.radius_along(axis) - other.radius_along(axis)
-            })
+            .map(|axis| offset.dot(axis).abs() - self.radius_along(axis) - other.radius_along(axis))
             .fold(f64::NEG_INFINITY, f64::max)
     }
 
@@ -128,10 +126,7 @@ fn layout_with(
             }
             for _ in 0..tries_per_area {
                 let yaw_rad = TAU * unit(rng);
-                let centre = Vector2::new(
-                    side_m * (unit(rng) - 0.5),
-                    side_m * (unit(rng) - 0.5),
-                );
+                let centre = Vector2::new(side_m * (unit(rng) - 0.5), side_m * (unit(rng) - 0.5));
                 let candidate = Footprint::new(centre, yaw_rad, dims);
                 if placed
                     .iter()
@@ -165,10 +160,12 @@ fn group_of(
     placed_beside: usize,
 ) -> GroupLayout {
     let bounds = |k: usize| {
-        placed.iter().map(|p| p.extent(k)).fold(
-            (f64::INFINITY, f64::NEG_INFINITY),
-            |(lo, hi), (a, b)| (lo.min(a), hi.max(b)),
-        )
+        placed
+            .iter()
+            .map(|p| p.extent(k))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (a, b)| {
+                (lo.min(a), hi.max(b))
+            })
     };
     let ((x0, x1), (z0, z1)) = (bounds(0), bounds(1));
     let height_m = object_dims.iter().map(|d| d.y).fold(0.0, f64::max);
@@ -233,17 +230,26 @@ mod tests {
         for a in 0..dims.len() {
             for b in a + 1..dims.len() {
                 let gap = footprints[a].gap_to(&footprints[b]);
-                assert!(gap >= FOOTPRINT_GAP_M - LAYOUT_TOLERANCE_M, "{what}: gap {gap}");
+                assert!(
+                    gap >= FOOTPRINT_GAP_M - LAYOUT_TOLERANCE_M,
+                    "{what}: gap {gap}"
+                );
             }
         }
         let half = layout.dims / 2.0;
         for (g, d) in layout.group_from_object.iter().zip(dims) {
             let corners = box_corners(d).map(|c| g.transform(&c));
             let lowest = corners.iter().map(|c| c.y).fold(f64::INFINITY, f64::min);
-            assert!((lowest + half.y).abs() < LAYOUT_TOLERANCE_M, "{what}: base at {lowest}");
+            assert!(
+                (lowest + half.y).abs() < LAYOUT_TOLERANCE_M,
+                "{what}: base at {lowest}"
+            );
             for c in corners {
                 for k in 0..3 {
-                    assert!(c[k].abs() <= half[k] + LAYOUT_TOLERANCE_M, "{what}: {c} outside {half}");
+                    assert!(
+                        c[k].abs() <= half[k] + LAYOUT_TOLERANCE_M,
+                        "{what}: {c} outside {half}"
+                    );
                 }
             }
         }
@@ -258,7 +264,13 @@ mod tests {
         }
         // Sixteen objects of mixed sizes, the most an image may hold.
         let many: Vec<Vector3<f64>> = (0..16)
-            .map(|k| Vector3::new(0.3 + 0.1 * f64::from(k % 5), 0.8, 0.4 + 0.2 * f64::from(k % 3)))
+            .map(|k| {
+                Vector3::new(
+                    0.3 + 0.1 * f64::from(k % 5),
+                    0.8,
+                    0.4 + 0.2 * f64::from(k % 3),
+                )
+            })
             .collect();
         for seed in 0..20 {
             let layout = layout_on_ground(&mut rng_from_seed(seed), &many);
@@ -291,7 +303,10 @@ mod tests {
         assert_eq!(layout.placed_beside, dims.len());
         assert_valid(&layout, &dims, "fallback");
         let normal = layout_on_ground(&mut rng_from_seed(3), &dims);
-        assert_eq!(normal.placed_beside, 0, "three objects fit without the fallback");
+        assert_eq!(
+            normal.placed_beside, 0,
+            "three objects fit without the fallback"
+        );
     }
 
     #[test]
