@@ -25,15 +25,19 @@ MIN_MASK_IOU = 0.98
 N_IMAGES, WIDTH, HEIGHT = 6, 160, 120
 
 
-@pytest.fixture(scope="module")
-def dataset(synth, tmp_path_factory):
+# One object per image, and 2 to 4 per image occluding each other.
+OBJECTS_PER_IMAGE = {"single": "1", "multi": "2..4"}
+
+
+@pytest.fixture(scope="module", params=sorted(OBJECTS_PER_IMAGE))
+def dataset(synth, tmp_path_factory, request):
     root = tmp_path_factory.mktemp("export") / "ds"
     existing = os.environ.get("SYNTH_EXPORT_TEST_DATASET")
     if existing:
         shutil.copytree(existing, root)
     else:
         synth("generate", "--category", "chair", "--n", N_IMAGES, "--size", f"{WIDTH}x{HEIGHT}",
-              "--out", root, "--quiet")
+              "--objects", OBJECTS_PER_IMAGE[request.param], "--out", root, "--quiet")
     for fmt in ("coco", "pix3d", "bop", "nocs"):
         synth("export", fmt, root, "--quiet")
     return root
