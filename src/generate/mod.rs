@@ -487,8 +487,8 @@ fn draw_model_index(config: &GenerateConfig, rng: &mut SynthRng) -> u64 {
     rng.random_range(0..u64::from(config.scene.objects().procedural_models))
 }
 
-/// Draws how many objects sample's image holds: uniform in `objects.min..=objects.max`, no draw
-/// when they are equal.
+/// Draws how many objects a sample's image holds: uniform in `objects.min..=objects.max`, no
+/// draw when they are equal.
 fn draw_object_count(config: &GenerateConfig, rng: &mut SynthRng) -> u32 {
     let objects = config.scene.objects();
     if objects.min == objects.max {
@@ -519,20 +519,18 @@ fn render_sample(
         .collect();
     pool.begin_sample();
     let mut models = Vec::with_capacity(indices.len());
+    let mut all_dims = Vec::with_capacity(indices.len());
     for &index in &indices {
         let entry = pool.get(config, renderer, index)?;
-        models.push((
-            ModelRef {
-                id: entry.info.id.clone(),
-                source: entry.info.source.clone(),
-            },
-            Arc::clone(&entry.mesh),
-            entry.handle,
-            nalgebra::Vector3::from(entry.info.dims),
-        ));
+        let model = ModelRef {
+            id: entry.info.id.clone(),
+            source: entry.info.source.clone(),
+        };
+        models.push((model, Arc::clone(&entry.mesh), entry.handle));
+        all_dims.push(nalgebra::Vector3::from(entry.info.dims));
     }
-    let all_dims: Vec<nalgebra::Vector3<f64>> = models.iter().map(|m| m.3).collect();
     let layout = (all_dims.len() > 1).then(|| layout_on_ground(&mut rng, &all_dims));
+    // A validated scene has `objects.min >= 1`: there is a first object.
     let group_dims = layout.as_ref().map_or(all_dims[0], |l| l.dims);
     let poses_of = |view: &SampledView| -> Vec<crate::camera::Pose> {
         match &layout {
@@ -560,7 +558,9 @@ fn render_sample(
     let (view, poses) = view.ok_or(GenerateError::NoValidView { image_id })?;
     let mut objects = Vec::with_capacity(models.len());
     let mut instances = Vec::with_capacity(models.len());
-    for (k, ((model, mesh, handle, dims), pose)) in models.into_iter().zip(poses).enumerate() {
+    for (k, (((model, mesh, handle), dims), pose)) in
+        models.into_iter().zip(all_dims).zip(poses).enumerate()
+    {
         let instance_id = k as u32 + 1;
         objects.push(PlacedObject {
             instance_id,
