@@ -9,6 +9,7 @@ mod library_generate;
 mod loaders;
 mod metrics;
 mod models_cli;
+mod multi_object;
 mod procedural;
 mod python_clients;
 mod render;

@@ -14,6 +14,7 @@ pub use models::{
 };
 pub mod sample;
 
+use rand::RngExt as _;
 use std::collections::BTreeMap;
 use std::fs;
 use std::io::Write as _;
@@ -31,8 +32,9 @@ use crate::dataset::manifest::{
 use crate::dataset::{ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef};
 use crate::mesh::Mesh;
 use crate::render::{BackendChoice, FrameSpec, Lighting, ObjectInstance, RenderError, Renderer};
+use crate::scene::layout::{compose, layout_on_ground};
 use crate::scene::{SampledView, SceneSpec};
-use crate::seed::{rng_from_seed, sample_seed};
+use crate::seed::{SynthRng, rng_from_seed, sample_seed};
 use sample::{OCCLUDED_BELOW_VISIB_FRACT, PlacedObject, SampleError, SampleInput, encode_sample};
 
 /// Directories a dataset root holds.
@@ -203,11 +205,14 @@ fn lighting_of(view: &SampledView) -> Lighting {
     }
 }
 
-/// Whether every 3D box corner lies in front of the camera.
-fn corners_in_front(view: &SampledView, dims: &nalgebra::Vector3<f64>) -> bool {
+/// Whether every 3D box corner of an object lies in front of the camera.
+fn corners_in_front(
+    camera_from_object: &crate::camera::Pose,
+    dims: &nalgebra::Vector3<f64>,
+) -> bool {
     crate::geometry::box_corners(dims)
         .iter()
-        .all(|c| view.pose.transform(c).z > 0.0)
+        .all(|c| camera_from_object.transform(c).z > 0.0)
 }
 
 /// Creates the dataset directories under `out_dir` (which must exist or be creatable).
@@ -548,7 +553,23 @@ fn pool_model_info(
     ))
 }
 
-/// Draws sample `image_id`'s model and view and renders it.
+/// Draws how many objects a sample's image holds: uniform in `objects.min..=objects.max`, no
+/// draw when they are equal.
+fn draw_object_count(config: &GenerateConfig, rng: &mut SynthRng) -> u32 {
+    let objects = config.scene.objects();
+    if objects.min == objects.max {
+        objects.min
+    } else {
+        rng.random_range(objects.min..=objects.max)
+    }
+}
+
+/// Draws sample `image_id`'s objects, their layout and the view, and renders it.
+///
+/// Draw order: the object count (only when `objects.min < objects.max`), one model index per
+/// object, the ground-plane layout (only for two or more objects; see
+/// [`crate::scene::layout`]), then the view of the group's box. One object is its own group, so
+/// a one-object scene draws exactly the model index and the view.
 fn render_sample(
     config: &GenerateConfig,
     renderer: &mut Renderer,
@@ -559,36 +580,63 @@ fn render_sample(
     let seed = sample_seed(config.seed, image_id);
     let mut rng = rng_from_seed(seed);
     let category = config.scene.objects().category;
-    // The model is the sample's first draw (see `draw_model_index`).
-    let index = sampler.draw(&mut rng) as u64;
-    let entry = pool.get(config, renderer, index)?;
-    let dims = nalgebra::Vector3::from(entry.info.dims);
+    let count = draw_object_count(config, &mut rng);
+    let indices: Vec<u64> = (0..count).map(|_| sampler.draw(&mut rng) as u64).collect();
+    pool.begin_sample();
+    let mut models = Vec::with_capacity(indices.len());
+    let mut all_dims = Vec::with_capacity(indices.len());
+    for &index in &indices {
+        let entry = pool.get(config, renderer, index)?;
+        let model = ModelRef {
+            id: entry.info.id.clone(),
+            source: entry.info.source.clone(),
+        };
+        models.push((model, Arc::clone(&entry.mesh), entry.handle));
+        all_dims.push(nalgebra::Vector3::from(entry.info.dims));
+    }
+    let layout = (all_dims.len() > 1).then(|| layout_on_ground(&mut rng, &all_dims));
+    // A validated scene has `objects.min >= 1`: there is a first object.
+    let group_dims = layout.as_ref().map_or(all_dims[0], |l| l.dims);
+    let poses_of = |view: &SampledView| -> Vec<crate::camera::Pose> {
+        match &layout {
+            None => vec![view.pose],
+            Some(l) => l
+                .group_from_object
+                .iter()
+                .map(|g| compose(&view.pose, g))
+                .collect(),
+        }
+    };
     let mut view = None;
     for _ in 0..MAX_VIEW_ATTEMPTS {
-        let candidate = config.scene.sample_view(&mut rng, dims);
-        if corners_in_front(&candidate, &dims) {
-            view = Some(candidate);
+        let candidate = config.scene.sample_view(&mut rng, group_dims);
+        let poses = poses_of(&candidate);
+        if poses
+            .iter()
+            .zip(&all_dims)
+            .all(|(pose, dims)| corners_in_front(pose, dims))
+        {
+            view = Some((candidate, poses));
             break;
         }
     }
-    let view = view.ok_or(GenerateError::NoValidView { image_id })?;
-    let objects = vec![PlacedObject {
-        instance_id: 1,
-        category,
-        model: ModelRef {
-            id: entry.info.id.clone(),
-            source: entry.info.source.clone(),
-        },
-        mesh: Arc::clone(&entry.mesh),
-        dims,
-        camera_from_object: view.pose,
-    }];
-    let instances = [ObjectInstance {
-        model: entry.handle,
-        camera_from_object: view.pose,
-        instance_id: 1,
-        albedo_scale: ObjectInstance::UNIT_ALBEDO,
-    }];
+    let (view, poses) = view.ok_or(GenerateError::NoValidView { image_id })?;
+    let mut objects = Vec::with_capacity(models.len());
+    let mut instances = Vec::with_capacity(models.len());
+    for (k, (((model, mesh, handle), dims), pose)) in
+        models.into_iter().zip(all_dims).zip(poses).enumerate()
+    {
+        let instance_id = k as u32 + 1;
+        objects.push(PlacedObject {
+            instance_id,
+            category,
+            model,
+            mesh,
+            dims,
+            camera_from_object: pose,
+        });
+        instances.push(ObjectInstance::new(handle, pose, instance_id));
+    }
     let frame = renderer.render(&FrameSpec {
         intrinsics: view.intrinsics,
         lighting: lighting_of(&view),

@@ -194,8 +194,10 @@ impl ModelSampler {
     }
 }
 
-/// The model index sample `image_id` of a run with seed `run_seed` draws: the first draw from
-/// the sample's RNG, exactly as `synth generate` makes it.
+/// The model index sample `image_id` of a one-object run (`objects.min = objects.max = 1`) with
+/// seed `run_seed` draws: the first draw from the sample's RNG, exactly as `synth generate`
+/// makes it. With several objects per image the count may be drawn first (see
+/// `generate::render_sample`).
 pub fn draw_model_index(sampler: &ModelSampler, run_seed: u64, image_id: u64) -> usize {
     let mut rng = rng_from_seed(sample_seed(run_seed, image_id));
     sampler.draw(&mut rng)
@@ -945,6 +947,8 @@ pub(super) struct ModelCache {
     budget_bytes: u64,
     used_bytes: u64,
     clock: u64,
+    /// Entries used at or after this clock belong to the sample being drawn: never evicted.
+    pinned_from: u64,
     entries: HashMap<u64, PoolEntry>,
     /// Every model drawn so far, by index, cached or not.
     infos: BTreeMap<u64, ModelInfo>,
@@ -957,6 +961,7 @@ impl ModelCache {
             budget_bytes,
             used_bytes: 0,
             clock: 0,
+            pinned_from: 1,
             entries: HashMap::new(),
             infos: BTreeMap::new(),
         }
@@ -965,6 +970,12 @@ impl ModelCache {
     /// Every model drawn so far.
     pub fn infos(&self) -> &BTreeMap<u64, ModelInfo> {
         &self.infos
+    }
+
+    /// Starts a new sample: models fetched from now on stay cached (even over the budget) until
+    /// the next call, so that every model of one image is on the device together.
+    pub fn begin_sample(&mut self) {
+        self.pinned_from = self.clock + 1;
     }
 
     /// Model `index`, built or loaded, written to the dataset (once per process, so a file
@@ -1030,7 +1041,13 @@ impl ModelCache {
     /// Evicts least recently used models until `incoming` more bytes fit (or nothing is left).
     fn evict_for(&mut self, incoming: u64, renderer: &mut Renderer) {
         while self.used_bytes + incoming > self.budget_bytes {
-            let Some((&oldest, _)) = self.entries.iter().min_by_key(|(_, e)| e.last_used) else {
+            let pinned_from = self.pinned_from;
+            let Some((&oldest, _)) = self
+                .entries
+                .iter()
+                .filter(|(_, e)| e.last_used < pinned_from)
+                .min_by_key(|(_, e)| e.last_used)
+            else {
                 break;
             };
             if let Some(entry) = self.entries.remove(&oldest) {
