@@ -31,7 +31,7 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Render a dataset: RGB images, location fields, masks, depth and annotations.
-    Generate(generate::GenerateArgs),
+    Generate(Box<generate::GenerateArgs>),
     /// Combine shard datasets into the dataset one run would have written.
     Merge(merge::MergeArgs),
     /// Export or inspect models (built-in procedural families, OBJ and glTF files).
@@ -69,7 +69,7 @@ pub fn main() -> ExitCode {
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
-        Command::Generate(args) => generate::run(args),
+        Command::Generate(args) => generate::run(*args),
         Command::Merge(args) => merge::run(args),
         Command::Models(args) => models::run(args),
         Command::Solve(args) => solve::run(args),
