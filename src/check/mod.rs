@@ -56,10 +56,10 @@ const VISIB_FRACT_TOLERANCE: f64 = 1e-12;
 
 /// Rounding of a half-precision float, relative to its magnitude: half its 10-bit mantissa's
 /// spacing.
-const HALF_ROUNDING_REL: f64 = 1.0 / 2048.0;
+pub const HALF_ROUNDING_REL: f64 = 1.0 / 2048.0;
 
 /// Stage 2 from a half-precision location field meets its tolerances times this.
-const HALF_STAGE2_FACTOR: f64 = 10.0;
+pub const HALF_STAGE2_FACTOR: f64 = 10.0;
 
 /// The thresholds a sample must meet.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
