@@ -54,6 +54,7 @@ fn child(spec: &str) {
         resume: false,
         model_cache_bytes: DEFAULT_MODEL_CACHE_BYTES,
         models: Default::default(),
+        backgrounds: None,
     };
     let result = generate(&config, &|_| {}, &AtomicBool::new(false));
     let _ = std::fs::remove_dir_all(&out);

@@ -22,6 +22,8 @@ pub enum Stream {
     ModelPool = 0x4d4f_444c,
     /// Simulated Stage-1 noise.
     Noise = 0x4e4f_4953,
+    /// Sensor noise added to a sample's RGB image (`[randomisation]`).
+    SensorNoise = 0x534e_5352,
 }
 
 /// SplitMix64's finaliser: a bijective 64-bit mix with full avalanche.

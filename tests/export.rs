@@ -180,6 +180,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
                     visib_fract,
                     truncated: !amodal.is_inside_image(WIDTH, HEIGHT),
                     occluded: visib_fract < OCCLUDED_BELOW,
+                    albedo_scale: None,
                 }
             })
             .collect();
@@ -196,6 +197,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
             k: k.k_rows(),
             seed: image_id as u64,
             objects: annotations,
+            randomisation: None,
         };
         lines.push_str(&serde_json::to_string(&record).expect("json"));
         lines.push('\n');
@@ -236,6 +238,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
             })
             .collect(),
         library: None,
+        backgrounds: None,
     };
     std::fs::write(
         root.join("manifest.json"),

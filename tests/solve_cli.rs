@@ -80,6 +80,7 @@ fn gt_object(
             visib_fract: 1.0,
             truncated: false,
             occluded: false,
+            albedo_scale: None,
         },
         pose,
         dims,
@@ -100,6 +101,7 @@ fn image_annotation(image_id: u64, k: &Intrinsics, objects: &[GtObject]) -> Imag
         k: k.k_rows(),
         seed: image_id,
         objects: objects.iter().map(|o| o.annotation.clone()).collect(),
+        randomisation: None,
     }
 }
 

@@ -12,11 +12,12 @@ use anyhow::{Context as _, bail};
 use crate::category::Category;
 use crate::cli::models::{OnBadModelArg, ScaleFromArg};
 use crate::dataset::exr::ExrCompression;
-use crate::dataset::manifest::{LibraryRecord, Manifest};
+use crate::dataset::manifest::{BackgroundsRecord, LibraryRecord, Manifest};
 use crate::dataset::{ANNOTATIONS_FILE, MANIFEST_FILE};
 use crate::generate::{
-    DATASET_DIRS, DEFAULT_MODEL_CACHE_BYTES, GenerateConfig, GenerateSummary, LibrarySpec,
-    ModelSource, ModelWeights, RunLibrary, Shard, generate,
+    BackgroundPhotos, DATASET_DIRS, DEFAULT_BACKGROUND_CACHE_BYTES, DEFAULT_MODEL_CACHE_BYTES,
+    GenerateConfig, GenerateSummary, LibrarySpec, ModelSource, ModelWeights, RunLibrary, Shard,
+    generate,
 };
 use crate::mesh::library::{OnBadModel, ScaleFrom};
 use crate::mesh::normalise::{Axis, AxisConvention};
@@ -131,6 +132,12 @@ pub struct GenerateArgs {
     /// model equally likely].
     #[arg(long, value_name = "FILE", requires = "models")]
     pub model_weights: Option<PathBuf>,
+    /// Background photos: the PNG, JPEG, BMP and TGA files under DIR (searched recursively).
+    /// The scene's [randomisation] background_images (default 0.5) is the share of samples
+    /// showing a random crop of one; see docs/scene.md. With --resume: where the run's photos
+    /// are now, if they moved.
+    #[arg(long, value_name = "DIR")]
+    pub backgrounds: Option<PathBuf>,
 }
 
 fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
@@ -377,13 +384,28 @@ pub fn library_spec(
 /// Validates the flags into a configuration without touching the file system; the model
 /// library, if any, is loaded by [`load_library`].
 pub fn config_from_args(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
-    Ok(plan(args)?.0)
+    Ok(plan(args)?.config)
 }
 
-/// The configuration and the library to load into it.
-fn plan(args: &GenerateArgs) -> anyhow::Result<(GenerateConfig, Option<LibrarySpec>)> {
+/// A run's configuration and what is still to be loaded into it.
+struct Plan {
+    config: GenerateConfig,
+    library: Option<LibrarySpec>,
+    backgrounds: Option<PathBuf>,
+}
+
+/// The configuration, the library and the background directory to load into it.
+fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
     if args.resume {
-        let (config, record) = resume_config(args)?;
+        let (config, record, backgrounds_record) = resume_config(args)?;
+        let backgrounds = match (backgrounds_record, &args.backgrounds) {
+            (Some(_), Some(dir)) => Some(dir.clone()),
+            (Some(record), None) => Some(PathBuf::from(record.dir)),
+            (None, Some(_)) => {
+                bail!("--resume --backgrounds: the run in --out has no background photos")
+            }
+            (None, None) => None,
+        };
         let spec = record
             .map(|record| -> anyhow::Result<LibrarySpec> {
                 let mut spec = LibrarySpec::from_record(&record)?;
@@ -396,7 +418,11 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<(GenerateConfig, Option<LibrarySp
         if spec.is_none() && args.models.is_some() {
             bail!("--resume --models: the run in --out draws procedural models, not a library");
         }
-        return Ok((config, spec));
+        return Ok(Plan {
+            config,
+            library: spec,
+            backgrounds,
+        });
     }
     let n = args.n.unwrap_or(DEFAULT_N);
     if n == 0 {
@@ -439,8 +465,8 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<(GenerateConfig, Option<LibrarySp
             None => root,
         }
     });
-    Ok((
-        GenerateConfig {
+    Ok(Plan {
+        config: GenerateConfig {
             scene,
             n,
             seed: args.seed.unwrap_or(0),
@@ -460,9 +486,11 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<(GenerateConfig, Option<LibrarySp
             resume: false,
             model_cache_bytes: args.model_cache_mb * 1024 * 1024,
             models: ModelSource::Procedural,
+            backgrounds: None,
         },
-        spec,
-    ))
+        library: spec,
+        backgrounds: args.backgrounds.clone(),
+    })
 }
 
 /// Loads the library `spec` names into `config`; prints one line per bad file skipped.
@@ -479,8 +507,23 @@ pub fn load_library(config: &mut GenerateConfig, spec: &LibrarySpec) -> anyhow::
     Ok(())
 }
 
-/// The configuration of the interrupted run in --out, from its manifest, and its library.
-fn resume_config(args: &GenerateArgs) -> anyhow::Result<(GenerateConfig, Option<LibraryRecord>)> {
+/// Opens the background photos under `dir` (every file's header is read) into `config`.
+pub fn load_backgrounds(config: &mut GenerateConfig, dir: &Path) -> anyhow::Result<()> {
+    let photos = BackgroundPhotos::open(dir, DEFAULT_BACKGROUND_CACHE_BYTES)
+        .with_context(|| format!("--backgrounds {}", dir.display()))?;
+    config.backgrounds = Some(Arc::new(photos));
+    Ok(())
+}
+
+/// The configuration of the interrupted run in --out, from its manifest, its library and its
+/// background photos.
+fn resume_config(
+    args: &GenerateArgs,
+) -> anyhow::Result<(
+    GenerateConfig,
+    Option<LibraryRecord>,
+    Option<BackgroundsRecord>,
+)> {
     let given: Vec<&str> = [
         ("--category", args.category.is_some()),
         ("--n", args.n.is_some()),
@@ -555,8 +598,10 @@ fn resume_config(args: &GenerateArgs) -> anyhow::Result<(GenerateConfig, Option<
             resume: true,
             model_cache_bytes: args.model_cache_mb * 1024 * 1024,
             models: ModelSource::Procedural,
+            backgrounds: None,
         },
         manifest.library,
+        manifest.backgrounds,
     ))
 }
 
@@ -598,11 +643,19 @@ pub fn summary_line(summary: &GenerateSummary, out: &Path) -> String {
 
 /// Runs `synth generate`.
 pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
-    let (mut config, spec) = plan(&args)?;
-    // The library is loaded and checked before the output directory is touched: a bad model
-    // under the default policy leaves everything as it was.
-    if let Some(spec) = &spec {
+    let Plan {
+        mut config,
+        library,
+        backgrounds,
+    } = plan(&args)?;
+    // The library and the background photos are loaded and checked before the output
+    // directory is touched: a bad model under the default policy, or an unreadable photo,
+    // leaves everything as it was.
+    if let Some(spec) = &library {
         load_library(&mut config, spec)?;
+    }
+    if let Some(dir) = &backgrounds {
+        load_backgrounds(&mut config, dir)?;
     }
     if !config.resume {
         prepare_out_dir(&config.out_dir, args.overwrite)?;

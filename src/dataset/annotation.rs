@@ -57,6 +57,32 @@ pub struct ObjectAnnotation {
     pub truncated: bool,
     /// Whether `visib_fract` is below the occlusion threshold (see the manifest's conventions).
     pub occluded: bool,
+    /// The factors (r, g, b) the object's material colours were multiplied by
+    /// (`randomisation.albedo_jitter`); absent when they were not jittered.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub albedo_scale: Option<[f64; 3]>,
+}
+
+/// What domain randomisation did to an image's RGB (never to its location field, mask or
+/// depth). Each field is absent when its effect was not used.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RandomisationRecord {
+    /// The background photo, relative to the run's `--backgrounds` directory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub background_image: Option<String>,
+    /// The part of the photo shown, `[x_min, y_min, x_max, y_max]` in the photo's pixel
+    /// coordinates (continuous, pixel edges), before mirroring.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub background_crop_px: Option<[f64; 4]>,
+    /// Whether the crop is shown mirrored left to right.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub background_mirrored: Option<bool>,
+    /// Standard deviation of the blur, pixels (applied before the noise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub blur_sigma_px: Option<f64>,
+    /// Standard deviation of the additive Gaussian noise, a fraction of the 8-bit full scale.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_sigma: Option<f64>,
 }
 
 /// One image and the objects in it.
@@ -87,6 +113,9 @@ pub struct ImageAnnotation {
     pub seed: u64,
     /// The objects in the image, by `instance_id`.
     pub objects: Vec<ObjectAnnotation>,
+    /// What domain randomisation changed in the RGB image; absent when nothing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub randomisation: Option<RandomisationRecord>,
 }
 
 impl ObjectAnnotation {

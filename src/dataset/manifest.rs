@@ -154,6 +154,28 @@ pub struct SkippedModelRecord {
     pub error: String,
 }
 
+/// A run's background photos (`--backgrounds`): the directory, its image files and a
+/// fingerprint of their relative paths and sizes, so a resumed run or a shard can tell whether
+/// it sees the same photos.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BackgroundsRecord {
+    /// The directory as it was given (`--backgrounds`).
+    pub dir: String,
+    /// The image files, sorted by relative path; a sample's photo index points into this list.
+    pub files: Vec<BackgroundFileRecord>,
+    /// Fingerprint of every file's relative path and size: 16 hex digits.
+    pub fingerprint: String,
+}
+
+/// One image file of a [`BackgroundsRecord`].
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BackgroundFileRecord {
+    /// The file, relative to the backgrounds directory, with `/` separators.
+    pub path: String,
+    /// Its size in bytes.
+    pub bytes: u64,
+}
+
 /// Which part of a run a shard's dataset holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ShardInfo {
@@ -205,4 +227,7 @@ pub struct Manifest {
     /// The model library the run drew from (`--models`); absent for procedural models.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub library: Option<LibraryRecord>,
+    /// The background photos the run drew from (`--backgrounds`); absent without them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backgrounds: Option<BackgroundsRecord>,
 }

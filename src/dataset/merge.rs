@@ -114,11 +114,13 @@ pub fn merged_manifest(shards: &[PathBuf]) -> Result<Manifest, MergeError> {
             && m.synth_version == first.synth_version
             && m.shard.map(|s| s.count) == Some(count)
             && m.library.as_ref().map(|l| &l.fingerprint)
-                == first.library.as_ref().map(|l| &l.fingerprint);
+                == first.library.as_ref().map(|l| &l.fingerprint)
+            && m.backgrounds.as_ref().map(|b| &b.fingerprint)
+                == first.backgrounds.as_ref().map(|b| &b.fingerprint);
         if !same_run {
             return Err(MergeError::Mismatch(format!(
                 "{} is shard {index} of another run (seed, n, scene, compression, synth \
-                 version, shard count and model library must agree)",
+                 version, shard count, model library and background photos must agree)",
                 root.display()
             )));
         }

@@ -16,7 +16,7 @@ use std::fs;
 use std::io::{BufRead as _, BufReader};
 use std::path::{Path, PathBuf};
 
-pub use annotation::{ImageAnnotation, ModelRef, ObjectAnnotation};
+pub use annotation::{ImageAnnotation, ModelRef, ObjectAnnotation, RandomisationRecord};
 
 /// File name of the annotation index inside a dataset root.
 pub const ANNOTATIONS_FILE: &str = "annotations.jsonl";

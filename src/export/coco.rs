@@ -409,6 +409,7 @@ pub(crate) mod tests {
             visib_fract: 1.0,
             truncated: false,
             occluded: false,
+            albedo_scale: None,
         };
         let image = ImageAnnotation {
             image_id: 3,
@@ -423,6 +424,7 @@ pub(crate) mod tests {
             k: [[f_px, 0.0, 10.0], [0.0, f_px, 5.0], [0.0, 0.0, 1.0]],
             seed: 0,
             objects: vec![object],
+            randomisation: None,
         };
         let mut ids = vec![0u32; (width * height) as usize];
         let mut depth = vec![0f32; (width * height) as usize];

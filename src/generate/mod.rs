@@ -5,9 +5,15 @@
 //! files atomically; a collector appends annotation lines in index order. The queue bounds
 //! memory, and rendering overlaps encoding. Sample `i` depends only on `(seed, i)`.
 
+mod backgrounds;
+pub mod effects;
 mod models;
 mod resume;
 
+pub use backgrounds::{
+    BACKGROUND_EXTENSIONS, BackgroundError, BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES,
+    MAX_BACKGROUND_DEPTH,
+};
 pub use models::{
     DEFAULT_MODEL_CACHE_BYTES, LibraryError, LibrarySpec, ModelSampler, ModelSource, ModelWeights,
     RunLibrary, WeightLine, dataset_model_ids, draw_model_index, read_weights_file,
@@ -29,13 +35,18 @@ use crate::dataset::files::write_atomic;
 use crate::dataset::manifest::{
     Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo, ShardInfo,
 };
-use crate::dataset::{ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef};
+use crate::dataset::{
+    ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef, RandomisationRecord,
+};
 use crate::mesh::Mesh;
 use crate::render::{BackendChoice, FrameSpec, Lighting, ObjectInstance, RenderError, Renderer};
 use crate::scene::layout::{compose, layout_on_ground};
-use crate::scene::{SampledView, SceneSpec};
+use crate::scene::{SampledRandomisation, SampledView, SceneSpec};
 use crate::seed::{SynthRng, rng_from_seed, sample_seed};
-use sample::{OCCLUDED_BELOW_VISIB_FRACT, PlacedObject, SampleError, SampleInput, encode_sample};
+use sample::{
+    OCCLUDED_BELOW_VISIB_FRACT, PlacedObject, SampleError, SampleInput, SampleRandomisation,
+    encode_sample,
+};
 
 /// Directories a dataset root holds.
 pub use crate::dataset::SAMPLE_DIRS as DATASET_DIRS;
@@ -90,6 +101,9 @@ pub struct GenerateConfig {
     pub model_cache_bytes: u64,
     /// Where the models come from: the procedural pool or a loaded library.
     pub models: ModelSource,
+    /// The background photos (`--backgrounds`), if any; `[randomisation]` says how often
+    /// samples show them.
+    pub backgrounds: Option<Arc<BackgroundPhotos>>,
 }
 
 impl GenerateConfig {
@@ -166,6 +180,9 @@ pub enum GenerateError {
     /// The model library cannot be used.
     #[error(transparent)]
     Library(#[from] LibraryError),
+    /// The background photos cannot be used.
+    #[error(transparent)]
+    Backgrounds(#[from] BackgroundError),
     /// A resumed run's dataset was begun with another model source.
     #[error("{path}: {detail}")]
     ResumeMismatch {
@@ -186,6 +203,7 @@ struct Job {
     view: SampledView,
     frame: crate::render::RenderedFrame,
     objects: Vec<PlacedObject>,
+    randomisation: SampledRandomisation,
 }
 
 /// An encoded sample on its way to the collector.
@@ -284,6 +302,7 @@ fn manifest_of(
         conventions: Conventions::current(OCCLUDED_BELOW_VISIB_FRACT),
         models,
         library: config.models.record(),
+        backgrounds: config.backgrounds.as_ref().map(|b| b.record().clone()),
     })
 }
 
@@ -489,7 +508,8 @@ pub fn generate(
     })
 }
 
-/// Refuses to resume a dataset begun with another model source or library.
+/// Refuses to resume a dataset begun with another model source or library, or other
+/// background photos.
 fn check_resumed_library(config: &GenerateConfig) -> Result<(), GenerateError> {
     let path = config.out_dir.join(MANIFEST_FILE);
     let text = fs::read_to_string(&path).map_err(|source| DatasetError::Io {
@@ -501,6 +521,28 @@ fn check_resumed_library(config: &GenerateConfig) -> Result<(), GenerateError> {
             path: path.clone(),
             detail: format!("not a synth manifest: {e}"),
         })?;
+    match (&manifest.backgrounds, &config.backgrounds) {
+        (None, None) => {}
+        (Some(recorded), Some(photos)) => photos.check_matches(recorded)?,
+        (Some(recorded), None) => {
+            return Err(GenerateError::ResumeMismatch {
+                path,
+                detail: format!(
+                    "the run draws background photos from {}, and none are given",
+                    recorded.dir
+                ),
+            });
+        }
+        (None, Some(photos)) => {
+            return Err(GenerateError::ResumeMismatch {
+                path,
+                detail: format!(
+                    "the run has no background photos, not those in {}",
+                    photos.record().dir
+                ),
+            });
+        }
+    }
     match (&manifest.library, config.models.library()) {
         (None, None) => Ok(()),
         (Some(recorded), Some(library)) => Ok(library.check_matches(recorded)?),
@@ -568,8 +610,10 @@ fn draw_object_count(config: &GenerateConfig, rng: &mut SynthRng) -> u32 {
 ///
 /// Draw order: the object count (only when `objects.min < objects.max`), one model index per
 /// object, the ground-plane layout (only for two or more objects; see
-/// [`crate::scene::layout`]), then the view of the group's box. One object is its own group, so
-/// a one-object scene draws exactly the model index and the view.
+/// [`crate::scene::layout`]), then the view of the group's box, then the `[randomisation]`
+/// draws (a fixed number; see [`crate::scene::RandomisationSpec::sample`]). One object is its
+/// own group, so a one-object scene draws exactly the model index, the view and the
+/// randomisation.
 fn render_sample(
     config: &GenerateConfig,
     renderer: &mut Renderer,
@@ -621,6 +665,11 @@ fn render_sample(
         }
     }
     let (view, poses) = view.ok_or(GenerateError::NoValidView { image_id })?;
+    let photo_count = config.backgrounds.as_ref().map_or(0, |b| b.len());
+    let randomisation = config
+        .scene
+        .randomisation()
+        .sample(&mut rng, photo_count, models.len());
     let mut objects = Vec::with_capacity(models.len());
     let mut instances = Vec::with_capacity(models.len());
     for (k, (((model, mesh, handle), dims), pose)) in
@@ -635,7 +684,11 @@ fn render_sample(
             dims,
             camera_from_object: pose,
         });
-        instances.push(ObjectInstance::new(handle, pose, instance_id));
+        let mut instance = ObjectInstance::new(handle, pose, instance_id);
+        if let Some(scale) = randomisation.albedo_scales[k] {
+            instance.albedo_scale = scale.map(|s| s as f32);
+        }
+        instances.push(instance);
     }
     let frame = renderer.render(&FrameSpec {
         intrinsics: view.intrinsics,
@@ -650,6 +703,7 @@ fn render_sample(
             view,
             frame,
             objects,
+            randomisation,
         },
         render,
         readback,
@@ -658,10 +712,30 @@ fn render_sample(
 
 /// Assembles, encodes and writes one sample; returns its annotation line.
 fn encode_and_write(config: &GenerateConfig, job: &Job) -> Result<Done, GenerateError> {
-    let background = job
-        .view
-        .background
-        .render(job.frame.width, job.frame.height);
+    let (width, height) = (job.frame.width, job.frame.height);
+    let drawn = &job.randomisation;
+    let mut record = RandomisationRecord {
+        blur_sigma_px: drawn.blur_sigma_px,
+        noise_sigma: drawn.noise.map(|n| n.sigma),
+        ..RandomisationRecord::default()
+    };
+    let background = match (&drawn.photo, &config.backgrounds) {
+        (Some(crop), Some(photos)) => {
+            let max_zoom = config.scene.randomisation().background_zoom.max;
+            let (image, crop_px) = photos.render(crop, width, height, max_zoom)?;
+            record.background_image = photos.relative_path(crop.index).map(str::to_owned);
+            record.background_crop_px = Some(crop_px);
+            record.background_mirrored = Some(crop.mirrored);
+            image
+        }
+        _ => job.view.background.render(width, height),
+    };
+    let randomisation = SampleRandomisation {
+        blur_sigma_px: drawn.blur_sigma_px,
+        noise: drawn.noise,
+        record: drawn.changes_rgb().then_some(record),
+        albedo_scales: &drawn.albedo_scales,
+    };
     let encoded = encode_sample(
         &SampleInput {
             image_id: job.image_id,
@@ -676,6 +750,7 @@ fn encode_and_write(config: &GenerateConfig, job: &Job) -> Result<Done, Generate
             precision: config.lf_precision,
             crop_to_foreground: config.lf_crop,
         },
+        &randomisation,
     )?;
     let mut bytes = 0;
     for (relative, data) in &encoded.files {

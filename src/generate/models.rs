@@ -397,21 +397,21 @@ impl fmt::Debug for RunLibrary {
 /// 64-bit FNV-1a over 8-byte words: a stable (machine-, run- and Rust-version-independent)
 /// fingerprint for telling whether model contents changed. Not for adversarial input.
 #[derive(Clone, Copy)]
-struct Fingerprint(u64);
+pub(super) struct Fingerprint(u64);
 
 impl Fingerprint {
     const OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
     const PRIME: u64 = 0x0000_0100_0000_01b3;
 
-    fn new() -> Self {
+    pub(super) fn new() -> Self {
         Self(Self::OFFSET)
     }
 
-    fn word(&mut self, w: u64) {
+    pub(super) fn word(&mut self, w: u64) {
         self.0 = (self.0 ^ w).wrapping_mul(Self::PRIME);
     }
 
-    fn bytes(&mut self, bytes: &[u8]) {
+    pub(super) fn bytes(&mut self, bytes: &[u8]) {
         self.word(bytes.len() as u64);
         let mut chunks = bytes.chunks_exact(8);
         for chunk in &mut chunks {
@@ -430,7 +430,7 @@ impl Fingerprint {
         }
     }
 
-    fn hex(self) -> String {
+    pub(super) fn hex(self) -> String {
         format!("{:016x}", self.0)
     }
 }

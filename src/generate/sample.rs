@@ -8,10 +8,14 @@ use nalgebra::Vector3;
 use crate::camera::{Intrinsics, Pose};
 use crate::category::Category;
 use crate::dataset::exr::{self, LfEncoding};
-use crate::dataset::{DatasetError, ImageAnnotation, ModelRef, ObjectAnnotation, png};
+use crate::dataset::{
+    DatasetError, ImageAnnotation, ModelRef, ObjectAnnotation, RandomisationRecord, png,
+};
+use crate::generate::effects::blur_and_noise;
 use crate::geometry::{Box2, box_corners, project_box_corners, vector19};
 use crate::mesh::Mesh;
 use crate::render::RenderedFrame;
+use crate::scene::SensorNoise;
 
 /// An object is `occluded` when less than this fraction of its pixels is visible.
 pub const OCCLUDED_BELOW_VISIB_FRACT: f64 = 0.9;
@@ -81,6 +85,20 @@ pub struct SampleInput<'a> {
     pub background_rgb: &'a [u8],
     /// The objects, in instance-id order.
     pub objects: &'a [PlacedObject],
+}
+
+/// What domain randomisation does to a sample besides its background: blur and noise on the
+/// RGB image, and the records its annotation carries. [`Default`] changes nothing.
+#[derive(Clone, Debug, Default)]
+pub struct SampleRandomisation<'a> {
+    /// Gaussian blur of the composited RGB image, standard deviation in pixels.
+    pub blur_sigma_px: Option<f64>,
+    /// Sensor noise added after the blur.
+    pub noise: Option<SensorNoise>,
+    /// The image-level record (background photo, blur, noise); `None` when nothing was used.
+    pub record: Option<RandomisationRecord>,
+    /// Per object (instance-id order): the albedo factors it was rendered with, if jittered.
+    pub albedo_scales: &'a [Option<[f64; 3]>],
 }
 
 /// Depth per pixel, exact from the location field and the pose of the pixel's object:
@@ -199,6 +217,7 @@ pub fn annotate(
             visib_fract,
             truncated: !bbox_amodal.is_inside_image(intrinsics.width, intrinsics.height),
             occluded: visib_fract < OCCLUDED_BELOW_VISIB_FRACT,
+            albedo_scale: None,
         });
     }
     Ok(ImageAnnotation {
@@ -214,6 +233,7 @@ pub fn annotate(
         k: intrinsics.k_rows(),
         seed: *seed,
         objects: annotations,
+        randomisation: None,
     })
 }
 
@@ -228,16 +248,34 @@ pub fn composite_rgb(frame: &RenderedFrame, background_rgb: &[u8]) -> Vec<u8> {
     rgb
 }
 
-/// Assembles and encodes a sample.
+/// Assembles and encodes a sample. `randomisation` changes the RGB image (blur, then noise,
+/// after compositing) and adds its records to the annotation; the location field, mask and
+/// depth never depend on it.
 pub fn encode_sample(
     input: &SampleInput<'_>,
     lf_encoding: LfEncoding,
+    randomisation: &SampleRandomisation<'_>,
 ) -> Result<EncodedSample, SampleError> {
     let paths = SamplePaths::of(input.image_id);
-    let annotation = annotate(input, &paths)?;
+    let mut annotation = annotate(input, &paths)?;
+    annotation.randomisation = randomisation.record.clone();
+    for (object, scale) in annotation
+        .objects
+        .iter_mut()
+        .zip(randomisation.albedo_scales)
+    {
+        object.albedo_scale = *scale;
+    }
     let frame = input.frame;
     let (w, h) = (frame.width, frame.height);
-    let rgb = composite_rgb(frame, input.background_rgb);
+    let mut rgb = composite_rgb(frame, input.background_rgb);
+    blur_and_noise(
+        &mut rgb,
+        w,
+        h,
+        randomisation.blur_sigma_px,
+        randomisation.noise,
+    );
     let depth = depth_from_location_field(frame, input.objects);
     let files = vec![
         (paths.rgb, png::encode_rgb(w, h, &rgb)?),

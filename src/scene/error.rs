@@ -43,6 +43,18 @@ pub enum SceneError {
         /// The largest allowed value.
         max: f64,
     },
+    /// A value lies outside an allowed range with an open end, e.g. `[0, 1)`.
+    #[error("{origin}: {key} = {value} is outside the allowed range {allowed}")]
+    OutsideBounds {
+        /// Where the scene came from.
+        origin: String,
+        /// The full key path, e.g. `randomisation.albedo_jitter`.
+        key: String,
+        /// The offending value.
+        value: f64,
+        /// The allowed range as written in `docs/scene.md`, e.g. `[0, 1)` or `(0, 10]`.
+        allowed: String,
+    },
     /// A `[min, max]` pair whose minimum exceeds its maximum.
     #[error("{origin}: {key} = [{min}, {max}] has its minimum above its maximum")]
     InvertedRange {

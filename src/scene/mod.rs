@@ -10,12 +10,13 @@
 //! Split: `spec` (the file's structure, presets, TOML in and out), `validate` (ranges),
 //! `distribution` (intervals and focal distributions), `sample` (the per-sample draws and the
 //! pose construction), `layout` (several objects on one ground plane), `background` (CPU
-//! backgrounds), `error`.
+//! backgrounds), `randomisation` (the per-sample domain-randomisation draws), `error`.
 
 mod background;
 mod distribution;
 mod error;
 pub mod layout;
+mod randomisation;
 mod sample;
 mod spec;
 pub mod validate;
@@ -26,10 +27,14 @@ pub use background::{
 };
 pub use distribution::{FocalDistribution, Interval, normal_cdf, normal_quantile};
 pub use error::SceneError;
+pub use randomisation::{
+    PhotoCrop, RANDOMISATION_DRAWS_PER_OBJECT, RANDOMISATION_DRAWS_PER_SAMPLE,
+    SampledRandomisation, SensorNoise,
+};
 pub use sample::{
     DRAWS_PER_VIEW, Light, SampledView, centred_rotation, pose_through_pixel, view_direction,
 };
 pub use spec::{
     BackgroundSpec, CameraSpec, ImageSpec, LightingSpec, ObjectsSpec, PRESET_NAMES, PoseSpec,
-    SceneSpec,
+    RandomisationSpec, SceneSpec,
 };

@@ -15,7 +15,9 @@ use crate::scene::error::SceneError;
 use crate::scene::validate;
 
 /// Names of the built-in presets, each embedded from `scenes/<name>.toml`.
-pub const PRESET_NAMES: [&str; 7] = ["default", "chair", "table", "sofa", "bed", "car", "multi"];
+pub const PRESET_NAMES: [&str; 8] = [
+    "default", "chair", "table", "sofa", "bed", "car", "multi", "pretrain",
+];
 
 /// The text of a built-in preset.
 fn preset_text(name: &str) -> Option<&'static str> {
@@ -27,6 +29,7 @@ fn preset_text(name: &str) -> Option<&'static str> {
         "bed" => include_str!("../../scenes/bed.toml"),
         "car" => include_str!("../../scenes/car.toml"),
         "multi" => include_str!("../../scenes/multi.toml"),
+        "pretrain" => include_str!("../../scenes/pretrain.toml"),
         _ => return None,
     })
 }
@@ -47,6 +50,10 @@ pub struct SceneSpec {
     pose: PoseSpec,
     lighting: LightingSpec,
     background: BackgroundSpec,
+    /// Left out of the serialised scene while every key is at its default, so that scenes
+    /// without randomisation keep the manifest bytes they had before the section existed.
+    #[serde(skip_serializing_if = "RandomisationSpec::is_default")]
+    randomisation: RandomisationSpec,
 }
 
 /// `[image]`: the size of the rendered images.
@@ -195,6 +202,52 @@ impl Default for BackgroundSpec {
     }
 }
 
+/// `[randomisation]`: domain randomisation for pretraining, every effect off by default. The
+/// effects change the RGB image (and the object colours) only, never the location field, the
+/// mask or the depth.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RandomisationSpec {
+    /// Per object and channel, its material colours are multiplied by a factor uniform in
+    /// `[1 - albedo_jitter, 1 + albedo_jitter]`; 0 leaves them as they are.
+    pub albedo_jitter: f64,
+    /// Probability that a sample's background is a crop of a `--backgrounds` image instead of
+    /// the `[background]` kinds (ignored without `--backgrounds`).
+    pub background_images: f64,
+    /// Zoom of the photo crop: the largest rectangle of the output's aspect inside the image,
+    /// divided by the zoom (>= 1).
+    pub background_zoom: Interval,
+    /// Probability that a sample gets additive Gaussian sensor noise.
+    pub noise_probability: f64,
+    /// Standard deviation of the noise, a fraction of the full 8-bit sRGB scale.
+    pub noise_sigma: Interval,
+    /// Probability that a sample's RGB image is blurred (before the noise).
+    pub blur_probability: f64,
+    /// Standard deviation of the Gaussian blur, pixels.
+    pub blur_sigma_px: Interval,
+}
+
+impl Default for RandomisationSpec {
+    fn default() -> Self {
+        Self {
+            albedo_jitter: 0.0,
+            background_images: 0.5,
+            background_zoom: Interval::new(1.0, 2.0),
+            noise_probability: 0.0,
+            noise_sigma: Interval::new(0.005, 0.03),
+            blur_probability: 0.0,
+            blur_sigma_px: Interval::new(0.4, 1.2),
+        }
+    }
+}
+
+impl RandomisationSpec {
+    /// Whether every key holds its default.
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 impl SceneSpec {
     /// Parses and validates a scene from TOML text; `origin` (a path, or `preset:<name>`)
     /// prefixes every error message.
@@ -222,7 +275,8 @@ impl SceneSpec {
         Self::from_toml_str(text, &format!("preset:{name}"))
     }
 
-    /// The resolved scene, every key included, as TOML (it parses back to an equal scene).
+    /// The resolved scene, every key included, as TOML (it parses back to an equal scene);
+    /// `[randomisation]` is left out while it holds only defaults.
     pub fn to_toml_string(&self) -> Result<String, SceneError> {
         Ok(toml::to_string(self)?)
     }
@@ -255,6 +309,11 @@ impl SceneSpec {
     /// `[background]`.
     pub fn background(&self) -> &BackgroundSpec {
         &self.background
+    }
+
+    /// `[randomisation]`.
+    pub fn randomisation(&self) -> &RandomisationSpec {
+        &self.randomisation
     }
 
     /// The scene with another image size (e.g. from `--size WxH`), validated like a file value;

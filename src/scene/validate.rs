@@ -45,6 +45,15 @@ pub const COLOR_JITTER: Interval = Interval::new(0.0, 0.5);
 /// Allowed background weights.
 pub const BACKGROUND_WEIGHT: Interval = Interval::new(0.0, 1.0e6);
 
+/// Largest albedo jitter (exclusive): a factor `1 - jitter` must stay positive.
+pub const ALBEDO_JITTER_BELOW: f64 = 1.0;
+/// Allowed background photo zooms: at most this much of the largest crop is magnified.
+pub const BACKGROUND_ZOOM: Interval = Interval::new(1.0, 16.0);
+/// Allowed sensor noise standard deviations, fractions of the 8-bit full scale.
+pub const NOISE_SIGMA: Interval = Interval::new(0.0, 0.5);
+/// Largest blur standard deviation in pixels (the lower end, 0, is excluded).
+pub const MAX_BLUR_SIGMA_PX: f64 = 10.0;
+
 /// Checks every value of `spec` against its allowed range.
 pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
     let check = Checker { origin };
@@ -127,6 +136,52 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
             origin: origin.to_owned(),
         });
     }
+
+    let randomisation = spec.randomisation();
+    let jitter = randomisation.albedo_jitter;
+    if !(0.0..ALBEDO_JITTER_BELOW).contains(&jitter) {
+        return Err(check.outside(
+            "randomisation.albedo_jitter",
+            jitter,
+            format!("[0, {ALBEDO_JITTER_BELOW})"),
+        ));
+    }
+    check.value(
+        "randomisation.background_images",
+        randomisation.background_images,
+        PROBABILITY,
+    )?;
+    check.interval(
+        "randomisation.background_zoom",
+        randomisation.background_zoom,
+        BACKGROUND_ZOOM,
+    )?;
+    check.value(
+        "randomisation.noise_probability",
+        randomisation.noise_probability,
+        PROBABILITY,
+    )?;
+    check.interval(
+        "randomisation.noise_sigma",
+        randomisation.noise_sigma,
+        NOISE_SIGMA,
+    )?;
+    check.value(
+        "randomisation.blur_probability",
+        randomisation.blur_probability,
+        PROBABILITY,
+    )?;
+    let blur = randomisation.blur_sigma_px;
+    for (k, value) in [blur.min, blur.max].into_iter().enumerate() {
+        if !(value > 0.0 && value <= MAX_BLUR_SIGMA_PX) {
+            return Err(check.outside(
+                &format!("randomisation.blur_sigma_px[{k}]"),
+                value,
+                format!("(0, {MAX_BLUR_SIGMA_PX}]"),
+            ));
+        }
+    }
+    check.ordered("randomisation.blur_sigma_px", blur.min, blur.max)?;
     Ok(())
 }
 
@@ -162,6 +217,16 @@ impl Checker<'_> {
         self.value(&format!("{key}.min"), min, allowed)?;
         self.value(&format!("{key}.max"), max, allowed)?;
         self.ordered(key, min, max)
+    }
+
+    /// The error for a value outside a range with an open end, written as `allowed`.
+    fn outside(&self, key: &str, value: f64, allowed: String) -> SceneError {
+        SceneError::OutsideBounds {
+            origin: self.origin.to_owned(),
+            key: key.to_owned(),
+            value,
+            allowed,
+        }
     }
 
     fn ordered(&self, key: &str, min: f64, max: f64) -> Result<(), SceneError> {

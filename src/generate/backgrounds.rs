@@ -1,0 +1,488 @@
+//! Background photos for domain randomisation (`--backgrounds DIR`): the directory's image
+//! files, what the manifest records of them, and the crops samples show.
+//!
+//! Every PNG, JPEG, BMP and TGA file under the directory (recursively, at most
+//! [`MAX_BACKGROUND_DEPTH`] levels; by extension, case insensitive; hidden files and
+//! directories, whose names start with `.`, are left out) is one
+//! photo; they are sorted by relative path, and a sample's photo index points into that list.
+//! Each file's header is read when the directory is opened, so an unreadable file stops the run
+//! before anything is written. Photos are decoded on the encoder threads and kept in a small
+//! shared cache, downscaled once (triangle filter) to the resolution the largest zoom needs:
+//! the cached copy depends only on the file, the output size and the largest zoom, so the
+//! output bytes do not depend on the cache or the thread count.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use image::RgbImage;
+use image::imageops::FilterType;
+
+use super::effects::{crop_fractions, resample_crop};
+use super::models::Fingerprint;
+use crate::dataset::manifest::{BackgroundFileRecord, BackgroundsRecord};
+use crate::scene::PhotoCrop;
+
+/// File extensions (lower case) taken as background photos.
+pub const BACKGROUND_EXTENSIONS: [&str; 5] = ["png", "jpg", "jpeg", "bmp", "tga"];
+/// Deepest directory nesting the photo listing descends into (it also ends symlink cycles).
+pub const MAX_BACKGROUND_DEPTH: usize = 16;
+/// Memory budget of the decoded, downscaled photos kept between samples, bytes.
+pub const DEFAULT_BACKGROUND_CACHE_BYTES: u64 = 128 << 20;
+
+/// Why the background photos cannot be used.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BackgroundError {
+    /// A directory or file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The directory or file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The path is not a directory.
+    #[error("{}: not a directory", path.display())]
+    NotADirectory {
+        /// The path given.
+        path: PathBuf,
+    },
+    /// The directory holds no image file.
+    #[error("{}: no image file (png, jpg, jpeg, bmp, tga) in the directory or below", dir.display())]
+    NoImages {
+        /// The directory.
+        dir: PathBuf,
+    },
+    /// An image file's header cannot be read.
+    #[error("{}: not a readable image: {detail}", path.display())]
+    Unreadable {
+        /// The file.
+        path: PathBuf,
+        /// What the decoder said.
+        detail: String,
+    },
+    /// An image file cannot be decoded.
+    #[error("{}: cannot decode the background image: {detail}", path.display())]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// What the decoder said.
+        detail: String,
+    },
+    /// The photos are not the ones a run began with.
+    #[error(
+        "{}: the background images changed since the run began: {detail}; restore them, or \
+         start a new run",
+        dir.display()
+    )]
+    Changed {
+        /// The directory.
+        dir: PathBuf,
+        /// What differs.
+        detail: String,
+    },
+    /// A sample asks for a photo the list lacks.
+    #[error("background photo {index} of {count} does not exist")]
+    NoSuchPhoto {
+        /// The index asked for.
+        index: usize,
+        /// The number of photos.
+        count: usize,
+    },
+}
+
+/// One photo file.
+struct PhotoFile {
+    relative: String,
+    path: PathBuf,
+    width: u32,
+    height: u32,
+}
+
+/// Key of a cached photo: file index, output width and height, bits of the largest zoom.
+type CacheKey = (usize, u32, u32, u64);
+
+#[derive(Default)]
+struct PhotoCache {
+    used_bytes: u64,
+    tick: u64,
+    entries: BTreeMap<CacheKey, (Arc<RgbImage>, u64)>,
+}
+
+/// The background photos of a run.
+pub struct BackgroundPhotos {
+    dir: PathBuf,
+    files: Vec<PhotoFile>,
+    record: BackgroundsRecord,
+    cache_budget_bytes: u64,
+    cache: Mutex<PhotoCache>,
+}
+
+impl fmt::Debug for BackgroundPhotos {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("BackgroundPhotos")
+            .field("dir", &self.dir)
+            .field("files", &self.files.len())
+            .field("fingerprint", &self.record.fingerprint)
+            .finish()
+    }
+}
+
+/// Whether a file name has one of [`BACKGROUND_EXTENSIONS`].
+fn is_image_name(name: &str) -> bool {
+    name.rsplit_once('.').is_some_and(|(_, ext)| {
+        BACKGROUND_EXTENSIONS
+            .iter()
+            .any(|e| e.eq_ignore_ascii_case(ext))
+    })
+}
+
+/// The image files under `dir`, recursively, as `(relative path with /, path)`, unsorted.
+fn list_images(
+    root: &Path,
+    dir: &Path,
+    depth: usize,
+    out: &mut Vec<(String, PathBuf)>,
+) -> Result<(), BackgroundError> {
+    if depth > MAX_BACKGROUND_DEPTH {
+        return Ok(());
+    }
+    let io = |path: &Path| {
+        let path = path.to_owned();
+        move |source| BackgroundError::Io { path, source }
+    };
+    for entry in fs::read_dir(dir).map_err(io(dir))? {
+        let entry = entry.map_err(io(dir))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') {
+            continue;
+        }
+        let path = entry.path();
+        let meta = fs::metadata(&path).map_err(io(&path))?;
+        if meta.is_dir() {
+            list_images(root, &path, depth + 1, out)?;
+        } else if meta.is_file() && is_image_name(&name) {
+            let relative = path
+                .strip_prefix(root)
+                .unwrap_or(&path)
+                .components()
+                .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                .collect::<Vec<_>>()
+                .join("/");
+            out.push((relative, path));
+        }
+    }
+    Ok(())
+}
+
+/// Lists the photos of `dir` with their sizes, sorted by relative path.
+fn scan(dir: &Path) -> Result<Vec<(BackgroundFileRecord, PathBuf)>, BackgroundError> {
+    let meta = fs::metadata(dir).map_err(|source| BackgroundError::Io {
+        path: dir.to_owned(),
+        source,
+    })?;
+    if !meta.is_dir() {
+        return Err(BackgroundError::NotADirectory {
+            path: dir.to_owned(),
+        });
+    }
+    let mut found = Vec::new();
+    list_images(dir, dir, 0, &mut found)?;
+    found.sort();
+    if found.is_empty() {
+        return Err(BackgroundError::NoImages {
+            dir: dir.to_owned(),
+        });
+    }
+    found
+        .into_iter()
+        .map(|(relative, path)| {
+            let bytes = fs::metadata(&path)
+                .map_err(|source| BackgroundError::Io {
+                    path: path.clone(),
+                    source,
+                })?
+                .len();
+            Ok((
+                BackgroundFileRecord {
+                    path: relative,
+                    bytes,
+                },
+                path,
+            ))
+        })
+        .collect()
+}
+
+/// The fingerprint of a file list: every relative path and size, in order.
+fn fingerprint(files: &[BackgroundFileRecord]) -> String {
+    let mut h = Fingerprint::new();
+    h.word(files.len() as u64);
+    for f in files {
+        h.bytes(f.path.as_bytes());
+        h.word(f.bytes);
+    }
+    h.hex()
+}
+
+/// The dimensions from an image file's header.
+fn read_dimensions(path: &Path) -> Result<(u32, u32), BackgroundError> {
+    let unreadable = |detail: String| BackgroundError::Unreadable {
+        path: path.to_owned(),
+        detail,
+    };
+    let (width, height) = image::ImageReader::open(path)
+        .map_err(|e| unreadable(e.to_string()))?
+        .with_guessed_format()
+        .map_err(|e| unreadable(e.to_string()))?
+        .into_dimensions()
+        .map_err(|e| unreadable(e.to_string()))?;
+    if width == 0 || height == 0 {
+        return Err(unreadable(format!("{width} x {height} pixels")));
+    }
+    Ok((width, height))
+}
+
+impl BackgroundPhotos {
+    /// Lists the photos under `dir` and reads every file's header; `cache_budget_bytes` bounds
+    /// the decoded photos kept between samples.
+    pub fn open(dir: &Path, cache_budget_bytes: u64) -> Result<Self, BackgroundError> {
+        let scanned = scan(dir)?;
+        let mut files = Vec::with_capacity(scanned.len());
+        let mut records = Vec::with_capacity(scanned.len());
+        for (record, path) in scanned {
+            let (width, height) = read_dimensions(&path)?;
+            files.push(PhotoFile {
+                relative: record.path.clone(),
+                path,
+                width,
+                height,
+            });
+            records.push(record);
+        }
+        Ok(Self {
+            dir: dir.to_owned(),
+            record: BackgroundsRecord {
+                dir: dir.display().to_string(),
+                fingerprint: fingerprint(&records),
+                files: records,
+            },
+            files,
+            cache_budget_bytes,
+            cache: Mutex::new(PhotoCache::default()),
+        })
+    }
+
+    /// What the manifest records.
+    pub fn record(&self) -> &BackgroundsRecord {
+        &self.record
+    }
+
+    /// Number of photos.
+    pub fn len(&self) -> usize {
+        self.files.len()
+    }
+
+    /// Whether there is no photo (never, for an opened directory).
+    pub fn is_empty(&self) -> bool {
+        self.files.is_empty()
+    }
+
+    /// The relative path of photo `index`, if there is one.
+    pub fn relative_path(&self, index: usize) -> Option<&str> {
+        self.files.get(index).map(|f| f.relative.as_str())
+    }
+
+    /// Checks that these are the photos `recorded` describes (a resumed run): the same
+    /// relative paths and sizes.
+    pub fn check_matches(&self, recorded: &BackgroundsRecord) -> Result<(), BackgroundError> {
+        if self.record.fingerprint == recorded.fingerprint {
+            return Ok(());
+        }
+        let changed = |detail: String| BackgroundError::Changed {
+            dir: self.dir.clone(),
+            detail,
+        };
+        let now: BTreeMap<&str, u64> = self
+            .record
+            .files
+            .iter()
+            .map(|f| (f.path.as_str(), f.bytes))
+            .collect();
+        let then: BTreeMap<&str, u64> = recorded
+            .files
+            .iter()
+            .map(|f| (f.path.as_str(), f.bytes))
+            .collect();
+        if let Some(gone) = then.keys().find(|p| !now.contains_key(*p)) {
+            return Err(changed(format!("{gone} is gone")));
+        }
+        if let Some(new) = now.keys().find(|p| !then.contains_key(*p)) {
+            return Err(changed(format!("{new} is new")));
+        }
+        if let Some((path, bytes)) = now.iter().find(|(p, b)| then[*p] != **b) {
+            return Err(changed(format!(
+                "{path} has {bytes} bytes now, {} then",
+                then[path]
+            )));
+        }
+        Err(changed(format!(
+            "fingerprint {} then, {} now",
+            recorded.fingerprint, self.record.fingerprint
+        )))
+    }
+
+    /// The background of a sample: `crop` of its photo resampled to `width x height`;
+    /// `max_zoom` is the scene's largest zoom (it sets the resolution the photo is cached at).
+    /// Also returns the crop in the photo's pixel coordinates, `[x_min, y_min, x_max, y_max]`.
+    pub fn render(
+        &self,
+        crop: &PhotoCrop,
+        width: u32,
+        height: u32,
+        max_zoom: f64,
+    ) -> Result<(RgbImage, [f64; 4]), BackgroundError> {
+        let file = self
+            .files
+            .get(crop.index)
+            .ok_or(BackgroundError::NoSuchPhoto {
+                index: crop.index,
+                count: self.files.len(),
+            })?;
+        let photo = self.photo(crop.index, width, height, max_zoom)?;
+        let fractions = crop_fractions(
+            file.width,
+            file.height,
+            width,
+            height,
+            crop.zoom,
+            crop.position,
+        );
+        let image = resample_crop(&photo, fractions, crop.mirrored, width, height);
+        let (w, h) = (f64::from(file.width), f64::from(file.height));
+        let [x0, y0, x1, y1] = fractions;
+        Ok((image, [x0 * w, y0 * h, x1 * w, y1 * h]))
+    }
+
+    /// Photo `index`, decoded and downscaled for `width x height` at zoom up to `max_zoom`:
+    /// from the cache, or decoded now.
+    fn photo(
+        &self,
+        index: usize,
+        width: u32,
+        height: u32,
+        max_zoom: f64,
+    ) -> Result<Arc<RgbImage>, BackgroundError> {
+        let key = (index, width, height, max_zoom.to_bits());
+        {
+            let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+            cache.tick += 1;
+            let tick = cache.tick;
+            if let Some((image, used)) = cache.entries.get_mut(&key) {
+                *used = tick;
+                return Ok(Arc::clone(image));
+            }
+        }
+        let image = Arc::new(self.decode(index, width, height, max_zoom)?);
+        let bytes = image.as_raw().len() as u64;
+        if bytes <= self.cache_budget_bytes {
+            let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
+            while cache.used_bytes + bytes > self.cache_budget_bytes {
+                let Some((&oldest, _)) = cache.entries.iter().min_by_key(|(_, (_, used))| *used)
+                else {
+                    break;
+                };
+                if let Some((evicted, _)) = cache.entries.remove(&oldest) {
+                    cache.used_bytes -= evicted.as_raw().len() as u64;
+                }
+            }
+            cache.tick += 1;
+            let tick = cache.tick;
+            if cache
+                .entries
+                .insert(key, (Arc::clone(&image), tick))
+                .is_none()
+            {
+                cache.used_bytes += bytes;
+            }
+        }
+        Ok(image)
+    }
+
+    /// Decodes photo `index` and downscales it so that the crop at `max_zoom` still has at
+    /// least `width x height` pixels (never upscales).
+    fn decode(
+        &self,
+        index: usize,
+        width: u32,
+        height: u32,
+        max_zoom: f64,
+    ) -> Result<RgbImage, BackgroundError> {
+        let file = &self.files[index];
+        let fail = |detail: String| BackgroundError::Decode {
+            path: file.path.clone(),
+            detail,
+        };
+        let decoded = image::ImageReader::open(&file.path)
+            .map_err(|e| fail(e.to_string()))?
+            .with_guessed_format()
+            .map_err(|e| fail(e.to_string()))?
+            .decode()
+            .map_err(|e| fail(e.to_string()))?
+            .into_rgb8();
+        if (decoded.width(), decoded.height()) != (file.width, file.height) {
+            return Err(fail(format!(
+                "{} x {} pixels now, {} x {} when the run began",
+                decoded.width(),
+                decoded.height(),
+                file.width,
+                file.height
+            )));
+        }
+        let [x0, _, x1, _] = crop_fractions(file.width, file.height, width, height, 1.0, [0.0; 2]);
+        let crop_width_px = (x1 - x0) * f64::from(file.width);
+        let scale = f64::from(width) * max_zoom.max(1.0) / crop_width_px;
+        if scale >= 1.0 {
+            return Ok(decoded);
+        }
+        let scaled = |size: u32| ((f64::from(size) * scale).ceil() as u32).clamp(1, size);
+        Ok(image::imageops::resize(
+            &decoded,
+            scaled(file.width),
+            scaled(file.height),
+            FilterType::Triangle,
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn image_names_by_extension_ignoring_case() {
+        for name in ["a.png", "b.JPG", "c.jpeg", "d.Bmp", "e.tga", "x.y.PNG"] {
+            assert!(is_image_name(name), "{name}");
+        }
+        for name in ["png", "a.gif", "a.png.txt", "notes"] {
+            assert!(!is_image_name(name), "{name}");
+        }
+    }
+
+    #[test]
+    fn fingerprint_sees_paths_and_sizes() {
+        let files = |path: &str, bytes: u64| {
+            vec![BackgroundFileRecord {
+                path: path.into(),
+                bytes,
+            }]
+        };
+        let base = fingerprint(&files("a/b.png", 10));
+        assert_eq!(base, fingerprint(&files("a/b.png", 10)));
+        assert_ne!(base, fingerprint(&files("a/c.png", 10)));
+        assert_ne!(base, fingerprint(&files("a/b.png", 11)));
+    }
+}
