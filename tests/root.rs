@@ -12,6 +12,7 @@ mod models_cli;
 mod multi_object;
 mod procedural;
 mod python_clients;
+mod randomise;
 mod render;
 mod scale;
 mod scene;

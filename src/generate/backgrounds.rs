@@ -37,12 +37,12 @@ pub const DEFAULT_BACKGROUND_CACHE_BYTES: u64 = 128 << 20;
 #[non_exhaustive]
 pub enum BackgroundError {
     /// A directory or file could not be read.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The directory or file.
         path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (part of the message, so not also a `source`).
+        error: std::io::Error,
     },
     /// The path is not a directory.
     #[error("{}: not a directory", path.display())]
@@ -152,7 +152,7 @@ fn list_images(
     }
     let io = |path: &Path| {
         let path = path.to_owned();
-        move |source| BackgroundError::Io { path, source }
+        move |error| BackgroundError::Io { path, error }
     };
     for entry in fs::read_dir(dir).map_err(io(dir))? {
         let entry = entry.map_err(io(dir))?;
@@ -180,9 +180,9 @@ fn list_images(
 
 /// Lists the photos of `dir` with their sizes, sorted by relative path.
 fn scan(dir: &Path) -> Result<Vec<(BackgroundFileRecord, PathBuf)>, BackgroundError> {
-    let meta = fs::metadata(dir).map_err(|source| BackgroundError::Io {
+    let meta = fs::metadata(dir).map_err(|error| BackgroundError::Io {
         path: dir.to_owned(),
-        source,
+        error,
     })?;
     if !meta.is_dir() {
         return Err(BackgroundError::NotADirectory {
@@ -201,9 +201,9 @@ fn scan(dir: &Path) -> Result<Vec<(BackgroundFileRecord, PathBuf)>, BackgroundEr
         .into_iter()
         .map(|(relative, path)| {
             let bytes = fs::metadata(&path)
-                .map_err(|source| BackgroundError::Io {
+                .map_err(|error| BackgroundError::Io {
                     path: path.clone(),
-                    source,
+                    error,
                 })?
                 .len();
             Ok((
@@ -470,6 +470,33 @@ mod tests {
         for name in ["png", "a.gif", "a.png.txt", "notes"] {
             assert!(!is_image_name(name), "{name}");
         }
+    }
+
+    #[test]
+    fn a_photo_that_stops_decoding_is_an_error_naming_it() {
+        let dir = std::env::temp_dir().join(format!("synth-backgrounds-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).expect("mkdir");
+        let path = dir.join("p.png");
+        RgbImage::from_pixel(30, 20, image::Rgb([9, 8, 7]))
+            .save(&path)
+            .expect("save");
+        let photos = BackgroundPhotos::open(&dir, 0).expect("opens");
+        let crop = PhotoCrop {
+            index: 0,
+            zoom: 1.0,
+            position: [0.5, 0.5],
+            mirrored: false,
+        };
+        let (image, crop_px) = photos.render(&crop, 12, 8, 1.0).expect("renders");
+        assert!(image.pixels().all(|p| p.0 == [9, 8, 7]));
+        assert_eq!(crop_px, [0.0, 0.0, 30.0, 20.0]);
+        // With a cache budget of 0 every render decodes the file again.
+        fs::write(&path, b"garbage now").expect("overwrite");
+        let err = photos.render(&crop, 12, 8, 1.0).expect_err("fails");
+        assert!(matches!(err, BackgroundError::Decode { .. }), "{err}");
+        assert!(err.to_string().contains("p.png"), "{err}");
+        let _ = fs::remove_dir_all(&dir);
     }
 
     #[test]

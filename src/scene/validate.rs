@@ -242,3 +242,75 @@ impl Checker<'_> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::scene::{SceneError, SceneSpec};
+
+    fn error_of(randomisation: &str) -> String {
+        let text = format!("[randomisation]\n{randomisation}\n");
+        SceneSpec::from_toml_str(&text, "r.toml")
+            .expect_err("invalid")
+            .to_string()
+    }
+
+    #[test]
+    fn randomisation_keys_are_range_checked_by_name() {
+        for (line, expected) in [
+            (
+                "albedo_jitter = 1.0",
+                "r.toml: randomisation.albedo_jitter = 1 is outside the allowed range [0, 1)",
+            ),
+            (
+                "albedo_jitter = -0.1",
+                "randomisation.albedo_jitter = -0.1 is outside the allowed range [0, 1)",
+            ),
+            (
+                "background_images = 1.5",
+                "randomisation.background_images = 1.5 is outside the allowed range [0, 1]",
+            ),
+            (
+                "background_zoom = [0.5, 2.0]",
+                "randomisation.background_zoom[0] = 0.5 is outside the allowed range [1, 16]",
+            ),
+            (
+                "noise_sigma = [0.2, 0.1]",
+                "randomisation.noise_sigma = [0.2, 0.1] has its minimum above its maximum",
+            ),
+            (
+                "noise_probability = nan",
+                "randomisation.noise_probability = NaN is outside",
+            ),
+            (
+                "blur_sigma_px = [0.0, 1.0]",
+                "randomisation.blur_sigma_px[0] = 0 is outside the allowed range (0, 10]",
+            ),
+            (
+                "blur_sigma_px = [1.0, 11.0]",
+                "randomisation.blur_sigma_px[1] = 11 is outside the allowed range (0, 10]",
+            ),
+            ("blur_probability = 2", "randomisation.blur_probability = 2"),
+        ] {
+            let err = error_of(line);
+            assert!(err.contains(expected), "{line}: {err}");
+        }
+        let unknown = SceneSpec::from_toml_str("[randomisation]\nnoise = 0.1\n", "r.toml")
+            .expect_err("unknown key");
+        assert!(matches!(unknown, SceneError::Parse { .. }), "{unknown}");
+        assert!(unknown.to_string().contains("noise_sigma"), "{unknown}");
+    }
+
+    #[test]
+    fn default_randomisation_is_left_out_of_the_serialised_scene() {
+        let plain = SceneSpec::default().to_toml_string().expect("toml");
+        assert!(!plain.contains("randomisation"), "{plain}");
+        let json = serde_json::to_string(&SceneSpec::default()).expect("json");
+        assert!(!json.contains("randomisation"), "{json}");
+        let jittered =
+            SceneSpec::from_toml_str("[randomisation]\nalbedo_jitter = 0.2\n", "j").expect("valid");
+        let text = jittered.to_toml_string().expect("toml");
+        assert!(text.contains("[randomisation]"), "{text}");
+        let back = SceneSpec::from_toml_str(&text, "back").expect("parses back");
+        assert_eq!(back, jittered);
+    }
+}
