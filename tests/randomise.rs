@@ -494,6 +494,11 @@ fn photo_runs_are_deterministic_resumable_and_merge() {
         !output.status.success(),
         "resume without the photos succeeded"
     );
+    let err = stderr(&output);
+    assert!(
+        err.contains("pass --backgrounds DIR if they moved") && err.contains(s(&bg)),
+        "{err}"
+    );
     let output = synth(&[
         "generate",
         "--quiet",

@@ -655,7 +655,13 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
         load_library(&mut config, spec)?;
     }
     if let Some(dir) = &backgrounds {
-        load_backgrounds(&mut config, dir)?;
+        if config.resume && args.backgrounds.is_none() {
+            load_backgrounds(&mut config, dir).context(
+                "--resume: the run's background photos (pass --backgrounds DIR if they moved)",
+            )?;
+        } else {
+            load_backgrounds(&mut config, dir)?;
+        }
     }
     if !config.resume {
         prepare_out_dir(&config.out_dir, args.overwrite)?;

@@ -7,7 +7,8 @@
 //! photo; they are sorted by relative path, and a sample's photo index points into that list.
 //! Each file's header is read when the directory is opened, so an unreadable file stops the run
 //! before anything is written. Photos are decoded on the encoder threads and kept in a small
-//! shared cache, downscaled once (triangle filter) to the resolution the largest zoom needs:
+//! shared cache, downscaled once (a box average by the whole factor, then a triangle filter)
+//! to the resolution the largest zoom needs:
 //! the cached copy depends only on the file, the output size and the largest zoom, so the
 //! output bytes do not depend on the cache or the thread count.
 
@@ -449,13 +450,50 @@ impl BackgroundPhotos {
             return Ok(decoded);
         }
         let scaled = |size: u32| ((f64::from(size) * scale).ceil() as u32).clamp(1, size);
+        // Box-average by the whole factor first (linear time), so the triangle filter, whose
+        // cost grows with its source and its support, runs on the smaller image.
+        let factor = (1.0 / scale).floor() as u32;
+        let reduced = if factor >= 2 {
+            box_reduce(&decoded, factor)
+        } else {
+            decoded
+        };
         Ok(image::imageops::resize(
-            &decoded,
+            &reduced,
             scaled(file.width),
             scaled(file.height),
             FilterType::Triangle,
         ))
     }
+}
+
+/// `image` reduced by `factor` per axis: each output pixel is the mean of its `factor x factor`
+/// block (of the pixels there are, in the last row and column of blocks), rounded.
+fn box_reduce(image: &RgbImage, factor: u32) -> RgbImage {
+    let (w, h) = image.dimensions();
+    let (out_w, out_h) = (w.div_ceil(factor), h.div_ceil(factor));
+    let src = image.as_raw();
+    let mut sums = vec![0u32; out_w as usize * out_h as usize * 3];
+    let mut counts = vec![0u32; out_w as usize * out_h as usize];
+    for y in 0..h as usize {
+        let row_out = (y / factor as usize) * out_w as usize;
+        for x in 0..w as usize {
+            let o = row_out + x / factor as usize;
+            counts[o] += 1;
+            for c in 0..3 {
+                sums[o * 3 + c] += u32::from(src[(y * w as usize + x) * 3 + c]);
+            }
+        }
+    }
+    let data = sums
+        .iter()
+        .enumerate()
+        .map(|(i, &sum)| {
+            let n = counts[i / 3].max(1);
+            ((sum + n / 2) / n) as u8
+        })
+        .collect();
+    RgbImage::from_raw(out_w, out_h, data).unwrap_or_else(|| RgbImage::new(0, 0))
 }
 
 #[cfg(test)]
@@ -497,6 +535,17 @@ mod tests {
         assert!(matches!(err, BackgroundError::Decode { .. }), "{err}");
         assert!(err.to_string().contains("p.png"), "{err}");
         let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn box_reduce_averages_blocks_and_keeps_partial_ones() {
+        let image = RgbImage::from_fn(5, 3, |x, y| image::Rgb([(10 * x + y) as u8, 7, 255]));
+        let reduced = box_reduce(&image, 2);
+        assert_eq!(reduced.dimensions(), (3, 2));
+        // Block (0, 0): x 0..2, y 0..2: red 0, 1, 10, 11 -> 5.5, rounded half up.
+        assert_eq!(reduced.get_pixel(0, 0).0, [6, 7, 255]);
+        // The last column and row hold partial blocks: x = 4, y = 2 alone.
+        assert_eq!(reduced.get_pixel(2, 1).0, [42, 7, 255]);
     }
 
     #[test]
