@@ -133,7 +133,7 @@ pub struct GenerateArgs {
     #[arg(long, value_name = "FILE", requires = "models")]
     pub model_weights: Option<PathBuf>,
     /// Background photos: the PNG, JPEG, BMP and TGA files under DIR (searched recursively).
-    /// The scene's [randomisation] background_images (default 0.5) is the share of samples
+    /// The scene's randomisation.background_images (default 0.5) is the share of samples
     /// showing a random crop of one; see docs/scene.md. With --resume: where the run's photos
     /// are now, if they moved.
     #[arg(long, value_name = "DIR")]
