@@ -45,6 +45,15 @@ pub const COLOR_JITTER: Interval = Interval::new(0.0, 0.5);
 /// Allowed background weights.
 pub const BACKGROUND_WEIGHT: Interval = Interval::new(0.0, 1.0e6);
 
+/// Largest albedo jitter (exclusive): a factor `1 - jitter` must stay positive.
+pub const ALBEDO_JITTER_BELOW: f64 = 1.0;
+/// Allowed background photo zooms: at most this much of the largest crop is magnified.
+pub const BACKGROUND_ZOOM: Interval = Interval::new(1.0, 16.0);
+/// Allowed sensor noise standard deviations, fractions of the 8-bit full scale.
+pub const NOISE_SIGMA: Interval = Interval::new(0.0, 0.5);
+/// Largest blur standard deviation in pixels (the lower end, 0, is excluded).
+pub const MAX_BLUR_SIGMA_PX: f64 = 10.0;
+
 /// Checks every value of `spec` against its allowed range.
 pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
     let check = Checker { origin };
@@ -127,6 +136,52 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
             origin: origin.to_owned(),
         });
     }
+
+    let randomisation = spec.randomisation();
+    let jitter = randomisation.albedo_jitter;
+    if !(0.0..ALBEDO_JITTER_BELOW).contains(&jitter) {
+        return Err(check.outside(
+            "randomisation.albedo_jitter",
+            jitter,
+            format!("[0, {ALBEDO_JITTER_BELOW})"),
+        ));
+    }
+    check.value(
+        "randomisation.background_images",
+        randomisation.background_images,
+        PROBABILITY,
+    )?;
+    check.interval(
+        "randomisation.background_zoom",
+        randomisation.background_zoom,
+        BACKGROUND_ZOOM,
+    )?;
+    check.value(
+        "randomisation.noise_probability",
+        randomisation.noise_probability,
+        PROBABILITY,
+    )?;
+    check.interval(
+        "randomisation.noise_sigma",
+        randomisation.noise_sigma,
+        NOISE_SIGMA,
+    )?;
+    check.value(
+        "randomisation.blur_probability",
+        randomisation.blur_probability,
+        PROBABILITY,
+    )?;
+    let blur = randomisation.blur_sigma_px;
+    for (k, value) in [blur.min, blur.max].into_iter().enumerate() {
+        if !(value > 0.0 && value <= MAX_BLUR_SIGMA_PX) {
+            return Err(check.outside(
+                &format!("randomisation.blur_sigma_px[{k}]"),
+                value,
+                format!("(0, {MAX_BLUR_SIGMA_PX}]"),
+            ));
+        }
+    }
+    check.ordered("randomisation.blur_sigma_px", blur.min, blur.max)?;
     Ok(())
 }
 
@@ -164,6 +219,16 @@ impl Checker<'_> {
         self.ordered(key, min, max)
     }
 
+    /// The error for a value outside a range with an open end, written as `allowed`.
+    fn outside(&self, key: &str, value: f64, allowed: String) -> SceneError {
+        SceneError::OutsideBounds {
+            origin: self.origin.to_owned(),
+            key: key.to_owned(),
+            value,
+            allowed,
+        }
+    }
+
     fn ordered(&self, key: &str, min: f64, max: f64) -> Result<(), SceneError> {
         if min <= max {
             Ok(())
@@ -175,5 +240,77 @@ impl Checker<'_> {
                 max,
             })
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::scene::{SceneError, SceneSpec};
+
+    fn error_of(randomisation: &str) -> String {
+        let text = format!("[randomisation]\n{randomisation}\n");
+        SceneSpec::from_toml_str(&text, "r.toml")
+            .expect_err("invalid")
+            .to_string()
+    }
+
+    #[test]
+    fn randomisation_keys_are_range_checked_by_name() {
+        for (line, expected) in [
+            (
+                "albedo_jitter = 1.0",
+                "r.toml: randomisation.albedo_jitter = 1 is outside the allowed range [0, 1)",
+            ),
+            (
+                "albedo_jitter = -0.1",
+                "randomisation.albedo_jitter = -0.1 is outside the allowed range [0, 1)",
+            ),
+            (
+                "background_images = 1.5",
+                "randomisation.background_images = 1.5 is outside the allowed range [0, 1]",
+            ),
+            (
+                "background_zoom = [0.5, 2.0]",
+                "randomisation.background_zoom[0] = 0.5 is outside the allowed range [1, 16]",
+            ),
+            (
+                "noise_sigma = [0.2, 0.1]",
+                "randomisation.noise_sigma = [0.2, 0.1] has its minimum above its maximum",
+            ),
+            (
+                "noise_probability = nan",
+                "randomisation.noise_probability = NaN is outside",
+            ),
+            (
+                "blur_sigma_px = [0.0, 1.0]",
+                "randomisation.blur_sigma_px[0] = 0 is outside the allowed range (0, 10]",
+            ),
+            (
+                "blur_sigma_px = [1.0, 11.0]",
+                "randomisation.blur_sigma_px[1] = 11 is outside the allowed range (0, 10]",
+            ),
+            ("blur_probability = 2", "randomisation.blur_probability = 2"),
+        ] {
+            let err = error_of(line);
+            assert!(err.contains(expected), "{line}: {err}");
+        }
+        let unknown = SceneSpec::from_toml_str("[randomisation]\nnoise = 0.1\n", "r.toml")
+            .expect_err("unknown key");
+        assert!(matches!(unknown, SceneError::Parse { .. }), "{unknown}");
+        assert!(unknown.to_string().contains("noise_sigma"), "{unknown}");
+    }
+
+    #[test]
+    fn default_randomisation_is_left_out_of_the_serialised_scene() {
+        let plain = SceneSpec::default().to_toml_string().expect("toml");
+        assert!(!plain.contains("randomisation"), "{plain}");
+        let json = serde_json::to_string(&SceneSpec::default()).expect("json");
+        assert!(!json.contains("randomisation"), "{json}");
+        let jittered =
+            SceneSpec::from_toml_str("[randomisation]\nalbedo_jitter = 0.2\n", "j").expect("valid");
+        let text = jittered.to_toml_string().expect("toml");
+        assert!(text.contains("[randomisation]"), "{text}");
+        let back = SceneSpec::from_toml_str(&text, "back").expect("parses back");
+        assert_eq!(back, jittered);
     }
 }
