@@ -15,7 +15,12 @@ use crate::util::{TempDir, stderr, synth};
 const SAMPLES: &str = "6";
 
 fn generate(out: &Path) {
-    let output = synth(&[
+    generate_with(out, &[]);
+}
+
+/// The test dataset with further `generate` flags.
+fn generate_with(out: &Path, flags: &[&str]) {
+    let mut args = vec![
         "generate",
         "--n",
         SAMPLES,
@@ -26,7 +31,9 @@ fn generate(out: &Path) {
         "--out",
         out.to_str().expect("utf-8 path"),
         "--quiet",
-    ]);
+    ];
+    args.extend_from_slice(flags);
+    let output = synth(&args);
     assert!(output.status.success(), "generate: {}", stderr(&output));
 }
 
@@ -252,21 +259,7 @@ fn library_check_agrees_with_the_thread_count() {
 fn half_precision_location_fields_pass_within_their_rounding_and_errors_still_fail() {
     let dir = TempDir::new("check-f16");
     let root = dir.path().join("f16");
-    let output = synth(&[
-        "generate",
-        "--n",
-        SAMPLES,
-        "--size",
-        "128x96",
-        "--seed",
-        "4",
-        "--lf-precision",
-        "f16",
-        "--out",
-        root.to_str().expect("utf-8 path"),
-        "--quiet",
-    ]);
-    assert!(output.status.success(), "generate: {}", stderr(&output));
+    generate_with(&root, &["--lf-precision", "f16"]);
     let (code, report) = check(&root, dir.path());
     assert_eq!(code, 0, "f16 dataset: {report:#}");
     assert_eq!(report["lf_precision"], "f16");

@@ -20,7 +20,7 @@ use crate::generate::{
     generate,
 };
 use crate::mesh::library::{OnBadModel, ScaleFrom};
-use crate::mesh::normalise::{Axis, AxisConvention};
+use crate::mesh::normalise::AxisConvention;
 use crate::render::BackendChoice;
 use crate::scene::SceneSpec;
 
@@ -338,13 +338,8 @@ pub fn library_spec(
     let Some(dir) = &args.models else {
         return Ok(None);
     };
-    let parse_axis = |flag: &str, text: &Option<String>| -> anyhow::Result<Option<Axis>> {
-        text.as_deref()
-            .map(|t| t.parse::<Axis>().with_context(|| format!("--{flag}")))
-            .transpose()
-    };
-    let up = parse_axis("up", &args.up)?;
-    let front = parse_axis("front", &args.front)?;
+    let up = super::models::parse_axis("up", &args.up)?;
+    let front = super::models::parse_axis("front", &args.front)?;
     if up.is_some() || front.is_some() {
         AxisConvention {
             up: up.unwrap_or(AxisConvention::CANONICAL.up),

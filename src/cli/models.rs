@@ -389,13 +389,15 @@ fn export(args: ExportArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The axis an `--up` / `--front` flag names, if given; errors name the flag.
+pub(crate) fn parse_axis(flag: &str, text: &Option<String>) -> anyhow::Result<Option<Axis>> {
+    text.as_deref()
+        .map(|t| t.parse::<Axis>().with_context(|| format!("--{flag}")))
+        .transpose()
+}
+
 /// Load options from `inspect` flags.
 fn load_options(args: &InspectArgs, category: Option<Category>) -> anyhow::Result<LoadOptions> {
-    let parse_axis = |flag: &str, text: &Option<String>| -> anyhow::Result<Option<Axis>> {
-        text.as_deref()
-            .map(|t| t.parse::<Axis>().with_context(|| format!("--{flag}")))
-            .transpose()
-    };
     let up = parse_axis("up", &args.up)?;
     let front = parse_axis("front", &args.front)?;
     let axes = match (up, front) {
