@@ -544,3 +544,130 @@ fn check_exports_and_preview_handle_multi_object_datasets() {
     assert!(output.status.success(), "preview: {}", stderr(&output));
     assert!(sheet.is_file());
 }
+
+/// A scene mixing chairs, tables and sofas, 2 to 4 objects per image.
+const MIXED_SCENE: &str = r#"
+[image]
+width = 128
+height = 96
+
+[objects]
+category = "chair"
+procedural_models = 6
+min = 2
+max = 4
+
+[objects.mix]
+chair = 2.0
+table = 1.0
+sofa = 1.0
+"#;
+
+#[test]
+fn mixed_categories_share_images_check_and_resume_exactly() {
+    let dir = TempDir::new("multi-mix");
+    let scene = dir.path().join("mix.toml");
+    std::fs::write(&scene, MIXED_SCENE).expect("write scene");
+    let scene = scene.to_str().expect("utf-8");
+    let whole = dir.path().join("whole");
+    generate(&whole, &["--scene", scene, "--n", "10", "--seed", "5"]);
+
+    let annotations = read_annotations(&whole).expect("annotations");
+    let manifest: Manifest = serde_json::from_str(
+        &std::fs::read_to_string(whole.join("manifest.json")).expect("manifest"),
+    )
+    .expect("manifest json");
+    let mut categories = std::collections::BTreeSet::new();
+    let mut mixed_images = 0;
+    for a in &annotations {
+        let in_image: std::collections::BTreeSet<_> =
+            a.objects.iter().map(|o| o.category).collect();
+        mixed_images += usize::from(in_image.len() > 1);
+        for o in &a.objects {
+            categories.insert(o.category);
+            // Each object's model is a procedural model of its own category, with its dims.
+            assert!(
+                o.model.id.starts_with(&format!("{}-", o.category.name())),
+                "{} is not a {} model",
+                o.model.id,
+                o.category.name()
+            );
+            let info = manifest
+                .models
+                .iter()
+                .find(|m| m.id == o.model.id)
+                .expect("model in the manifest");
+            assert_eq!(info.category, o.category);
+            assert_eq!(info.dims, o.dims);
+        }
+    }
+    assert_eq!(categories.len(), 3, "categories drawn: {categories:?}");
+    assert!(
+        mixed_images >= 3,
+        "only {mixed_images} images mix categories"
+    );
+    let output = synth(&["check", whole.to_str().expect("utf-8"), "--quiet"]);
+    assert!(output.status.success(), "check: {}", stderr(&output));
+
+    // An interrupted run (4 samples on disk, provisional manifest) resumes to the same bytes:
+    // the models of the other categories are found again from their ids.
+    let resumed = dir.path().join("resumed");
+    generate(&resumed, &["--scene", scene, "--n", "10", "--seed", "5"]);
+    let path = resumed.join("annotations.jsonl");
+    let text = std::fs::read_to_string(&path).expect("annotations");
+    let kept: String = text.lines().take(4).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&path, kept).expect("truncate");
+    let manifest_path = resumed.join("manifest.json");
+    let mut provisional: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest_path).expect("manifest"))
+            .expect("json");
+    provisional["complete"] = false.into();
+    provisional["models"] = serde_json::json!([]);
+    std::fs::write(
+        &manifest_path,
+        serde_json::to_vec_pretty(&provisional).expect("encode"),
+    )
+    .expect("write manifest");
+    let output = synth(&[
+        "generate",
+        "--resume",
+        "--out",
+        resumed.to_str().expect("utf-8"),
+    ]);
+    assert!(output.status.success(), "resume: {}", stderr(&output));
+    assert!(tree(&whole) == tree(&resumed), "resumed run differs");
+
+    // A mix with --models, and a negative weight, are one-line errors.
+    let models = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data");
+    let output = synth(&[
+        "generate",
+        "--scene",
+        scene,
+        "--models",
+        models,
+        "--out",
+        dir.path().join("never").to_str().expect("utf-8"),
+    ]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("[objects.mix]"),
+        "{}",
+        stderr(&output)
+    );
+    assert!(!dir.path().join("never").exists());
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, MIXED_SCENE.replace("table = 1.0", "table = -1.0")).expect("write");
+    let output = synth(&[
+        "generate",
+        "--scene",
+        bad.to_str().expect("utf-8"),
+        "--out",
+        dir.path().join("never").to_str().expect("utf-8"),
+    ]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("objects.mix.table"),
+        "{}",
+        stderr(&output)
+    );
+}

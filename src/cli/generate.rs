@@ -453,6 +453,13 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
     }
     let scene = resolve_scene(args)?;
     let spec = library_spec(args, scene.objects().category)?;
+    if spec.is_some() && !scene.objects().mix.is_empty() {
+        bail!(
+            "--models gives the models of one category ({}); the scene's [objects.mix] mixes \
+             procedural categories and cannot be combined with it",
+            scene.objects().category
+        );
+    }
     let out_dir = args.out.clone().unwrap_or_else(|| {
         let root = Path::new(DEFAULT_OUTPUT_ROOT).join(scene.objects().category.name());
         match shard {

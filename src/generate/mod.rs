@@ -10,6 +10,7 @@ pub mod effects;
 mod models;
 mod resume;
 
+use crate::category::Category;
 pub use backgrounds::{
     BACKGROUND_EXTENSIONS, BackgroundError, BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES,
     MAX_BACKGROUND_DEPTH,
@@ -331,12 +332,14 @@ pub fn generate(
         let category = config.scene.objects().category;
         let mut indices = std::collections::BTreeSet::new();
         for id in &state.model_ids {
-            let index = config.models.index_of(category, id).ok_or_else(|| {
-                GenerateError::ResumeMismatch {
+            let index = config
+                .models
+                .index_of(category, id)
+                .or_else(|| mixed_model_key(config, id))
+                .ok_or_else(|| GenerateError::ResumeMismatch {
                     path: annotations_path.clone(),
                     detail: format!("annotations use model {id}, which the run's models lack"),
-                }
-            })?;
+                })?;
             indices.insert(index);
         }
         (state.done, indices)
@@ -563,12 +566,9 @@ fn check_resumed_library(config: &GenerateConfig) -> Result<(), GenerateError> {
     }
 }
 
-/// Generates pool model `index` of the run and describes it.
-fn pool_model_info(
-    config: &GenerateConfig,
-    index: u64,
-) -> Result<(ModelInfo, Mesh), GenerateError> {
-    let category = config.scene.objects().category;
+/// Generates the pool model with cache key `key` (see [`model_key`]) and describes it.
+fn pool_model_info(config: &GenerateConfig, key: u64) -> Result<(ModelInfo, Mesh), GenerateError> {
+    let (category, index) = split_model_key(config, key);
     let model = crate::procedural::pool_model(category, config.seed, index);
     let id = crate::procedural::model_id(category, index);
     let mesh = model.mesh;
@@ -606,10 +606,73 @@ fn draw_object_count(config: &GenerateConfig, rng: &mut SynthRng) -> u32 {
     }
 }
 
+/// Bits of a model key below the category: a procedural model of the scene's own category has
+/// its pool index as key; one of another `[objects.mix]` category has the category's id above
+/// these bits.
+const MODEL_KEY_CATEGORY_SHIFT: u32 = 32;
+
+/// The cache key of pool model `index` of `category`.
+fn model_key(config: &GenerateConfig, category: Category, index: u64) -> u64 {
+    if category == config.scene.objects().category {
+        index
+    } else {
+        (u64::from(category.id()) << MODEL_KEY_CATEGORY_SHIFT) | index
+    }
+}
+
+/// The category and pool index behind a model key.
+fn split_model_key(config: &GenerateConfig, key: u64) -> (Category, u64) {
+    let id = key >> MODEL_KEY_CATEGORY_SHIFT;
+    let index = key & ((1u64 << MODEL_KEY_CATEGORY_SHIFT) - 1);
+    let category = Category::ALL
+        .into_iter()
+        .find(|c| u64::from(c.id()) == id)
+        .unwrap_or(config.scene.objects().category);
+    (category, index)
+}
+
+/// The model key of a procedural model id of one of the scene's `[objects.mix]` categories.
+fn mixed_model_key(config: &GenerateConfig, id: &str) -> Option<u64> {
+    if config.models.library().is_some() {
+        return None;
+    }
+    let (prefix, index) = id.rsplit_once('-')?;
+    let category: Category = prefix.parse().ok()?;
+    let drawn = config
+        .scene
+        .objects()
+        .mix
+        .weights(config.scene.objects().category)
+        .iter()
+        .any(|&(c, _)| c == category);
+    drawn
+        .then(|| index.parse().ok())
+        .flatten()
+        .map(|index| model_key(config, category, index))
+}
+
+/// Draws one object's category: no draw when `[objects.mix]` is empty.
+fn draw_category(config: &GenerateConfig, rng: &mut SynthRng) -> Category {
+    let objects = config.scene.objects();
+    if objects.mix.is_empty() {
+        return objects.category;
+    }
+    let weights = objects.mix.weights(objects.category);
+    let total: f64 = weights.iter().map(|(_, w)| w).sum();
+    let mut pick = rng.random::<f64>() * total;
+    for &(category, weight) in &weights {
+        if pick < weight {
+            return category;
+        }
+        pick -= weight;
+    }
+    weights.last().map_or(objects.category, |&(c, _)| c)
+}
+
 /// Draws sample `image_id`'s objects, their layout and the view, and renders it.
 ///
-/// Draw order: the object count (only when `objects.min < objects.max`), one model index per
-/// object, the ground-plane layout (only for two or more objects; see
+/// Draw order: the object count (only when `objects.min < objects.max`), per object its
+/// category (only when `[objects.mix]` is set) and its model index, the ground-plane layout (only for two or more objects; see
 /// [`crate::scene::layout`]), then the view of the group's box, then the `[randomisation]`
 /// draws (a fixed number; see [`crate::scene::RandomisationSpec::sample`]). One object is its
 /// own group, so a one-object scene draws exactly the model index, the view and the
@@ -623,19 +686,28 @@ fn render_sample(
 ) -> Result<(Job, Duration, Duration), GenerateError> {
     let seed = sample_seed(config.seed, image_id);
     let mut rng = rng_from_seed(seed);
-    let category = config.scene.objects().category;
     let count = draw_object_count(config, &mut rng);
-    let indices: Vec<u64> = (0..count).map(|_| sampler.draw(&mut rng) as u64).collect();
+    let keys: Vec<u64> = (0..count)
+        .map(|_| {
+            let category = draw_category(config, &mut rng);
+            model_key(config, category, sampler.draw(&mut rng) as u64)
+        })
+        .collect();
     pool.begin_sample();
-    let mut models = Vec::with_capacity(indices.len());
-    let mut all_dims = Vec::with_capacity(indices.len());
-    for &index in &indices {
-        let entry = pool.get(config, renderer, index)?;
+    let mut models = Vec::with_capacity(keys.len());
+    let mut all_dims = Vec::with_capacity(keys.len());
+    for &key in &keys {
+        let entry = pool.get(config, renderer, key)?;
         let model = ModelRef {
             id: entry.info.id.clone(),
             source: entry.info.source.clone(),
         };
-        models.push((model, Arc::clone(&entry.mesh), entry.handle));
+        models.push((
+            model,
+            entry.info.category,
+            Arc::clone(&entry.mesh),
+            entry.handle,
+        ));
         all_dims.push(nalgebra::Vector3::from(entry.info.dims));
     }
     let layout = (all_dims.len() > 1).then(|| layout_on_ground(&mut rng, &all_dims));
@@ -672,7 +744,7 @@ fn render_sample(
         .sample(&mut rng, photo_count, models.len());
     let mut objects = Vec::with_capacity(models.len());
     let mut instances = Vec::with_capacity(models.len());
-    for (k, (((model, mesh, handle), dims), pose)) in
+    for (k, (((model, category, mesh, handle), dims), pose)) in
         models.into_iter().zip(all_dims).zip(poses).enumerate()
     {
         let instance_id = k as u32 + 1;

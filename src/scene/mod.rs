@@ -35,6 +35,6 @@ pub use sample::{
     DRAWS_PER_VIEW, Light, SampledView, centred_rotation, pose_through_pixel, view_direction,
 };
 pub use spec::{
-    BackgroundSpec, CameraSpec, ImageSpec, LightingSpec, ObjectsSpec, PRESET_NAMES, PoseSpec,
-    RandomisationSpec, SceneSpec,
+    BackgroundSpec, CameraSpec, CategoryMix, ImageSpec, LightingSpec, ObjectsSpec, PRESET_NAMES,
+    PoseSpec, RandomisationSpec, SceneSpec,
 };

@@ -87,6 +87,62 @@ pub struct ObjectsSpec {
     pub min: u32,
     /// The most objects per image; each sample draws its count uniformly from `min..=max`.
     pub max: u32,
+    /// Relative weights of the categories each object is drawn from (`[objects.mix]`); empty
+    /// (the default): every object is of `category`.
+    #[serde(skip_serializing_if = "CategoryMix::is_empty")]
+    pub mix: CategoryMix,
+}
+
+/// `[objects.mix]`: relative weights of the categories of a scene's objects. When any weight is
+/// set, each object draws its category in proportion to them, `category` weighing its own
+/// entry, or 1 when it has none; a category of weight 0 is never drawn.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CategoryMix {
+    /// Weight of chairs.
+    pub chair: f64,
+    /// Weight of tables.
+    pub table: f64,
+    /// Weight of sofas.
+    pub sofa: f64,
+    /// Weight of beds.
+    pub bed: f64,
+    /// Weight of cars.
+    pub car: f64,
+}
+
+impl CategoryMix {
+    /// Whether no weight is set: every object is of the scene's category.
+    pub fn is_empty(&self) -> bool {
+        Category::ALL.iter().all(|&c| self.weight(c) == 0.0)
+    }
+
+    /// The weight given to `category`.
+    pub fn weight(&self, category: Category) -> f64 {
+        match category {
+            Category::Chair => self.chair,
+            Category::Table => self.table,
+            Category::Sofa => self.sofa,
+            Category::Bed => self.bed,
+            Category::Car => self.car,
+        }
+    }
+
+    /// The categories drawn and their weights for a scene of `category`, in
+    /// [`Category::ALL`] order; just `category` when the mix is empty.
+    pub fn weights(&self, category: Category) -> Vec<(Category, f64)> {
+        if self.is_empty() {
+            return vec![(category, 1.0)];
+        }
+        Category::ALL
+            .into_iter()
+            .map(|c| {
+                let w = self.weight(c);
+                (c, if c == category && w == 0.0 { 1.0 } else { w })
+            })
+            .filter(|&(_, w)| w > 0.0)
+            .collect()
+    }
 }
 
 impl Default for ObjectsSpec {
@@ -96,6 +152,7 @@ impl Default for ObjectsSpec {
             procedural_models: 64,
             min: 1,
             max: 1,
+            mix: CategoryMix::default(),
         }
     }
 }

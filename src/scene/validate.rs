@@ -3,6 +3,7 @@
 //!
 //! The limits are the constants below; `docs/scene.md` lists the same numbers.
 
+use crate::category::Category;
 use crate::scene::distribution::{FocalDistribution, Interval};
 use crate::scene::error::SceneError;
 use crate::scene::spec::SceneSpec;
@@ -42,6 +43,8 @@ pub const AMBIENT: Interval = Interval::new(0.0, 2.0);
 pub const INTENSITY: Interval = Interval::new(0.0, 10.0);
 /// Allowed light colour jitter.
 pub const COLOR_JITTER: Interval = Interval::new(0.0, 0.5);
+/// Allowed category weights in `[objects.mix]`.
+pub const CATEGORY_WEIGHT: Interval = Interval::new(0.0, 1.0e6);
 /// Allowed background weights.
 pub const BACKGROUND_WEIGHT: Interval = Interval::new(0.0, 1.0e6);
 
@@ -74,6 +77,14 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
         f64::from(objects.max),
         OBJECTS_PER_IMAGE,
     )?;
+
+    for category in Category::ALL {
+        check.value(
+            &format!("objects.mix.{}", category.name()),
+            objects.mix.weight(category),
+            CATEGORY_WEIGHT,
+        )?;
+    }
 
     match spec.camera().focal_mm {
         FocalDistribution::LogUniform { min, max } => {
