@@ -4,7 +4,7 @@
 use synth::dataset::read_annotations;
 use synth::verify::check_sample;
 
-use crate::util::{TempDir, stderr, synth, tree};
+use crate::util::{TempDir, generate, stderr, synth, tree};
 
 /// Pixel tolerance of the location-field round trip.
 const LF_TOLERANCE_PX: f64 = 0.01;
@@ -12,18 +12,6 @@ const LF_TOLERANCE_PX: f64 = 0.01;
 const DEPTH_TOLERANCE_REL: f64 = 1e-5;
 /// Corner projections are computed in f64 from the same numbers: only rounding remains.
 const CORNER_TOLERANCE_PX: f64 = 1e-9;
-
-fn generate(out: &std::path::Path, extra: &[&str]) {
-    let out_str = out.to_str().expect("utf-8 path");
-    let mut args = vec!["generate", "--out", out_str, "--quiet"];
-    args.extend_from_slice(extra);
-    let output = synth(&args);
-    assert!(
-        output.status.success(),
-        "generate failed: {}",
-        stderr(&output)
-    );
-}
 
 #[test]
 fn every_category_writes_self_consistent_samples() {

@@ -2,7 +2,6 @@
 //! interpenetration, per-object round trips, determinism, the `--objects` errors, and the rest of
 //! the pipeline (check, exports, preview) on a multi-object dataset.
 
-use std::path::Path;
 use std::sync::Arc;
 
 use nalgebra::{Rotation3, Vector3};
@@ -19,7 +18,7 @@ use synth::seed::{rng_from_seed, sample_seed};
 use synth::verify::{SampleFiles, load_sample_files};
 
 use crate::render::cuboid;
-use crate::util::{TempDir, stderr, synth, tree};
+use crate::util::{TempDir, generate, stderr, synth, tree};
 
 /// Pixel tolerance of the location-field round trip.
 const LF_TOLERANCE_PX: f64 = 0.01;
@@ -30,19 +29,6 @@ const VISIB_FRACT_TOLERANCE: f64 = 1e-12;
 /// A location-field point of one object must lie this far outside every other object's box at
 /// least (the layout keeps 5 cm between footprints; this only absorbs f32 rounding).
 const INSIDE_OTHER_BOX_TOLERANCE_M: f64 = 1e-4;
-
-/// Generates a dataset, asserting success.
-fn generate(out: &Path, extra: &[&str]) {
-    let out_str = out.to_str().expect("utf-8 path");
-    let mut args = vec!["generate", "--out", out_str, "--quiet"];
-    args.extend_from_slice(extra);
-    let output = synth(&args);
-    assert!(
-        output.status.success(),
-        "generate failed: {}",
-        stderr(&output)
-    );
-}
 
 /// A multi-object dataset of chairs, 2 to 4 per image.
 fn multi_dataset(dir: &TempDir, name: &str, extra: &[&str]) -> std::path::PathBuf {

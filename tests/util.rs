@@ -70,3 +70,16 @@ pub fn tree(root: &Path) -> Vec<(String, Vec<u8>)> {
     walk(root, root, &mut out);
     out
 }
+
+/// Runs `synth generate --out OUT --quiet EXTRA...`, asserting success.
+pub fn generate(out: &Path, extra: &[&str]) {
+    let out_str = out.to_str().expect("utf-8 path");
+    let mut args = vec!["generate", "--out", out_str, "--quiet"];
+    args.extend_from_slice(extra);
+    let output = synth(&args);
+    assert!(
+        output.status.success(),
+        "generate failed: {}",
+        stderr(&output)
+    );
+}

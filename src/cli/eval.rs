@@ -6,7 +6,7 @@
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::fs;
 use std::io::{BufRead as _, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context as _;
@@ -21,6 +21,7 @@ use crate::metrics::{
     self, ACC_RT_CURVE_STEPS, ObjectErrors, PAPER_SCALE_MED_ERR_F, PAPER_SCALE_MED_ERR_P,
     PAPER_SCALE_MED_ERR_R, PAPER_SCALE_MED_ERR_RT, PAPER_SCALE_MED_ERR_T, ProjectionParams, Table,
 };
+use crate::simulate::data::read_obj_vertices;
 use crate::solver::predictions::ImagePrediction;
 
 /// Folder of the dataset's models, OBJ files named `<model.id>.obj`.
@@ -131,26 +132,6 @@ impl Models {
         }
         self.points.get(id).map_or(&[], Vec::as_slice)
     }
-}
-
-/// The `v x y z` lines of an OBJ file.
-fn read_obj_vertices(path: &Path) -> Result<Vec<Vector3<f64>>, String> {
-    let text = fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut points = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let mut fields = line.split_whitespace();
-        if fields.next() != Some("v") {
-            continue;
-        }
-        let coords: Vec<f64> = fields.take(3).filter_map(|f| f.parse().ok()).collect();
-        match coords.as_slice() {
-            [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => {
-                points.push(Vector3::new(*x, *y, *z));
-            }
-            _ => return Err(format!("{}:{}: bad vertex line", path.display(), i + 1)),
-        }
-    }
-    Ok(points)
 }
 
 /// The ground-truth projection parameters and 2D box of an object.
