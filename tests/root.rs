@@ -5,6 +5,7 @@ mod util;
 mod check;
 mod export;
 mod generate;
+mod golden;
 mod library_generate;
 mod loaders;
 mod metrics;
