@@ -262,7 +262,7 @@ fn gltf_node_transforms_are_applied() {
     let path = temp.path().join("transforms.gltf");
     fs::write(&path, serde_json::to_vec(&doc).expect("json")).expect("write");
 
-    let (_, imported) = import_model(&path).expect("loads");
+    let (_, imported) = import_model(&path, None).expect("loads");
     let mesh = &imported.mesh;
     assert_eq!(mesh.triangle_count(), 8, "the mesh twice");
     let parent = Translation3::new(1.0, 2.0, 3.0).to_homogeneous() * Matrix4::new_scaling(2.0);
@@ -973,4 +973,318 @@ fn mutated_files_never_panic() {
             check(&path);
         }
     }
+}
+
+// Untrusted files: symlinks out of a library, devices, FIFOs, URIs leaving the glTF's folder,
+// files above the size cap, decompression bombs, absurd scales, repairable face indices.
+
+/// A tetrahedron with one vertex per corner, 1 m on each axis, `scale` times as large.
+fn tetra_obj(scale: f64) -> String {
+    format!(
+        "v 0 0 0\nv {scale} 0 0\nv 0 {scale} 0\nv 0 0 {scale}\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+    )
+}
+
+/// CRC-32 (IEEE) of a PNG chunk's type and data.
+fn png_crc32(bytes: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in bytes {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 == 1 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+/// A PNG that claims `width x height` pixels (bit depth and colour type as given) with a few
+/// bytes of image data: under 100 bytes, whatever it claims. Decoding it would fail on the
+/// data, so only a bound checked from the header refuses it with the size in the message.
+pub fn png_bomb(width: u32, height: u32, bit_depth: u8, color_type: u8) -> Vec<u8> {
+    let mut bytes = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut chunk = |kind: &[u8; 4], data: &[u8]| {
+        bytes.extend((data.len() as u32).to_be_bytes());
+        let mut body = kind.to_vec();
+        body.extend(data);
+        bytes.extend(&body);
+        bytes.extend(png_crc32(&body).to_be_bytes());
+    };
+    let mut header = Vec::new();
+    header.extend(width.to_be_bytes());
+    header.extend(height.to_be_bytes());
+    header.extend([bit_depth, color_type, 0, 0, 0]);
+    chunk(b"IHDR", &header);
+    chunk(b"IDAT", &[0x78, 0x9C, 0x03, 0x00]);
+    chunk(b"IEND", &[]);
+    bytes
+}
+
+/// Creates a FIFO with the system's `mkfifo`.
+fn mkfifo(path: &Path) {
+    let status = std::process::Command::new("mkfifo")
+        .arg(path)
+        .status()
+        .expect("run mkfifo");
+    assert!(status.success(), "mkfifo {}", path.display());
+}
+
+/// Runs `f` on another thread and fails the test if it takes longer than 20 s (a read that
+/// blocks on a FIFO would never return).
+fn within_time_limit<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
+    let (send, receive) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = send.send(f());
+    });
+    receive
+        .recv_timeout(std::time::Duration::from_secs(20))
+        .unwrap_or_else(|_| panic!("{what} hung"))
+}
+
+#[test]
+fn a_library_never_walks_or_reads_out_of_its_directory() {
+    let tmp = TempDir::new("library-escape");
+    let lib = tmp.path().join("lib");
+    fs::create_dir_all(&lib).expect("mkdir");
+    fs::write(lib.join("good.obj"), tetra_obj(1.0)).expect("write");
+    // Outside the library: a model the walk must not find, reached through `up -> ..`.
+    let outside = tmp.path().join("outside");
+    fs::create_dir_all(&outside).expect("mkdir");
+    fs::write(outside.join("stray.obj"), tetra_obj(1.0)).expect("write");
+    std::os::unix::fs::symlink("..", lib.join("up")).expect("symlink");
+    std::os::unix::fs::symlink("/", lib.join("rootfs")).expect("symlink");
+    let library = load_models(&lib, None, &LibraryOptions::default()).expect("loads");
+    let ids: Vec<&str> = library.models.iter().map(|m| m.id.as_str()).collect();
+    assert_eq!(ids, ["good.obj"]);
+
+    // A model file that is a symlink out of the library is an error naming it, not read.
+    fs::write(outside.join("secret.obj"), "SECRET-CONTENT\n").expect("write");
+    std::os::unix::fs::symlink(outside.join("secret.obj"), lib.join("link.obj")).expect("symlink");
+    let err = load_models(&lib, None, &LibraryOptions::default()).expect_err("escape");
+    let message = err.to_string();
+    assert!(matches!(err, LoadError::File { .. }), "{message}");
+    assert!(
+        message.contains("link.obj") && message.contains("outside"),
+        "{message}"
+    );
+    assert!(!message.contains("SECRET"), "{message}");
+    assert_eq!(
+        fs::read_to_string(outside.join("secret.obj")).expect("read"),
+        "SECRET-CONTENT\n"
+    );
+}
+
+#[test]
+fn devices_fifos_and_oversized_files_are_refused_before_reading() {
+    let tmp = TempDir::new("special-files");
+    let dir = tmp.path();
+    std::os::unix::fs::symlink("/dev/zero", dir.join("zero.obj")).expect("symlink");
+    mkfifo(&dir.join("pipe.obj"));
+    // A sparse file one byte over the cap: its size is refused before a byte is read.
+    let big = fs::File::create(dir.join("big.obj")).expect("create");
+    big.set_len(synth::mesh::files::MAX_INPUT_FILE_BYTES + 1)
+        .expect("sparse file");
+    drop(big);
+    for (name, problem) in [
+        ("zero.obj", "not a regular file (a device)"),
+        ("pipe.obj", "not a regular file (a FIFO)"),
+        ("big.obj", "more than the 1073741824-byte limit"),
+    ] {
+        let path = dir.join(name);
+        let err = within_time_limit(name, move || {
+            load_model(&path, &file_units()).expect_err("refused")
+        });
+        let message = err.to_string();
+        assert!(matches!(err, LoadError::File { .. }), "{message}");
+        assert!(
+            message.contains(name) && message.contains(problem),
+            "{message}"
+        );
+    }
+}
+
+#[test]
+fn gltf_uris_read_only_regular_files_inside_the_gltf_folder() {
+    let tmp = TempDir::new("gltf-uris");
+    let dir = tmp.path().join("model");
+    fs::create_dir_all(&dir).expect("mkdir");
+    fs::write(tmp.path().join("outside.bin"), b"SECRET-CONTENT-0123456789").expect("write");
+    mkfifo(&dir.join("pipe.bin"));
+    let (doc, _) = tetra_gltf(json!([{"mesh": 0}]), json!([0]));
+    for uri in [
+        "/dev/zero",
+        "/dev/urandom",
+        "file:///etc/passwd",
+        "../outside.bin",
+        "pipe.bin",
+    ] {
+        let mut doc = doc.clone();
+        doc["buffers"][0]["uri"] = json!(uri);
+        let path = dir.join("m.gltf");
+        fs::write(&path, serde_json::to_vec(&doc).expect("json")).expect("write");
+        let err = within_time_limit(uri, move || {
+            load_model(&path, &file_units()).expect_err("refused")
+        });
+        let message = err.to_string();
+        assert!(matches!(err, LoadError::Gltf { .. }), "{uri}: {message}");
+        assert!(
+            message.contains("buffers[0]")
+                && (message.contains("not a regular file") || message.contains("resolves outside")),
+            "{uri}: {message}"
+        );
+        assert!(
+            !message.contains("SECRET") && !message.contains("root:"),
+            "{message}"
+        );
+    }
+}
+
+#[test]
+fn a_texture_bomb_is_refused_naming_the_file_and_the_model_keeps_its_colour() {
+    let tmp = TempDir::new("texture-bomb");
+    let dir = tmp.path();
+    let bomb = png_bomb(22_000, 22_000, 1, 0);
+    assert!(bomb.len() < 100);
+    fs::write(dir.join("bomb.png"), &bomb).expect("write");
+    fs::write(
+        dir.join("m.mtl"),
+        "newmtl wood\nKd 0.2 0.3 0.4\nmap_Kd bomb.png\n",
+    )
+    .expect("write");
+    fs::write(
+        dir.join("m.obj"),
+        format!("mtllib m.mtl\nusemtl wood\n{}", tetra_obj(1.0)),
+    )
+    .expect("write");
+    let model = load_model(&dir.join("m.obj"), &file_units()).expect("loads without the texture");
+    assert_eq!(model.report.textures_missing, ["bomb.png"]);
+    assert!(model.mesh.materials[0].base_color_texture.is_none());
+    assert_eq!(model.mesh.materials[0].base_color, [0.2, 0.3, 0.4]);
+    let warning = model
+        .report
+        .warnings
+        .iter()
+        .find(|w| w.contains("bomb.png"))
+        .expect("a warning names the texture");
+    assert!(
+        warning.contains("22000 x 22000") && warning.contains("limit"),
+        "{warning}"
+    );
+}
+
+#[test]
+fn absurd_scales_are_refused_at_load_time() {
+    let tmp = TempDir::new("absurd-scales");
+    let dir = tmp.path();
+    for scale in [1e38, 1e-30] {
+        let path = dir.join("m.obj");
+        fs::write(&path, tetra_obj(scale)).expect("write");
+        let err = load_model(&path, &file_units()).expect_err("absurd");
+        let message = err.to_string();
+        assert!(
+            matches!(
+                err,
+                LoadError::Normalise {
+                    problem: synth::mesh::normalise::NormaliseError::ImplausibleSize { .. },
+                    ..
+                }
+            ),
+            "{scale}: {message}"
+        );
+        assert!(
+            message.contains("m.obj") && message.contains("accepted"),
+            "{message}"
+        );
+    }
+    // A catalog height of 1e9 cm (10,000 km).
+    let path = dir.join("m.obj");
+    fs::write(&path, tetra_obj(1.0)).expect("write");
+    fs::write(dir.join("m.json"), r#"{"height_cm": 1e9}"#).expect("write");
+    let err = load_model(&path, &LoadOptions::default()).expect_err("absurd catalog size");
+    assert!(err.to_string().contains("accepted"), "{err}");
+    // The limits themselves are accepted: 1 mm and 1 km.
+    for height_m in [1e-3, 1e3] {
+        fs::write(dir.join("m.json"), format!(r#"{{"height_m": {height_m}}}"#)).expect("write");
+        let model = load_model(&path, &LoadOptions::default()).expect("plausible");
+        assert!((model.report.extents_after_m[1] - height_m).abs() < 1e-9 * height_m.max(1.0));
+    }
+}
+
+#[test]
+fn out_of_range_texture_and_normal_indices_are_repaired_once_vertex_ones_rejected() {
+    let tmp = TempDir::new("repair-indices");
+    let dir = tmp.path();
+    // Three texture coordinates and one normal; the second face names vt 4 and the third vn 2.
+    let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 0 1\nvn 0 0 1\n\
+                f 1/1 3/3 2/2\nf 1/4 2/2 4/3\nf 1//2 4//1 3//1\nf 2/2 3/3 4/1\n";
+    let path = dir.join("m.obj");
+    fs::write(&path, text).expect("write");
+    let model = load_model(&path, &file_units()).expect("repaired");
+    assert_eq!(model.report.repaired_faces, 2);
+    assert_eq!(model.report.triangles, 4);
+    let warnings: Vec<&String> = model
+        .report
+        .warnings
+        .iter()
+        .filter(|w| w.contains("do not exist"))
+        .collect();
+    assert_eq!(warnings.len(), 1, "{:?}", model.report.warnings);
+    assert!(
+        warnings[0].contains("line 10") && warnings[0].contains("texture coordinate 4 of 3"),
+        "{}",
+        warnings[0]
+    );
+    // A vertex index cannot be repaired.
+    fs::write(&path, text.replace("f 2/2 3/3 4/1", "f 2/2 3/3 5/1")).expect("write");
+    let err = load_model(&path, &file_units()).expect_err("bad vertex");
+    assert!(
+        matches!(
+            err,
+            LoadError::IndexOutOfRange {
+                what: "vertex",
+                index: 5,
+                count: 4,
+                ..
+            }
+        ),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_huge_background_photo_stops_generate_before_the_output_exists() {
+    let tmp = TempDir::new("background-bomb");
+    let photos = tmp.path().join("photos");
+    fs::create_dir_all(&photos).expect("mkdir");
+    // 60000 x 60000 RGB8: 10.8 GB decoded, under 100 bytes on disk.
+    fs::write(photos.join("huge.png"), png_bomb(60_000, 60_000, 8, 2)).expect("write");
+    let out = tmp.path().join("out");
+    let output = synth(&[
+        "generate",
+        "--quiet",
+        "--n",
+        "1",
+        "--size",
+        "64x64",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--backgrounds",
+        photos.to_str().expect("utf-8"),
+    ]);
+    let message = stderr(&output);
+    assert_eq!(output.status.code(), Some(2), "{message}");
+    assert!(
+        message.contains("huge.png") && message.contains("60000 x 60000"),
+        "{message}"
+    );
+    assert_eq!(message.trim().lines().count(), 1, "{message}");
+    assert!(!out.exists(), "the output directory was created");
+    assert_eq!(
+        fs::read_dir(tmp.path()).expect("list").count(),
+        1,
+        "nothing but the photos beside the output"
+    );
 }

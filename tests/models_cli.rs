@@ -278,3 +278,50 @@ fn export_help_documents_every_flag() {
         assert!(help.contains(flag), "{flag} missing from:\n{help}");
     }
 }
+
+#[test]
+fn inspect_counts_faces_repaired_for_an_out_of_range_texture_coordinate() {
+    let dir = temp_dir("repaired-faces");
+    // A quad split in two; the second face names texture coordinate 5 of 4, as one real
+    // Sweet Home 3D model does.
+    fs::write(
+        dir.join("m.obj"),
+        "v 0 0 0\nv 1 0 0\nv 1 1 0.5\nv 0 1 1\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n\
+         f 1/1 2/2 3/3\nf 1/1 3/3 4/5\n",
+    )
+    .expect("write");
+    let path = dir.join("m.obj");
+    let output = synth(&[
+        "models",
+        "inspect",
+        path.to_str().expect("utf-8"),
+        "--scale-from",
+        "file",
+    ]);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(
+        stdout.contains("faces repaired") && stdout.contains(": 1\n"),
+        "{stdout}"
+    );
+    assert_eq!(
+        stdout.matches("texture coordinate 5 of 4").count(),
+        1,
+        "one warning: {stdout}"
+    );
+    let json = synth(&[
+        "models",
+        "inspect",
+        path.to_str().expect("utf-8"),
+        "--scale-from",
+        "file",
+        "--json",
+    ]);
+    let value: serde_json::Value = serde_json::from_slice(&json.stdout).expect("json");
+    assert_eq!(value["models"][0]["report"]["repaired_faces"], 1);
+    let _ = fs::remove_dir_all(&dir);
+}

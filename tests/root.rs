@@ -21,3 +21,4 @@ mod shaders;
 mod simulate;
 mod solve_cli;
 mod solver;
+mod writers;

@@ -503,3 +503,36 @@ fn backgrounds_are_deterministic_and_vary_with_the_seed() {
         ));
     }
 }
+
+#[test]
+fn arrays_of_the_wrong_length_are_rejected_naming_the_key() {
+    for (text, key, count) in [
+        (
+            "[pose]\nazimuth_deg = [1, 2, 3]\n",
+            "pose.azimuth_deg",
+            "3 numbers",
+        ),
+        (
+            "[lighting]\nambient = [0.2]\n",
+            "lighting.ambient",
+            "1 number",
+        ),
+        (
+            "[randomisation]\nnoise_sigma = []\n",
+            "randomisation.noise_sigma",
+            "0 numbers",
+        ),
+    ] {
+        let err = SceneSpec::from_toml_str(text, "scene.toml").expect_err(text);
+        let message = err.to_string();
+        assert!(
+            matches!(err, SceneError::Parse { line: 2, .. }),
+            "{message}"
+        );
+        assert!(message.starts_with("scene.toml:2:"), "{message}");
+        assert!(
+            message.contains(key) && message.contains(count) && message.contains("[min, max]"),
+            "{message}"
+        );
+    }
+}

@@ -484,6 +484,12 @@ fn describe_report(id: &str, report: &ModelReport) -> String {
             report.degenerate_triangles
         );
     }
+    if report.repaired_faces > 0 {
+        out += &format!(
+            "  faces repaired (an out-of-range texture coordinate or normal dropped): {}\n",
+            report.repaired_faces
+        );
+    }
     for w in &report.warnings {
         out += &format!("  warning: {w}\n");
     }

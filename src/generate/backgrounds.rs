@@ -24,6 +24,7 @@ use image::imageops::FilterType;
 use super::effects::{crop_fractions, resample_crop};
 use super::models::Fingerprint;
 use crate::dataset::manifest::{BackgroundFileRecord, BackgroundsRecord};
+use crate::mesh::image_decode::{self, RGB8_BYTES_PER_PIXEL};
 use crate::scene::PhotoCrop;
 
 /// File extensions (lower case) taken as background photos.
@@ -229,18 +230,22 @@ fn fingerprint(files: &[BackgroundFileRecord]) -> String {
     h.hex()
 }
 
-/// The dimensions from an image file's header.
+/// The largest decoded background photo, bytes (1 GiB: about 350 megapixels of RGB8, or the
+/// decoder's own buffer of a 16-bit photo half that size). Checked from the header when the
+/// directory is opened, so a larger photo stops the run before anything is written.
+pub const MAX_BACKGROUND_DECODE_BYTES: u64 = 1 << 30;
+
+/// The dimensions from an image file's header, after checking that decoding it stays within
+/// [`MAX_BACKGROUND_DECODE_BYTES`].
 fn read_dimensions(path: &Path) -> Result<(u32, u32), BackgroundError> {
     let unreadable = |detail: String| BackgroundError::Unreadable {
         path: path.to_owned(),
         detail,
     };
-    let (width, height) = image::ImageReader::open(path)
-        .map_err(|e| unreadable(e.to_string()))?
-        .with_guessed_format()
-        .map_err(|e| unreadable(e.to_string()))?
-        .into_dimensions()
-        .map_err(|e| unreadable(e.to_string()))?;
+    let reader = image::ImageReader::open(path).map_err(|e| unreadable(e.to_string()))?;
+    let (width, height) =
+        image_decode::check_header(reader, RGB8_BYTES_PER_PIXEL, MAX_BACKGROUND_DECODE_BYTES)
+            .map_err(|e| unreadable(e.to_string()))?;
     if width == 0 || height == 0 {
         return Err(unreadable(format!("{width} x {height} pixels")));
     }
@@ -427,13 +432,11 @@ impl BackgroundPhotos {
             path: file.path.clone(),
             detail,
         };
-        let decoded = image::ImageReader::open(&file.path)
-            .map_err(|e| fail(e.to_string()))?
-            .with_guessed_format()
-            .map_err(|e| fail(e.to_string()))?
-            .decode()
-            .map_err(|e| fail(e.to_string()))?
-            .into_rgb8();
+        let reader = image::ImageReader::open(&file.path).map_err(|e| fail(e.to_string()))?;
+        let decoded =
+            image_decode::decode_bounded(reader, RGB8_BYTES_PER_PIXEL, MAX_BACKGROUND_DECODE_BYTES)
+                .map_err(|e| fail(e.to_string()))?
+                .into_rgb8();
         if (decoded.width(), decoded.height()) != (file.width, file.height) {
             return Err(fail(format!(
                 "{} x {} pixels now, {} x {} when the run began",

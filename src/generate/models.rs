@@ -593,6 +593,7 @@ impl RunLibrary {
                 spec.category,
             ))),
             catalog,
+            root: None,
         };
         let loaded = library::load_library(
             &spec.dir,

@@ -2,30 +2,9 @@
 //! ([`load_library`]), read through the OBJ and glTF readers, cleaned, and normalised into the
 //! canonical object frame at real-world scale, with a report of what synth will use.
 //!
-//! # Sizes: catalog and sidecar files
-//!
-//! A model's real size comes, in this order, from
-//! 1. a **sidecar** `<stem>.json` next to the model (`chair.obj` -> `chair.json`), holding one
-//!    entry as below without `path`;
-//! 2. a **catalog** `catalog.json` in the model's directory or one of its
-//!    [`CATALOG_SEARCH_LEVELS`] ancestors, `{"models": [entry, ...]}`, whose entry `path` (relative
-//!    to the catalog's directory) names the model file;
-//! 3. a [`SizePrior`] given by the caller (uniform scale into a size range);
-//! 4. the file's own units times `unit_m` (1 unless given).
-//!
-//! [`ScaleFrom::Auto`] takes the first that applies; the other [`ScaleFrom`] values insist on
-//! one. An entry's keys (all optional, unknown keys ignored):
-//!
-//! | key | meaning |
-//! |---|---|
-//! | `path` | the model file, relative to the catalog (catalog entries only) |
-//! | `category` | `chair`, `table`, `sofa`, `bed`, `car`; a library of one category skips models listed under another |
-//! | `width_cm`, `height_cm`, `depth_cm` (or `width_m`, `height_m`, `depth_m`) | real extents along canonical x, y, z |
-//! | `up`, `front` | the file's axis convention, e.g. `"+y"`, `"-z"` (default `+y`, `+z`) |
-//! | `unit_m` | metres per file unit, for scaling from the file's units |
-//!
-//! With all three extents given the model is stretched to them axis by axis (as the Sweet
-//! Home 3D catalogs do); with fewer, scaled uniformly by the mean factor of those given.
+//! The top of `mesh`: it depends on the readers (`obj`, `gltf`), on `import` (their common
+//! types) and on `catalog` (real sizes from catalog and sidecar files, whose module docs list
+//! the keys), and re-exports what its callers name from them.
 //!
 //! # Model ids
 //!
@@ -41,267 +20,20 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use super::normalise::{self, AxisConvention, KnownSize, NormaliseError, ScaleTarget, SizePrior};
-use super::{Mesh, MeshError};
+use super::Mesh;
+use super::catalog::comparable;
+pub use super::catalog::{
+    CATALOG_FILE_NAME, CATALOG_SEARCH_LEVELS, Catalog, SizeEntry, read_sidecar, sidecar_path,
+};
+use super::import::panic_message;
+pub use super::import::{ImportedMesh, LoadError, ModelFormat};
+use super::normalise::{self, AxisConvention, ScaleTarget, SizePrior};
 use crate::category::Category;
 
-/// The catalog file name looked for next to models and in their ancestors.
-pub const CATALOG_FILE_NAME: &str = "catalog.json";
-/// How many directories above a model's own are searched for a catalog.
-pub const CATALOG_SEARCH_LEVELS: usize = 3;
 /// Deepest directory nesting [`load_library`] descends into.
 pub const MAX_LIBRARY_DEPTH: usize = 16;
-/// Centimetres per metre.
-const CM_PER_M: f64 = 100.0;
 
-/// A model file format synth reads.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-#[non_exhaustive]
-pub enum ModelFormat {
-    /// Wavefront OBJ (+ MTL).
-    Obj,
-    /// glTF 2.0, JSON with external or embedded buffers.
-    Gltf,
-    /// glTF 2.0 binary.
-    Glb,
-}
-
-impl ModelFormat {
-    /// The format of a file, by extension (any case); `None` for other files.
-    pub fn from_path(path: &Path) -> Option<Self> {
-        let extension = path.extension()?.to_string_lossy().to_ascii_lowercase();
-        match extension.as_str() {
-            "obj" => Some(ModelFormat::Obj),
-            "gltf" => Some(ModelFormat::Gltf),
-            "glb" => Some(ModelFormat::Glb),
-            _ => None,
-        }
-    }
-}
-
-impl fmt::Display for ModelFormat {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            ModelFormat::Obj => "OBJ",
-            ModelFormat::Gltf => "glTF",
-            ModelFormat::Glb => "GLB",
-        })
-    }
-}
-
-/// Why a model (or a library) could not be loaded. Every variant names the file.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum LoadError {
-    /// A file could not be read.
-    #[error("{path}: cannot read: {error}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The I/O error.
-        error: std::io::Error,
-    },
-    /// The extension is not one synth reads.
-    #[error("{path}: not a model file synth reads (expected .obj, .gltf or .glb)")]
-    UnsupportedFormat {
-        /// The file.
-        path: PathBuf,
-    },
-    /// The OBJ parser rejected the file.
-    #[error("{path}: invalid OBJ: {reason}")]
-    Obj {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
-    /// The glTF file is malformed (JSON, schema, references, buffers, accessors).
-    #[error("{path}: invalid glTF: {reason}")]
-    Gltf {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
-    /// A glTF version other than 2.x.
-    #[error(
-        "{path}: glTF {version} is not supported (only glTF 2.0; convert the file, e.g. with gltf-pipeline or Blender)"
-    )]
-    GltfVersion {
-        /// The file.
-        path: PathBuf,
-        /// The version the file declares.
-        version: String,
-    },
-    /// The glTF file requires an extension synth does not implement.
-    #[error("{path}: requires the glTF extension {extension}, which synth does not support{hint}")]
-    UnsupportedExtension {
-        /// The file.
-        path: PathBuf,
-        /// The extension.
-        extension: String,
-        /// How to get a file synth reads, or empty.
-        hint: &'static str,
-    },
-    /// A glTF image has neither a `uri` nor a `bufferView`.
-    #[error("{path}: glTF image {image} has neither a uri nor a bufferView")]
-    ImageWithoutSource {
-        /// The file.
-        path: PathBuf,
-        /// The image index.
-        image: usize,
-    },
-    /// The glTF node graph has a cycle.
-    #[error("{path}: glTF node {node} is its own ancestor (node cycle: {cycle:?})")]
-    NodeCycle {
-        /// The file.
-        path: PathBuf,
-        /// The node met twice on one path.
-        node: usize,
-        /// The path from the root to the repeated node.
-        cycle: Vec<usize>,
-    },
-    /// A face or primitive refers to a vertex that does not exist.
-    #[error("{path}: {location} refers to {what} {index}, but there are {count}")]
-    IndexOutOfRange {
-        /// The file.
-        path: PathBuf,
-        /// Where (`line 12`, `mesh 0 primitive 1`).
-        location: String,
-        /// `vertex`, `texture coordinate` or `normal`.
-        what: &'static str,
-        /// The bad index (as written: 1-based or negative for OBJ, 0-based for glTF).
-        index: i64,
-        /// How many there are.
-        count: usize,
-    },
-    /// A vertex that a triangle uses is NaN or infinite.
-    #[error("{path}: {location} has a non-finite vertex position")]
-    NonFiniteVertex {
-        /// The file.
-        path: PathBuf,
-        /// Where (`line 7`, `mesh 0 primitive 0 vertex 3`).
-        location: String,
-    },
-    /// Nothing left to render: no triangles, or only degenerate ones.
-    #[error("{path}: no usable triangles ({degenerate} degenerate triangles dropped)")]
-    NoTriangles {
-        /// The file.
-        path: PathBuf,
-        /// How many zero-area triangles were dropped.
-        degenerate: usize,
-    },
-    /// Axes, scale or extents are unusable.
-    #[error("{path}: {problem}")]
-    Normalise {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        problem: NormaliseError,
-    },
-    /// The finished mesh fails validation (a bug in a reader if it ever happens).
-    #[error("{path}: {problem}")]
-    Mesh {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        problem: MeshError,
-    },
-    /// A catalog or sidecar file is malformed.
-    #[error("{path}: invalid size file: {reason}")]
-    Catalog {
-        /// The catalog or sidecar.
-        path: PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
-    /// The scale was to come from a catalog or sidecar, and neither lists the model.
-    #[error("{path}: no size for this model (no sidecar {sidecar} and no catalog entry)")]
-    NoKnownSize {
-        /// The model.
-        path: PathBuf,
-        /// The sidecar looked for.
-        sidecar: PathBuf,
-    },
-    /// The scale was to come from a size prior, and none was given.
-    #[error("{path}: scaling from a size prior, but no prior was given")]
-    NoSizePrior {
-        /// The model.
-        path: PathBuf,
-    },
-    /// A reader panicked; caught and reported instead of aborting.
-    #[error("{path}: the {format} reader failed on this file: {message}")]
-    ReaderPanic {
-        /// The file.
-        path: PathBuf,
-        /// The format.
-        format: ModelFormat,
-        /// The panic message.
-        message: String,
-    },
-    /// A library directory does not exist or is not a directory.
-    #[error("{path}: not a directory")]
-    NotADirectory {
-        /// The path given.
-        path: PathBuf,
-    },
-    /// A library directory holds no model synth could load.
-    #[error("{dir}: no usable {} model ({found} model files found, {skipped} skipped as bad)", .category.map_or("", Category::name))]
-    NoUsableModel {
-        /// The directory.
-        dir: PathBuf,
-        /// The category asked for.
-        category: Option<Category>,
-        /// Model files found (of the category).
-        found: usize,
-        /// Of those, how many failed to load.
-        skipped: usize,
-    },
-}
-
-impl LoadError {
-    /// The file (or directory) the error is about.
-    pub fn path(&self) -> &Path {
-        match self {
-            LoadError::Io { path, .. }
-            | LoadError::UnsupportedFormat { path }
-            | LoadError::Obj { path, .. }
-            | LoadError::Gltf { path, .. }
-            | LoadError::GltfVersion { path, .. }
-            | LoadError::UnsupportedExtension { path, .. }
-            | LoadError::ImageWithoutSource { path, .. }
-            | LoadError::NodeCycle { path, .. }
-            | LoadError::IndexOutOfRange { path, .. }
-            | LoadError::NonFiniteVertex { path, .. }
-            | LoadError::NoTriangles { path, .. }
-            | LoadError::Normalise { path, .. }
-            | LoadError::Mesh { path, .. }
-            | LoadError::Catalog { path, .. }
-            | LoadError::NoKnownSize { path, .. }
-            | LoadError::NoSizePrior { path }
-            | LoadError::ReaderPanic { path, .. }
-            | LoadError::NotADirectory { path } => path,
-            LoadError::NoUsableModel { dir, .. } => dir,
-        }
-    }
-}
-
-/// A mesh as a reader produces it: the file's axes and units, materials and textures
-/// attached, normals possibly missing (empty), plus what the reader noticed.
-#[derive(Clone, Debug, Default)]
-pub struct ImportedMesh {
-    /// The mesh in file axes and units. `normals` is empty where the file has none.
-    pub mesh: Mesh,
-    /// Texture files (or glTF image names) found and attached.
-    pub textures_found: Vec<String>,
-    /// Texture references that could not be used; their materials keep their colour.
-    pub textures_missing: Vec<String>,
-    /// Problems tolerated on the way.
-    pub warnings: Vec<String>,
-}
-
-/// Where a model's scale comes from (see the module docs).
+/// Where a model's scale comes from (see the `catalog` module docs).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum ScaleFrom {
@@ -359,6 +91,11 @@ pub struct LoadOptions {
     pub size_prior: Option<SizePrior>,
     /// The catalog to consult.
     pub catalog: CatalogChoice,
+    /// The directory every file read must lie in (symlinks followed): the model file, its
+    /// MTL libraries and textures. [`load_models`] sets the library directory; `None` reads
+    /// the model file wherever it is and its companions only from its own folder. glTF
+    /// buffers and images always stay inside the glTF's folder.
+    pub root: Option<PathBuf>,
 }
 
 /// How a model's scale was decided.
@@ -413,6 +150,9 @@ pub struct ModelReport {
     pub textures_missing: Vec<String>,
     /// Zero-area triangles dropped.
     pub degenerate_triangles: usize,
+    /// Faces that lost an attribute (texture coordinates or normals) whose index was out of
+    /// range.
+    pub repaired_faces: usize,
     /// Whether normals were computed (the file had none, or unusable ones).
     pub normals_computed: bool,
     /// The category the catalog or sidecar gives, if any.
@@ -440,183 +180,6 @@ pub struct LoadedModel {
     pub source: PathBuf,
     /// What synth made of it.
     pub report: ModelReport,
-}
-
-/// One entry of a catalog or a sidecar file (see the module docs for the keys).
-#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
-pub struct SizeEntry {
-    /// The model file relative to the catalog (catalog entries only).
-    #[serde(default)]
-    pub path: Option<String>,
-    /// The category name.
-    #[serde(default)]
-    pub category: Option<String>,
-    /// Real width (x), centimetres.
-    #[serde(default)]
-    pub width_cm: Option<f64>,
-    /// Real height (y), centimetres.
-    #[serde(default)]
-    pub height_cm: Option<f64>,
-    /// Real depth (z), centimetres.
-    #[serde(default)]
-    pub depth_cm: Option<f64>,
-    /// Real width (x), metres.
-    #[serde(default)]
-    pub width_m: Option<f64>,
-    /// Real height (y), metres.
-    #[serde(default)]
-    pub height_m: Option<f64>,
-    /// Real depth (z), metres.
-    #[serde(default)]
-    pub depth_m: Option<f64>,
-    /// The file's up axis.
-    #[serde(default)]
-    pub up: Option<normalise::Axis>,
-    /// The file's front axis.
-    #[serde(default)]
-    pub front: Option<normalise::Axis>,
-    /// Metres per file unit.
-    #[serde(default)]
-    pub unit_m: Option<f64>,
-}
-
-impl SizeEntry {
-    /// The real extents along canonical x, y, z, metres; metres win over centimetres.
-    pub fn known_size(&self) -> KnownSize {
-        let pick = |m: Option<f64>, cm: Option<f64>| m.or(cm.map(|c| c / CM_PER_M));
-        KnownSize {
-            dims_m: [
-                pick(self.width_m, self.width_cm),
-                pick(self.height_m, self.height_cm),
-                pick(self.depth_m, self.depth_cm),
-            ],
-        }
-    }
-
-    /// Whether it gives at least one extent.
-    pub fn has_size(&self) -> bool {
-        self.known_size().dims_m.iter().any(Option::is_some)
-    }
-
-    /// Whether it gives a size, an axis, a unit or a category. A JSON file beside a model that
-    /// gives none of them (ShapeNet's `model_normalized.json`, say) is not taken for a sidecar.
-    pub fn says_anything(&self) -> bool {
-        self.has_size()
-            || self.up.is_some()
-            || self.front.is_some()
-            || self.unit_m.is_some()
-            || self.category.is_some()
-    }
-
-    /// The axis convention it gives, if it names either axis (the other keeps its default).
-    pub fn axes(&self) -> Option<AxisConvention> {
-        if self.up.is_none() && self.front.is_none() {
-            return None;
-        }
-        Some(AxisConvention {
-            up: self.up.unwrap_or(AxisConvention::CANONICAL.up),
-            front: self.front.unwrap_or(AxisConvention::CANONICAL.front),
-        })
-    }
-}
-
-#[derive(serde::Deserialize)]
-struct CatalogFile {
-    models: Vec<SizeEntry>,
-}
-
-/// A parsed catalog: entries keyed by the model files they name.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Catalog {
-    /// The catalog file.
-    pub path: PathBuf,
-    /// `(model file, entry)`, the model path resolved against the catalog's directory.
-    pub entries: Vec<(PathBuf, SizeEntry)>,
-}
-
-/// A path made comparable: canonical where it exists, else as given.
-fn comparable(path: &Path) -> PathBuf {
-    std::fs::canonicalize(path).unwrap_or_else(|_| path.to_owned())
-}
-
-impl Catalog {
-    /// Reads a catalog file.
-    pub fn read(path: &Path) -> Result<Self, LoadError> {
-        let bytes = std::fs::read(path).map_err(|error| LoadError::Io {
-            path: path.to_owned(),
-            error,
-        })?;
-        let file: CatalogFile = serde_json::from_slice(&bytes).map_err(|e| LoadError::Catalog {
-            path: path.to_owned(),
-            reason: e.to_string(),
-        })?;
-        let dir = path.parent().unwrap_or(Path::new("."));
-        let mut entries = Vec::with_capacity(file.models.len());
-        for (k, entry) in file.models.into_iter().enumerate() {
-            let Some(relative) = entry.path.clone() else {
-                return Err(LoadError::Catalog {
-                    path: path.to_owned(),
-                    reason: format!("models[{k}] has no \"path\""),
-                });
-            };
-            entries.push((comparable(&dir.join(relative)), entry));
-        }
-        Ok(Self {
-            path: path.to_owned(),
-            entries,
-        })
-    }
-
-    /// The entry for a model file.
-    pub fn entry(&self, model: &Path) -> Option<&SizeEntry> {
-        let model = comparable(model);
-        self.entries
-            .iter()
-            .find(|(path, _)| *path == model)
-            .map(|(_, e)| e)
-    }
-
-    /// The nearest `catalog.json` at or above `dir` (up to [`CATALOG_SEARCH_LEVELS`] levels
-    /// up) for which `accept` holds.
-    pub fn discover(
-        dir: &Path,
-        accept: impl Fn(&Catalog) -> bool,
-    ) -> Result<Option<Self>, LoadError> {
-        let dir = comparable(dir);
-        for ancestor in dir.ancestors().take(CATALOG_SEARCH_LEVELS + 1) {
-            let candidate = ancestor.join(CATALOG_FILE_NAME);
-            if candidate.is_file() {
-                let catalog = Self::read(&candidate)?;
-                if accept(&catalog) {
-                    return Ok(Some(catalog));
-                }
-            }
-        }
-        Ok(None)
-    }
-}
-
-/// The sidecar file of a model: `<stem>.json` beside it.
-pub fn sidecar_path(model: &Path) -> PathBuf {
-    model.with_extension("json")
-}
-
-/// Reads a sidecar, if there is one.
-pub fn read_sidecar(model: &Path) -> Result<Option<SizeEntry>, LoadError> {
-    let path = sidecar_path(model);
-    if !path.is_file() {
-        return Ok(None);
-    }
-    let bytes = std::fs::read(&path).map_err(|error| LoadError::Io {
-        path: path.clone(),
-        error,
-    })?;
-    serde_json::from_slice(&bytes)
-        .map(Some)
-        .map_err(|e| LoadError::Catalog {
-            path,
-            reason: e.to_string(),
-        })
 }
 
 /// The size entry that applies to a model and the file it came from.
@@ -649,36 +212,32 @@ fn size_entry(
     Ok(found.map(|(entry, catalog)| (entry, ScaleSource::Catalog { path: catalog })))
 }
 
-/// Reads a model file without normalising it: the reader for its format, nothing else.
-pub fn import_model(path: &Path) -> Result<(ModelFormat, ImportedMesh), LoadError> {
+/// Reads a model file without normalising it: the reader for its format, nothing else. Reads
+/// stay inside `root` (see [`LoadOptions::root`]).
+pub fn import_model(
+    path: &Path,
+    root: Option<&Path>,
+) -> Result<(ModelFormat, ImportedMesh), LoadError> {
     let format = ModelFormat::from_path(path).ok_or_else(|| LoadError::UnsupportedFormat {
         path: path.to_owned(),
     })?;
     let imported = match format {
-        ModelFormat::Obj => super::obj::read_obj(path)?,
-        ModelFormat::Gltf | ModelFormat::Glb => super::gltf::read_gltf(path)?,
+        ModelFormat::Obj => super::obj::read_obj(path, root)?,
+        ModelFormat::Gltf | ModelFormat::Glb => super::gltf::read_gltf(path, root)?,
     };
     Ok((format, imported))
-}
-
-/// The message of a caught panic.
-pub(crate) fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
-    payload
-        .downcast_ref::<&str>()
-        .map(|s| (*s).to_owned())
-        .or_else(|| payload.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "unknown panic".to_owned())
 }
 
 /// Loads one model: reads it, drops degenerate triangles and unused vertices, computes
 /// missing normals, and normalises it into the canonical frame at real scale.
 pub fn load_model(path: &Path, options: &LoadOptions) -> Result<LoadedModel, LoadError> {
-    let (format, imported) = import_model(path)?;
+    let (format, imported) = import_model(path, options.root.as_deref())?;
     let ImportedMesh {
         mut mesh,
         textures_found,
         textures_missing,
         mut warnings,
+        repaired_faces,
     } = imported;
 
     let degenerate = normalise::drop_degenerate_triangles(&mut mesh);
@@ -754,6 +313,7 @@ pub fn load_model(path: &Path, options: &LoadOptions) -> Result<LoadedModel, Loa
         textures_found,
         textures_missing,
         degenerate_triangles: degenerate,
+        repaired_faces,
         normals_computed,
         category: entry.as_ref().and_then(|(e, _)| e.category.clone()),
         axes,
@@ -851,15 +411,20 @@ impl ModelLibrary {
     }
 }
 
-/// Every model file under `dir`, sorted by path; hidden entries (`.name`) are left out.
+/// Every model file under `dir`, sorted by path; hidden entries (`.name`) are left out, and
+/// so are directories that resolve outside `dir` (a symlink `up -> ..` or `rootfs -> /`):
+/// the walk never leaves the library. Model files that are symlinks are listed; loading them
+/// fails unless they resolve to a regular file inside the library.
 pub fn find_model_files(dir: &Path) -> Result<Vec<PathBuf>, LoadError> {
     fn walk(
         dir: &Path,
+        root: &Path,
         depth: usize,
         seen: &mut BTreeSet<PathBuf>,
         out: &mut Vec<PathBuf>,
     ) -> Result<(), LoadError> {
-        if depth > MAX_LIBRARY_DEPTH || !seen.insert(comparable(dir)) {
+        let canonical = comparable(dir);
+        if depth > MAX_LIBRARY_DEPTH || !canonical.starts_with(root) || !seen.insert(canonical) {
             return Ok(());
         }
         let entries = std::fs::read_dir(dir).map_err(|error| LoadError::Io {
@@ -876,7 +441,7 @@ pub fn find_model_files(dir: &Path) -> Result<Vec<PathBuf>, LoadError> {
                 continue;
             }
             if path.is_dir() {
-                walk(&path, depth + 1, seen, out)?;
+                walk(&path, root, depth + 1, seen, out)?;
             } else if ModelFormat::from_path(&path).is_some() {
                 out.push(path);
             }
@@ -889,7 +454,8 @@ pub fn find_model_files(dir: &Path) -> Result<Vec<PathBuf>, LoadError> {
         });
     }
     let mut out = Vec::new();
-    walk(dir, 0, &mut BTreeSet::new(), &mut out)?;
+    let root = comparable(dir);
+    walk(dir, &root, 0, &mut BTreeSet::new(), &mut out)?;
     out.sort();
     Ok(out)
 }
@@ -924,6 +490,9 @@ pub fn load_models(
 ) -> Result<ModelLibrary, LoadError> {
     let files = find_model_files(dir)?;
     let mut load = options.load.clone();
+    if load.root.is_none() {
+        load.root = Some(dir.to_owned());
+    }
     if matches!(load.catalog, CatalogChoice::Discover) {
         load.catalog = match Catalog::discover(dir, |_| true)? {
             Some(catalog) => CatalogChoice::Given(Arc::new(catalog)),

@@ -4,8 +4,12 @@
 //! The canonical object frame (docs/conventions.md): origin at the centre of the axis-aligned
 //! 3D box, +y up, front towards +z, +x = y cross z; metres at real-world scale.
 
+pub mod catalog;
+pub mod files;
 pub mod glb;
 pub mod gltf;
+pub mod image_decode;
+pub mod import;
 pub mod library;
 pub mod normalise;
 pub mod obj;

@@ -6,7 +6,9 @@
 //! is the proper rotation that takes them to synth's +y up, front towards +z. The scale comes
 //! from a known size (a catalog or sidecar entry, [`KnownSize`]), a size prior
 //! ([`SizePrior`]) or the file's own unit ([`ScaleTarget::File`]); [`normalise`] applies the
-//! rotation, then the scale, then centres the mesh on its 3D box.
+//! rotation, then the scale, then centres the mesh on its 3D box. A scale that would make the
+//! model's largest extent smaller than 1 mm or any extent larger than 1 km
+//! ([`MIN_EXTENT_M`], [`MAX_EXTENT_M`]) is refused before the mesh is touched by it.
 
 use std::fmt;
 use std::str::FromStr;
@@ -14,7 +16,6 @@ use std::str::FromStr;
 use nalgebra::{Matrix3, Vector3};
 
 use super::Mesh;
-use crate::procedural::DimsRange;
 
 /// Normals of faces meeting at a vertex are averaged only when they are closer than this
 /// angle; sharper edges keep one normal per side (hard edges on CAD models stay hard).
@@ -26,6 +27,13 @@ pub const DEGENERATE_AREA_RATIO: f64 = 1e-14;
 /// Catalog sizes whose per-axis scale factors differ by more than this ratio are reported:
 /// the model is stretched to them, which changes its proportions.
 pub const ANISOTROPY_WARNING_RATIO: f64 = 1.05;
+
+/// The smallest largest-extent a normalised model may have, metres (1 mm): anything smaller
+/// is a unit mistake (`--scale-from file` on a file in the wrong unit), not an object.
+pub const MIN_EXTENT_M: f64 = 1e-3;
+
+/// The largest extent a normalised model may have along any axis, metres (1 km).
+pub const MAX_EXTENT_M: f64 = 1e3;
 
 /// One signed coordinate axis of a model file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -196,15 +204,6 @@ pub struct SizePrior {
     pub max_m: [f64; 3],
 }
 
-impl From<DimsRange> for SizePrior {
-    fn from(range: DimsRange) -> Self {
-        Self {
-            min_m: range.min_m,
-            max_m: range.max_m,
-        }
-    }
-}
-
 impl SizePrior {
     /// The uniform scale factor for a model whose dimensions in metres (after the file's unit)
     /// are `dims_m`; 1 where they already fit.
@@ -293,6 +292,16 @@ pub enum NormaliseError {
     /// A known size names no dimension at all.
     #[error("the known size gives no dimension")]
     NoDimension,
+    /// The scale makes the model implausibly large or small (see [`MIN_EXTENT_M`] and
+    /// [`MAX_EXTENT_M`]).
+    #[error(
+        "scaled to {} x {} x {} m, outside the accepted sizes (largest extent at least {MIN_EXTENT_M} m, none above {MAX_EXTENT_M} m); check the unit or the catalog size",
+        extents_m[0], extents_m[1], extents_m[2]
+    )]
+    ImplausibleSize {
+        /// The extents the scale would give, metres.
+        extents_m: [f64; 3],
+    },
 }
 
 const AXIS_NAMES: [&str; 3] = ["x", "y", "z"];
@@ -371,6 +380,11 @@ pub fn normalise(
     transform(mesh, &rotation);
     let dims = mesh.dims();
     let (scale, warnings) = scale_factors(target, [dims.x, dims.y, dims.z])?;
+    let extents_m = [dims.x * scale[0], dims.y * scale[1], dims.z * scale[2]];
+    let largest = extents_m.iter().copied().fold(0.0, f64::max);
+    if !(MIN_EXTENT_M..=MAX_EXTENT_M).contains(&largest) {
+        return Err(NormaliseError::ImplausibleSize { extents_m });
+    }
     let linear = Matrix3::from_diagonal(&Vector3::from(scale));
     transform(mesh, &linear);
     mesh.centre_on_box();
@@ -478,9 +492,26 @@ pub fn has_usable_normals(mesh: &Mesh) -> bool {
         })
 }
 
+/// Vertices with at most this many incident triangles get the exact crease rule of
+/// [`compute_normals`] (quadratic in the count); busier ones (a cone's apex, the hub of a
+/// fan-triangulated polygon) a linear-time one.
+pub const EXACT_NORMALS_MAX_TRIANGLES: usize = 64;
+
+/// Slack of the single-group test of [`compute_normals`], radians: far above f64 rounding of
+/// the dot products, far below any crease that matters.
+const SINGLE_GROUP_MARGIN_RAD: f64 = 1e-6;
+
 /// Replaces the normals by area-weighted averages of the face normals around each vertex,
 /// averaging only faces within [`CREASE_ANGLE_RAD`] of each other: a vertex on a hard edge is
 /// split, one copy per side. Triangles must be non-degenerate.
+///
+/// At a vertex with more than [`EXACT_NORMALS_MAX_TRIANGLES`] triangles the faces are
+/// grouped instead of compared pairwise, so the time is linear in the triangles: when every
+/// face lies within half the crease angle of their mean direction (all pairs within the
+/// crease, as on the flat hub of a polygon fan), the result is the exact rule's, summed in
+/// the same order; otherwise each face joins the first group whose first face lies within
+/// half the crease angle (the groups' first faces are that far apart, so there are a bounded
+/// number), and gets its group's sum.
 pub fn compute_normals(mesh: &mut Mesh) {
     let faces: Vec<Vector3<f64>> = mesh
         .triangles
@@ -498,6 +529,8 @@ pub fn compute_normals(mesh: &mut Mesh) {
         .iter()
         .map(|n| n.try_normalize(0.0).unwrap_or_else(Vector3::y))
         .collect();
+    // The sum of face normals each corner at a busy vertex gets, by `3 * face + corner`.
+    let grouped = grouped_corner_sums(mesh, &incident, &faces, &unit);
 
     let old_positions = std::mem::take(&mut mesh.positions);
     let old_uvs = std::mem::take(&mut mesh.uvs);
@@ -507,12 +540,18 @@ pub fn compute_normals(mesh: &mut Mesh) {
     for f in 0..mesh.triangles.len() {
         for corner in 0..3 {
             let v = mesh.triangles[f][corner] as usize;
-            let mut sum = Vector3::zeros();
-            for &g in &incident[v] {
-                if unit[f].dot(&unit[g]) >= cos_crease {
-                    sum += faces[g];
+            let sum = match grouped.get(&(3 * f + corner)) {
+                Some(sum) => *sum,
+                None => {
+                    let mut sum = Vector3::zeros();
+                    for &g in &incident[v] {
+                        if unit[f].dot(&unit[g]) >= cos_crease {
+                            sum += faces[g];
+                        }
+                    }
+                    sum
                 }
-            }
+            };
             let normal = sum.try_normalize(0.0).unwrap_or(unit[f]);
             let existing = split[v]
                 .iter()
@@ -534,6 +573,66 @@ pub fn compute_normals(mesh: &mut Mesh) {
             mesh.triangles[f][corner] = index;
         }
     }
+}
+
+/// The face-normal sums of the corners at vertices with more than
+/// [`EXACT_NORMALS_MAX_TRIANGLES`] triangles (see [`compute_normals`]), keyed by
+/// `3 * face + corner`.
+fn grouped_corner_sums(
+    mesh: &Mesh,
+    incident: &[Vec<usize>],
+    faces: &[Vector3<f64>],
+    unit: &[Vector3<f64>],
+) -> std::collections::HashMap<usize, Vector3<f64>> {
+    let cos_half = (CREASE_ANGLE_RAD / 2.0 - SINGLE_GROUP_MARGIN_RAD).cos();
+    let mut out = std::collections::HashMap::new();
+    for (v, around) in incident.iter().enumerate() {
+        if around.len() <= EXACT_NORMALS_MAX_TRIANGLES {
+            continue;
+        }
+        let corner_of = |g: usize| {
+            let t = mesh.triangles[g];
+            3 * g + t.iter().position(|&i| i as usize == v).unwrap_or(0)
+        };
+        let mean = around
+            .iter()
+            .fold(Vector3::zeros(), |acc, &g| acc + unit[g])
+            .try_normalize(0.0);
+        if let Some(mean) = mean
+            && around.iter().all(|&g| unit[g].dot(&mean) >= cos_half)
+        {
+            let mut sum = Vector3::zeros();
+            for &g in around {
+                sum += faces[g];
+            }
+            out.extend(around.iter().map(|&g| (corner_of(g), sum)));
+            continue;
+        }
+        // (first face's unit normal, sum of the group's face normals)
+        let mut groups: Vec<(Vector3<f64>, Vector3<f64>)> = Vec::new();
+        let mut group_of = Vec::with_capacity(around.len());
+        for &g in around {
+            let k = match groups
+                .iter()
+                .position(|(first, _)| first.dot(&unit[g]) >= cos_half)
+            {
+                Some(k) => k,
+                None => {
+                    groups.push((unit[g], Vector3::zeros()));
+                    groups.len() - 1
+                }
+            };
+            groups[k].1 += faces[g];
+            group_of.push(k);
+        }
+        out.extend(
+            around
+                .iter()
+                .zip(&group_of)
+                .map(|(&g, &k)| (corner_of(g), groups[k].1)),
+        );
+    }
+    out
 }
 
 #[cfg(test)]
@@ -578,6 +677,172 @@ mod tests {
                 base_color: [0.5; 3],
                 base_color_texture: None,
             }],
+        }
+    }
+
+    /// The rule of [`compute_normals`] applied pairwise at every vertex, whatever its triangle
+    /// count: the reference the fast paths must equal, byte for byte, on ordinary meshes.
+    fn reference_normals(mesh: &mut Mesh) {
+        let faces: Vec<Vector3<f64>> = mesh
+            .triangles
+            .iter()
+            .map(|t| face_normal(mesh, t))
+            .collect();
+        let mut incident: Vec<Vec<usize>> = vec![Vec::new(); mesh.positions.len()];
+        for (f, t) in mesh.triangles.iter().enumerate() {
+            for &i in t {
+                incident[i as usize].push(f);
+            }
+        }
+        let cos_crease = CREASE_ANGLE_RAD.cos();
+        let unit: Vec<Vector3<f64>> = faces
+            .iter()
+            .map(|n| n.try_normalize(0.0).unwrap_or_else(Vector3::y))
+            .collect();
+        let old_positions = std::mem::take(&mut mesh.positions);
+        let old_uvs = std::mem::take(&mut mesh.uvs);
+        mesh.normals.clear();
+        let mut split: Vec<Vec<(u32, Vector3<f64>)>> = vec![Vec::new(); old_positions.len()];
+        for f in 0..mesh.triangles.len() {
+            for corner in 0..3 {
+                let v = mesh.triangles[f][corner] as usize;
+                let mut sum = Vector3::zeros();
+                for &g in &incident[v] {
+                    if unit[f].dot(&unit[g]) >= cos_crease {
+                        sum += faces[g];
+                    }
+                }
+                let normal = sum.try_normalize(0.0).unwrap_or(unit[f]);
+                let existing = split[v]
+                    .iter()
+                    .find(|(_, n)| (n - normal).norm() < 1e-6)
+                    .map(|(i, _)| *i);
+                let index = match existing {
+                    Some(i) => i,
+                    None => {
+                        let i = mesh.positions.len() as u32;
+                        mesh.positions.push(old_positions[v]);
+                        mesh.normals.push(to_f32(normal));
+                        if !old_uvs.is_empty() {
+                            mesh.uvs.push(old_uvs[v]);
+                        }
+                        split[v].push((i, normal));
+                        i
+                    }
+                };
+                mesh.triangles[f][corner] = index;
+            }
+        }
+    }
+
+    /// A cone: `segments` triangles around the apex (one vertex), a fan base around its centre,
+    /// radius 1 and height `height`, the rim jittered so that no two faces are alike.
+    fn cone(segments: usize, height: f32) -> Mesh {
+        let mut positions = vec![[0.0, height, 0.0], [0.0, 0.0, 0.0]];
+        for k in 0..segments {
+            let a = k as f32 / segments as f32 * std::f32::consts::TAU;
+            let r = 1.0 + 0.01 * ((k * 7919) % 13) as f32 / 13.0;
+            positions.push([r * a.cos(), 0.0, -r * a.sin()]);
+        }
+        let mut triangles = Vec::new();
+        for k in 0..segments {
+            let (a, b) = (2 + k as u32, 2 + ((k + 1) % segments) as u32);
+            triangles.push([0, a, b]);
+            triangles.push([1, b, a]);
+        }
+        let mut mesh = shared_box([1.0; 3]);
+        mesh.triangle_materials = vec![0; triangles.len()];
+        mesh.positions = positions;
+        mesh.triangles = triangles;
+        mesh
+    }
+
+    /// A UV sphere of `rings x segments` with jittered radii (but round rings next to the
+    /// poles); its poles touch `segments` triangles each.
+    fn sphere(rings: usize, segments: usize) -> Mesh {
+        let mut positions = vec![[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]];
+        for r in 1..rings {
+            let polar = r as f32 / rings as f32 * std::f32::consts::PI;
+            for k in 0..segments {
+                let a = k as f32 / segments as f32 * std::f32::consts::TAU;
+                // The rings next to the poles stay round, so that each pole's faces lie
+                // within a few degrees of one another.
+                let jitter = if r == 1 || r == rings - 1 { 0.0 } else { 0.02 };
+                let radius = 1.0 + jitter * (((r * 31 + k * 17) % 11) as f32 / 11.0);
+                positions.push([
+                    radius * polar.sin() * a.cos(),
+                    radius * polar.cos(),
+                    -radius * polar.sin() * a.sin(),
+                ]);
+            }
+        }
+        let at = |r: usize, k: usize| (2 + (r - 1) * segments + k % segments) as u32;
+        let mut triangles = Vec::new();
+        for k in 0..segments {
+            triangles.push([0, at(1, k), at(1, k + 1)]);
+            triangles.push([1, at(rings - 1, k + 1), at(rings - 1, k)]);
+            for r in 1..rings - 1 {
+                triangles.push([at(r, k), at(r + 1, k), at(r + 1, k + 1)]);
+                triangles.push([at(r, k), at(r + 1, k + 1), at(r, k + 1)]);
+            }
+        }
+        let mut mesh = shared_box([1.0; 3]);
+        mesh.triangle_materials = vec![0; triangles.len()];
+        mesh.positions = positions;
+        mesh.triangles = triangles;
+        mesh
+    }
+
+    #[test]
+    fn normals_are_the_pairwise_rules_bytes_on_ordinary_and_flat_hubbed_meshes() {
+        // Boxes (hard edges), a sphere whose poles take the single-group path (200 triangles
+        // each, all within a degree of the pole), cones with few and with many triangles at a
+        // flat apex, and a cone whose apex has a crease all round (under the exact limit).
+        let meshes = [
+            shared_box([1.0, 2.0, 3.0]),
+            sphere(40, 200),
+            cone(40, 0.3),
+            cone(500, 0.01),
+            cone(EXACT_NORMALS_MAX_TRIANGLES, 3.0),
+        ];
+        for (k, mesh) in meshes.into_iter().enumerate() {
+            let mut fast = mesh.clone();
+            let mut reference = mesh;
+            compute_normals(&mut fast);
+            reference_normals(&mut reference);
+            let first = fast
+                .triangles
+                .iter()
+                .zip(&reference.triangles)
+                .position(|(a, b)| a != b);
+            assert_eq!(first, None, "mesh {k}: first differing triangle");
+            let bits = |m: &Mesh| -> Vec<[u32; 3]> {
+                m.normals.iter().map(|n| n.map(f32::to_bits)).collect()
+            };
+            assert_eq!(bits(&fast), bits(&reference), "mesh {k}");
+            assert_eq!(fast.positions, reference.positions, "mesh {k}");
+        }
+    }
+
+    #[test]
+    fn a_busy_apex_with_creases_all_round_gets_normals_within_the_crease_of_its_faces() {
+        let mut mesh = cone(5_000, 3.0);
+        let faces: Vec<Vector3<f64>> = mesh
+            .triangles
+            .iter()
+            .map(|t| face_normal(&mesh, t).normalize())
+            .collect();
+        compute_normals(&mut mesh);
+        for (f, t) in mesh.triangles.iter().enumerate() {
+            for &i in t {
+                let n = to_f64(mesh.normals[i as usize]);
+                assert!((n.norm() - 1.0).abs() < 1e-6);
+                assert!(
+                    n.dot(&faces[f]) >= CREASE_ANGLE_RAD.cos() - 1e-9,
+                    "face {f}: normal {n:?} is more than the crease angle from {:?}",
+                    faces[f]
+                );
+            }
         }
     }
 

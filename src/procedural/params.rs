@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 
 use rand::RngExt as _;
 
+use crate::mesh::normalise::SizePrior;
 use crate::seed::{SynthRng, rng_from_seed};
 
 /// A closed range `[min, max]` of a continuous model parameter (metres, radians or a ratio, as
@@ -54,6 +55,17 @@ impl DimsRange {
         (0..3).all(|a| {
             (self.min_m[a] - DIMS_ROUNDING_M..=self.max_m[a] + DIMS_ROUNDING_M).contains(&dims_m[a])
         })
+    }
+}
+
+/// A family's box limits as the size prior that scales library models of its category into
+/// the same range (the conversion lives here so that `mesh` never depends on `procedural`).
+impl From<DimsRange> for SizePrior {
+    fn from(range: DimsRange) -> Self {
+        Self {
+            min_m: range.min_m,
+            max_m: range.max_m,
+        }
     }
 }
 

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 /// A closed interval `[min, max]`, written `[min, max]` in scene files and drawn uniformly.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(from = "[f64; 2]", into = "[f64; 2]")]
+#[serde(try_from = "Vec<f64>", into = "[f64; 2]")]
 pub struct Interval {
     /// The lower bound.
     pub min: f64,
@@ -47,6 +47,28 @@ impl Interval {
 impl From<[f64; 2]> for Interval {
     fn from([min, max]: [f64; 2]) -> Self {
         Self::new(min, max)
+    }
+}
+
+/// A scene-file array that is not `[min, max]`.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("expected [min, max] (2 numbers), got {count} number{}", if *count == 1 { "" } else { "s" })]
+pub struct IntervalLengthError {
+    /// How many numbers the array holds.
+    pub count: usize,
+}
+
+/// Exactly two numbers: a longer or shorter array is an error, never truncated.
+impl TryFrom<Vec<f64>> for Interval {
+    type Error = IntervalLengthError;
+
+    fn try_from(values: Vec<f64>) -> Result<Self, Self::Error> {
+        match values.as_slice() {
+            &[min, max] => Ok(Self::new(min, max)),
+            _ => Err(IntervalLengthError {
+                count: values.len(),
+            }),
+        }
     }
 }
 

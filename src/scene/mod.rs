@@ -7,7 +7,8 @@
 //! [`SceneSpec::sample_view`]; [`Background::render`] draws the sampled background on the CPU.
 //! Every key is documented in `docs/scene.md`.
 //!
-//! Split: `spec` (the file's structure, presets, TOML in and out), `validate` (ranges),
+//! Split: `spec` (the file's structure, data only), `load` (TOML in and out, presets and
+//! validated overrides, on top of `spec` and `validate`), `validate` (ranges),
 //! `distribution` (intervals and focal distributions), `sample` (the per-sample draws and the
 //! pose construction), `layout` (several objects on one ground plane), `background` (CPU
 //! backgrounds), `randomisation` (the per-sample domain-randomisation draws), `error`.
@@ -16,6 +17,7 @@ mod background;
 mod distribution;
 mod error;
 pub mod layout;
+mod load;
 mod randomisation;
 mod sample;
 mod spec;
@@ -25,8 +27,11 @@ pub use background::{
     Background, NOISE_CELL_FRACTION, NOISE_CONTRAST, NOISE_GRID_STEP_PX, NOISE_MAX_OCTAVES,
     NOISE_MIN_CELL_PX, NOISE_PERSISTENCE,
 };
-pub use distribution::{FocalDistribution, Interval, normal_cdf, normal_quantile};
+pub use distribution::{
+    FocalDistribution, Interval, IntervalLengthError, normal_cdf, normal_quantile,
+};
 pub use error::SceneError;
+pub use load::PRESET_NAMES;
 pub use randomisation::{
     PhotoCrop, RANDOMISATION_DRAWS_PER_OBJECT, RANDOMISATION_DRAWS_PER_SAMPLE,
     SampledRandomisation, SensorNoise,
@@ -35,6 +40,6 @@ pub use sample::{
     DRAWS_PER_VIEW, Light, SampledView, centred_rotation, pose_through_pixel, view_direction,
 };
 pub use spec::{
-    BackgroundSpec, CameraSpec, CategoryMix, ImageSpec, LightingSpec, ObjectsSpec, PRESET_NAMES,
-    PoseSpec, RandomisationSpec, SceneSpec,
+    BackgroundSpec, CameraSpec, CategoryMix, ImageSpec, LightingSpec, ObjectsSpec, PoseSpec,
+    RandomisationSpec, SceneSpec,
 };

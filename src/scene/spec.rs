@@ -1,38 +1,13 @@
-//! `SceneSpec`: a scene file parsed with serde (unknown keys rejected) and then validated
-//! (every range checked, errors naming the full key path); the built-in presets; and
-//! serialisation of the resolved scene back to TOML for the dataset manifest.
+//! `SceneSpec`: the structure of a scene file, data only. Parsing, the built-in presets and
+//! the validated overrides live in `load`, the ranges in `validate`.
 //!
 //! The struct mirrors the file: one struct per `[section]`, field names equal to the keys,
 //! angles in degrees (`*_deg`) as written. Samplers convert to radians.
-
-use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use crate::category::Category;
 use crate::scene::distribution::{FocalDistribution, Interval};
-use crate::scene::error::SceneError;
-use crate::scene::validate;
-
-/// Names of the built-in presets, each embedded from `scenes/<name>.toml`.
-pub const PRESET_NAMES: [&str; 8] = [
-    "default", "chair", "table", "sofa", "bed", "car", "multi", "pretrain",
-];
-
-/// The text of a built-in preset.
-fn preset_text(name: &str) -> Option<&'static str> {
-    Some(match name {
-        "default" => include_str!("../../scenes/default.toml"),
-        "chair" => include_str!("../../scenes/chair.toml"),
-        "table" => include_str!("../../scenes/table.toml"),
-        "sofa" => include_str!("../../scenes/sofa.toml"),
-        "bed" => include_str!("../../scenes/bed.toml"),
-        "car" => include_str!("../../scenes/car.toml"),
-        "multi" => include_str!("../../scenes/multi.toml"),
-        "pretrain" => include_str!("../../scenes/pretrain.toml"),
-        _ => return None,
-    })
-}
 
 /// A validated scene: image size, object source, and the distributions of camera, pose,
 /// lighting and background that every sample is drawn from.
@@ -44,16 +19,16 @@ fn preset_text(name: &str) -> Option<&'static str> {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SceneSpec {
-    image: ImageSpec,
-    objects: ObjectsSpec,
-    camera: CameraSpec,
-    pose: PoseSpec,
-    lighting: LightingSpec,
-    background: BackgroundSpec,
+    pub(super) image: ImageSpec,
+    pub(super) objects: ObjectsSpec,
+    pub(super) camera: CameraSpec,
+    pub(super) pose: PoseSpec,
+    pub(super) lighting: LightingSpec,
+    pub(super) background: BackgroundSpec,
     /// Left out of the serialised scene while every key is at its default, so that scenes
     /// without randomisation keep the manifest bytes they had before the section existed.
     #[serde(skip_serializing_if = "RandomisationSpec::is_default")]
-    randomisation: RandomisationSpec,
+    pub(super) randomisation: RandomisationSpec,
 }
 
 /// `[image]`: the size of the rendered images.
@@ -306,38 +281,6 @@ impl RandomisationSpec {
 }
 
 impl SceneSpec {
-    /// Parses and validates a scene from TOML text; `origin` (a path, or `preset:<name>`)
-    /// prefixes every error message.
-    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, SceneError> {
-        let spec: Self = toml::from_str(text).map_err(|err| parse_error(&err, text, origin))?;
-        validate::validate(&spec, origin)?;
-        Ok(spec)
-    }
-
-    /// Reads, parses and validates a scene file.
-    pub fn load(path: &Path) -> Result<Self, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
-    }
-
-    /// A built-in preset by name: `default` or a category name (see [`PRESET_NAMES`]).
-    pub fn preset(name: &str) -> Result<Self, SceneError> {
-        let text = preset_text(name).ok_or_else(|| SceneError::UnknownPreset {
-            name: name.to_owned(),
-            known: PRESET_NAMES.join(", "),
-        })?;
-        Self::from_toml_str(text, &format!("preset:{name}"))
-    }
-
-    /// The resolved scene, every key included, as TOML (it parses back to an equal scene);
-    /// `[randomisation]` is left out while it holds only defaults.
-    pub fn to_toml_string(&self) -> Result<String, SceneError> {
-        Ok(toml::to_string(self)?)
-    }
-
     /// `[image]`.
     pub fn image(&self) -> &ImageSpec {
         &self.image
@@ -371,110 +314,5 @@ impl SceneSpec {
     /// `[randomisation]`.
     pub fn randomisation(&self) -> &RandomisationSpec {
         &self.randomisation
-    }
-
-    /// The scene with another image size (e.g. from `--size WxH`), validated like a file value;
-    /// `origin` names where the override came from in errors.
-    pub fn with_image_size(
-        mut self,
-        width: u32,
-        height: u32,
-        origin: &str,
-    ) -> Result<Self, SceneError> {
-        self.image = ImageSpec { width, height };
-        validate::validate(&self, origin)?;
-        Ok(self)
-    }
-
-    /// The scene with another category (e.g. from `--category`).
-    pub fn with_category(mut self, category: Category) -> Self {
-        self.objects.category = category;
-        self
-    }
-
-    /// The scene with another number of objects per image (e.g. from `--objects MIN..MAX`),
-    /// validated like a file value; `origin` names where the override came from in errors.
-    pub fn with_objects_per_image(
-        mut self,
-        min: u32,
-        max: u32,
-        origin: &str,
-    ) -> Result<Self, SceneError> {
-        self.objects.min = min;
-        self.objects.max = max;
-        validate::validate(&self, origin)?;
-        Ok(self)
-    }
-
-    /// The scene with another model pool size, validated like a file value.
-    pub fn with_procedural_models(mut self, count: u32, origin: &str) -> Result<Self, SceneError> {
-        self.objects.procedural_models = count;
-        validate::validate(&self, origin)?;
-        Ok(self)
-    }
-}
-
-/// Turns a TOML/serde error into a one-line [`SceneError::Parse`] with line and column.
-fn parse_error(err: &toml::de::Error, text: &str, origin: &str) -> SceneError {
-    let (line, column) = err
-        .span()
-        .map(|span| line_column(text, span.start))
-        .unwrap_or((0, 0));
-    SceneError::Parse {
-        origin: origin.to_owned(),
-        line,
-        column,
-        message: err.message().trim().replace('\n', "; "),
-    }
-}
-
-/// 1-based line and column (in characters) of a byte offset.
-fn line_column(text: &str, offset: usize) -> (usize, usize) {
-    let before = text.get(..offset).unwrap_or(text);
-    let line = before.matches('\n').count() + 1;
-    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
-    let column = before[line_start..].chars().count() + 1;
-    (line, column)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn default_preset_equals_default() {
-        let preset = SceneSpec::preset("default").expect("default preset");
-        assert_eq!(preset, SceneSpec::default());
-    }
-
-    #[test]
-    fn toml_round_trip() {
-        for name in PRESET_NAMES {
-            let spec = SceneSpec::preset(name).expect("preset");
-            let text = spec.to_toml_string().expect("serialise");
-            let back = SceneSpec::from_toml_str(&text, "round-trip").expect("parse back");
-            assert_eq!(back, spec, "{name}:\n{text}");
-        }
-    }
-
-    #[test]
-    fn line_column_counts_from_one() {
-        let text = "a = 1\nbb = 2\n";
-        assert_eq!(line_column(text, 0), (1, 1));
-        assert_eq!(line_column(text, 6), (2, 1));
-        assert_eq!(line_column(text, 8), (2, 3));
-    }
-
-    #[test]
-    fn empty_file_is_the_default_scene() {
-        let spec = SceneSpec::from_toml_str("", "empty").expect("empty scene");
-        assert_eq!(spec, SceneSpec::default());
-    }
-
-    #[test]
-    fn integers_are_accepted_for_real_values() {
-        let spec = SceneSpec::from_toml_str("[lighting]\nazimuth_deg = [-90, 90]\n", "ints")
-            .expect("integer bounds");
-        assert_eq!(spec.lighting().azimuth_deg, Interval::new(-90.0, 90.0));
     }
 }
