@@ -134,45 +134,62 @@ pub struct BadFaceIndex {
 /// Finds the first `f` (or `l`, `p`) element whose index is zero or refers beyond the
 /// vertices, texture coordinates or normals defined so far (negative indices count back).
 pub fn check_face_indices(text: &str) -> Option<BadFaceIndex> {
-    const WHAT: [&str; 3] = ["vertex", "texture coordinate", "normal"];
     let mut counts = [0usize; 3];
     for (n, line) in text.lines().enumerate() {
-        let mut words = line.split_whitespace();
-        match words.next() {
-            Some("v") => counts[0] += 1,
-            Some("vt") => counts[1] += 1,
-            Some("vn") => counts[2] += 1,
-            Some("f" | "l" | "p") => {
-                for word in words {
-                    for (slot, part) in word.split('/').enumerate().take(3) {
-                        if part.is_empty() {
-                            continue;
-                        }
-                        // Unparsable indices are the parser's to report.
-                        let Ok(index) = part.parse::<i64>() else {
-                            continue;
-                        };
-                        let count = counts[slot];
-                        let resolved = if index < 0 {
-                            count as i64 + index
-                        } else {
-                            index - 1
-                        };
-                        if index == 0 || resolved < 0 || resolved >= count as i64 {
-                            return Some(BadFaceIndex {
-                                line: n + 1,
-                                what: WHAT[slot],
-                                index,
-                                count,
-                            });
-                        }
-                    }
-                }
-            }
-            _ => {}
+        if let Some(bad) = line_bad_indices(n + 1, line, &mut counts).next() {
+            return Some(bad);
         }
     }
     None
+}
+
+/// What an index slot (`v/vt/vn`) of a face element names, for errors.
+const INDEX_WHAT: [&str; 3] = ["vertex", "texture coordinate", "normal"];
+
+/// Counts a `v`, `vt` or `vn` line in `counts`; for an `f`, `l` or `p` line, the indices
+/// that are zero or refer beyond what `counts` says is defined (negative ones count back).
+fn line_bad_indices<'a>(
+    line_number: usize,
+    line: &'a str,
+    counts: &'a mut [usize; 3],
+) -> impl Iterator<Item = BadFaceIndex> + 'a {
+    let mut words = line.split_whitespace();
+    let element = match words.next() {
+        Some("v") => {
+            counts[0] += 1;
+            false
+        }
+        Some("vt") => {
+            counts[1] += 1;
+            false
+        }
+        Some("vn") => {
+            counts[2] += 1;
+            false
+        }
+        Some("f" | "l" | "p") => true,
+        _ => false,
+    };
+    let counts = *counts;
+    words
+        .filter(move |_| element)
+        .flat_map(|word| word.split('/').enumerate().take(3))
+        .filter_map(move |(slot, part)| {
+            // Empty and unparsable indices are the parser's to report.
+            let index = part.parse::<i64>().ok()?;
+            let count = counts[slot];
+            let resolved = if index < 0 {
+                count as i64 + index
+            } else {
+                index - 1
+            };
+            (index == 0 || resolved < 0 || resolved >= count as i64).then_some(BadFaceIndex {
+                line: line_number,
+                what: INDEX_WHAT[slot],
+                index,
+                count,
+            })
+        })
 }
 
 /// What [`repair_face_indices`] changed.
@@ -189,7 +206,6 @@ pub struct FaceRepairs {
 /// corners), as if the file had not given it. A bad vertex index cannot be repaired and is
 /// returned as the error. `Ok(None)`: nothing to repair.
 pub fn repair_face_indices(text: &str) -> Result<Option<(String, FaceRepairs)>, BadFaceIndex> {
-    const WHAT: [&str; 3] = ["vertex", "texture coordinate", "normal"];
     let mut counts = [0usize; 3];
     let mut repairs = FaceRepairs::default();
     // The repaired text, started at the first repair: everything before it is copied once.
@@ -199,50 +215,14 @@ pub fn repair_face_indices(text: &str) -> Result<Option<(String, FaceRepairs)>, 
     for (n, line) in text.split_inclusive('\n').enumerate() {
         let start = line_start;
         line_start += line.len();
-        let mut words = line.split_whitespace();
-        let keyword = words.next();
-        match keyword {
-            Some("v") => counts[0] += 1,
-            Some("vt") => counts[1] += 1,
-            Some("vn") => counts[2] += 1,
-            Some("f" | "l" | "p") => {}
-            _ => continue,
-        }
-        if !matches!(keyword, Some("f" | "l" | "p")) {
-            continue;
-        }
         let mut drop = [false; 3];
-        for word in words {
-            for (slot, part) in word.split('/').enumerate().take(3) {
-                if part.is_empty() {
-                    continue;
-                }
-                // Unparsable indices are the parser's to report.
-                let Ok(index) = part.parse::<i64>() else {
-                    continue;
-                };
-                let count = counts[slot];
-                let resolved = if index < 0 {
-                    count as i64 + index
-                } else {
-                    index - 1
-                };
-                if index == 0 || resolved < 0 || resolved >= count as i64 {
-                    let bad = BadFaceIndex {
-                        line: n + 1,
-                        what: WHAT[slot],
-                        index,
-                        count,
-                    };
-                    if slot == 0 {
-                        return Err(bad);
-                    }
-                    if repairs.first.is_none() {
-                        repairs.first = Some(bad);
-                    }
-                    drop[slot] = true;
-                }
+        for bad in line_bad_indices(n + 1, line, &mut counts) {
+            let slot = INDEX_WHAT.iter().position(|w| *w == bad.what).unwrap_or(0);
+            if slot == 0 {
+                return Err(bad);
             }
+            drop[slot] = true;
+            repairs.first.get_or_insert(bad);
         }
         if !drop[1] && !drop[2] {
             continue;
