@@ -12,7 +12,7 @@ use synth::dataset::exr::{ExrCompression, encode_depth, encode_location_field};
 use synth::dataset::manifest::{Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo};
 use synth::dataset::png::{encode_mask, encode_rgb};
 use synth::dataset::{ImageAnnotation, ModelRef, ObjectAnnotation};
-use synth::export::{SourceDataset, bop, coco, nocs, pix3d, rle::Rle};
+use synth::export::{IfExists, SourceDataset, bop, coco, nocs, pix3d, rle::Rle};
 use synth::geometry::{Box2, box_corners, project_box_corners, vector19};
 
 use crate::util::{TempDir, stderr, synth};
@@ -260,7 +260,7 @@ fn pose(yaw: f64, pitch: f64, t: [f64; 3]) -> Pose {
 
 /// Three images: one box; a box truncated by the left edge; two boxes, one hiding part of the
 /// other.
-fn box_dataset(dir: &TempDir) -> SourceDataset {
+pub(crate) fn box_dataset(dir: &TempDir) -> SourceDataset {
     let models = [
         BoxModel {
             id: "box-a",
@@ -309,7 +309,7 @@ fn coco_masks_boxes_and_keypoints_match_the_dataset() {
     let dir = TempDir::new("export-coco");
     let ds = box_dataset(&dir);
     let out = dir.path().join("coco.json");
-    let summary = coco::export(&ds, &out).expect("export");
+    let summary = coco::export(&ds, &out, IfExists::Refuse).expect("export");
     assert_eq!((summary.images, summary.annotations), (3, 4));
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&out).expect("read")).expect("json");
@@ -364,7 +364,7 @@ fn bop_silhouettes_units_and_boxes_follow_the_rules() {
     let dir = TempDir::new("export-bop");
     let ds = box_dataset(&dir);
     let out = dir.path().join("bop");
-    let summary = bop::export(&ds, &out).expect("export");
+    let summary = bop::export(&ds, &out, IfExists::Refuse).expect("export");
     assert_eq!(
         (
             summary.scenes,
@@ -471,7 +471,7 @@ fn pix3d_models_project_onto_the_masks() {
     let dir = TempDir::new("export-pix3d");
     let ds = box_dataset(&dir);
     let out = dir.path().join("pix3d.json");
-    let summary = pix3d::export(&ds, &out).expect("export");
+    let summary = pix3d::export(&ds, &out, IfExists::Refuse).expect("export");
     assert_eq!((summary.entries, summary.models), (4, 2));
     let entries: Vec<serde_json::Value> =
         serde_json::from_slice(&std::fs::read(&out).expect("read")).expect("json");
@@ -536,7 +536,7 @@ fn nocs_coordinates_decode_to_the_location_field() {
     let dir = TempDir::new("export-nocs");
     let ds = box_dataset(&dir);
     let out = dir.path().join("nocs");
-    nocs::export(&ds, &out).expect("export");
+    nocs::export(&ds, &out, IfExists::Refuse).expect("export");
     let image = &ds.images[2];
     let coord = image::open(out.join("train/00000/0002_coord.png"))
         .expect("png")

@@ -4,6 +4,7 @@ mod util;
 
 mod check;
 mod export;
+mod export_safety;
 mod generate;
 mod golden;
 mod library_generate;

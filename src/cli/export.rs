@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::export::{SourceDataset, bop, coco, nocs, pix3d};
+use crate::export::{IfExists, SourceDataset, bop, coco, nocs, pix3d};
 
 /// Arguments of `synth export`.
 #[derive(Debug, clap::Args)]
@@ -15,9 +15,14 @@ pub struct ExportArgs {
     pub dataset: PathBuf,
     /// Where to write. coco and pix3d: the JSON file (default DATASET/coco.json,
     /// DATASET/pix3d.json; paths inside it are relative to DATASET). bop and nocs: the output
-    /// folder (default DATASET/bop, DATASET/nocs).
+    /// folder (default DATASET/bop, DATASET/nocs). Never a file or folder of the dataset
+    /// itself. Written aside and renamed into place at the end.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace existing output: a file, or a folder that synth exported (pix3d also replaces
+    /// DATASET/pix3d/ and the Mesh R-CNN file). Without it an existing output is an error.
+    #[arg(long)]
+    pub overwrite: bool,
     /// Print nothing on success.
     #[arg(long)]
     pub quiet: bool,
@@ -40,10 +45,11 @@ pub enum Format {
 pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
     let dataset = SourceDataset::open(&args.dataset)?;
     let default_out = |name: &str| args.dataset.join(name);
+    let if_exists = IfExists::from_overwrite(args.overwrite);
     let (out, report) = match args.format {
         Format::Coco => {
             let out = args.out.unwrap_or_else(|| default_out(coco::DEFAULT_FILE));
-            let s = coco::export(&dataset, &out)?;
+            let s = coco::export(&dataset, &out, if_exists)?;
             let report = format!(
                 "{} images, {} annotations ({} objects without visible pixels left out)",
                 s.images, s.annotations, s.skipped_invisible
@@ -52,7 +58,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         }
         Format::Pix3d => {
             let out = args.out.unwrap_or_else(|| default_out(pix3d::DEFAULT_FILE));
-            let s = pix3d::export(&dataset, &out)?;
+            let s = pix3d::export(&dataset, &out, if_exists)?;
             let report = format!(
                 "{} entries, {} models ({} objects without visible pixels left out); Mesh R-CNN \
                  file {}",
@@ -65,7 +71,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         }
         Format::Bop => {
             let out = args.out.unwrap_or_else(|| default_out(bop::DEFAULT_FOLDER));
-            let s = bop::export(&dataset, &out)?;
+            let s = bop::export(&dataset, &out, if_exists)?;
             let report = format!(
                 "{} scenes, {} images, {} poses, {} models",
                 s.scenes, s.images, s.poses, s.models
@@ -76,7 +82,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             let out = args
                 .out
                 .unwrap_or_else(|| default_out(nocs::DEFAULT_FOLDER));
-            let s = nocs::export(&dataset, &out)?;
+            let s = nocs::export(&dataset, &out, if_exists)?;
             (out, format!("{} images, {} models", s.images, s.models))
         }
     };

@@ -3,11 +3,12 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::export::SourceDataset;
+use crate::dataset::outputs;
+use crate::export::{IfExists, SourceDataset};
 use crate::preview::{self, SheetOptions};
 
 /// File name of the default sheet, inside the dataset root.
-pub const DEFAULT_FILE: &str = "preview.png";
+pub const DEFAULT_FILE: &str = outputs::PREVIEW_FILE;
 
 /// Arguments of `synth preview`.
 #[derive(Debug, clap::Args)]
@@ -23,9 +24,12 @@ pub struct PreviewArgs {
     /// Images wider than this are scaled down to it on the sheet (pixels).
     #[arg(long, default_value_t = preview::DEFAULT_MAX_PANEL_WIDTH_PX)]
     pub max_width: u32,
-    /// The PNG to write (default DATASET/preview.png).
+    /// The PNG to write (default DATASET/preview.png). Never a file of the dataset.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace the PNG if it exists.
+    #[arg(long)]
+    pub overwrite: bool,
     /// Print nothing on success.
     #[arg(long)]
     pub quiet: bool,
@@ -49,7 +53,8 @@ pub fn run(args: PreviewArgs) -> anyhow::Result<ExitCode> {
         columns: args.columns,
         max_panel_width_px: args.max_width,
     };
-    let (w, h) = preview::write_contact_sheet(&dataset, &options, &out)?;
+    let if_exists = IfExists::from_overwrite(args.overwrite);
+    let (w, h) = preview::write_contact_sheet(&dataset, &options, &out, if_exists)?;
     if !args.quiet {
         println!(
             "wrote {} ({w}x{h}, {} samples)",

@@ -3,13 +3,16 @@
 //! Layout of a dataset root (default `generated/<category>/`):
 //! `rgb/{i:06}.png`, `lf/{i:06}.exr`, `mask/{i:06}.png`, `depth/{i:06}.exr`,
 //! `annotations.jsonl` (one [`ImageAnnotation`] per line, in `image_id` order) and
-//! `manifest.json`.
+//! `manifest.json`. What exports and previews add to a root, and how synth tells it from a
+//! user's files, is [`outputs`]; how they write it is [`atomic`].
 
 pub mod annotation;
+pub mod atomic;
 pub mod exr;
 pub mod files;
 pub mod manifest;
 pub mod merge;
+pub mod outputs;
 pub mod png;
 
 use std::fs;

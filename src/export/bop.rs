@@ -14,12 +14,13 @@ use nalgebra::Vector3;
 use serde::{Serialize, Serializer, ser::SerializeMap as _};
 
 use super::raster::{PixelWindow, project_vertices, rasterise_silhouette};
-use super::{ExportError, MM_PER_M, SourceDataset};
+use super::{ExportError, IfExists, MM_PER_M, SourceDataset};
 use crate::category::Category;
+use crate::dataset::outputs;
 use crate::mesh::Mesh;
 
 /// Default output folder, inside the dataset root.
-pub const DEFAULT_FOLDER: &str = "bop";
+pub const DEFAULT_FOLDER: &str = outputs::BOP_FOLDER;
 /// The split folder the scenes go in.
 pub const SPLIT: &str = "train";
 /// Images per scene folder, as in BOP's PBR training sets.
@@ -256,8 +257,16 @@ struct Scene {
     gt_info: IntKeyed<Vec<SceneGtInfo>>,
 }
 
-/// Exports a dataset into a BOP dataset folder `out`.
-pub fn export(dataset: &SourceDataset, out: &Path) -> Result<BopSummary, ExportError> {
+/// Exports a dataset into a BOP dataset folder `out`, built aside and renamed into place at the
+/// end; an existing `out` is replaced only with [`IfExists::Replace`] and if synth wrote it.
+pub fn export(
+    dataset: &SourceDataset,
+    out: &Path,
+    if_exists: IfExists,
+) -> Result<BopSummary, ExportError> {
+    let staged = super::stage_folder(&dataset.root, out, "bop", if_exists)?;
+    // Every file goes into the staged folder, which becomes `out` at the end.
+    let out = staged.path();
     let models = dataset.load_used_models()?;
     let mut obj_ids: BTreeMap<String, u32> = BTreeMap::new();
     let mut info = IntKeyed::default();
@@ -418,6 +427,7 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<BopSummary, ExportE
     if let Some(camera) = camera {
         super::write_json(&out.join("camera.json"), &camera)?;
     }
+    staged.commit()?;
     Ok(BopSummary {
         scenes: scenes.len(),
         images: dataset.images.len(),

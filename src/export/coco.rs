@@ -14,14 +14,14 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::rle::Rle;
-use super::{ExportError, InstanceMask, SourceDataset};
+use super::{ExportError, IfExists, InstanceMask, SourceDataset};
 use crate::category::Category;
-use crate::dataset::{ImageAnnotation, ObjectAnnotation};
+use crate::dataset::{ImageAnnotation, ObjectAnnotation, atomic, outputs};
 use crate::generate::sample::visible_box;
 use crate::geometry::BOX_EDGES;
 
 /// Default file name of the export, inside the dataset root.
-pub const DEFAULT_FILE: &str = "coco.json";
+pub const DEFAULT_FILE: &str = outputs::COCO_FILE;
 
 /// A corner counts as hidden when the surface seen at its pixel is this much closer than it.
 pub const HIDDEN_CORNER_TOLERANCE_M: f64 = 0.01;
@@ -359,10 +359,16 @@ pub fn build(dataset: &SourceDataset) -> Result<(CocoFile, CocoSummary), ExportE
     Ok((file, summary))
 }
 
-/// Exports a dataset as one COCO file.
-pub fn export(dataset: &SourceDataset, out: &Path) -> Result<CocoSummary, ExportError> {
+/// Exports a dataset as one COCO file `out`, written atomically; an existing `out` is replaced
+/// only with [`IfExists::Replace`], and never one of the dataset's own files.
+pub fn export(
+    dataset: &SourceDataset,
+    out: &Path,
+    if_exists: IfExists,
+) -> Result<CocoSummary, ExportError> {
+    super::check_file_output(&dataset.root, out, if_exists)?;
     let (file, summary) = build(dataset)?;
-    super::write_json(out, &file)?;
+    atomic::write_file(out, &super::json_bytes(out, &file)?, if_exists)?;
     Ok(summary)
 }
 

@@ -3,6 +3,12 @@
 //! format per file. Every exporter reads the dataset through [`SourceDataset`] and writes new
 //! files only; the dataset itself is never modified.
 //!
+//! Outputs are written through [`crate::dataset::atomic`]: checked before any work (never on a
+//! file of the dataset; an existing output only with [`IfExists::Replace`]), a file output
+//! written to a temporary and renamed into place, a folder output built in a marked temporary
+//! folder ([`crate::dataset::outputs::EXPORT_MARKER_FILE`]) and renamed into place at the end.
+//! So an interrupted export leaves its old output or none, never half of one.
+//!
 //! The rules each format imposes, and every choice synth makes where a format leaves room, are
 //! in `docs/export.md`.
 
@@ -24,10 +30,12 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use nalgebra::Matrix3;
 use serde::Serialize;
 
+use crate::dataset::atomic::{self, OutputError, StagedDir};
 use crate::dataset::manifest::{Manifest, ModelInfo};
 use crate::dataset::{self, DatasetError, ImageAnnotation};
 use crate::mesh::Mesh;
 
+pub use crate::dataset::atomic::IfExists;
 pub use rle::{Rle, RleError};
 
 /// Why an export failed. Every variant names the file or item it is about.
@@ -37,6 +45,17 @@ pub enum ExportError {
     /// The dataset could not be read.
     #[error(transparent)]
     Dataset(#[from] DatasetError),
+    /// An output may not be written where it was asked for, or could not be put in place.
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    /// Two outputs of one export would land on each other.
+    #[error("{path}: clashes with {other}, which the same export writes")]
+    OutputClash {
+        /// The output asked for.
+        path: PathBuf,
+        /// The other output of the export.
+        other: PathBuf,
+    },
     /// A file could not be read, written or created.
     #[error("{path}: {source}")]
     Io {
@@ -283,21 +302,53 @@ pub fn create_dir(path: &Path) -> Result<(), ExportError> {
     })
 }
 
-/// Writes bytes to a file, creating its folder; atomically, so no reader sees half a file.
+/// Checks, before any work, that an export may write the file `out`: not onto the dataset at
+/// `dataset_root`, and not over an existing file unless `if_exists` says so.
+pub fn check_file_output(
+    dataset_root: &Path,
+    out: &Path,
+    if_exists: IfExists,
+) -> Result<(), ExportError> {
+    atomic::check_outside_dataset(dataset_root, out)?;
+    Ok(atomic::check_file(out, if_exists)?)
+}
+
+/// Starts the folder output `out` of a `synth export FORMAT`: checked as [`check_file_output`]
+/// does for files, then built in a marked temporary folder that [`StagedDir::commit`] renames
+/// to `out`.
+pub fn stage_folder(
+    dataset_root: &Path,
+    out: &Path,
+    format: &str,
+    if_exists: IfExists,
+) -> Result<StagedDir, ExportError> {
+    atomic::check_outside_dataset(dataset_root, out)?;
+    let marker = format!("written by synth export {format}\n");
+    Ok(StagedDir::create(out, &marker, if_exists)?)
+}
+
+/// Writes bytes to a file inside a folder being built (a [`StagedDir`]), creating its folder.
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), ExportError> {
     if let Some(parent) = path.parent() {
         create_dir(parent)?;
     }
-    Ok(dataset::files::write_atomic(path, bytes)?)
+    fs::write(path, bytes).map_err(|source| ExportError::Io {
+        path: path.to_owned(),
+        source,
+    })
 }
 
-/// Writes a value as JSON (compact, keys in struct or map order).
-pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), ExportError> {
-    let bytes = serde_json::to_vec(value).map_err(|e| ExportError::BadFile {
+/// A value as JSON bytes (compact, keys in struct or map order); `path` names the file in errors.
+pub fn json_bytes(path: &Path, value: &impl Serialize) -> Result<Vec<u8>, ExportError> {
+    serde_json::to_vec(value).map_err(|e| ExportError::BadFile {
         path: path.to_owned(),
         problem: format!("cannot serialise JSON: {e}"),
-    })?;
-    write_file(path, &bytes)
+    })
+}
+
+/// Writes a value as JSON into a folder being built.
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), ExportError> {
+    write_file(path, &json_bytes(path, value)?)
 }
 
 /// Copies a file, creating the destination's folder.

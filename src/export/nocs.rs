@@ -10,11 +10,11 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::{ExportError, MM_PER_M, SourceDataset};
-use crate::dataset::ImageAnnotation;
+use super::{ExportError, IfExists, MM_PER_M, SourceDataset};
+use crate::dataset::{ImageAnnotation, outputs};
 
 /// Default output folder, inside the dataset root.
-pub const DEFAULT_FOLDER: &str = "nocs";
+pub const DEFAULT_FOLDER: &str = outputs::NOCS_FOLDER;
 /// The subset folder (`NOCSDataset(subset="train")`).
 pub const SUBSET: &str = "train";
 /// Images per folder in NOCS's CAMERA layout.
@@ -70,7 +70,16 @@ pub struct NocsSummary {
 
 /// Exports a dataset as NOCS-style images into `out`, with `obj_models/train/<category>/<model>/bbox.txt`
 /// giving each model's box in NOCS units (first row the maximum corner, second the minimum).
-pub fn export(dataset: &SourceDataset, out: &Path) -> Result<NocsSummary, ExportError> {
+/// The folder is built aside and renamed into place at the end; an existing `out` is replaced
+/// only with [`IfExists::Replace`] and if synth wrote it.
+pub fn export(
+    dataset: &SourceDataset,
+    out: &Path,
+    if_exists: IfExists,
+) -> Result<NocsSummary, ExportError> {
+    let staged = super::stage_folder(&dataset.root, out, "nocs", if_exists)?;
+    // Every file goes into the staged folder, which becomes `out` at the end.
+    let out = staged.path();
     let mut models = std::collections::BTreeMap::new();
     for image in &dataset.images {
         let base = out.join(stem(image.image_id));
@@ -149,6 +158,7 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<NocsSummary, Export
             text.as_bytes(),
         )?;
     }
+    staged.commit()?;
     Ok(NocsSummary {
         images: dataset.images.len(),
         models: models.len(),

@@ -15,17 +15,18 @@ use std::path::Path;
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
-use super::{ExportError, SourceDataset, model, rows};
+use super::{ExportError, IfExists, SourceDataset, model, rows};
 use crate::category::Category;
-use crate::dataset::{ImageAnnotation, ObjectAnnotation};
+use crate::dataset::atomic::{self, StagedFile};
+use crate::dataset::{ImageAnnotation, ObjectAnnotation, outputs};
 use crate::generate::sample::visible_box;
 
 /// Default file name of the export, inside the dataset root.
-pub const DEFAULT_FILE: &str = "pix3d.json";
-/// File name of the Mesh R-CNN (COCO-style) file, inside the dataset root.
-pub const MESHRCNN_FILE: &str = "pix3d_meshrcnn.json";
+pub const DEFAULT_FILE: &str = outputs::PIX3D_FILE;
+/// File name of the Mesh R-CNN (COCO-style) file, beside the export.
+pub const MESHRCNN_FILE: &str = outputs::PIX3D_MESHRCNN_FILE;
 /// Folder, inside the dataset root, of the masks and models the export writes.
-pub const FOLDER: &str = "pix3d";
+pub const FOLDER: &str = outputs::PIX3D_FOLDER;
 
 /// An object whose visible fraction is below this, but not occluded, is `slightly_occluded`.
 pub const SLIGHTLY_OCCLUDED_BELOW_VISIB_FRACT: f64 = 0.99;
@@ -238,9 +239,35 @@ pub struct Pix3dSummary {
 }
 
 /// Exports `pix3d.json` to `out`, the Mesh R-CNN file beside it, and masks and models under
-/// `<dataset>/pix3d/`.
-pub fn export(dataset: &SourceDataset, out: &Path) -> Result<Pix3dSummary, ExportError> {
+/// `<dataset>/pix3d/`. All three are checked before any work (an existing one is replaced only
+/// with [`IfExists::Replace`], the folder only if synth wrote it), written aside, and renamed
+/// into place together at the end, `out` last.
+pub fn export(
+    dataset: &SourceDataset,
+    out: &Path,
+    if_exists: IfExists,
+) -> Result<Pix3dSummary, ExportError> {
     let root = &dataset.root;
+    let meshrcnn_path = out.with_file_name(MESHRCNN_FILE);
+    let folder = root.join(FOLDER);
+    let out_at = atomic::location(out)?;
+    for (other, inside) in [(&meshrcnn_path, false), (&folder, true)] {
+        let other_at = atomic::location(other)?;
+        if out_at == other_at || (inside && out_at.starts_with(&other_at)) {
+            return Err(ExportError::OutputClash {
+                path: out.to_owned(),
+                other: other.clone(),
+            });
+        }
+    }
+    super::check_file_output(root, out, if_exists)?;
+    super::check_file_output(root, &meshrcnn_path, if_exists)?;
+    let staged = super::stage_folder(root, &folder, "pix3d", if_exists)?;
+    // Masks and models go into the staged folder, which becomes `<dataset>/pix3d` at the end.
+    let in_folder = |rel: &str| {
+        let below = rel.strip_prefix(FOLDER).unwrap_or(rel);
+        staged.path().join(below.trim_start_matches('/'))
+    };
     let models = dataset.load_used_models()?;
     let m = pix3d_from_synth_object();
     for (id, (info, mesh)) in &models {
@@ -249,8 +276,8 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<Pix3dSummary, Expor
             "synth model {id} ({}), Pix3D model frame: +x left, +y up, +z inward; metres",
             info.source
         );
-        let obj = root.join(model_path(info.category, id));
-        super::create_dir(obj.parent().unwrap_or(root))?;
+        let obj = in_folder(&model_path(info.category, id));
+        super::create_dir(obj.parent().unwrap_or(staged.path()))?;
         crate::mesh::obj::write_obj(&converted, &obj, &header)?;
         let dims = Vector3::from(info.dims);
         let corners: String = crate::geometry::box_corners(&dims)
@@ -261,7 +288,7 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<Pix3dSummary, Expor
             })
             .collect();
         super::write_file(
-            &root.join(keypoints_3d_path(info.category, id)),
+            &in_folder(&keypoints_3d_path(info.category, id)),
             corners.as_bytes(),
         )?;
     }
@@ -311,7 +338,7 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<Pix3dSummary, Expor
             }
             let source = &dataset.model_info(image.image_id, &object.model.id)?.source;
             let e = entry(image, object, source, visible.into());
-            let mask_file = root.join(&e.mask);
+            let mask_file = in_folder(&e.mask);
             let png = super::encode_gray8(
                 &mask_file,
                 mask.width,
@@ -348,9 +375,15 @@ pub fn export(dataset: &SourceDataset, out: &Path) -> Result<Pix3dSummary, Expor
             name: c.name().to_owned(),
         })
         .collect();
-    super::write_json(out, &entries)?;
-    let meshrcnn_path = out.with_file_name(MESHRCNN_FILE);
-    super::write_json(&meshrcnn_path, &meshrcnn)?;
+    let entries_file = StagedFile::write(out, &super::json_bytes(out, &entries)?, if_exists)?;
+    let meshrcnn_file = StagedFile::write(
+        &meshrcnn_path,
+        &super::json_bytes(&meshrcnn_path, &meshrcnn)?,
+        if_exists,
+    )?;
+    staged.commit()?;
+    meshrcnn_file.commit()?;
+    entries_file.commit()?;
     Ok(Pix3dSummary {
         entries: entries.len(),
         models: models.len(),

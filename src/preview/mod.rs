@@ -11,8 +11,8 @@ use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
-use crate::dataset::ImageAnnotation;
-use crate::export::{ExportError, InstanceMask, SourceDataset};
+use crate::dataset::{ImageAnnotation, atomic};
+use crate::export::{ExportError, IfExists, InstanceMask, SourceDataset};
 use crate::geometry::{BOX_EDGES, Box2};
 
 /// Default number of samples on a sheet.
@@ -281,15 +281,19 @@ pub fn clip_segment(p: [f64; 2], q: [f64; 2], rect: [f64; 4]) -> Option<([f64; 2
     })
 }
 
-/// Draws a dataset's contact sheet and writes it as PNG.
+/// Draws a dataset's contact sheet and writes it as PNG to `out`, atomically. `out` is checked
+/// before drawing: never a file of the dataset, and an existing file only with
+/// [`IfExists::Replace`].
 pub fn write_contact_sheet(
     dataset: &SourceDataset,
     options: &SheetOptions,
     out: &Path,
+    if_exists: IfExists,
 ) -> Result<(u32, u32), ExportError> {
+    crate::export::check_file_output(&dataset.root, out, if_exists)?;
     let sheet = contact_sheet(dataset, options)?;
     let png = crate::export::encode_rgb8(out, sheet.width(), sheet.height(), sheet.as_raw())?;
-    crate::export::write_file(out, &png)?;
+    atomic::write_file(out, &png, if_exists)?;
     Ok(sheet.dimensions())
 }
 
