@@ -187,7 +187,17 @@ fn run_everything(root: &Path) {
         let dataset = root.join(name);
         for format in ["coco", "pix3d"] {
             let out = x.join(format!("{format}-{name}.json"));
-            run(&["export", format, s(&dataset), "--out", s(&out), "--quiet"]);
+            // pix3d writes pix3d_meshrcnn.json beside --out: the second dataset's replaces the
+            // first's.
+            run(&[
+                "export",
+                format,
+                s(&dataset),
+                "--out",
+                s(&out),
+                "--quiet",
+                "--overwrite",
+            ]);
         }
         for format in ["bop", "nocs"] {
             let out = x.join(format!("{format}-{name}"));
