@@ -1,10 +1,31 @@
 //! synth: synthetic training data, Stage-2 solvers and focal-length ablations for 3D object pose
 //! and focal-length estimation in the wild, after GP2C (Grabner, Roth, Lepetit, ICCV 2019).
 //!
-//! The crate is split by domain concept; dependencies go one way:
-//! `cli -> dataset -> {render, solver, metrics, scene} -> {camera, geometry, mesh, procedural}`.
-//! Conventions (axes, units, corner order, pixel centres) are in `docs/conventions.md` and bind
-//! every module.
+//! The crate is split by domain concept. Each module has a layer, and a module imports only
+//! modules of lower layers (tests/architecture.rs holds the code to this table, and to its
+//! completeness). Conventions (axes, units, corner order, pixel centres) are in
+//! `docs/conventions.md` and bind every module.
+//!
+//! | module | layer | what it owns |
+//! |---|---|---|
+//! | [`camera`] | 1 | the pinhole camera: intrinsics, the object-to-camera pose, projection |
+//! | [`category`] | 1 | the object categories synth knows by name |
+//! | [`seed`] | 1 | seed derivation: how every random stream is keyed |
+//! | [`geometry`] | 2 | the 3D box and its corner order, rotations, 2D boxes |
+//! | [`mesh`] | 3 | triangle meshes in the canonical frame; OBJ and glTF reading and writing; model libraries |
+//! | [`procedural`] | 4 | the built-in parametric model families, one file per category |
+//! | [`scene`] | 4 | scene files (TOML): validated specifications and the samplers that draw from them |
+//! | [`render`] | 4 | headless rendering with wgpu: the only module that knows the GPU |
+//! | [`metrics`] | 4 | the paper's pose and focal-length metrics; no GPU, no I/O |
+//! | [`solver`] | 5 | Stage 2: pose and focal length from 2D-3D correspondences; no GPU, no I/O |
+//! | [`dataset`] | 5 | the on-disk dataset: layout, annotations, manifest, the one reader, merge |
+//! | [`generate`] | 6 | rendering samples and handing them to a sample sink |
+//! | [`export`] | 7 | the dataset in the field's formats (COCO, Pix3D, BOP, NOCS), one file each |
+//! | [`verify`] | 7 | geometric self-checks of a written sample |
+//! | [`simulate`] | 7 | simulated Stage 1, the experiment runner, reports and plots |
+//! | [`check`] | 8 | `synth check`: the whole dataset and every sample verified |
+//! | [`preview`] | 8 | contact sheets of samples with their annotations |
+//! | [`cli`] | 9 | the command line: flags, validation, printing; the only user of `anyhow` |
 
 pub mod camera;
 pub mod category;

@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use crate::util::{TempDir, stderr, synth, tree};
+use crate::util::{TempDir, copy_tree, synth_ok, tree};
 
 /// The recorded checksums, one `HASH PATH` line per output file after an `adapter:` line.
 const GOLDEN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/outputs.txt");
@@ -34,13 +34,7 @@ fn s(path: &Path) -> &str {
 
 /// Runs synth, asserting success; returns stdout.
 fn run(args: &[&str]) -> Vec<u8> {
-    let output = synth(args);
-    assert!(
-        output.status.success(),
-        "synth {args:?}: {}",
-        stderr(&output)
-    );
-    output.stdout
+    synth_ok(args).stdout
 }
 
 fn generate(out: &Path, extra: &[&str]) {
@@ -88,19 +82,6 @@ fn write_photo(path: &Path) {
         image::Rgb([(x * 4) as u8, (y * 5) as u8, ((x + y) * 2) as u8])
     });
     photo.save(path).expect("write photo");
-}
-
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).expect("mkdir");
-    for entry in std::fs::read_dir(from).expect("read dir") {
-        let path = entry.expect("entry").path();
-        let target = to.join(path.file_name().expect("name"));
-        if path.is_dir() {
-            copy_tree(&path, &target);
-        } else {
-            std::fs::copy(&path, &target).expect("copy");
-        }
-    }
 }
 
 /// Predictions for `synth solve`: the dataset's own location fields with a focal length 10%

@@ -12,7 +12,7 @@ use synth::generate::{LibraryError, ModelSampler, draw_model_index};
 use synth::mesh::library::{CatalogChoice, LoadOptions, ScaleFrom, load_model};
 use synth::verify::check_sample;
 
-use crate::util::{TempDir, stderr, synth, tree};
+use crate::util::{TempDir, assert_same_tree, copy_tree, stderr, synth, synth_ok, tree};
 
 /// Pixel tolerance of the location-field round trip.
 const LF_TOLERANCE_PX: f64 = 0.01;
@@ -55,16 +55,6 @@ fn s(path: &Path) -> &str {
     path.to_str().expect("utf-8 path")
 }
 
-fn run_ok(args: &[&str]) -> String {
-    let output = synth(args);
-    assert!(
-        output.status.success(),
-        "synth {args:?}: {}",
-        stderr(&output)
-    );
-    stderr(&output)
-}
-
 fn manifest(root: &Path) -> Manifest {
     serde_json::from_slice(&std::fs::read(root.join("manifest.json")).expect("manifest"))
         .expect("manifest json")
@@ -90,20 +80,6 @@ fn catalog_sizes(models: &Path) -> Vec<(String, String, [f64; 3])> {
         .collect()
 }
 
-/// Copies a file tree.
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).expect("mkdir");
-    for entry in std::fs::read_dir(from).expect("read dir") {
-        let path = entry.expect("entry").path();
-        let target = to.join(path.file_name().expect("name"));
-        if path.is_dir() {
-            copy_tree(&path, &target);
-        } else {
-            std::fs::copy(&path, &target).expect("copy");
-        }
-    }
-}
-
 /// A library of the two chairs `chair/` and `thonet/` with the shared catalog.
 fn two_chairs(models: &Path, to: &Path) {
     for sub in ["chair", "thonet"] {
@@ -121,7 +97,7 @@ fn real_models_render_self_consistently_at_catalog_size() {
     let sizes = catalog_sizes(&models);
     for category in ["chair", "table"] {
         let out = dir.path().join(category);
-        run_ok(&[
+        synth_ok(&[
             "generate",
             "--quiet",
             "--category",
@@ -239,7 +215,7 @@ fn real_models_render_self_consistently_at_catalog_size() {
 
         // The exports that read models/ work on a library dataset.
         for format in ["coco", "pix3d", "bop", "nocs"] {
-            run_ok(&["export", format, s(&out), "--quiet"]);
+            synth_ok(&["export", format, s(&out), "--quiet"]);
         }
         assert!(out.join("bop/models/models_info.json").is_file());
     }
@@ -290,7 +266,7 @@ fn bad_models_fail_by_default_and_are_skipped_on_request() {
 
     // With --overwrite an existing dataset survives a bad library untouched.
     let kept = dir.path().join("kept");
-    run_ok(&[
+    synth_ok(&[
         "generate",
         "--quiet",
         "--n",
@@ -328,7 +304,7 @@ fn bad_models_fail_by_default_and_are_skipped_on_request() {
         s(&out),
     ];
     args.extend_from_slice(&common);
-    let err = run_ok(&args);
+    let err = stderr(&synth_ok(&args));
     let skipped: Vec<&str> = err
         .lines()
         .filter(|l| l.starts_with("synth: skipped bad model"))
@@ -507,15 +483,6 @@ fn library_run(lib: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
     args
 }
 
-fn assert_same_tree(expected: &Path, actual: &Path) {
-    let (a, b) = (tree(expected), tree(actual));
-    let names = |t: &[(String, Vec<u8>)]| t.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>();
-    assert_eq!(names(&a), names(&b), "different files");
-    for ((path, x), (_, y)) in a.iter().zip(&b) {
-        assert!(x == y, "{path} differs");
-    }
-}
-
 #[test]
 fn library_runs_are_deterministic_resumable_and_shardable() {
     let Some(models) = shared_models() else {
@@ -526,7 +493,7 @@ fn library_runs_are_deterministic_resumable_and_shardable() {
     two_chairs(&models, &lib);
     let run = |out: &Path, extra: &[&str]| {
         let args = library_run(&lib, out, extra);
-        run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        synth_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
     };
     let full = dir.path().join("full");
     run(&full, &[]);
@@ -544,7 +511,7 @@ fn library_runs_are_deterministic_resumable_and_shardable() {
         shard_dirs.push(out);
     }
     let merged = dir.path().join("merged");
-    run_ok(&[
+    synth_ok(&[
         "merge",
         "--quiet",
         "--out",
@@ -568,10 +535,10 @@ fn library_runs_are_deterministic_resumable_and_shardable() {
         let _ = child.kill();
         let _ = child.wait();
         if out.join("manifest.json").exists() {
-            run_ok(&["generate", "--quiet", "--resume", "--out", s(&out)]);
+            synth_ok(&["generate", "--quiet", "--resume", "--out", s(&out)]);
         } else {
             let args = library_run(&lib, &out, &["--overwrite"]);
-            run_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+            synth_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
         }
         assert_same_tree(&full, &out);
     }

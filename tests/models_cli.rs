@@ -3,30 +3,17 @@
 //! code and no files.
 
 use std::fs;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
+use std::process::Output;
 
 use synth::category::Category;
 use synth::mesh::obj::obj_material_name;
 use synth::procedural;
 
+use crate::util::{TempDir, synth};
+
 /// Largest allowed difference of a position read back from a file, metres.
 const POSITION_TOLERANCE_M: f32 = 1e-6;
-
-/// A fresh, empty directory for one test.
-fn temp_dir(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("models_cli-{test}"));
-    let _ = fs::remove_dir_all(&dir);
-    fs::create_dir_all(&dir).expect("create the test directory");
-    dir
-}
-
-fn synth(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_synth"))
-        .args(args)
-        .output()
-        .expect("run synth")
-}
 
 fn export(out: &Path, extra: &[&str]) -> Output {
     let out = out.to_str().expect("utf-8 path");
@@ -58,7 +45,8 @@ fn assert_fails_with(output: &Output, needle: &str) {
 
 #[test]
 fn obj_export_reads_back_through_tobj_as_the_pool_models() {
-    let dir = temp_dir("obj");
+    let tmp = TempDir::new("models-obj");
+    let dir = tmp.path();
     let out = dir.join("chairs");
     let output = export(&out, &["--category", "chair", "--n", "3", "--seed", "9"]);
     assert!(output.status.success(), "{output:?}");
@@ -116,7 +104,8 @@ fn obj_export_reads_back_through_tobj_as_the_pool_models() {
 
 #[test]
 fn glb_export_reads_back_through_gltf_for_every_category() {
-    let dir = temp_dir("glb");
+    let tmp = TempDir::new("models-glb");
+    let dir = tmp.path();
     for category in Category::ALL {
         let out = dir.join(category.name());
         let output = export(
@@ -159,7 +148,8 @@ fn glb_export_reads_back_through_gltf_for_every_category() {
 
 #[test]
 fn exports_repeat_byte_for_byte_and_follow_the_seed() {
-    let dir = temp_dir("repeat");
+    let tmp = TempDir::new("models-repeat");
+    let dir = tmp.path();
     let read = |out: &Path| fs::read(out.join("bed-0001.glb")).expect("the export");
     for (name, seed) in [("a", "3"), ("b", "3"), ("c", "4")] {
         let output = export(
@@ -183,7 +173,8 @@ fn exports_repeat_byte_for_byte_and_follow_the_seed() {
 
 #[test]
 fn a_summary_line_is_printed_unless_quiet() {
-    let dir = temp_dir("summary");
+    let tmp = TempDir::new("models-summary");
+    let dir = tmp.path();
     let out = dir.join("sofas");
     let output = synth(&[
         "models",
@@ -206,7 +197,8 @@ fn a_summary_line_is_printed_unless_quiet() {
 
 #[test]
 fn an_unknown_category_fails_and_writes_nothing() {
-    let dir = temp_dir("unknown");
+    let tmp = TempDir::new("models-unknown");
+    let dir = tmp.path();
     let out = dir.join("out");
     let output = export(&out, &["--category", "lamp", "--n", "2"]);
     assert_fails_with(&output, "unknown category 'lamp'");
@@ -215,7 +207,8 @@ fn an_unknown_category_fails_and_writes_nothing() {
 
 #[test]
 fn zero_models_fails_and_writes_nothing() {
-    let dir = temp_dir("zero");
+    let tmp = TempDir::new("models-zero");
+    let dir = tmp.path();
     let out = dir.join("out");
     let output = export(&out, &["--category", "table", "--n", "0"]);
     assert_fails_with(&output, "--n must be at least 1");
@@ -224,12 +217,13 @@ fn zero_models_fails_and_writes_nothing() {
 
 #[test]
 fn an_uncreatable_directory_fails_and_writes_nothing() {
-    let dir = temp_dir("uncreatable");
+    let tmp = TempDir::new("models-uncreatable");
+    let dir = tmp.path();
     let file = dir.join("a-file");
     fs::write(&file, b"not a directory").expect("write a file");
     let output = export(&file.join("models"), &["--category", "car", "--n", "2"]);
     assert_fails_with(&output, "cannot create output directory");
-    assert_eq!(listing(&dir), ["a-file"]);
+    assert_eq!(listing(dir), ["a-file"]);
 
     let output = export(&file, &["--category", "car", "--n", "2"]);
     assert_fails_with(&output, "is not a directory");
@@ -238,7 +232,8 @@ fn an_uncreatable_directory_fails_and_writes_nothing() {
 
 #[test]
 fn existing_files_are_kept_unless_overwrite() {
-    let dir = temp_dir("existing");
+    let tmp = TempDir::new("models-existing");
+    let dir = tmp.path();
     let out = dir.join("out");
     fs::create_dir_all(&out).expect("create out");
     let existing = out.join("table-0001.glb");
@@ -281,7 +276,8 @@ fn export_help_documents_every_flag() {
 
 #[test]
 fn inspect_counts_faces_repaired_for_an_out_of_range_texture_coordinate() {
-    let dir = temp_dir("repaired-faces");
+    let tmp = TempDir::new("models-repaired-faces");
+    let dir = tmp.path();
     // A quad split in two; the second face names texture coordinate 5 of 4, as one real
     // Sweet Home 3D model does.
     fs::write(
@@ -323,5 +319,4 @@ fn inspect_counts_faces_repaired_for_an_out_of_range_texture_coordinate() {
     ]);
     let value: serde_json::Value = serde_json::from_slice(&json.stdout).expect("json");
     assert_eq!(value["models"][0]["report"]["repaired_faces"], 1);
-    let _ = fs::remove_dir_all(&dir);
 }

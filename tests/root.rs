@@ -2,6 +2,7 @@
 
 mod util;
 
+mod architecture;
 mod check;
 mod export;
 mod export_safety;

@@ -31,13 +31,65 @@ impl Drop for TempDir {
     }
 }
 
+/// A `synth` invocation under construction: arguments, environment, and the assertions a test
+/// makes on how it ends. Every integration test starts synth through it.
+pub struct TestCommand {
+    command: Command,
+    shown: Vec<String>,
+}
+
+impl TestCommand {
+    /// `synth ARGS...`, with Mesa's device-select layer silenced.
+    pub fn new(args: &[&str]) -> Self {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_synth"));
+        command.args(args).env("NODEVICE_SELECT", "1");
+        Self {
+            command,
+            shown: args.iter().map(|a| (*a).to_owned()).collect(),
+        }
+    }
+
+    /// One more argument (a path, a number, a flag).
+    pub fn arg(mut self, arg: impl AsRef<std::ffi::OsStr>) -> Self {
+        self.shown.push(arg.as_ref().to_string_lossy().into_owned());
+        self.command.arg(arg);
+        self
+    }
+
+    /// More arguments.
+    pub fn args(mut self, args: &[&str]) -> Self {
+        for arg in args {
+            self = self.arg(arg);
+        }
+        self
+    }
+
+    /// Runs to the end and returns what happened, whatever it was.
+    pub fn output(mut self) -> Output {
+        self.command.output().expect("run synth")
+    }
+
+    /// Runs to the end, asserting success; returns the output.
+    pub fn ok(self) -> Output {
+        let shown = self.shown.join(" ");
+        let output = self.output();
+        assert!(
+            output.status.success(),
+            "synth {shown}: {}",
+            stderr(&output)
+        );
+        output
+    }
+}
+
 /// Runs the `synth` binary with arguments.
 pub fn synth(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_synth"))
-        .args(args)
-        .env("NODEVICE_SELECT", "1")
-        .output()
-        .expect("run synth")
+    TestCommand::new(args).output()
+}
+
+/// Runs the `synth` binary with arguments, asserting success; returns the output.
+pub fn synth_ok(args: &[&str]) -> Output {
+    TestCommand::new(args).ok()
 }
 
 /// Stderr as text.
@@ -73,13 +125,32 @@ pub fn tree(root: &Path) -> Vec<(String, Vec<u8>)> {
 
 /// Runs `synth generate --out OUT --quiet EXTRA...`, asserting success.
 pub fn generate(out: &Path, extra: &[&str]) {
-    let out_str = out.to_str().expect("utf-8 path");
-    let mut args = vec!["generate", "--out", out_str, "--quiet"];
-    args.extend_from_slice(extra);
-    let output = synth(&args);
-    assert!(
-        output.status.success(),
-        "generate failed: {}",
-        stderr(&output)
-    );
+    TestCommand::new(&["generate", "--quiet", "--out"])
+        .arg(out)
+        .args(extra)
+        .ok();
+}
+
+/// Copies a file tree.
+pub fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("mkdir");
+    for entry in std::fs::read_dir(from).expect("read dir") {
+        let path = entry.expect("entry").path();
+        let target = to.join(path.file_name().expect("name"));
+        if path.is_dir() {
+            copy_tree(&path, &target);
+        } else {
+            std::fs::copy(&path, &target).expect("copy");
+        }
+    }
+}
+
+/// Asserts that two trees hold the same files with the same bytes.
+pub fn assert_same_tree(expected: &Path, actual: &Path) {
+    let (a, b) = (tree(expected), tree(actual));
+    let names = |t: &[(String, Vec<u8>)]| t.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&a), names(&b), "different files");
+    for ((path, x), (_, y)) in a.iter().zip(&b) {
+        assert!(x == y, "{path} differs");
+    }
 }
