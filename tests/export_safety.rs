@@ -5,14 +5,13 @@
 //! synth's by `dataset::outputs::is_synth_output`.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use synth::dataset::outputs::{EXPORT_MARKER_FILE, is_synth_output};
 use synth::dataset::{ANNOTATIONS_FILE, MANIFEST_FILE, SAMPLE_DIRS};
 
 use crate::export::box_dataset;
-use crate::util::{TempDir, stderr, synth, tree};
+use crate::util::{TempDir, TestCommand, stderr, synth, tree};
 
 fn s(path: &Path) -> &str {
     path.to_str().expect("utf-8 path")
@@ -28,8 +27,7 @@ fn refused(args: &[&str], expected: &str) {
 }
 
 fn succeeded(args: &[&str]) {
-    let output = synth(args);
-    assert!(output.status.success(), "{args:?}: {}", stderr(&output));
+    TestCommand::new(args).ok();
 }
 
 /// Names in `dir` that are temporaries of an interrupted or failed write.
@@ -228,12 +226,7 @@ fn an_interrupted_export_leaves_no_partial_output() {
     let root = dir.path();
     let images = enlarge(root, 100);
     let temp = root.join(".bop.synth-partial");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_synth"))
-        .args(["export", "bop", s(root), "--quiet"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn");
+    let mut child = TestCommand::new(&["export", "bop", s(root), "--quiet"]).spawn();
     let started = Instant::now();
     // Kill it once it has written images into its temporary folder.
     loop {

@@ -64,6 +64,15 @@ impl TestCommand {
         self
     }
 
+    /// Starts it in the background, output discarded, for a test that stops it mid-way.
+    pub fn spawn(mut self) -> std::process::Child {
+        self.command
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("start synth")
+    }
+
     /// Runs to the end and returns what happened, whatever it was.
     pub fn output(mut self) -> Output {
         self.command.output().expect("run synth")
