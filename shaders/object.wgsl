@@ -6,6 +6,11 @@
 // projection is the pixel centre, in r, g, b, and the instance id in a. Float targets are not
 // renderable on GL, so floats travel as their bits.
 //
+// Entry points: `fs_main` writes both targets in one single-sample pass (the default).
+// With anti-aliasing on, `fs_ids` writes the XYZ + id target alone in the single-sample pass and
+// `fs_color` writes target 0 alone in a separate multisampled pass, resolved to one colour
+// per pixel; both shade exactly as `fs_main` does.
+//
 // The location field must be exact at pixel centres: no multisampling on this pass, ever. The
 // rasteriser's interpolated position drifts from the pixel's ray by its sub-pixel snapping, and
 // on faces seen at grazing angles by much more; so the fragment intersects the exact ray through
@@ -95,9 +100,8 @@ struct FragmentOutput {
     @location(1) xyz_and_id: vec4<u32>,
 };
 
-@fragment
-fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> FragmentOutput {
-    var out: FragmentOutput;
+// Lambert + ambient on the material's colour, linear RGB, alpha 1.
+fn shade(in: VertexOutput, front_facing: bool) -> vec4<f32> {
     // Two-sided lighting: real CAD files wind their faces either way.
     var normal = normalize(in.normal_in_camera);
     if (!front_facing) {
@@ -107,14 +111,37 @@ fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> Fragm
     let shading = frame.ambient.rgb + frame.light_radiance.rgb * lambert;
     let texel = textureSample(base_color_texture, base_color_sampler, in.uv).rgb;
     let albedo = material.base_color.rgb * texel * object.albedo_scale.rgb;
-    out.color = vec4<f32>(albedo * shading, 1.0);
-    out.xyz_and_id = vec4<u32>(
+    return vec4<f32>(albedo * shading, 1.0);
+}
+
+// The object-frame point seen at the pixel centre, as bits, and the instance id.
+fn location(in: VertexOutput) -> vec4<u32> {
+    return vec4<u32>(
         bitcast<vec3<u32>>(
             point_on_pixel_ray(in.corner_a, in.corner_b, in.corner_c, in.clip_position.xy),
         ),
         object.instance_id,
     );
+}
+
+@fragment
+fn fs_main(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> FragmentOutput {
+    var out: FragmentOutput;
+    out.color = shade(in, front_facing);
+    out.xyz_and_id = location(in);
     return out;
+}
+
+// The XYZ + id target is attachment 0 of the anti-aliased frame's single-sample pass (a pass
+// whose attachment 0 is absent does not clear attachment 1 on every backend).
+@fragment
+fn fs_ids(in: VertexOutput) -> @location(0) vec4<u32> {
+    return location(in);
+}
+
+@fragment
+fn fs_color(in: VertexOutput, @builtin(front_facing) front_facing: bool) -> @location(0) vec4<f32> {
+    return shade(in, front_facing);
 }
 
 // A ray/plane hit counts as inside the triangle down to this barycentric coordinate: rounding,

@@ -2,6 +2,7 @@
 
 mod util;
 
+mod antialias;
 mod architecture;
 mod check;
 mod export;

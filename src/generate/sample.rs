@@ -237,12 +237,25 @@ pub fn annotate(
     })
 }
 
-/// The RGB image: rendered objects over the background.
+/// The RGB image: rendered objects over the background, by the rendered alpha (the fraction of
+/// the pixel the objects cover). Without anti-aliasing the alpha is 1 exactly where the mask
+/// is set and 0 elsewhere, so the objects' pixels replace the background's; with it, edge
+/// pixels blend the premultiplied object colour over the background in linear light.
 pub fn composite_rgb(frame: &RenderedFrame, background_rgb: &[u8]) -> Vec<u8> {
     let mut rgb = background_rgb.to_vec();
-    for (i, &id) in frame.instance_ids.iter().enumerate() {
-        if id != 0 {
-            rgb[3 * i..3 * i + 3].copy_from_slice(&frame.color_srgb[4 * i..4 * i + 3]);
+    let decode = crate::render::srgb_decode_table();
+    for (i, rendered) in frame.color_srgb.chunks_exact(4).enumerate() {
+        match rendered[3] {
+            0 => {}
+            255 => rgb[3 * i..3 * i + 3].copy_from_slice(&rendered[..3]),
+            alpha => {
+                let behind = 1.0 - f32::from(alpha) / 255.0;
+                for c in 0..3 {
+                    let linear = decode[usize::from(rendered[c])]
+                        + behind * decode[usize::from(rgb[3 * i + c])];
+                    rgb[3 * i + c] = crate::render::srgb_encode(linear);
+                }
+            }
         }
     }
     rgb

@@ -95,6 +95,8 @@ pub(crate) struct GpuContext {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     pub summary: AdapterSummary,
+    /// Whether samplers may filter anisotropically.
+    pub anisotropic_filtering: bool,
 }
 
 /// Ranks adapters: hardware first (Vulkan, Metal or DX12 before GL), then CPU rasterisers with
@@ -149,10 +151,15 @@ impl GpuContext {
                             .trim()
                             .to_owned(),
                     };
+                    let anisotropic_filtering = adapter
+                        .get_downlevel_capabilities()
+                        .flags
+                        .contains(wgpu::DownlevelFlags::ANISOTROPIC_FILTERING);
                     return Ok(Self {
                         device,
                         queue,
                         summary,
+                        anisotropic_filtering,
                     });
                 }
                 Err(err) => last_error = Some(format!("{}: {err}", info.name)),

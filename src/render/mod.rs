@@ -2,14 +2,21 @@
 //!
 //! One pass draws every object of a frame into an sRGB colour target and an `Rgba32Uint` target
 //! holding the bits of the object-frame XYZ and the instance id; both are read back and handed
-//! out as plain buffers ([`RenderedFrame`]). Split by layer: `context` opens the device,
-//! `renderer` owns the pipeline, models and targets, `shaders` loads the WGSL.
+//! out as plain buffers ([`RenderedFrame`]). With anti-aliasing on ([`RenderOptions`]) the
+//! colour comes from a second, multisampled pass instead, resolved to one colour per pixel; the
+//! XYZ + id pass stays single-sample. Split by layer: `context` opens the device, `renderer`
+//! owns the pipelines, models and targets, `options` says how the RGB image is rendered,
+//! `mipmaps` builds texture mip chains, `shaders` loads the WGSL.
 
 mod context;
+mod mipmaps;
+mod options;
 mod renderer;
 pub mod shaders;
 
 pub use context::{AdapterSummary, BackendChoice};
+pub use mipmaps::{srgb_decode_table, srgb_encode};
+pub use options::RenderOptions;
 pub use renderer::{
     FrameSpec, Lighting, ModelHandle, ObjectInstance, RenderTimings, RenderedFrame, Renderer,
     clip_from_camera, device_bytes,
@@ -54,6 +61,12 @@ pub enum RenderError {
         height: u32,
         /// The device's largest texture side.
         max: u32,
+    },
+    /// The anti-aliasing sample count is not one synth renders with.
+    #[error("antialias = {samples} is not supported (1 = off, or 4)")]
+    AntialiasSamples {
+        /// The samples per pixel asked for.
+        samples: u32,
     },
     /// A frame refers to a model that was never uploaded.
     #[error("model handle {0} was not uploaded to this renderer")]

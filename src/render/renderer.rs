@@ -6,7 +6,7 @@ use bytemuck::{Pod, Zeroable};
 use nalgebra::Matrix4;
 
 use super::context::{AdapterSummary, BackendChoice, GpuContext};
-use super::{RenderError, shaders};
+use super::{RenderError, RenderOptions, mipmaps, shaders};
 use crate::camera::{Intrinsics, Pose};
 use crate::mesh::Mesh;
 
@@ -162,12 +162,19 @@ struct Targets {
     depth: wgpu::Texture,
     color_readback: wgpu::Buffer,
     ids_readback: wgpu::Buffer,
+    /// The multisampled colour and depth targets of the anti-aliased colour pass; the colour
+    /// resolves into `color`.
+    multisampled: Option<(wgpu::Texture, wgpu::Texture)>,
 }
 
 /// A headless renderer: one device, one pipeline, the uploaded models and reusable targets.
 pub struct Renderer {
     gpu: GpuContext,
+    options: RenderOptions,
+    /// Colour and XYZ + id in one single-sample pass.
     pipeline: wgpu::RenderPipeline,
+    /// Present when the colour is anti-aliased.
+    antialias: Option<AntialiasPipelines>,
     frame_buffer: wgpu::Buffer,
     frame_group: wgpu::BindGroup,
     object_layout: wgpu::BindGroupLayout,
@@ -298,33 +305,60 @@ fn fit_texture(
     ))
 }
 
-/// Uploads an sRGB8 image as a sampled texture.
-fn upload_texture(gpu: &GpuContext, image: &image::RgbaImage, label: &str) -> wgpu::TextureView {
+/// Uploads an sRGB8 image as a sampled texture, with its full mip chain if `mipmaps`.
+fn upload_texture(
+    gpu: &GpuContext,
+    image: &image::RgbaImage,
+    label: &str,
+    mipmaps: bool,
+) -> wgpu::TextureView {
     let size = wgpu::Extent3d {
         width: image.width(),
         height: image.height(),
         depth_or_array_layers: 1,
     };
+    let levels = if mipmaps {
+        mipmaps::level_count(image.width(), image.height())
+    } else {
+        1
+    };
     let texture = gpu.device.create_texture(&wgpu::TextureDescriptor {
         label: Some(label),
         size,
-        mip_level_count: 1,
+        mip_level_count: levels,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
         format: wgpu::TextureFormat::Rgba8UnormSrgb,
         usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
         view_formats: &[],
     });
-    gpu.queue.write_texture(
-        texture.as_image_copy(),
-        image.as_raw(),
-        wgpu::TexelCopyBufferLayout {
-            offset: 0,
-            bytes_per_row: Some(4 * image.width()),
-            rows_per_image: Some(image.height()),
-        },
-        size,
-    );
+    let write = |level: u32, image: &image::RgbaImage| {
+        gpu.queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: &texture,
+                mip_level: level,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            image.as_raw(),
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(4 * image.width()),
+                rows_per_image: Some(image.height()),
+            },
+            wgpu::Extent3d {
+                width: image.width(),
+                height: image.height(),
+                depth_or_array_layers: 1,
+            },
+        );
+    };
+    write(0, image);
+    if mipmaps {
+        for (level, smaller) in (1..).zip(mipmaps::chain(image)) {
+            write(level, &smaller);
+        }
+    }
     texture.create_view(&Default::default())
 }
 
@@ -372,9 +406,94 @@ fn pose_matrix(pose: &Pose) -> Matrix4<f64> {
     m
 }
 
+/// The object pipeline with fragment entry point `entry`, writing `formats` (one per colour
+/// attachment) at `samples` samples per pixel.
+fn object_pipeline(
+    device: &wgpu::Device,
+    layout: &wgpu::PipelineLayout,
+    module: &wgpu::ShaderModule,
+    entry: &str,
+    formats: &[Option<wgpu::TextureFormat>],
+    samples: u32,
+) -> wgpu::RenderPipeline {
+    let attributes = wgpu::vertex_attr_array![
+        0 => Float32x3, 1 => Float32x3, 2 => Float32x2,
+        3 => Float32x3, 4 => Float32x3, 5 => Float32x3
+    ];
+    let targets: Vec<Option<wgpu::ColorTargetState>> = formats
+        .iter()
+        .map(|format| {
+            format.map(|format| wgpu::ColorTargetState {
+                format,
+                blend: None,
+                write_mask: wgpu::ColorWrites::ALL,
+            })
+        })
+        .collect();
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some(entry),
+        layout: Some(layout),
+        vertex: wgpu::VertexState {
+            module,
+            entry_point: Some("vs_main"),
+            compilation_options: Default::default(),
+            buffers: &[Some(wgpu::VertexBufferLayout {
+                array_stride: std::mem::size_of::<GpuVertex>() as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &attributes,
+            })],
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            front_face: wgpu::FrontFace::Cw,
+            // Culling is off: imported CAD meshes mix windings, and the depth test alone
+            // decides what is visible.
+            cull_mode: None,
+            ..Default::default()
+        },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: DEPTH_FORMAT,
+            depth_write_enabled: Some(true),
+            depth_compare: Some(wgpu::CompareFunction::Less),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: wgpu::MultisampleState {
+            count: samples,
+            ..Default::default()
+        },
+        fragment: Some(wgpu::FragmentState {
+            module,
+            entry_point: Some(entry),
+            compilation_options: Default::default(),
+            targets: &targets,
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
+/// The pipelines of an anti-aliased frame.
+struct AntialiasPipelines {
+    /// XYZ + id at one sample per pixel (`fs_ids`).
+    ids: wgpu::RenderPipeline,
+    /// Colour, multisampled (`fs_color`).
+    color: wgpu::RenderPipeline,
+}
+
 impl Renderer {
-    /// Opens a device on the chosen backend and builds the pipeline.
+    /// Opens a device on the chosen backend and builds the pipeline, with the default
+    /// [`RenderOptions`] (no anti-aliasing, no mipmaps).
     pub fn new(backend: BackendChoice) -> Result<Self, RenderError> {
+        Self::with_options(backend, RenderOptions::default())
+    }
+
+    /// Opens a device on the chosen backend and builds the pipelines for `options`.
+    pub fn with_options(
+        backend: BackendChoice,
+        options: RenderOptions,
+    ) -> Result<Self, RenderError> {
+        options.validate()?;
         let gpu = GpuContext::open(backend)?;
         let device = &gpu.device;
         let frame_size = std::mem::size_of::<FrameUniform>() as u64;
@@ -396,58 +515,25 @@ impl Renderer {
             ],
             immediate_size: 0,
         });
-        let attributes = wgpu::vertex_attr_array![
-            0 => Float32x3, 1 => Float32x3, 2 => Float32x2,
-            3 => Float32x3, 4 => Float32x3, 5 => Float32x3
-        ];
-        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("object"),
-            layout: Some(&layout),
-            vertex: wgpu::VertexState {
-                module: &module,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<GpuVertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &attributes,
-                })],
-            },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::TriangleList,
-                front_face: wgpu::FrontFace::Cw,
-                // Culling is off: imported CAD meshes mix windings, and the depth test alone
-                // decides what is visible.
-                cull_mode: None,
-                ..Default::default()
-            },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: wgpu::MultisampleState::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &module,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[
-                    Some(wgpu::ColorTargetState {
-                        format: COLOR_FORMAT,
-                        blend: None,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    }),
-                    Some(wgpu::ColorTargetState {
-                        format: ID_FORMAT,
-                        blend: None,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    }),
-                ],
-            }),
-            multiview_mask: None,
-            cache: None,
+        let pipeline = object_pipeline(
+            device,
+            &layout,
+            &module,
+            "fs_main",
+            &[Some(COLOR_FORMAT), Some(ID_FORMAT)],
+            1,
+        );
+        // With anti-aliasing: XYZ + id alone at one sample, colour alone multisampled.
+        let antialias = options.antialiased().then(|| AntialiasPipelines {
+            ids: object_pipeline(device, &layout, &module, "fs_ids", &[Some(ID_FORMAT)], 1),
+            color: object_pipeline(
+                device,
+                &layout,
+                &module,
+                "fs_color",
+                &[Some(COLOR_FORMAT)],
+                options.antialias_samples,
+            ),
         });
         let frame_buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("frame"),
@@ -458,7 +544,7 @@ impl Renderer {
         let frame_group = uniform_group(device, &frame_layout, &frame_buffer, frame_size);
         let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
         let white = image::RgbaImage::from_pixel(1, 1, image::Rgba([255; 4]));
-        let white_texture = upload_texture(&gpu, &white, "white");
+        let white_texture = upload_texture(&gpu, &white, "white", false);
         let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
             label: Some("base colour"),
             address_mode_u: wgpu::AddressMode::Repeat,
@@ -466,11 +552,22 @@ impl Renderer {
             address_mode_w: wgpu::AddressMode::Repeat,
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
-            mipmap_filter: wgpu::MipmapFilterMode::Nearest,
+            mipmap_filter: if options.mipmaps {
+                wgpu::MipmapFilterMode::Linear
+            } else {
+                wgpu::MipmapFilterMode::Nearest
+            },
+            anisotropy_clamp: if options.mipmaps && gpu.anisotropic_filtering {
+                RenderOptions::MAX_ANISOTROPY
+            } else {
+                1
+            },
             ..Default::default()
         });
         Ok(Self {
+            options,
             pipeline,
+            antialias,
             frame_buffer,
             frame_group,
             object_layout,
@@ -509,6 +606,16 @@ impl Renderer {
     /// The adapter in use.
     pub fn adapter(&self) -> &AdapterSummary {
         &self.gpu.summary
+    }
+
+    /// The options the renderer was built with.
+    pub fn options(&self) -> RenderOptions {
+        self.options
+    }
+
+    /// Whether textures are filtered anisotropically (mipmaps on and the adapter supports it).
+    pub fn anisotropic_filtering(&self) -> bool {
+        self.options.mipmaps && self.gpu.anisotropic_filtering
     }
 
     /// Uploads a mesh (validated first) and returns its handle.
@@ -596,7 +703,12 @@ impl Renderer {
                         None => {
                             let fitted =
                                 fit_texture(&texture.image, limits.max_texture_dimension_2d);
-                            let view = upload_texture(&self.gpu, &fitted, &texture.name);
+                            let view = upload_texture(
+                                &self.gpu,
+                                &fitted,
+                                &texture.name,
+                                self.options.mipmaps,
+                            );
                             views.push((key, view));
                             views.len() - 1
                         }
@@ -658,22 +770,43 @@ impl Renderer {
             return Err(RenderError::ImageTooLarge { width, height, max });
         }
         let device = &self.gpu.device;
+        let samples_texture =
+            |label: &str, format: wgpu::TextureFormat, usage: wgpu::TextureUsages, samples: u32| {
+                device.create_texture(&wgpu::TextureDescriptor {
+                    label: Some(label),
+                    size: wgpu::Extent3d {
+                        width,
+                        height,
+                        depth_or_array_layers: 1,
+                    },
+                    mip_level_count: 1,
+                    sample_count: samples,
+                    dimension: wgpu::TextureDimension::D2,
+                    format,
+                    usage,
+                    view_formats: &[],
+                })
+            };
         let texture = |label: &str, format: wgpu::TextureFormat, usage: wgpu::TextureUsages| {
-            device.create_texture(&wgpu::TextureDescriptor {
-                label: Some(label),
-                size: wgpu::Extent3d {
-                    width,
-                    height,
-                    depth_or_array_layers: 1,
-                },
-                mip_level_count: 1,
-                sample_count: 1,
-                dimension: wgpu::TextureDimension::D2,
-                format,
-                usage,
-                view_formats: &[],
-            })
+            samples_texture(label, format, usage, 1)
         };
+        let samples = self.options.antialias_samples;
+        let multisampled = self.options.antialiased().then(|| {
+            (
+                samples_texture(
+                    "color multisampled",
+                    COLOR_FORMAT,
+                    wgpu::TextureUsages::RENDER_ATTACHMENT,
+                    samples,
+                ),
+                samples_texture(
+                    "depth multisampled",
+                    DEPTH_FORMAT,
+                    wgpu::TextureUsages::RENDER_ATTACHMENT,
+                    samples,
+                ),
+            )
+        });
         let attachment = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
         let readback = |label: &str, bytes_per_pixel: u32| {
             device.create_buffer(&wgpu::BufferDescriptor {
@@ -695,6 +828,7 @@ impl Renderer {
             ),
             color_readback: readback("color readback", COLOR_BYTES_PER_PIXEL),
             ids_readback: readback("ids readback", ID_BYTES_PER_PIXEL),
+            multisampled,
         });
         Ok(())
     }
@@ -839,53 +973,82 @@ impl Renderer {
             .gpu
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        {
-            let clear = wgpu::Operations {
-                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                store: wgpu::StoreOp::Store,
-            };
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("object pass"),
-                color_attachments: &[
-                    Some(wgpu::RenderPassColorAttachment {
-                        view: &color_view,
-                        depth_slice: None,
-                        resolve_target: None,
-                        ops: clear,
-                    }),
-                    Some(wgpu::RenderPassColorAttachment {
-                        view: &ids_view,
-                        depth_slice: None,
-                        resolve_target: None,
-                        ops: clear,
-                    }),
-                ],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &depth_view,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Discard,
-                    }),
-                    stencil_ops: None,
+        let clear = wgpu::Operations {
+            load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+            store: wgpu::StoreOp::Store,
+        };
+        let depth_attachment = |view| {
+            Some(wgpu::RenderPassDepthStencilAttachment {
+                view,
+                depth_ops: Some(wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(1.0),
+                    store: wgpu::StoreOp::Discard,
                 }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            pass.set_pipeline(&self.pipeline);
-            pass.set_bind_group(0, &self.frame_group, &[]);
-            for &(k, handle) in objects {
-                // Object k of the frame spec has its uniforms at slot k.
-                let Some(Some(model)) = self.models.get(handle.0) else {
-                    continue;
-                };
-                pass.set_bind_group(1, &self.object_group, &[(k as u64 * UNIFORM_STRIDE) as u32]);
-                pass.set_vertex_buffer(0, model.vertices.slice(..));
-                for &(first, count, material) in &model.draws {
-                    let group =
-                        &model.materials[(material as usize).min(model.materials.len() - 1)];
-                    pass.set_bind_group(2, group, &[]);
-                    pass.draw(first..first + count, 0..1);
+                stencil_ops: None,
+            })
+        };
+        let ids_attachment = Some(wgpu::RenderPassColorAttachment {
+            view: &ids_view,
+            depth_slice: None,
+            resolve_target: None,
+            ops: clear,
+        });
+        match &self.antialias {
+            None => {
+                let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("object pass"),
+                    color_attachments: &[
+                        Some(wgpu::RenderPassColorAttachment {
+                            view: &color_view,
+                            depth_slice: None,
+                            resolve_target: None,
+                            ops: clear,
+                        }),
+                        ids_attachment,
+                    ],
+                    depth_stencil_attachment: depth_attachment(&depth_view),
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                });
+                self.record(&mut pass, &self.pipeline, objects);
+            }
+            Some(antialias) => {
+                {
+                    let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("location pass"),
+                        color_attachments: &[ids_attachment],
+                        depth_stencil_attachment: depth_attachment(&depth_view),
+                        timestamp_writes: None,
+                        occlusion_query_set: None,
+                        multiview_mask: None,
+                    });
+                    self.record(&mut pass, &antialias.ids, objects);
+                }
+                if with_color {
+                    let (color, depth) = targets
+                        .multisampled
+                        .as_ref()
+                        .ok_or(RenderError::NoTargets)?;
+                    let color_multisampled = color.create_view(&Default::default());
+                    let depth_multisampled = depth.create_view(&Default::default());
+                    let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("multisampled colour pass"),
+                        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                            view: &color_multisampled,
+                            depth_slice: None,
+                            resolve_target: Some(&color_view),
+                            ops: wgpu::Operations {
+                                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                                store: wgpu::StoreOp::Discard,
+                            },
+                        })],
+                        depth_stencil_attachment: depth_attachment(&depth_multisampled),
+                        timestamp_writes: None,
+                        occlusion_query_set: None,
+                        multiview_mask: None,
+                    });
+                    self.record(&mut pass, &antialias.color, objects);
                 }
             }
         }
@@ -926,6 +1089,30 @@ impl Renderer {
         );
         self.gpu.queue.submit([encoder.finish()]);
         Ok(())
+    }
+
+    /// Records the draws of `objects` into `pass` with `pipeline`.
+    fn record(
+        &self,
+        pass: &mut wgpu::RenderPass<'_>,
+        pipeline: &wgpu::RenderPipeline,
+        objects: &[(usize, ModelHandle)],
+    ) {
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, &self.frame_group, &[]);
+        for &(k, handle) in objects {
+            // Object k of the frame spec has its uniforms at slot k.
+            let Some(Some(model)) = self.models.get(handle.0) else {
+                continue;
+            };
+            pass.set_bind_group(1, &self.object_group, &[(k as u64 * UNIFORM_STRIDE) as u32]);
+            pass.set_vertex_buffer(0, model.vertices.slice(..));
+            for &(first, count, material) in &model.draws {
+                let group = &model.materials[(material as usize).min(model.materials.len() - 1)];
+                pass.set_bind_group(2, group, &[]);
+                pass.draw(first..first + count, 0..1);
+            }
+        }
     }
 
     /// Maps the readback buffers and de-pads their rows.
