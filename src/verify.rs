@@ -7,10 +7,8 @@ use std::path::Path;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::camera::Pose;
-use crate::dataset::png::decode_mask;
-use crate::dataset::{DatasetError, ImageAnnotation};
-use crate::generate::sample::visible_box;
-use crate::geometry::{Box2, box_corners, vector19};
+use crate::dataset::{self, DatasetError, ImageAnnotation};
+use crate::geometry::{Box2, box_corners, vector19, visible_box};
 
 /// The largest deviations found in one sample; all zero for a perfect sample.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
@@ -45,67 +43,39 @@ pub struct SampleCheck {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum VerifyError {
-    /// A file could not be read.
+    /// A file could not be read, or does not have the annotated size.
     #[error(transparent)]
     Dataset(#[from] DatasetError),
-    /// Image sizes disagree between files and annotation.
-    #[error("sample {image_id}: {file} is {actual_w}x{actual_h}, the annotation says {w}x{h}")]
-    SizeMismatch {
-        /// Sample.
-        image_id: u64,
-        /// Which file.
-        file: String,
-        /// File width.
-        actual_w: u32,
-        /// File height.
-        actual_h: u32,
-        /// Annotated width.
-        w: u32,
-        /// Annotated height.
-        h: u32,
-    },
 }
 
-/// A sample's mask, location field and depth, read and size-checked.
+/// A sample's mask, location field and depth, as the checks compare them with the annotation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SampleFiles {
     /// Instance id per pixel, row-major.
     pub ids: Vec<u32>,
     /// Location-field XYZ per pixel, row-major.
     pub points: Vec<[f32; 3]>,
-    /// Depth per pixel, row-major (empty when the file has no `Y` channel).
+    /// Depth per pixel, row-major.
     pub depth: Vec<f32>,
 }
 
-/// Reads a sample's mask, location field and depth, checking each against the annotated size.
+impl From<dataset::SampleFiles> for SampleFiles {
+    fn from(files: dataset::SampleFiles) -> Self {
+        Self {
+            ids: files.mask.ids,
+            points: files.location_field,
+            depth: files.depth,
+        }
+    }
+}
+
+/// Reads every file of a sample (RGB included, paths resolved inside `root`), each checked
+/// against the annotated size ([`dataset::read_sample_files`]).
 pub fn load_sample_files(
     root: &Path,
     annotation: &ImageAnnotation,
 ) -> Result<SampleFiles, VerifyError> {
-    let (w, h) = (annotation.width, annotation.height);
-    let size_check = |file: &str, actual_w: u32, actual_h: u32| {
-        if (actual_w, actual_h) == (w, h) {
-            Ok(())
-        } else {
-            Err(VerifyError::SizeMismatch {
-                image_id: annotation.image_id,
-                file: file.to_owned(),
-                actual_w,
-                actual_h,
-                w,
-                h,
-            })
-        }
-    };
-    let (mw, mh, ids) = decode_mask(&root.join(&annotation.mask))?;
-    size_check(&annotation.mask, mw, mh)?;
-    let lf_path = root.join(&annotation.lf);
-    let (lw, lh, points) = crate::dataset::exr::read_location_field(&lf_path)?;
-    size_check(&annotation.lf, lw, lh)?;
-    let mut depth = crate::dataset::exr::read_exr(&root.join(&annotation.depth))?;
-    size_check(&annotation.depth, depth.width, depth.height)?;
-    let depth = depth.channels.remove("Y").unwrap_or_default();
-    Ok(SampleFiles { ids, points, depth })
+    Ok(dataset::read_sample_files(root, annotation)?.into())
 }
 
 /// Checks one sample of the dataset at `root`.

@@ -294,3 +294,377 @@ fn half_precision_location_fields_pass_within_their_rounding_and_errors_still_fa
     assert_eq!(code, 1, "a 1% focal error passed: {report:#}");
     assert_eq!(report["failed_ids"], serde_json::json!([2]));
 }
+
+// The dataset as a whole: each damage below passed `synth check` with exit 0 before; each must
+// now exit 1 naming the problem. Every test damages its own copy of one clean dataset.
+
+/// The clean dataset the structure tests copy (generated once).
+fn clean_dataset() -> &'static Path {
+    static CLEAN: std::sync::OnceLock<TempDir> = std::sync::OnceLock::new();
+    CLEAN
+        .get_or_init(|| {
+            let dir = TempDir::new("check-structure-clean");
+            generate(dir.path());
+            dir
+        })
+        .path()
+}
+
+/// A fresh copy of the clean dataset, damaged by `damage`, and `synth check`'s exit code,
+/// report and stderr.
+fn damaged(name: &str, damage: impl FnOnce(&Path)) -> (TempDir, i32, Value) {
+    let dir = TempDir::new(name);
+    let root = dir.path().join("d");
+    copy_dataset(clean_dataset(), &root);
+    damage(&root);
+    let (code, report) = check(&root, dir.path());
+    (dir, code, report)
+}
+
+/// The report's dataset-level problems.
+fn problems(report: &Value) -> Vec<String> {
+    report["problems"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .map(|p| p.as_str().expect("text").to_owned())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Asserts exit 1 and a problem containing each of `needles`.
+fn assert_problem(code: i32, report: &Value, needles: &[&str]) {
+    assert_eq!(code, 1, "{report:#}");
+    let p = problems(report);
+    for needle in needles {
+        assert!(
+            p.iter().any(|m| m.contains(needle)),
+            "{needle:?} not in {p:#?}"
+        );
+    }
+}
+
+/// Rewrites the manifest as JSON through `edit`.
+fn edit_manifest(root: &Path, edit: impl FnOnce(&mut Value)) {
+    let path = root.join("manifest.json");
+    let mut v: Value =
+        serde_json::from_str(&fs::read_to_string(&path).expect("manifest")).expect("json");
+    edit(&mut v);
+    fs::write(&path, serde_json::to_string_pretty(&v).expect("encode")).expect("write");
+}
+
+/// Rewrites the annotation lines through `edit`.
+fn edit_lines(root: &Path, edit: impl FnOnce(&mut Vec<String>)) {
+    let path = root.join("annotations.jsonl");
+    let mut lines: Vec<String> = fs::read_to_string(&path)
+        .expect("annotations")
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    edit(&mut lines);
+    fs::write(&path, lines.join("\n") + "\n").expect("write");
+}
+
+#[test]
+fn the_clean_dataset_has_no_structure_problem_and_quick_passes_it() {
+    let dir = TempDir::new("check-quick");
+    let root = dir.path().join("d");
+    copy_dataset(clean_dataset(), &root);
+    let (code, report) = check(&root, dir.path());
+    assert_eq!(code, 0, "{report:#}");
+    assert!(report.get("problems").is_none(), "{report:#}");
+    let output = synth(&["check", root.to_str().expect("utf-8"), "--quick", "--quiet"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    // --quick still reads every file: a deleted RGB fails it.
+    fs::remove_file(root.join("rgb/000002.png")).expect("remove");
+    let output = synth(&["check", root.to_str().expect("utf-8"), "--quick"]);
+    assert_eq!(output.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(text.contains("rgb/000002.png"), "{text}");
+}
+
+#[test]
+fn a_missing_manifest_fails() {
+    let (_dir, code, report) = damaged("check-no-manifest", |root| {
+        fs::remove_file(root.join("manifest.json")).expect("remove");
+    });
+    assert_problem(code, &report, &["manifest.json: missing"]);
+}
+
+#[test]
+fn a_directory_that_is_no_dataset_is_an_error_naming_it() {
+    let dir = TempDir::new("check-not-a-dataset");
+    let output = synth(&["check", dir.path().to_str().expect("utf-8")]);
+    assert_eq!(output.status.code(), Some(2));
+    let message = stderr(&output);
+    assert!(
+        message.contains("not a synth dataset (no manifest.json)"),
+        "{message}"
+    );
+    assert_eq!(message.trim_end().lines().count(), 1, "{message}");
+}
+
+#[test]
+fn an_invalid_manifest_fails() {
+    let (_dir, code, report) = damaged("check-bad-manifest", |root| {
+        fs::write(root.join("manifest.json"), "{\"generator\": \"synth\", ").expect("write");
+    });
+    assert_problem(
+        code,
+        &report,
+        &["manifest.json: not a valid synth manifest"],
+    );
+}
+
+#[test]
+fn a_wrong_n_fails() {
+    let (_dir, code, report) = damaged("check-wrong-n", |root| {
+        edit_manifest(root, |m| m["n"] = Value::from(9));
+    });
+    assert_problem(
+        code,
+        &report,
+        &[
+            "6 records, but the manifest says 9",
+            "no record for image_id 6, 7, 8",
+        ],
+    );
+}
+
+#[test]
+fn an_incomplete_manifest_fails() {
+    let (_dir, code, report) = damaged("check-incomplete", |root| {
+        edit_manifest(root, |m| m["complete"] = Value::from(false));
+    });
+    assert_problem(code, &report, &["complete is false"]);
+}
+
+#[test]
+fn a_run_stopped_by_a_full_disk_fails() {
+    // The disk filled in the middle of the last line; the manifest was never finished.
+    let (_dir, code, report) = damaged("check-full-disk", |root| {
+        let path = root.join("annotations.jsonl");
+        let text = fs::read_to_string(&path).expect("annotations");
+        fs::write(&path, &text[..text.len() - 40]).expect("write");
+        edit_manifest(root, |m| m["complete"] = Value::from(false));
+    });
+    assert_problem(
+        code,
+        &report,
+        &[
+            "the last line is not terminated",
+            "annotations.jsonl:6:",
+            "complete is false",
+            "no record for image_id 5",
+        ],
+    );
+}
+
+#[test]
+fn an_interrupted_merge_fails() {
+    // A merge writes the manifest last: stopped before it, the output has samples and lines but
+    // no manifest, and the lines of the last shard are missing.
+    let (_dir, code, report) = damaged("check-merge", |root| {
+        fs::remove_file(root.join("manifest.json")).expect("remove");
+        edit_lines(root, |lines| lines.truncate(4));
+    });
+    assert_problem(code, &report, &["manifest.json: missing"]);
+}
+
+#[test]
+fn duplicated_lines_fail() {
+    let (_dir, code, report) = damaged("check-dup-lines", |root| {
+        edit_lines(root, |lines| {
+            let copy = lines[2].clone();
+            lines.insert(3, copy);
+        });
+    });
+    assert_problem(
+        code,
+        &report,
+        &[
+            "7 records, but the manifest says 6",
+            "image_id appears more than once: 2",
+            "not in image_id order",
+        ],
+    );
+}
+
+#[test]
+fn a_duplicated_image_id_fails() {
+    let (_dir, code, report) = damaged("check-dup-id", |root| {
+        edit_annotation(root, 3, |v| v["image_id"] = Value::from(2));
+    });
+    assert_problem(
+        code,
+        &report,
+        &[
+            "image_id appears more than once: 2",
+            "no record for image_id 3",
+        ],
+    );
+}
+
+#[test]
+fn a_missing_sample_fails() {
+    let (_dir, code, report) = damaged("check-missing-line", |root| {
+        edit_lines(root, |lines| {
+            lines.remove(4);
+        });
+    });
+    assert_problem(
+        code,
+        &report,
+        &[
+            "5 records, but the manifest says 6",
+            "no record for image_id 4",
+        ],
+    );
+}
+
+#[test]
+fn reversed_order_fails() {
+    let (_dir, code, report) = damaged("check-reversed", |root| {
+        edit_lines(root, |lines| lines.reverse());
+    });
+    assert_problem(code, &report, &["not in image_id order"]);
+}
+
+/// Asserts that sample `image_id` alone failed with a files message containing `needle`.
+fn assert_files_failure(code: i32, report: &Value, image_id: u64, needle: &str) {
+    assert_eq!(code, 1, "{report:#}");
+    assert_eq!(
+        report["failed_ids"],
+        serde_json::json!([image_id]),
+        "{report:#}"
+    );
+    let f = failures_of(report, image_id);
+    assert!(
+        f.iter()
+            .any(|m| m.starts_with("files: ") && m.contains(needle)),
+        "{needle:?} not in {f:?}"
+    );
+}
+
+#[test]
+fn a_deleted_rgb_fails() {
+    let (_dir, code, report) = damaged("check-rgb-deleted", |root| {
+        fs::remove_file(root.join("rgb/000001.png")).expect("remove");
+    });
+    assert_files_failure(code, &report, 1, "rgb/000001.png");
+}
+
+#[test]
+fn an_rgb_of_the_wrong_size_fails() {
+    let (_dir, code, report) = damaged("check-rgb-size", |root| {
+        image::RgbImage::new(64, 48)
+            .save(root.join("rgb/000003.png"))
+            .expect("write");
+    });
+    assert_files_failure(
+        code,
+        &report,
+        3,
+        "is 64x48, but annotations.jsonl says 128x96",
+    );
+}
+
+/// CRC-32 (IEEE) of PNG chunk type and data.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut crc = u32::MAX;
+    for &b in bytes {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+/// A PNG chunk: length, type, data, CRC.
+fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+    let mut out = (data.len() as u32).to_be_bytes().to_vec();
+    let mut body = kind.to_vec();
+    body.extend_from_slice(data);
+    out.extend_from_slice(&body);
+    out.extend_from_slice(&crc32(&body).to_be_bytes());
+    out
+}
+
+#[test]
+fn a_decompression_bomb_fails_fast() {
+    // A 1-bit 22000 x 22000 PNG: a few dozen bytes that expand to 1.4 GB of RGB.
+    let mut ihdr = 22_000u32.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&22_000u32.to_be_bytes());
+    ihdr.extend_from_slice(&[1, 0, 0, 0, 0]);
+    // An empty stored zlib stream is enough: the header alone must stop the decode.
+    let idat = [
+        0x78, 0x01, 0x01, 0x00, 0x00, 0xff, 0xff, 0x00, 0x00, 0x00, 0x01,
+    ];
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(chunk(b"IHDR", &ihdr));
+    png.extend(chunk(b"IDAT", &idat));
+    png.extend(chunk(b"IEND", &[]));
+    let started = std::time::Instant::now();
+    let (_dir, code, report) = damaged("check-bomb", |root| {
+        fs::write(root.join("rgb/000004.png"), &png).expect("write");
+    });
+    assert_files_failure(
+        code,
+        &report,
+        4,
+        "is 22000x22000, but annotations.jsonl says 128x96",
+    );
+    // Generous: the whole check of 6 small samples; a decode would take far longer.
+    assert!(started.elapsed().as_secs() < 60, "{:?}", started.elapsed());
+}
+
+#[cfg(unix)]
+#[test]
+fn an_rgb_linked_to_dev_zero_fails() {
+    let (_dir, code, report) = damaged("check-dev-zero", |root| {
+        let path = root.join("rgb/000005.png");
+        fs::remove_file(&path).expect("remove");
+        std::os::unix::fs::symlink("/dev/zero", &path).expect("symlink");
+    });
+    assert_files_failure(code, &report, 5, "outside the dataset root");
+    assert!(
+        problems(&report)
+            .iter()
+            .any(|p| p.contains("annotations.jsonl:6: rgb:") && p.contains("/dev/zero")),
+        "{:#?}",
+        problems(&report)
+    );
+}
+
+#[test]
+fn deleted_models_fail() {
+    let (_dir, code, report) = damaged("check-no-models", |root| {
+        fs::remove_dir_all(root.join("models")).expect("remove");
+    });
+    assert_problem(code, &report, &["models/chair-"]);
+}
+
+#[test]
+fn a_corrupted_model_fails() {
+    let mut model = String::new();
+    let (_dir, code, report) = damaged("check-bad-model", |root| {
+        let entry = fs::read_dir(root.join("models"))
+            .expect("models")
+            .map(|e| e.expect("entry").path())
+            .find(|p| p.extension().is_some_and(|e| e == "obj"))
+            .expect("an OBJ");
+        model = entry
+            .file_name()
+            .expect("name")
+            .to_string_lossy()
+            .into_owned();
+        fs::write(&entry, "v 0 0 0\nv 1 0 0\nf 1 2 3\n").expect("write");
+    });
+    assert_problem(code, &report, &[&model, "vertex 3"]);
+}

@@ -8,11 +8,12 @@ use std::path::Path;
 use nalgebra::{Rotation3, Vector3};
 use synth::camera::{Intrinsics, Pose};
 use synth::category::Category;
+use synth::dataset::Dataset;
 use synth::dataset::exr::{ExrCompression, encode_depth, encode_location_field};
 use synth::dataset::manifest::{Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo};
 use synth::dataset::png::{encode_mask, encode_rgb};
 use synth::dataset::{ImageAnnotation, ModelRef, ObjectAnnotation};
-use synth::export::{IfExists, SourceDataset, bop, coco, nocs, pix3d, rle::Rle};
+use synth::export::{IfExists, bop, coco, nocs, pix3d, rle::Rle};
 use synth::geometry::{Box2, box_corners, project_box_corners, vector19};
 
 use crate::util::{TempDir, stderr, synth};
@@ -260,7 +261,7 @@ fn pose(yaw: f64, pitch: f64, t: [f64; 3]) -> Pose {
 
 /// Three images: one box; a box truncated by the left edge; two boxes, one hiding part of the
 /// other.
-pub(crate) fn box_dataset(dir: &TempDir) -> SourceDataset {
+pub(crate) fn box_dataset(dir: &TempDir) -> Dataset {
     let models = [
         BoxModel {
             id: "box-a",
@@ -301,7 +302,7 @@ pub(crate) fn box_dataset(dir: &TempDir) -> SourceDataset {
         ),
     ];
     write_dataset(dir.path(), &models, &scenes);
-    SourceDataset::open(dir.path()).expect("open the fixture")
+    Dataset::open(dir.path()).expect("open the fixture")
 }
 
 #[test]
@@ -321,7 +322,7 @@ fn coco_masks_boxes_and_keypoints_match_the_dataset() {
         12
     );
     for a in json["annotations"].as_array().expect("list") {
-        let image = &ds.images[a["image_id"].as_u64().expect("id") as usize];
+        let image = &ds.images()[a["image_id"].as_u64().expect("id") as usize];
         let object = image
             .objects
             .iter()
@@ -381,7 +382,7 @@ fn bop_silhouettes_units_and_boxes_follow_the_rules() {
     let gt = read(&scene.join("scene_gt.json"));
     let info = read(&scene.join("scene_gt_info.json"));
     let cams = read(&scene.join("scene_camera.json"));
-    for image in &ds.images {
+    for image in ds.images() {
         let key = image.image_id.to_string();
         let scale = cams[&key]["depth_scale"].as_f64().expect("scale");
         let depth_png =
@@ -477,8 +478,9 @@ fn pix3d_models_project_onto_the_masks() {
         serde_json::from_slice(&std::fs::read(&out).expect("read")).expect("json");
     for e in &entries {
         let model =
-            synth::export::model::load_obj(&dir.path().join(e["model"].as_str().expect("path")))
-                .expect("obj");
+            synth::mesh::obj::read_obj(&dir.path().join(e["model"].as_str().expect("path")), None)
+                .expect("obj")
+                .mesh;
         let r: [[f64; 3]; 3] = serde_json::from_value(e["rot_mat"].clone()).expect("R");
         let t: [f64; 3] = serde_json::from_value(e["trans_mat"].clone()).expect("t");
         let f = e["focal_length"].as_f64().expect("f") * f64::from(WIDTH) / 32.0;
@@ -518,7 +520,7 @@ fn pix3d_models_project_onto_the_masks() {
             .count() as f64;
         if !e["occluded"].as_bool().expect("bool") && e["category"] == "chair" {
             let image_id: usize = e["img"].as_str().expect("img")[4..10].parse().expect("id");
-            let occluders = ds.images[image_id].objects.len() > 1;
+            let occluders = ds.images()[image_id].objects.len() > 1;
             if !occluders {
                 assert!(inter / union > 0.98, "IoU {}", inter / union);
             } else {
@@ -537,7 +539,7 @@ fn nocs_coordinates_decode_to_the_location_field() {
     let ds = box_dataset(&dir);
     let out = dir.path().join("nocs");
     nocs::export(&ds, &out, IfExists::Refuse).expect("export");
-    let image = &ds.images[2];
+    let image = &ds.images()[2];
     let coord = image::open(out.join("train/00000/0002_coord.png"))
         .expect("png")
         .to_rgb8();

@@ -1,5 +1,11 @@
-//! `synth check`: verifies every sample of a dataset against its annotation and reports the
-//! worst ones.
+//! `synth check`: verifies a dataset as a whole and every sample against its annotation, and
+//! reports each problem and the worst samples.
+//!
+//! The dataset as a whole ([`structure`]): the manifest is present, valid, complete and agrees
+//! with the annotation lines; the lines parse and hold image ids `first..end` once each, in
+//! order; every path stays inside the root; every model is present and reads. Every file a
+//! sample names must be a regular file inside the root that decodes at its annotated size (each
+//! decode bounded by that size before it allocates).
 //!
 //! Per sample: the file-level checks of [`crate::verify::check_sample`] (location-field round
 //! trip onto pixel centres, depth against the pose, corners, 19-vector, rotation, intrinsics,
@@ -10,8 +16,11 @@
 //! the visible box, and the 8 annotated box corners, each solved from an initial focal length
 //! [`STAGE2_FOCAL_OFFSET`] off, must give back the annotated R, t and f (from the location field
 //! only for objects with at least [`STAGE2_MIN_VISIBLE_PX`] visible pixels; the others are
-//! skipped with the reason). Samples are checked in parallel; the result does not depend on the
-//! thread count.
+//! skipped with the reason). [`CheckOptions::quick`] skips the location-field, depth and Stage 2
+//! checks (the per-pixel geometry), never the structure or the files' decoding. Samples are
+//! checked in parallel; the result does not depend on the thread count.
+
+pub mod structure;
 
 use std::path::{Path, PathBuf};
 
@@ -20,16 +29,14 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::camera::Intrinsics;
+use crate::dataset::annotation::is_occluded;
 use crate::dataset::exr::LfPrecision;
-use crate::dataset::manifest::Manifest;
-use crate::dataset::{DatasetError, ImageAnnotation, MANIFEST_FILE, read_annotations};
-use crate::generate::sample::OCCLUDED_BELOW_VISIB_FRACT;
+use crate::dataset::{DatasetError, ImageAnnotation, read_sample_files};
 use crate::geometry::box_corners;
 use crate::metrics::{rotation_error_rad, translation_error};
-use crate::simulate::data::{intrinsics_of, pose_of};
 use crate::solver::predictions::{LOCATION_FIELD_GRID, LocationFieldView, sample_location_field};
 use crate::solver::{self, Stage2Params};
-use crate::verify::{SampleCheck, SampleFiles, check_loaded, load_sample_files};
+use crate::verify::{SampleCheck, SampleFiles, check_loaded};
 
 /// Stage 2 starts from the annotated focal length times `1 + STAGE2_FOCAL_OFFSET`, so that the
 /// refinement has to recover the focal length rather than keep it.
@@ -239,9 +246,9 @@ pub struct DatasetReport {
     pub failed: usize,
     /// The tolerances applied.
     pub tolerances: CheckTolerances,
-    /// The `occluded` threshold (from the manifest, else synth's).
+    /// The `occluded` threshold the manifest records.
     pub occluded_below_visib_fract: f64,
-    /// The location fields' sample type (from the manifest, else f32); with f16 each sample's
+    /// The location fields' sample type (from the manifest); with f16 each sample's
     /// location-field tolerances widen ([`CheckTolerances::for_half_precision`]).
     pub lf_precision: LfPrecision,
     /// The largest value of each measure over the dataset.
@@ -253,13 +260,27 @@ pub struct DatasetReport {
     /// Objects whose Stage 2 from the location field was skipped (fewer than
     /// [`STAGE2_MIN_VISIBLE_PX`] visible pixels).
     pub lf_stage2_skipped: usize,
+    /// Problems of the dataset as a whole (manifest, annotation lines, ids, paths, models), in
+    /// words; absent from the JSON when there are none.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub problems: Vec<String>,
+    /// Whether the per-pixel geometry was skipped (`--quick`); absent from the JSON when not.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub quick: bool,
+}
+
+impl DatasetReport {
+    /// Whether the dataset passed: no problem of the whole and no failed sample.
+    pub fn passed(&self) -> bool {
+        self.problems.is_empty() && self.failed == 0
+    }
 }
 
 /// Why a dataset could not be checked at all.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum CheckError {
-    /// `annotations.jsonl` could not be read.
+    /// The manifest or `annotations.jsonl` could not be read.
     #[error(transparent)]
     Dataset(#[from] DatasetError),
     /// The dataset has no samples.
@@ -277,6 +298,9 @@ pub struct CheckOptions {
     pub tolerances: CheckTolerances,
     /// How many worst samples to list.
     pub worst: usize,
+    /// Skip the per-pixel geometry (location field, depth, Stage 2); the structure and every
+    /// file's decoding are still checked.
+    pub quick: bool,
 }
 
 impl Default for CheckOptions {
@@ -284,49 +308,30 @@ impl Default for CheckOptions {
         Self {
             tolerances: CheckTolerances::default(),
             worst: DEFAULT_WORST,
+            quick: false,
         }
     }
 }
 
-/// The dataset's manifest, where it can be read.
-fn read_manifest(root: &Path) -> Option<Manifest> {
-    std::fs::read_to_string(root.join(MANIFEST_FILE))
-        .ok()
-        .and_then(|text| serde_json::from_str::<Manifest>(&text).ok())
-}
-
-/// The `occluded` threshold the manifest records (`visib_fract < X`), else synth's.
-fn occluded_threshold(manifest: Option<&Manifest>) -> f64 {
-    manifest
-        .and_then(|m| {
-            m.conventions
-                .occluded
-                .rsplit('<')
-                .next()
-                .and_then(|v| v.trim().parse::<f64>().ok())
-        })
-        .unwrap_or(OCCLUDED_BELOW_VISIB_FRACT)
-}
-
 /// Checks every sample of the dataset at `root`.
 pub fn check_dataset(root: &Path, options: &CheckOptions) -> Result<DatasetReport, CheckError> {
-    let annotations = read_annotations(root)?;
-    if annotations.is_empty() {
+    let structure = structure::check_structure(root)?;
+    if structure.records.is_empty() && structure.problems.is_empty() {
         return Err(CheckError::Empty {
             root: root.to_owned(),
         });
     }
-    let manifest = read_manifest(root);
-    let threshold = occluded_threshold(manifest.as_ref());
-    let lf_precision = manifest.map_or(LfPrecision::F32, |m| m.lf_precision);
-    let reports: Vec<SampleReport> = annotations
+    let threshold = structure.occluded_below_visib_fract;
+    let lf_precision = structure.lf_precision;
+    let reports: Vec<SampleReport> = structure
+        .records
         .par_iter()
         .map(|a| {
             let tolerances = match lf_precision {
                 LfPrecision::F32 => options.tolerances,
                 LfPrecision::F16 => options.tolerances.for_half_precision(a),
             };
-            check_one(root, a, &tolerances, threshold)
+            check_one(root, a, &tolerances, threshold, options.quick)
         })
         .collect();
     let failed_ids: Vec<u64> = reports
@@ -359,6 +364,8 @@ pub fn check_dataset(root: &Path, options: &CheckOptions) -> Result<DatasetRepor
         worst,
         failed_ids,
         lf_stage2_skipped,
+        problems: structure.problems,
+        quick: options.quick,
     })
 }
 
@@ -461,25 +468,38 @@ fn recover(
     }
 }
 
-/// Checks one sample.
+/// Checks one sample of the dataset at `root`: its files are read (every one, RGB included,
+/// paths resolved inside `root`, sizes checked); unless `quick`, the per-pixel geometry and
+/// Stage 2 are checked too.
 pub fn check_one(
     root: &Path,
     annotation: &ImageAnnotation,
     tolerances: &CheckTolerances,
     occluded_below_visib_fract: f64,
+    quick: bool,
 ) -> SampleReport {
     let mut v = Verdict {
         failures: Vec::new(),
         score: 0.0,
         tolerances,
     };
-    let loaded = match load_sample_files(root, annotation) {
-        Ok(f) => Some(f),
+    let loaded = match read_sample_files(root, annotation) {
+        Ok(f) => Some(SampleFiles::from(f)),
         Err(e) => {
             v.fail(format!("files: {e}"));
             None
         }
     };
+    if quick {
+        check_visibility(annotation, occluded_below_visib_fract, &mut v);
+        return SampleReport {
+            image_id: annotation.image_id,
+            files: None,
+            objects: Vec::new(),
+            failures: v.failures,
+            score: v.score,
+        };
+    }
     let files = loaded.as_ref().map(|f| check_loaded(annotation, f));
     if let Some(c) = &files {
         let t = v.tolerances;
@@ -565,7 +585,7 @@ fn check_visibility(annotation: &ImageAnnotation, occluded_below: f64, v: &mut V
                 o.visib_fract
             ));
         }
-        if o.occluded != (o.visib_fract < occluded_below) {
+        if o.occluded != is_occluded(o.visib_fract, occluded_below) {
             v.fail(format!(
                 "object {id}: occluded = {} but visib_fract {} (threshold {occluded_below})",
                 o.occluded, o.visib_fract
@@ -621,7 +641,7 @@ fn stage2_checks(
     loaded: Option<&SampleFiles>,
     v: &mut Verdict<'_>,
 ) -> Vec<ObjectCheck> {
-    let k = intrinsics_of(annotation);
+    let k = annotation.intrinsics();
     let (w, h) = (annotation.width as usize, annotation.height as usize);
     let field = loaded.map(|f| {
         let mask: Vec<u16> = f
@@ -634,7 +654,7 @@ fn stage2_checks(
     let t = *v.tolerances;
     let mut out = Vec::new();
     for o in &annotation.objects {
-        let pose = pose_of(o);
+        let pose = o.pose();
         let visible_px = loaded.map_or(o.px_count_visib, |f| {
             f.ids.iter().filter(|&&id| id == o.instance_id).count() as u64
         });
@@ -733,15 +753,37 @@ fn stage2_checks(
     out
 }
 
+/// `", N dataset problems"` when there are any, else nothing.
+pub fn problems_suffix(report: &DatasetReport) -> String {
+    match report.problems.len() {
+        0 => String::new(),
+        1 => ", 1 dataset problem".to_owned(),
+        n => format!(", {n} dataset problems"),
+    }
+}
+
 /// Human-readable summary lines of a report.
 pub fn summary_text(report: &DatasetReport) -> String {
     use std::fmt::Write as _;
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{}: {} samples, {} passed, {} failed",
-        report.root, report.samples, report.passed, report.failed
+        "{}: {} samples, {} passed, {} failed{}",
+        report.root,
+        report.samples,
+        report.passed,
+        report.failed,
+        problems_suffix(report)
     );
+    for problem in &report.problems {
+        let _ = writeln!(out, "problem: {problem}");
+    }
+    if report.quick {
+        let _ = writeln!(
+            out,
+            "--quick: location-field, depth and Stage 2 checks skipped"
+        );
+    }
     if report.lf_precision == LfPrecision::F16 {
         let _ = writeln!(
             out,

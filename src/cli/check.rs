@@ -1,7 +1,8 @@
-//! `synth check DATASET`: verifies every sample of a dataset (files against annotations,
-//! visibility fields, and Stage 2 from the ground truth's own correspondences giving back the
-//! annotated R, t and f), prints a summary with the worst samples, optionally writes it as JSON.
-//! Exit code 0 when every sample passes, 1 when any fails.
+//! `synth check DATASET`: verifies a dataset as a whole (manifest, annotation lines, ids, paths,
+//! files, models) and every sample (files against annotations, visibility fields, and Stage 2
+//! from the ground truth's own correspondences giving back the annotated R, t and f), prints a
+//! summary with each problem and the worst samples, optionally writes it as JSON. Exit code 0
+//! when everything passes, 1 when anything fails.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -17,7 +18,7 @@ const EXIT_FAILED: u8 = 1;
 /// Arguments of `synth check`.
 #[derive(Debug, clap::Args)]
 #[command(
-    after_help = "Exit status: 0 when every sample passes; 1 when any sample fails a check (the summary and\n--json list them); 2 when the dataset could not be read."
+    after_help = "Exit status: 0 when the dataset and every sample pass; 1 when the dataset has a problem\n(manifest missing, invalid or incomplete, records missing, duplicated or out of order, a file\nmissing, outside the dataset, undecodable or of the wrong size, a model missing or unreadable)\nor a sample fails a check (the summary and --json list each); 2 when the directory is no\ndataset at all."
 )]
 pub struct CheckArgs {
     /// The dataset root (holds annotations.jsonl).
@@ -34,12 +35,17 @@ pub struct CheckArgs {
     /// Print only the one-line verdict.
     #[arg(long)]
     pub quiet: bool,
+    /// Skip the per-pixel geometry (location field, depth, Stage 2); the dataset's structure and
+    /// every file's decoding are still checked.
+    #[arg(long)]
+    pub quick: bool,
 }
 
 /// Runs `synth check`.
 pub fn run(args: CheckArgs) -> anyhow::Result<ExitCode> {
     let options = CheckOptions {
         worst: args.worst,
+        quick: args.quick,
         ..CheckOptions::default()
     };
     let started = Instant::now();
@@ -49,8 +55,12 @@ pub fn run(args: CheckArgs) -> anyhow::Result<ExitCode> {
     let seconds = started.elapsed().as_secs_f64();
     if args.quiet {
         println!(
-            "{}: {} samples, {} passed, {} failed",
-            report.root, report.samples, report.passed, report.failed
+            "{}: {} samples, {} passed, {} failed{}",
+            report.root,
+            report.samples,
+            report.passed,
+            report.failed,
+            crate::check::problems_suffix(&report)
         );
     } else {
         print!("{}", summary_text(&report));
@@ -65,7 +75,7 @@ pub fn run(args: CheckArgs) -> anyhow::Result<ExitCode> {
         std::fs::write(path, text + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
-    Ok(if report.failed == 0 {
+    Ok(if report.passed() {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(EXIT_FAILED)

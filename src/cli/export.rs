@@ -3,7 +3,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::export::{IfExists, SourceDataset, bop, coco, nocs, pix3d};
+use crate::dataset::Dataset;
+use crate::export::{IfExists, bop, coco, nocs, pix3d};
 
 /// Arguments of `synth export`.
 #[derive(Debug, clap::Args)]
@@ -43,7 +44,7 @@ pub enum Format {
 
 /// Runs `synth export`.
 pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
-    let dataset = SourceDataset::open(&args.dataset)?;
+    let dataset = Dataset::open(&args.dataset)?;
     let default_out = |name: &str| args.dataset.join(name);
     let if_exists = IfExists::from_overwrite(args.overwrite);
     let (out, report) = match args.format {

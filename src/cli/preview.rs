@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use crate::dataset::outputs;
-use crate::export::{IfExists, SourceDataset};
+use crate::dataset::{Dataset, outputs};
+use crate::export::IfExists;
 use crate::preview::{self, SheetOptions};
 
 /// File name of the default sheet, inside the dataset root.
@@ -39,9 +39,9 @@ pub struct PreviewArgs {
 pub fn run(args: PreviewArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.n > 0, "--n must be at least 1");
     anyhow::ensure!(args.columns != Some(0), "--columns must be at least 1");
-    let dataset = SourceDataset::open(&args.dataset)?;
+    let dataset = Dataset::open(&args.dataset)?;
     anyhow::ensure!(
-        !dataset.images.is_empty(),
+        !dataset.images().is_empty(),
         "{}: has no images",
         args.dataset
             .join(crate::dataset::ANNOTATIONS_FILE)
@@ -59,7 +59,7 @@ pub fn run(args: PreviewArgs) -> anyhow::Result<ExitCode> {
         println!(
             "wrote {} ({w}x{h}, {} samples)",
             out.display(),
-            args.n.min(dataset.images.len())
+            args.n.min(dataset.images().len())
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -12,6 +12,15 @@ use crate::camera::{Intrinsics, Pose};
 use crate::category::Category;
 use crate::geometry::Box2;
 
+/// An object is `occluded` when less than this fraction of its pixels is visible
+/// (`visib_fract`); the manifest records the threshold a dataset was written with.
+pub const OCCLUDED_BELOW_VISIB_FRACT: f64 = 0.9;
+
+/// The occlusion rule: `visib_fract < occluded_below_visib_fract`.
+pub fn is_occluded(visib_fract: f64, occluded_below_visib_fract: f64) -> bool {
+    visib_fract < occluded_below_visib_fract
+}
+
 /// Which model an object instance was rendered from.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ModelRef {
@@ -127,10 +136,11 @@ impl ObjectAnnotation {
 }
 
 impl ImageAnnotation {
-    /// The intrinsics the record holds (focal length and principal point from `K`).
+    /// The intrinsics the record holds: the focal length from `f_px`, the principal point from
+    /// `K` (synth writes `K[0][0] = K[1][1] = f_px`; `synth check` verifies they agree).
     pub fn intrinsics(&self) -> Intrinsics {
         Intrinsics {
-            f_px: self.k[0][0],
+            f_px: self.f_px,
             cx: self.k[0][2],
             cy: self.k[1][2],
             width: self.width,

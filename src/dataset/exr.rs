@@ -310,6 +310,63 @@ pub fn read_exr(path: &Path) -> Result<ExrChannels, DatasetError> {
     })
 }
 
+/// More channels than any EXR synth writes, by far: a header listing more is refused before
+/// its pixels are read.
+pub const MAX_EXR_CHANNELS: usize = 16;
+
+/// Reads the first layer of an EXR file like [`read_exr`], but only after its header says the
+/// display window is `width` x `height`, the data window lies inside it and it has at most
+/// [`MAX_EXR_CHANNELS`] channels: what the decoder allocates is bounded by the expected size,
+/// whatever the file claims (a decompression bomb fails on its header).
+pub fn read_exr_sized(path: &Path, width: u32, height: u32) -> Result<ExrChannels, DatasetError> {
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| match e {
+        exr::error::Error::Io(source) => DatasetError::Io {
+            path: path.to_owned(),
+            source,
+        },
+        other => DatasetError::Decode {
+            path: path.to_owned(),
+            detail: other.to_string(),
+        },
+    })?;
+    let decode = |detail: String| DatasetError::Decode {
+        path: path.to_owned(),
+        detail,
+    };
+    let header = meta
+        .headers
+        .first()
+        .ok_or_else(|| decode("no layer".to_owned()))?;
+    let display = header.shared_attributes.display_window.size;
+    let (actual_width, actual_height) = (display.width(), display.height());
+    if (actual_width, actual_height) != (width as usize, height as usize) {
+        return Err(DatasetError::SizeMismatch {
+            path: path.to_owned(),
+            width,
+            height,
+            actual_width: u32::try_from(actual_width).unwrap_or(u32::MAX),
+            actual_height: u32::try_from(actual_height).unwrap_or(u32::MAX),
+        });
+    }
+    for header in meta.headers.iter() {
+        if header.deep {
+            return Err(decode("deep data is not a synth image".to_owned()));
+        }
+        if header.layer_size.width() > actual_width || header.layer_size.height() > actual_height {
+            return Err(decode(
+                "the data window is larger than the display window".to_owned(),
+            ));
+        }
+        if header.channels.list.len() > MAX_EXR_CHANNELS {
+            return Err(decode(format!(
+                "{} channels, more than the {MAX_EXR_CHANNELS} synth reads",
+                header.channels.list.len()
+            )));
+        }
+    }
+    read_exr(path)
+}
+
 /// Reads a location field written by [`encode_location_field`] back into per-pixel XYZ.
 pub fn read_location_field(path: &Path) -> Result<(u32, u32, Vec<[f32; 3]>), DatasetError> {
     let exr = read_exr(path)?;

@@ -8,6 +8,9 @@ use crate::category::Category;
 /// The manifest's format version; bumped when a key changes meaning.
 pub const MANIFEST_FORMAT_VERSION: u32 = 1;
 
+/// The words before the threshold in [`Conventions::occluded`]: `visib_fract < 0.9`.
+const OCCLUDED_RULE_PREFIX: &str = "visib_fract < ";
+
 /// The conventions every file of a dataset follows, spelled out for readers.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Conventions {
@@ -60,9 +63,21 @@ impl Conventions {
                     background"
                 .into(),
             mask: "PNG, 0 = background, k = instance_id k (8-bit; 16-bit past 255 objects)".into(),
-            occluded: format!("visib_fract < {occluded_below_visib_fract}"),
+            occluded: format!("{OCCLUDED_RULE_PREFIX}{occluded_below_visib_fract}"),
             truncated: "the amodal box leaves [0, width] x [0, height]".into(),
         }
+    }
+
+    /// The occlusion threshold the `occluded` rule states (`visib_fract < X` gives X); `None`
+    /// when the rule is not of that form or X is not a number in [0, 1].
+    pub fn occluded_below_visib_fract(&self) -> Option<f64> {
+        let value: f64 = self
+            .occluded
+            .strip_prefix(OCCLUDED_RULE_PREFIX)?
+            .trim()
+            .parse()
+            .ok()?;
+        (0.0..=1.0).contains(&value).then_some(value)
     }
 }
 
@@ -230,4 +245,27 @@ pub struct Manifest {
     /// The background photos the run drew from (`--backgrounds`); absent without them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub backgrounds: Option<BackgroundsRecord>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_occlusion_threshold_reads_back_from_the_rule_written() {
+        for threshold in [0.0, 0.5, 0.9, 0.95, 1.0] {
+            let conventions = Conventions::current(threshold);
+            assert_eq!(conventions.occluded_below_visib_fract(), Some(threshold));
+        }
+        let mut conventions = Conventions::current(0.9);
+        for rule in [
+            "visib_fract <= 0.9",
+            "visib_fract < most",
+            "visib_fract < 1.5",
+            "",
+        ] {
+            conventions.occluded = rule.to_owned();
+            assert_eq!(conventions.occluded_below_visib_fract(), None, "{rule}");
+        }
+    }
 }

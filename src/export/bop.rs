@@ -14,9 +14,9 @@ use nalgebra::Vector3;
 use serde::{Serialize, Serializer, ser::SerializeMap as _};
 
 use super::raster::{PixelWindow, project_vertices, rasterise_silhouette};
-use super::{ExportError, IfExists, MM_PER_M, SourceDataset};
+use super::{ExportError, IfExists, MM_PER_M};
 use crate::category::Category;
-use crate::dataset::outputs;
+use crate::dataset::{Dataset, DatasetModel, SampleFile, outputs};
 use crate::mesh::Mesh;
 
 /// Default output folder, inside the dataset root.
@@ -260,18 +260,18 @@ struct Scene {
 /// Exports a dataset into a BOP dataset folder `out`, built aside and renamed into place at the
 /// end; an existing `out` is replaced only with [`IfExists::Replace`] and if synth wrote it.
 pub fn export(
-    dataset: &SourceDataset,
+    dataset: &Dataset,
     out: &Path,
     if_exists: IfExists,
 ) -> Result<BopSummary, ExportError> {
-    let staged = super::stage_folder(&dataset.root, out, "bop", if_exists)?;
+    let staged = super::stage_folder(dataset.root(), out, "bop", if_exists)?;
     // Every file goes into the staged folder, which becomes `out` at the end.
     let out = staged.path();
-    let models = dataset.load_used_models()?;
+    let models = dataset.models()?;
     let mut obj_ids: BTreeMap<String, u32> = BTreeMap::new();
     let mut info = IntKeyed::default();
     let mut id_entries = IntKeyed::default();
-    for (index, (id, (model, mesh))) in models.iter().enumerate() {
+    for (index, (id, DatasetModel { info: model, mesh })) in models.iter().enumerate() {
         let obj_id = index as u32 + 1;
         obj_ids.insert(id.clone(), obj_id);
         let mm = mesh_in_mm(mesh);
@@ -297,7 +297,7 @@ pub fn export(
     let mut scenes: BTreeMap<u64, Scene> = BTreeMap::new();
     let mut camera: Option<CameraFile> = None;
     let mut poses = 0;
-    for image in &dataset.images {
+    for image in dataset.images() {
         let scene_id = image.image_id / IMAGES_PER_SCENE;
         let im_id = image.image_id;
         let scene_dir = out.join(SPLIT).join(format!("{scene_id:06}"));
@@ -305,7 +305,7 @@ pub fn export(
         let intrinsics = image.intrinsics();
 
         super::copy_file(
-            &dataset.root.join(&image.rgb),
+            &dataset.file_path(image, SampleFile::Rgb)?,
             &scene_dir.join(format!("rgb/{im_id:06}.png")),
         )?;
         let depth_m = dataset.depth(image)?;
@@ -354,10 +354,10 @@ pub fn export(
         let mut infos = Vec::new();
         for (gt_id, object) in image.objects.iter().enumerate() {
             let mask = mask.as_ref().ok_or_else(|| ExportError::BadFile {
-                path: dataset.root.join(&image.mask),
+                path: dataset.root().join(&image.mask),
                 problem: "missing".into(),
             })?;
-            let (_, mesh) = &models[&object.model.id];
+            let mesh = &models[&object.model.id].mesh;
             let pose = object.pose();
             let points = project_vertices(mesh, &intrinsics, &pose);
             let visible = mask.select(object.instance_id);
@@ -430,7 +430,7 @@ pub fn export(
     staged.commit()?;
     Ok(BopSummary {
         scenes: scenes.len(),
-        images: dataset.images.len(),
+        images: dataset.images().len(),
         poses,
         models: models.len(),
     })

@@ -14,11 +14,11 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::rle::Rle;
-use super::{ExportError, IfExists, InstanceMask, SourceDataset};
+use super::{ExportError, IfExists, InstanceMask};
 use crate::category::Category;
-use crate::dataset::{ImageAnnotation, ObjectAnnotation, atomic, outputs};
-use crate::generate::sample::visible_box;
+use crate::dataset::{Dataset, ImageAnnotation, ObjectAnnotation, atomic, outputs};
 use crate::geometry::BOX_EDGES;
+use crate::geometry::visible_box;
 
 /// Default file name of the export, inside the dataset root.
 pub const DEFAULT_FILE: &str = outputs::COCO_FILE;
@@ -302,12 +302,12 @@ pub struct CocoSummary {
 }
 
 /// Builds the COCO file of a dataset.
-pub fn build(dataset: &SourceDataset) -> Result<(CocoFile, CocoSummary), ExportError> {
-    let mut images = Vec::with_capacity(dataset.images.len());
+pub fn build(dataset: &Dataset) -> Result<(CocoFile, CocoSummary), ExportError> {
+    let mut images = Vec::with_capacity(dataset.images().len());
     let mut annotations = Vec::new();
     let mut categories: Vec<Category> = Vec::new();
     let mut skipped_invisible = 0;
-    for image in &dataset.images {
+    for image in dataset.images() {
         images.push(CocoImage {
             id: image.image_id,
             width: image.width,
@@ -341,11 +341,11 @@ pub fn build(dataset: &SourceDataset) -> Result<(CocoFile, CocoSummary), ExportE
         info: CocoInfo {
             description: format!(
                 "synth dataset {} (seed {}): instances, box-corner keypoints, camera and pose",
-                dataset.root.display(),
-                dataset.manifest.seed
+                dataset.root().display(),
+                dataset.manifest().seed
             ),
-            version: dataset.manifest.synth_version.clone(),
-            contributor: dataset.manifest.generator.clone(),
+            version: dataset.manifest().synth_version.clone(),
+            contributor: dataset.manifest().generator.clone(),
         },
         licenses: vec![CocoLicense {
             id: 1,
@@ -362,11 +362,11 @@ pub fn build(dataset: &SourceDataset) -> Result<(CocoFile, CocoSummary), ExportE
 /// Exports a dataset as one COCO file `out`, written atomically; an existing `out` is replaced
 /// only with [`IfExists::Replace`], and never one of the dataset's own files.
 pub fn export(
-    dataset: &SourceDataset,
+    dataset: &Dataset,
     out: &Path,
     if_exists: IfExists,
 ) -> Result<CocoSummary, ExportError> {
-    super::check_file_output(&dataset.root, out, if_exists)?;
+    super::check_file_output(dataset.root(), out, if_exists)?;
     let (file, summary) = build(dataset)?;
     atomic::write_file(out, &super::json_bytes(out, &file)?, if_exists)?;
     Ok(summary)

@@ -1,7 +1,7 @@
 //! Exports of a synth dataset into the formats the field's tools load unchanged: COCO
 //! (pycocotools, detectron2), Pix3D (Mesh R-CNN), BOP (bop_toolkit) and NOCS, one external
-//! format per file. Every exporter reads the dataset through [`SourceDataset`] and writes new
-//! files only; the dataset itself is never modified.
+//! format per file. Every exporter reads the dataset through [`crate::dataset::Dataset`] and
+//! writes new files only; the dataset itself is never modified.
 //!
 //! Outputs are written through [`crate::dataset::atomic`]: checked before any work (never on a
 //! file of the dataset; an existing output only with [`IfExists::Replace`]), a file output
@@ -21,7 +21,6 @@ pub mod ply;
 pub mod raster;
 pub mod rle;
 
-use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -31,11 +30,10 @@ use nalgebra::Matrix3;
 use serde::Serialize;
 
 use crate::dataset::atomic::{self, OutputError, StagedDir};
-use crate::dataset::manifest::{Manifest, ModelInfo};
-use crate::dataset::{self, DatasetError, ImageAnnotation};
-use crate::mesh::Mesh;
+use crate::dataset::DatasetError;
 
 pub use crate::dataset::atomic::IfExists;
+pub use crate::dataset::{DEPTH_CHANNEL, InstanceMask};
 pub use rle::{Rle, RleError};
 
 /// Why an export failed. Every variant names the file or item it is about.
@@ -64,30 +62,6 @@ pub enum ExportError {
         /// The underlying error.
         source: std::io::Error,
     },
-    /// `manifest.json` is not valid.
-    #[error("{path}: {source}")]
-    BadManifest {
-        /// The manifest.
-        path: PathBuf,
-        /// The parse error.
-        source: serde_json::Error,
-    },
-    /// An image file does not have the size its annotation records.
-    #[error(
-        "{path}: is {actual_width}x{actual_height}, but annotations.jsonl says {width}x{height}"
-    )]
-    SizeMismatch {
-        /// The file.
-        path: PathBuf,
-        /// Recorded width.
-        width: u32,
-        /// Recorded height.
-        height: u32,
-        /// Width of the file.
-        actual_width: u32,
-        /// Height of the file.
-        actual_height: u32,
-    },
     /// A file lacks something the export needs.
     #[error("{path}: {problem}")]
     BadFile {
@@ -96,29 +70,9 @@ pub enum ExportError {
         /// What is wrong with it.
         problem: String,
     },
-    /// An annotation refers to a model the manifest does not list.
-    #[error(
-        "{manifest}: image {image_id} uses model '{model_id}', which the manifest does not list"
-    )]
-    UnknownModel {
-        /// The manifest.
-        manifest: PathBuf,
-        /// The image.
-        image_id: u64,
-        /// The model id.
-        model_id: String,
-    },
     /// A model file could not be written.
     #[error(transparent)]
     ObjWrite(#[from] crate::mesh::obj::ObjError),
-    /// A model file could not be loaded.
-    #[error("{path}: cannot load the model: {detail}")]
-    Model {
-        /// The OBJ file.
-        path: PathBuf,
-        /// The loader's message.
-        detail: String,
-    },
     /// An image cannot be expressed in the target format.
     #[error("image {image_id}: cannot export to {format}: {reason}")]
     Unsupported {
@@ -139,155 +93,8 @@ pub enum ExportError {
     },
 }
 
-/// A dataset opened for export: its annotations and manifest, and readers for its files.
-#[derive(Clone, Debug)]
-pub struct SourceDataset {
-    /// The dataset root.
-    pub root: PathBuf,
-    /// Every image record of `annotations.jsonl`, in file order.
-    pub images: Vec<ImageAnnotation>,
-    /// The manifest.
-    pub manifest: Manifest,
-}
-
-/// An instance mask: per pixel the `instance_id` of the object seen there, 0 for background.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct InstanceMask {
-    /// Width in pixels.
-    pub width: u32,
-    /// Height in pixels.
-    pub height: u32,
-    /// Ids, row-major.
-    pub ids: Vec<u32>,
-}
-
-impl InstanceMask {
-    /// The id at column `x`, row `y`; 0 outside the image.
-    pub fn id_at(&self, x: i64, y: i64) -> u32 {
-        if x < 0 || y < 0 || x >= i64::from(self.width) || y >= i64::from(self.height) {
-            return 0;
-        }
-        self.ids[y as usize * self.width as usize + x as usize]
-    }
-
-    /// Row-major membership of one instance.
-    pub fn select(&self, instance_id: u32) -> Vec<bool> {
-        self.ids.iter().map(|&id| id == instance_id).collect()
-    }
-}
-
-impl SourceDataset {
-    /// Opens the dataset at `root`: reads `annotations.jsonl` and `manifest.json`, and checks that
-    /// every model an annotation names is in the manifest.
-    pub fn open(root: &Path) -> Result<Self, ExportError> {
-        let manifest_path = root.join(dataset::MANIFEST_FILE);
-        let text = fs::read_to_string(&manifest_path).map_err(|source| ExportError::Io {
-            path: manifest_path.clone(),
-            source,
-        })?;
-        let manifest: Manifest =
-            serde_json::from_str(&text).map_err(|source| ExportError::BadManifest {
-                path: manifest_path.clone(),
-                source,
-            })?;
-        let images = dataset::read_annotations(root)?;
-        let dataset = Self {
-            root: root.to_owned(),
-            images,
-            manifest,
-        };
-        for image in &dataset.images {
-            for object in &image.objects {
-                dataset.model_info(image.image_id, &object.model.id)?;
-            }
-        }
-        Ok(dataset)
-    }
-
-    /// The manifest's entry for a model.
-    pub fn model_info(&self, image_id: u64, model_id: &str) -> Result<&ModelInfo, ExportError> {
-        self.manifest
-            .models
-            .iter()
-            .find(|m| m.id == model_id)
-            .ok_or_else(|| ExportError::UnknownModel {
-                manifest: self.root.join(dataset::MANIFEST_FILE),
-                image_id,
-                model_id: model_id.to_owned(),
-            })
-    }
-
-    /// The models the annotations use, by id (sorted), each loaded once.
-    pub fn load_used_models(&self) -> Result<BTreeMap<String, (ModelInfo, Mesh)>, ExportError> {
-        let mut models = BTreeMap::new();
-        for image in &self.images {
-            for object in &image.objects {
-                if models.contains_key(&object.model.id) {
-                    continue;
-                }
-                let info = self.model_info(image.image_id, &object.model.id)?.clone();
-                let mesh = model::load_obj(&self.root.join(&info.file))?;
-                models.insert(object.model.id.clone(), (info, mesh));
-            }
-        }
-        Ok(models)
-    }
-
-    /// The instance mask of an image, checked against the recorded size.
-    pub fn mask(&self, image: &ImageAnnotation) -> Result<InstanceMask, ExportError> {
-        let path = self.root.join(&image.mask);
-        let (width, height, ids) = dataset::png::decode_mask(&path)?;
-        check_size(&path, image, width, height)?;
-        Ok(InstanceMask { width, height, ids })
-    }
-
-    /// The location field of an image: per pixel object XYZ in metres, row-major.
-    pub fn location_field(&self, image: &ImageAnnotation) -> Result<Vec<[f32; 3]>, ExportError> {
-        let path = self.root.join(&image.lf);
-        let (width, height, points) = dataset::exr::read_location_field(&path)?;
-        check_size(&path, image, width, height)?;
-        Ok(points)
-    }
-
-    /// The depth map of an image: camera z in metres per pixel, 0 for background, row-major.
-    pub fn depth(&self, image: &ImageAnnotation) -> Result<Vec<f32>, ExportError> {
-        let path = self.root.join(&image.depth);
-        let exr = dataset::exr::read_exr(&path)?;
-        check_size(&path, image, exr.width, exr.height)?;
-        exr.channels
-            .get(DEPTH_CHANNEL)
-            .cloned()
-            .ok_or_else(|| ExportError::BadFile {
-                path,
-                problem: format!("no channel '{DEPTH_CHANNEL}' (depth is stored as channel Y)"),
-            })
-    }
-}
-
 /// Millimetres per metre: BOP and NOCS store millimetres.
 pub const MM_PER_M: f64 = 1000.0;
-
-/// The EXR channel depth maps are stored in.
-pub const DEPTH_CHANNEL: &str = "Y";
-
-fn check_size(
-    path: &Path,
-    image: &ImageAnnotation,
-    actual_width: u32,
-    actual_height: u32,
-) -> Result<(), ExportError> {
-    if (actual_width, actual_height) == (image.width, image.height) {
-        Ok(())
-    } else {
-        Err(ExportError::SizeMismatch {
-            path: path.to_owned(),
-            width: image.width,
-            height: image.height,
-            actual_width,
-            actual_height,
-        })
-    }
-}
 
 /// A 3x3 matrix as three rows.
 pub fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {

@@ -10,8 +10,8 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::{ExportError, IfExists, MM_PER_M, SourceDataset};
-use crate::dataset::{ImageAnnotation, outputs};
+use super::{ExportError, IfExists, MM_PER_M};
+use crate::dataset::{Dataset, ImageAnnotation, SampleFile, outputs};
 
 /// Default output folder, inside the dataset root.
 pub const DEFAULT_FOLDER: &str = outputs::NOCS_FOLDER;
@@ -73,15 +73,15 @@ pub struct NocsSummary {
 /// The folder is built aside and renamed into place at the end; an existing `out` is replaced
 /// only with [`IfExists::Replace`] and if synth wrote it.
 pub fn export(
-    dataset: &SourceDataset,
+    dataset: &Dataset,
     out: &Path,
     if_exists: IfExists,
 ) -> Result<NocsSummary, ExportError> {
-    let staged = super::stage_folder(&dataset.root, out, "nocs", if_exists)?;
+    let staged = super::stage_folder(dataset.root(), out, "nocs", if_exists)?;
     // Every file goes into the staged folder, which becomes `out` at the end.
     let out = staged.path();
     let mut models = std::collections::BTreeMap::new();
-    for image in &dataset.images {
+    for image in dataset.images() {
         let base = out.join(stem(image.image_id));
         let file = |suffix: &str| {
             let mut name = base.as_os_str().to_owned();
@@ -90,7 +90,10 @@ pub fn export(
         };
         let (w, h) = (image.width, image.height);
         let pixels = w as usize * h as usize;
-        super::copy_file(&dataset.root.join(&image.rgb), &file("_color.png"))?;
+        super::copy_file(
+            &dataset.file_path(image, SampleFile::Rgb)?,
+            &file("_color.png"),
+        )?;
 
         let mut coord = vec![0u8; 3 * pixels];
         let mut ids = vec![BACKGROUND_ID; pixels];
@@ -160,7 +163,7 @@ pub fn export(
     }
     staged.commit()?;
     Ok(NocsSummary {
-        images: dataset.images.len(),
+        images: dataset.images().len(),
         models: models.len(),
     })
 }

@@ -15,11 +15,11 @@ use std::path::Path;
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
-use super::{ExportError, IfExists, SourceDataset, model, rows};
+use super::{ExportError, IfExists, model, rows};
 use crate::category::Category;
 use crate::dataset::atomic::{self, StagedFile};
-use crate::dataset::{ImageAnnotation, ObjectAnnotation, outputs};
-use crate::generate::sample::visible_box;
+use crate::dataset::{Dataset, DatasetModel, ImageAnnotation, ObjectAnnotation, outputs};
+use crate::geometry::visible_box;
 
 /// Default file name of the export, inside the dataset root.
 pub const DEFAULT_FILE: &str = outputs::PIX3D_FILE;
@@ -243,11 +243,11 @@ pub struct Pix3dSummary {
 /// with [`IfExists::Replace`], the folder only if synth wrote it), written aside, and renamed
 /// into place together at the end, `out` last.
 pub fn export(
-    dataset: &SourceDataset,
+    dataset: &Dataset,
     out: &Path,
     if_exists: IfExists,
 ) -> Result<Pix3dSummary, ExportError> {
-    let root = &dataset.root;
+    let root = dataset.root();
     let meshrcnn_path = out.with_file_name(MESHRCNN_FILE);
     let folder = root.join(FOLDER);
     let out_at = atomic::location(out)?;
@@ -268,9 +268,9 @@ pub fn export(
         let below = rel.strip_prefix(FOLDER).unwrap_or(rel);
         staged.path().join(below.trim_start_matches('/'))
     };
-    let models = dataset.load_used_models()?;
+    let models = dataset.models()?;
     let m = pix3d_from_synth_object();
-    for (id, (info, mesh)) in &models {
+    for (id, DatasetModel { info, mesh }) in &models {
         let converted = model::rotated(mesh, &m);
         let header = format!(
             "synth model {id} ({}), Pix3D model frame: +x left, +y up, +z inward; metres",
@@ -301,7 +301,7 @@ pub fn export(
     };
     let mut categories: Vec<Category> = Vec::new();
     let mut skipped_invisible = 0;
-    for image in &dataset.images {
+    for image in dataset.images() {
         meshrcnn.images.push(MeshRcnnImage {
             id: image.image_id,
             file_name: image.rgb.clone(),

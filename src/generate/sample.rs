@@ -7,6 +7,7 @@ use nalgebra::Vector3;
 
 use crate::camera::{Intrinsics, Pose};
 use crate::category::Category;
+use crate::dataset::annotation::is_occluded;
 use crate::dataset::exr::{self, LfEncoding};
 use crate::dataset::{
     DatasetError, ImageAnnotation, ModelRef, ObjectAnnotation, RandomisationRecord, png,
@@ -17,8 +18,8 @@ use crate::mesh::Mesh;
 use crate::render::RenderedFrame;
 use crate::scene::SensorNoise;
 
-/// An object is `occluded` when less than this fraction of its pixels is visible.
-pub const OCCLUDED_BELOW_VISIB_FRACT: f64 = 0.9;
+pub use crate::dataset::annotation::OCCLUDED_BELOW_VISIB_FRACT;
+pub use crate::geometry::visible_box;
 
 /// One object of a sample as it was placed.
 #[derive(Clone, Debug)]
@@ -120,22 +121,6 @@ pub fn depth_from_location_field(frame: &RenderedFrame, objects: &[PlacedObject]
         .collect()
 }
 
-/// The visible box of instance `id` from the mask, in pixel-edge coordinates.
-pub fn visible_box(ids: &[u32], width: u32, id: u32) -> Option<Box2> {
-    let width = width as usize;
-    let mut bounds: Option<(usize, usize, usize, usize)> = None;
-    for (i, _) in ids.iter().enumerate().filter(|&(_, &v)| v == id) {
-        let (col, row) = (i % width, i / width);
-        bounds = Some(match bounds {
-            None => (col, row, col, row),
-            Some((c0, r0, c1, r1)) => (c0.min(col), r0.min(row), c1.max(col), r1.max(row)),
-        });
-    }
-    bounds.map(|(c0, r0, c1, r1)| {
-        Box2::from([c0 as f64, r0 as f64, c1 as f64 + 1.0, r1 as f64 + 1.0])
-    })
-}
-
 /// The amodal box: the extent of the projected mesh vertices in front of the camera.
 pub fn amodal_box(intrinsics: &Intrinsics, pose: &Pose, mesh: &Mesh) -> Option<Box2> {
     Box2::from_points(mesh.positions.iter().filter_map(|p| {
@@ -216,7 +201,7 @@ pub fn annotate(
             px_count_visib,
             visib_fract,
             truncated: !bbox_amodal.is_inside_image(intrinsics.width, intrinsics.height),
-            occluded: visib_fract < OCCLUDED_BELOW_VISIB_FRACT,
+            occluded: is_occluded(visib_fract, OCCLUDED_BELOW_VISIB_FRACT),
             albedo_scale: None,
         });
     }

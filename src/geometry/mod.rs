@@ -68,6 +68,24 @@ pub fn vector19(corners_2d: &[[f64; 2]; 8], dims: &Vector3<f64>) -> [f64; 19] {
     v
 }
 
+/// The visible box of instance `id` in a row-major instance mask `width` pixels wide, in
+/// pixel-edge coordinates (a single pixel (i, j) gives `[i, j, i + 1, j + 1]`); `None` when no
+/// pixel holds `id`.
+pub fn visible_box(ids: &[u32], width: u32, id: u32) -> Option<Box2> {
+    let width = width as usize;
+    let mut bounds: Option<(usize, usize, usize, usize)> = None;
+    for (i, _) in ids.iter().enumerate().filter(|&(_, &v)| v == id) {
+        let (col, row) = (i % width, i / width);
+        bounds = Some(match bounds {
+            None => (col, row, col, row),
+            Some((c0, r0, c1, r1)) => (c0.min(col), r0.min(row), c1.max(col), r1.max(row)),
+        });
+    }
+    bounds.map(|(c0, r0, c1, r1)| {
+        Box2::from([c0 as f64, r0 as f64, c1 as f64 + 1.0, r1 as f64 + 1.0])
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

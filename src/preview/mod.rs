@@ -11,8 +11,8 @@ use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
-use crate::dataset::{ImageAnnotation, atomic};
-use crate::export::{ExportError, IfExists, InstanceMask, SourceDataset};
+use crate::dataset::{Dataset, ImageAnnotation, InstanceMask, atomic};
+use crate::export::{ExportError, IfExists};
 use crate::geometry::{BOX_EDGES, Box2};
 
 /// Default number of samples on a sheet.
@@ -62,16 +62,13 @@ pub fn pick_samples(count: usize, samples: usize) -> Vec<usize> {
 }
 
 /// Draws the contact sheet of a dataset.
-pub fn contact_sheet(
-    dataset: &SourceDataset,
-    options: &SheetOptions,
-) -> Result<RgbImage, ExportError> {
-    let picks = pick_samples(dataset.images.len(), options.samples.max(1));
+pub fn contact_sheet(dataset: &Dataset, options: &SheetOptions) -> Result<RgbImage, ExportError> {
+    let picks = pick_samples(dataset.images().len(), options.samples.max(1));
     let mut tiles = Vec::with_capacity(picks.len());
     for &i in &picks {
         tiles.push(tile(
             dataset,
-            &dataset.images[i],
+            &dataset.images()[i],
             options.max_panel_width_px,
         )?);
     }
@@ -106,26 +103,11 @@ fn arrange(tiles: &[RgbImage], columns: Option<usize>) -> RgbImage {
 
 /// One sample's tile: the annotated image and the location-field panel side by side.
 pub fn tile(
-    dataset: &SourceDataset,
+    dataset: &Dataset,
     image: &ImageAnnotation,
     max_panel_width_px: u32,
 ) -> Result<RgbImage, ExportError> {
-    let rgb_path = dataset.root.join(&image.rgb);
-    let rgb = image::open(&rgb_path)
-        .map_err(|e| ExportError::BadFile {
-            path: rgb_path.clone(),
-            problem: e.to_string(),
-        })?
-        .to_rgb8();
-    if rgb.dimensions() != (image.width, image.height) {
-        return Err(ExportError::SizeMismatch {
-            path: rgb_path,
-            width: image.width,
-            height: image.height,
-            actual_width: rgb.width(),
-            actual_height: rgb.height(),
-        });
-    }
+    let rgb = dataset.rgb(image)?;
     let mask = dataset.mask(image)?;
     let lf = if image.objects.is_empty() {
         Vec::new()
@@ -285,12 +267,12 @@ pub fn clip_segment(p: [f64; 2], q: [f64; 2], rect: [f64; 4]) -> Option<([f64; 2
 /// before drawing: never a file of the dataset, and an existing file only with
 /// [`IfExists::Replace`].
 pub fn write_contact_sheet(
-    dataset: &SourceDataset,
+    dataset: &Dataset,
     options: &SheetOptions,
     out: &Path,
     if_exists: IfExists,
 ) -> Result<(u32, u32), ExportError> {
-    crate::export::check_file_output(&dataset.root, out, if_exists)?;
+    crate::export::check_file_output(dataset.root(), out, if_exists)?;
     let sheet = contact_sheet(dataset, options)?;
     let png = crate::export::encode_rgb8(out, sheet.width(), sheet.height(), sheet.as_raw())?;
     atomic::write_file(out, &png, if_exists)?;

@@ -218,7 +218,7 @@ pub fn render_series(
     }
     let (ref_k, ref_pose, _) = cameras[reference];
     let ref_frame = &frames[reference];
-    let ref_box = crate::generate::sample::visible_box(&ref_frame.instance_ids, width, 1)
+    let ref_box = crate::geometry::visible_box(&ref_frame.instance_ids, width, 1)
         .unwrap_or(Box2::from([0.0, 0.0, f64::from(width), f64::from(height)]));
     let mut rows = Vec::new();
     for (frame, &(intrinsics, pose, distance_m)) in frames.iter().zip(&cameras) {
@@ -317,8 +317,7 @@ fn stage2_on_frame(
         xyz: &frame.points_in_object,
         mask: &mask,
     };
-    let Some(bbox) = crate::generate::sample::visible_box(&frame.instance_ids, frame.width, 1)
-    else {
+    let Some(bbox) = crate::geometry::visible_box(&frame.instance_ids, frame.width, 1) else {
         return (0, f64::NAN, f64::NAN);
     };
     let c = sample_location_field(&view, &bbox, 1, LOCATION_FIELD_GRID);

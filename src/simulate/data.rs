@@ -3,23 +3,19 @@
 //! worker that needs them and dropped after).
 
 use std::collections::BTreeMap;
-use std::fs;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::Vector3;
 
 use super::SimulateError;
 use super::stage1::ObjectTruth;
-use crate::camera::{Intrinsics, Pose};
-use crate::dataset::exr::read_location_field;
-use crate::dataset::png::decode_mask;
-use crate::dataset::{ImageAnnotation, ObjectAnnotation, read_annotations};
+use crate::dataset::{
+    Dataset, ImageAnnotation, ObjectAnnotation, SampleFile, read_location_field_exr, read_mask_png,
+    sample_path,
+};
 use crate::geometry::box_corners;
 use crate::seed::{Stream, derive_seed};
 use crate::solver::predictions::LocationFieldView;
-
-/// Folder of a dataset's models, OBJ files named `<model.id>.obj`.
-pub const MODELS_DIR: &str = "models";
 
 /// Mixes the index of a dataset into the noise seed of its images, so that two datasets given
 /// together draw different noise; the first keeps the run seed itself.
@@ -35,31 +31,18 @@ pub struct SimDataset {
     pub images: Vec<ImageAnnotation>,
     /// For each image, the index of its dataset in `roots`.
     pub image_source: Vec<usize>,
-    /// Model points (every `v` line of `models/<id>.obj`) by dataset and model id.
+    /// Model points (every `v` line of the model's OBJ) by dataset and model id.
     pub models: BTreeMap<(usize, String), Vec<Vector3<f64>>>,
     /// Models scored with their 8 box corners instead, with the reason (as `synth eval` does),
     /// by `<root>/<model id>`.
     pub model_fallbacks: BTreeMap<String, String>,
 }
 
-/// The `v x y z` lines of an OBJ file, the points `synth eval` scores with.
+/// The `v x y z` lines of an OBJ file, the points `synth eval` scores with; the reason as
+/// text on failure. [`crate::mesh::obj::read_obj_vertices`] is the reader;
+/// [`Dataset::model_points`] reads a dataset's model through it.
 pub fn read_obj_vertices(path: &Path) -> Result<Vec<Vector3<f64>>, String> {
-    let text = fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut points = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let mut fields = line.split_whitespace();
-        if fields.next() != Some("v") {
-            continue;
-        }
-        let coords: Vec<f64> = fields.take(3).filter_map(|f| f.parse().ok()).collect();
-        match coords.as_slice() {
-            [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => {
-                points.push(Vector3::new(*x, *y, *z));
-            }
-            _ => return Err(format!("{}:{}: bad vertex line", path.display(), i + 1)),
-        }
-    }
-    Ok(points)
+    crate::mesh::obj::read_obj_vertices(path, None).map_err(|e| e.to_string())
 }
 
 impl SimDataset {
@@ -85,30 +68,35 @@ impl SimDataset {
             model_fallbacks: BTreeMap::new(),
         };
         for (source, root) in roots.iter().enumerate() {
-            let images = read_annotations(root)?;
-            if images.iter().all(|i| i.objects.is_empty()) {
+            let opened = Dataset::open(root)?;
+            if opened.images().iter().all(|i| i.objects.is_empty()) {
                 return Err(SimulateError::EmptyDataset { root: root.clone() });
             }
-            for object in images.iter().flat_map(|i| &i.objects) {
-                let key = (source, object.model.id.clone());
-                if dataset.models.contains_key(&key) {
-                    continue;
+            for image in opened.images() {
+                for object in &image.objects {
+                    let key = (source, object.model.id.clone());
+                    if dataset.models.contains_key(&key) {
+                        continue;
+                    }
+                    let fallback = |reason: String, d: &mut Self| {
+                        d.model_fallbacks
+                            .insert(format!("{}/{}", root.display(), object.model.id), reason);
+                        box_corners(&Vector3::from(object.dims)).to_vec()
+                    };
+                    let points = match opened.model_points(image.image_id, &object.model.id) {
+                        Ok(points) if !points.is_empty() => points,
+                        Ok(_) => {
+                            let path = opened
+                                .model_path(image.image_id, &object.model.id)
+                                .unwrap_or_default();
+                            fallback(format!("{} has no vertices", path.display()), &mut dataset)
+                        }
+                        Err(reason) => fallback(reason.to_string(), &mut dataset),
+                    };
+                    dataset.models.insert(key, points);
                 }
-                let path = root
-                    .join(MODELS_DIR)
-                    .join(format!("{}.obj", object.model.id));
-                let fallback = |reason: String, d: &mut Self| {
-                    d.model_fallbacks
-                        .insert(format!("{}/{}", root.display(), object.model.id), reason);
-                    box_corners(&Vector3::from(object.dims)).to_vec()
-                };
-                let points = match read_obj_vertices(&path) {
-                    Ok(points) if !points.is_empty() => points,
-                    Ok(_) => fallback(format!("{} has no vertices", path.display()), &mut dataset),
-                    Err(reason) => fallback(reason, &mut dataset),
-                };
-                dataset.models.insert(key, points);
             }
+            let images = opened.images().to_vec();
             dataset
                 .image_source
                 .extend(std::iter::repeat_n(source, images.len()));
@@ -159,8 +147,8 @@ impl SimDataset {
             image_id: image.image_id,
             instance_id: object.instance_id,
             category: object.category,
-            intrinsics: intrinsics_of(image),
-            pose: pose_of(object),
+            intrinsics: image.intrinsics(),
+            pose: object.pose(),
             dims: Vector3::from(object.dims),
             gt_box: object.bbox_visible.unwrap_or(object.bbox_amodal),
             model_points: self.model_points(image_index, object),
@@ -173,23 +161,6 @@ impl SimDataset {
         let values: Vec<f64> = self.images.iter().map(|i| i.f_mm).collect();
         crate::metrics::median(&values).unwrap_or(f64::NAN)
     }
-}
-
-/// The annotated intrinsics of an image.
-pub fn intrinsics_of(image: &ImageAnnotation) -> Intrinsics {
-    Intrinsics {
-        f_px: image.f_px,
-        cx: image.k[0][2],
-        cy: image.k[1][2],
-        width: image.width,
-        height: image.height,
-    }
-}
-
-/// The annotated pose of an object (`R` as written, not re-orthonormalised).
-pub fn pose_of(object: &ObjectAnnotation) -> Pose {
-    let m = Matrix3::from_fn(|r, c| object.rotation[r][c]);
-    Pose::new(Rotation3::from_matrix_unchecked(m), Vector3::from(object.t))
 }
 
 /// A location field and instance mask in memory.
@@ -217,31 +188,20 @@ impl LoadedField {
     }
 }
 
-/// Reads an image's location field and mask, checking that their sizes agree with the
-/// annotation.
+/// Reads an image's location field and mask (paths resolved inside `root`), checking that
+/// their sizes agree with the annotation.
 pub fn load_field(root: &Path, image: &ImageAnnotation) -> Result<LoadedField, SimulateError> {
-    let lf_path = root.join(&image.lf);
-    let (lw, lh, xyz) = read_location_field(&lf_path)?;
-    let mask_path = root.join(&image.mask);
-    let (mw, mh, ids) = decode_mask(&mask_path)?;
-    for (path, w, h) in [(&lf_path, lw, lh), (&mask_path, mw, mh)] {
-        if (w, h) != (image.width, image.height) {
-            return Err(SimulateError::SizeMismatch {
-                path: path.clone(),
-                actual_width: w,
-                actual_height: h,
-                width: image.width,
-                height: image.height,
-            });
-        }
-    }
-    let mask = ids
+    let (w, h) = (image.width, image.height);
+    let xyz = read_location_field_exr(&sample_path(root, image, SampleFile::LocationField)?, w, h)?;
+    let mask = read_mask_png(&sample_path(root, image, SampleFile::Mask)?, w, h)?;
+    let mask = mask
+        .ids
         .into_iter()
         .map(|id| u16::try_from(id).unwrap_or(u16::MAX))
         .collect();
     Ok(LoadedField {
-        width: lw as usize,
-        height: lh as usize,
+        width: w as usize,
+        height: h as usize,
         xyz,
         mask,
     })

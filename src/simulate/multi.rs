@@ -139,7 +139,7 @@ fn place_members<'a>(
     method: Method,
 ) -> (Intrinsics, Vec<Option<Member<'a>>>) {
     let first_image = &dataset.images[members[0].image_index];
-    let shared = super::data::intrinsics_of(first_image);
+    let shared = first_image.intrinsics();
     let placed = members
         .iter()
         .map(|k| {

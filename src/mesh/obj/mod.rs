@@ -6,7 +6,7 @@ mod write;
 
 pub use read::{
     BadFaceIndex, FALLBACK_BASE_COLOR, FALLBACK_MATERIAL_NAME, FaceRepairs, TextEncoding,
-    check_face_indices, decode_text, read_obj, repair_face_indices,
+    check_face_indices, decode_text, read_obj, read_obj_vertices, repair_face_indices,
 };
 pub use write::{
     ObjError, ObjFiles, distinct_textures, obj_material_name, obj_text, obj_text_with_textures,

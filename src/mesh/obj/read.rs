@@ -519,3 +519,38 @@ pub fn read_obj(path: &Path, root: Option<&Path>) -> Result<ImportedMesh, LoadEr
         repaired_faces,
     })
 }
+
+/// The points of every `v x y z` line of an OBJ file, in file order, whether or not a face
+/// uses them: the model points the pose metrics score with. The file is read only when it is a
+/// regular file inside `root` (when given). A `v` line without three finite coordinates is an
+/// error naming its line.
+pub fn read_obj_vertices(
+    path: &Path,
+    root: Option<&Path>,
+) -> Result<Vec<nalgebra::Vector3<f64>>, LoadError> {
+    let mut warnings = Vec::new();
+    let text = read_text(path, root, &mut warnings).map_err(|problem| LoadError::File {
+        path: path.to_owned(),
+        problem,
+    })?;
+    let mut points = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let mut fields = line.split_whitespace();
+        if fields.next() != Some("v") {
+            continue;
+        }
+        let coords: Vec<f64> = fields.take(3).filter_map(|f| f.parse().ok()).collect();
+        match coords.as_slice() {
+            [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => {
+                points.push(nalgebra::Vector3::new(*x, *y, *z));
+            }
+            _ => {
+                return Err(LoadError::Obj {
+                    path: path.to_owned(),
+                    reason: format!("line {}: a vertex needs three finite coordinates", n + 1),
+                });
+            }
+        }
+    }
+    Ok(points)
+}
