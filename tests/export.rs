@@ -617,3 +617,77 @@ fn bad_datasets_fail_with_one_line_naming_the_file() {
     let output = synth(&["preview", dir.path().to_str().expect("utf-8")]);
     assert_eq!(output.status.code(), Some(2));
 }
+
+/// Rewrites one field of image `image_id`'s annotation line.
+fn set_field(root: &Path, image_id: u64, field: &str, value: &str) {
+    let path = root.join("annotations.jsonl");
+    let text = std::fs::read_to_string(&path).expect("read");
+    let lines: Vec<String> = text
+        .lines()
+        .map(|line| {
+            let mut v: serde_json::Value = serde_json::from_str(line).expect("record");
+            if v["image_id"].as_u64() == Some(image_id) {
+                v[field] = serde_json::Value::from(value);
+            }
+            v.to_string()
+        })
+        .collect();
+    std::fs::write(&path, lines.join("\n") + "\n").expect("write");
+}
+
+#[cfg(unix)]
+#[test]
+fn paths_leaving_the_dataset_fail_naming_the_line_and_nothing_is_copied() {
+    let outside = TempDir::new("export-outside-secret");
+    let secret = outside.path().join("secret.png");
+    std::fs::write(&secret, b"not for export").expect("write");
+    let cases: Vec<(&str, String, &str)> = vec![
+        ("rgb", "../../../../etc/passwd".to_owned(), "contains '..'"),
+        ("rgb", "/etc/passwd".to_owned(), "is absolute"),
+        (
+            "mask",
+            "mask/link.png".to_owned(),
+            "outside the dataset root",
+        ),
+    ];
+    for (field, value, reason) in cases {
+        let dir = TempDir::new("export-escape");
+        box_dataset(&dir);
+        std::os::unix::fs::symlink(&secret, dir.path().join("mask/link.png")).expect("symlink");
+        set_field(dir.path(), 1, field, &value);
+        let out = dir.path().join("bop-out");
+        let output = synth(&[
+            "export",
+            "bop",
+            dir.path().to_str().expect("utf-8"),
+            "--out",
+            out.to_str().expect("utf-8"),
+        ]);
+        assert_eq!(output.status.code(), Some(2), "{field} = {value}");
+        let message = stderr(&output);
+        assert_eq!(message.trim_end().lines().count(), 1, "{message}");
+        assert!(
+            message.contains(&format!("annotations.jsonl:2: {field}:")) && message.contains(reason),
+            "{message}"
+        );
+        assert!(!out.exists(), "{field} = {value}: an export was written");
+        // Nothing the dataset did not hold before was written into it.
+        let names: Vec<String> = std::fs::read_dir(dir.path())
+            .expect("read dir")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(
+            names.iter().all(|n| [
+                "rgb",
+                "lf",
+                "mask",
+                "depth",
+                "models",
+                "annotations.jsonl",
+                "manifest.json"
+            ]
+            .contains(&n.as_str())),
+            "{names:?}"
+        );
+    }
+}

@@ -29,8 +29,8 @@ use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use nalgebra::Matrix3;
 use serde::Serialize;
 
-use crate::dataset::atomic::{self, OutputError, StagedDir};
 use crate::dataset::DatasetError;
+use crate::dataset::atomic::{self, OutputError, StagedDir};
 
 pub use crate::dataset::atomic::IfExists;
 pub use crate::dataset::{DEPTH_CHANNEL, InstanceMask};
