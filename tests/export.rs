@@ -691,3 +691,42 @@ fn paths_leaving_the_dataset_fail_naming_the_line_and_nothing_is_copied() {
         );
     }
 }
+
+#[cfg(unix)]
+#[test]
+fn an_rgb_that_is_a_fifo_or_of_the_wrong_size_fails_the_copy() {
+    for damage in ["fifo", "size"] {
+        let dir = TempDir::new("export-rgb-damage");
+        box_dataset(&dir);
+        let rgb = dir.path().join("rgb/000001.png");
+        std::fs::remove_file(&rgb).expect("remove");
+        let expected = if damage == "fifo" {
+            let status = std::process::Command::new("mkfifo")
+                .arg(&rgb)
+                .status()
+                .expect("mkfifo");
+            assert!(status.success());
+            "not a regular file"
+        } else {
+            image::RgbImage::new(WIDTH / 2, HEIGHT)
+                .save(&rgb)
+                .expect("write");
+            "but annotations.jsonl says"
+        };
+        let out = dir.path().join("bop-out");
+        let output = synth(&[
+            "export",
+            "bop",
+            dir.path().to_str().expect("utf-8"),
+            "--out",
+            out.to_str().expect("utf-8"),
+        ]);
+        assert_eq!(output.status.code(), Some(2), "{damage}");
+        let message = stderr(&output);
+        assert!(
+            message.contains("rgb/000001.png") && message.contains(expected),
+            "{damage}: {message}"
+        );
+        assert!(!out.exists(), "{damage}: an export was written");
+    }
+}

@@ -29,7 +29,8 @@ pub use annotation::{ImageAnnotation, ModelRef, ObjectAnnotation, RandomisationR
 pub use paths::{UnsafePath, resolve_inside};
 pub use reader::{
     DEPTH_CHANNEL, Dataset, DatasetModel, InstanceMask, SampleFile, SampleFiles, read_depth_exr,
-    read_location_field_exr, read_mask_png, read_rgb_png, read_sample_files, sample_path,
+    read_location_field_exr, read_mask_png, read_png_bytes_sized, read_rgb_png, read_sample_files,
+    sample_path,
 };
 
 /// File name of the annotation index inside a dataset root.

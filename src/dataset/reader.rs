@@ -242,6 +242,14 @@ impl Dataset {
         read_rgb_png(&path, image.width, image.height)
     }
 
+    /// The bytes of `image`'s RGB PNG as stored (for exports that copy it): a regular file
+    /// inside the root whose header has the recorded size, of at most what a PNG of that size
+    /// can take.
+    pub fn rgb_png_bytes(&self, image: &ImageAnnotation) -> Result<Vec<u8>, DatasetError> {
+        let path = self.file_path(image, SampleFile::Rgb)?;
+        read_png_bytes_sized(&path, image.width, image.height)
+    }
+
     /// The instance mask of `image`, checked against the recorded size.
     pub fn mask(&self, image: &ImageAnnotation) -> Result<InstanceMask, DatasetError> {
         let path = self.file_path(image, SampleFile::Mask)?;
@@ -484,6 +492,46 @@ fn decode_png_sized(
         Some(u64::from(width) * u64::from(height) * PNG_MAX_BYTES_PER_PX + DECODE_SLACK_BYTES);
     reader.limits(limits);
     reader.decode().map_err(decode_error)
+}
+
+/// The bytes of a PNG file whose header says `width` x `height`, refused unread when the file is
+/// not regular or larger than an uncompressed PNG of that size in the widest pixel format.
+pub fn read_png_bytes_sized(path: &Path, width: u32, height: u32) -> Result<Vec<u8>, DatasetError> {
+    check_regular_file(path)?;
+    let limit = u64::from(width) * u64::from(height) * PNG_MAX_BYTES_PER_PX
+        + u64::from(height)
+        + DECODE_SLACK_BYTES;
+    let io = |source| DatasetError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let file = fs::File::open(path).map_err(io)?;
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut std::io::Read::take(file, limit + 1), &mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > limit {
+        return Err(DatasetError::Decode {
+            path: path.to_owned(),
+            detail: format!("larger than {limit} bytes, more than a {width}x{height} PNG can take"),
+        });
+    }
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(&bytes));
+    reader.set_format(image::ImageFormat::Png);
+    let (actual_width, actual_height) =
+        reader.into_dimensions().map_err(|e| DatasetError::Decode {
+            path: path.to_owned(),
+            detail: e.to_string(),
+        })?;
+    if (actual_width, actual_height) != (width, height) {
+        return Err(DatasetError::SizeMismatch {
+            path: path.to_owned(),
+            width,
+            height,
+            actual_width,
+            actual_height,
+        });
+    }
+    Ok(bytes)
 }
 
 /// Reads an 8-bit RGB PNG of the given size (an RGBA or grey file is converted to RGB).

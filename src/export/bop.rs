@@ -16,7 +16,7 @@ use serde::{Serialize, Serializer, ser::SerializeMap as _};
 use super::raster::{PixelWindow, project_vertices, rasterise_silhouette};
 use super::{ExportError, IfExists, MM_PER_M};
 use crate::category::Category;
-use crate::dataset::{Dataset, DatasetModel, SampleFile, outputs};
+use crate::dataset::{Dataset, DatasetModel, outputs};
 use crate::mesh::Mesh;
 
 /// Default output folder, inside the dataset root.
@@ -304,9 +304,9 @@ pub fn export(
         let (w, h) = (image.width, image.height);
         let intrinsics = image.intrinsics();
 
-        super::copy_file(
-            &dataset.file_path(image, SampleFile::Rgb)?,
+        super::write_file(
             &scene_dir.join(format!("rgb/{im_id:06}.png")),
+            &dataset.rgb_png_bytes(image)?,
         )?;
         let depth_m = dataset.depth(image)?;
         let max_mm = depth_m.iter().fold(0.0f64, |m, &d| m.max(f64::from(d))) * MM_PER_M;

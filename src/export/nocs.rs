@@ -11,7 +11,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::{ExportError, IfExists, MM_PER_M};
-use crate::dataset::{Dataset, ImageAnnotation, SampleFile, outputs};
+use crate::dataset::{Dataset, ImageAnnotation, outputs};
 
 /// Default output folder, inside the dataset root.
 pub const DEFAULT_FOLDER: &str = outputs::NOCS_FOLDER;
@@ -90,10 +90,7 @@ pub fn export(
         };
         let (w, h) = (image.width, image.height);
         let pixels = w as usize * h as usize;
-        super::copy_file(
-            &dataset.file_path(image, SampleFile::Rgb)?,
-            &file("_color.png"),
-        )?;
+        super::write_file(&file("_color.png"), &dataset.rgb_png_bytes(image)?)?;
 
         let mut coord = vec![0u8; 3 * pixels];
         let mut ids = vec![BACKGROUND_ID; pixels];
