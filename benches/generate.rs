@@ -13,8 +13,7 @@
 use std::process::Command;
 use std::sync::atomic::AtomicBool;
 
-use synth::dataset::exr::ExrCompression;
-use synth::generate::{DEFAULT_MODEL_CACHE_BYTES, GenerateConfig, generate};
+use synth::generate::{GenerateConfig, generate};
 use synth::render::BackendChoice;
 use synth::scene::SceneSpec;
 
@@ -40,22 +39,8 @@ fn child(spec: &str) {
         .expect("chair preset");
     let out = std::env::temp_dir().join(format!("synth-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let config = GenerateConfig {
-        scene,
-        n,
-        seed,
-        out_dir: out.clone(),
-        backend,
-        exr_compression: ExrCompression::default(),
-        lf_precision: Default::default(),
-        lf_crop: false,
-        encoder_threads: None,
-        shard: None,
-        resume: false,
-        model_cache_bytes: DEFAULT_MODEL_CACHE_BYTES,
-        models: Default::default(),
-        backgrounds: None,
-    };
+    let mut config = GenerateConfig::new(scene, n, seed, out.clone());
+    config.backend = backend;
     let result = generate(&config, &|_| {}, &AtomicBool::new(false));
     let _ = std::fs::remove_dir_all(&out);
     match result {

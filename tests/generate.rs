@@ -135,6 +135,12 @@ fn command_line_errors_are_one_line_and_touch_nothing() {
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (vec!["--category", "lamp"], "unknown category 'lamp'"),
         (vec!["--n", "0"], "--n must be at least 1"),
+        (vec!["--n", "-5"], "--n -5: must be a positive integer"),
+        (vec!["--n", "many"], "--n many: must be a positive integer"),
+        (
+            vec!["--seed", "-1"],
+            "--seed -1: must be an integer in 0..2^64",
+        ),
         (vec!["--size", "0x0"], "image.width"),
         (vec!["--size", "100000x64"], "image.width"),
         (vec!["--size", "big"], "expected WIDTHxHEIGHT"),
@@ -295,4 +301,163 @@ fn cropped_and_half_precision_location_fields() {
     }
     let manifest = std::fs::read_to_string(half.join("manifest.json")).expect("manifest");
     assert!(manifest.contains("\"lf_precision\": \"f16\""));
+}
+
+/// Runs `synth generate --overwrite` into `out` and asserts that it refuses, naming `entry`
+/// on one line, and leaves `out` as it was.
+fn assert_overwrite_refused(out: &std::path::Path, entry: &str) {
+    let before = tree(out);
+    let output = synth(&[
+        "generate",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--n",
+        "1",
+        "--size",
+        "64x48",
+        "--overwrite",
+    ]);
+    let err = stderr(&output);
+    assert_eq!(output.status.code(), Some(2), "{entry}: {err}");
+    assert!(err.contains(entry), "expected '{entry}' in: {err}");
+    assert!(err.contains("synth did not write"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "not one line: {err}");
+    assert!(tree(out) == before, "{entry}: the directory changed");
+}
+
+#[test]
+fn overwrite_refuses_files_synth_did_not_write_at_any_depth() {
+    let dir = TempDir::new("overwrite-foreign");
+    let out = dir.path().join("ds");
+    generate(&out, &["--n", "2", "--size", "64x48"]);
+    for entry in [
+        "rgb/IMG_0001.jpg",
+        "models/sofa_final_v7.obj",
+        "lf/archive/old.exr",
+        "depth/000002.exr", // the layout's name, but past the run's 2 samples
+        "bop/notes.txt",    // inside an export folder, but not an export's file
+        "notes.txt",
+    ] {
+        let path = out.join(entry);
+        std::fs::create_dir_all(path.parent().expect("parent")).expect("mkdir");
+        std::fs::write(&path, b"keep me").expect("write");
+        assert_overwrite_refused(&out, entry);
+        std::fs::remove_file(&path).expect("remove");
+    }
+    // An empty folder of the user's, and symbolic links (synth writes none; following one
+    // would delete outside the dataset).
+    std::fs::create_dir(out.join("mask/mine")).expect("mkdir");
+    assert_overwrite_refused(&out, "mask/mine");
+    std::fs::remove_dir(out.join("mask/mine")).expect("rmdir");
+    let outside = dir.path().join("outside");
+    std::fs::create_dir(&outside).expect("mkdir");
+    std::fs::write(outside.join("000000.png"), b"precious").expect("write");
+    #[cfg(unix)]
+    {
+        let rgb = out.join("rgb");
+        let saved = dir.path().join("saved-rgb");
+        std::fs::rename(&rgb, &saved).expect("move rgb");
+        std::os::unix::fs::symlink(&outside, &rgb).expect("symlink");
+        assert_overwrite_refused(&out, "rgb");
+        std::fs::remove_file(&rgb).expect("unlink");
+        std::fs::rename(&saved, &rgb).expect("restore rgb");
+        assert_eq!(
+            std::fs::read(outside.join("000000.png")).expect("read"),
+            b"precious"
+        );
+    }
+
+    // Without a manifest nothing is synth's but empty layout folders.
+    std::fs::remove_file(out.join("manifest.json")).expect("remove manifest");
+    assert_overwrite_refused(&out, "annotations.jsonl");
+
+    // A manifest.json that is not synth's.
+    let web = dir.path().join("web");
+    std::fs::create_dir_all(web.join("rgb")).expect("mkdir");
+    std::fs::write(web.join("manifest.json"), br#"{"name": "my app"}"#).expect("write");
+    let before = tree(&web);
+    let output = synth(&[
+        "generate",
+        "--out",
+        web.to_str().expect("utf-8"),
+        "--n",
+        "1",
+        "--overwrite",
+    ]);
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("not a synth manifest"),
+        "{}",
+        stderr(&output)
+    );
+    assert!(tree(&web) == before);
+}
+
+#[test]
+fn overwrite_removes_an_unfinished_run_and_synths_own_exports() {
+    let dir = TempDir::new("overwrite-own");
+    let out = dir.path().join("ds");
+    let out_str = out.to_str().expect("utf-8");
+    generate(&out, &["--n", "2", "--size", "64x48", "--seed", "3"]);
+    for format in ["coco", "pix3d", "bop", "nocs"] {
+        let output = synth(&["export", format, out_str, "--quiet"]);
+        assert!(
+            output.status.success(),
+            "export {format}: {}",
+            stderr(&output)
+        );
+    }
+    let output = synth(&["preview", out_str]);
+    assert!(output.status.success(), "preview: {}", stderr(&output));
+    generate(
+        &out,
+        &["--n", "2", "--size", "64x48", "--seed", "3", "--overwrite"],
+    );
+    let fresh = dir.path().join("fresh");
+    generate(&fresh, &["--n", "2", "--size", "64x48", "--seed", "3"]);
+    assert!(
+        tree(&out) == tree(&fresh),
+        "overwrite must leave exactly a new dataset"
+    );
+
+    // An interrupted run: the manifest is provisional and lists no models yet, and a
+    // temporary file is left.
+    let manifest_path = out.join("manifest.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest_path).expect("read"))
+            .expect("json");
+    manifest["complete"] = false.into();
+    manifest["models"] = serde_json::Value::Array(Vec::new());
+    std::fs::write(&manifest_path, manifest.to_string()).expect("write");
+    std::fs::write(out.join("rgb/000001.png.partial"), b"torn").expect("write");
+    generate(
+        &out,
+        &["--n", "2", "--size", "64x48", "--seed", "3", "--overwrite"],
+    );
+    assert!(tree(&out) == tree(&fresh));
+}
+
+#[test]
+#[cfg(unix)]
+fn a_dangling_out_symlink_is_a_clear_error() {
+    let dir = TempDir::new("dangling");
+    let link = dir.path().join("link");
+    let target = dir.path().join("nowhere");
+    std::os::unix::fs::symlink(&target, &link).expect("symlink");
+    for extra in [&[][..], &["--overwrite"][..], &["--resume"][..]] {
+        let mut args = vec!["generate", "--out", link.to_str().expect("utf-8")];
+        args.extend_from_slice(extra);
+        if extra.is_empty() {
+            args.extend(["--n", "1"]);
+        }
+        let output = synth(&args);
+        let err = stderr(&output);
+        assert_eq!(output.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(
+            err.contains("symbolic link") && err.contains("nowhere"),
+            "{extra:?}: {err}"
+        );
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(!target.exists());
+    }
 }

@@ -278,3 +278,253 @@ fn a_full_disk_stops_with_a_clear_error_and_a_resumable_dataset() {
         synth::verify::check_sample(&out, &a).expect("annotated samples are complete");
     }
 }
+
+/// Turns the finished run in `out` into one interrupted after `done` samples: the later lines
+/// cut, the manifest provisional (`complete: false`, no models yet).
+fn interrupt_after(out: &Path, done: usize) {
+    let annotations = std::fs::read_to_string(out.join("annotations.jsonl")).expect("read");
+    let kept: String = annotations
+        .lines()
+        .take(done)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(out.join("annotations.jsonl"), kept).expect("write");
+    let path = out.join("manifest.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");
+    manifest["complete"] = false.into();
+    manifest["models"] = serde_json::Value::Array(Vec::new());
+    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
+}
+
+fn resume_args(out: &Path) -> Vec<&str> {
+    vec![
+        "generate",
+        "--quiet",
+        "--resume",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]
+}
+
+fn spawn_resume(out: &Path) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_synth"))
+        .args(resume_args(out))
+        .env("NODEVICE_SELECT", "1")
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn synth")
+}
+
+/// Waits until `pid` holds the lock of `out` (its lock file names it); false if it exits first.
+fn wait_for_lock(out: &Path, child: &mut std::process::Child) -> bool {
+    let holder = format!("pid {}:", child.id());
+    for _ in 0..1000 {
+        let text = std::fs::read_to_string(out.join(".synth-lock")).unwrap_or_default();
+        if text.starts_with(&holder) {
+            return true;
+        }
+        if child.try_wait().expect("try_wait").is_some() {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    false
+}
+
+#[test]
+fn a_second_writer_fails_at_once_naming_the_holder() {
+    let dir = TempDir::new("lock");
+    let full = dir.path().join("full");
+    generate_into(&full, &[]);
+    let out = dir.path().join("out");
+    generate_into(&out, &[]);
+    interrupt_after(&out, 2);
+    let before = tree(&out);
+
+    // A holder that never lets go: this test process.
+    let lock_path = out.join(".synth-lock");
+    let mut lock = std::fs::File::create(&lock_path).expect("create lock");
+    lock.try_lock().expect("lock");
+    std::io::Write::write_all(&mut lock, b"pid 4242: synth generate --resume (holder)\n")
+        .expect("write");
+    for args in [
+        resume_args(&out),
+        vec![
+            "generate",
+            "--out",
+            out.to_str().expect("utf-8"),
+            "--overwrite",
+            "--n",
+            "2",
+        ],
+    ] {
+        let started = std::time::Instant::now();
+        let output = synth(&args);
+        let err = stderr(&output);
+        assert_eq!(output.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("in use by pid 4242: synth generate --resume"),
+            "{err}"
+        );
+        assert_eq!(err.trim().lines().count(), 1, "not one line: {err}");
+        // Without waiting for the device: the lock comes first.
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "{:?}",
+            started.elapsed()
+        );
+        let now: Vec<_> = tree(&out)
+            .into_iter()
+            .filter(|(p, _)| p != ".synth-lock")
+            .collect();
+        assert!(now == before, "{args:?}: the locked dataset changed");
+    }
+    drop(lock);
+    std::fs::remove_file(&lock_path).expect("remove");
+
+    // Two real resumes at once: the second fails naming the first, which finishes exactly.
+    let mut conclusive = false;
+    for _ in 0..3 {
+        let mut first = spawn_resume(&out);
+        if wait_for_lock(&out, &mut first) {
+            let output = synth(&resume_args(&out));
+            let still_running = first.try_wait().expect("try_wait").is_none();
+            if still_running || output.status.code() == Some(2) {
+                let err = stderr(&output);
+                assert_eq!(output.status.code(), Some(2), "{err}");
+                assert!(
+                    err.contains(&format!("in use by pid {}:", first.id())),
+                    "{err}"
+                );
+                assert!(err.contains("--resume"), "{err}");
+                conclusive = true;
+            }
+        }
+        assert!(first.wait().expect("wait").success());
+        assert_same_tree(&full, &out);
+        if conclusive {
+            break;
+        }
+        interrupt_after(&out, 2);
+    }
+    assert!(
+        conclusive,
+        "the first resume never held the lock while the second ran"
+    );
+}
+
+#[test]
+fn a_killed_holder_leaves_no_lock() {
+    let dir = TempDir::new("lock-kill");
+    let full = dir.path().join("full");
+    generate_into(&full, &[]);
+    let out = dir.path().join("out");
+    generate_into(&out, &[]);
+    interrupt_after(&out, 1);
+    let mut holder = spawn_resume(&out);
+    let held = wait_for_lock(&out, &mut holder);
+    let _ = holder.kill(); // SIGKILL: the lock file may stay, the OS lock does not.
+    let _ = holder.wait();
+    if held {
+        assert!(out.join(".synth-lock").exists() || out.join("manifest.json").exists());
+    }
+    run_ok(&resume_args(&out));
+    assert_same_tree(&full, &out);
+}
+
+#[test]
+fn an_interrupted_merge_is_replaced_with_overwrite() {
+    let dir = TempDir::new("merge-again");
+    let single = dir.path().join("single");
+    generate_into(&single, &[]);
+    let mut shards = Vec::new();
+    for k in 0..2 {
+        let out = dir.path().join(format!("shard{k}"));
+        generate_into(&out, &["--shard", &format!("{k}/2")]);
+        shards.push(out.to_str().expect("utf-8").to_owned());
+    }
+    let merged = dir.path().join("merged");
+    let merge = |extra: &[&str]| {
+        let mut args = vec!["merge", "--quiet", "--out", merged.to_str().expect("utf-8")];
+        args.extend_from_slice(extra);
+        args.extend(shards.iter().map(String::as_str));
+        synth(&args)
+    };
+    assert!(merge(&[]).status.success());
+    // As a merge killed part way leaves it: the manifest unfinished, lines and files missing,
+    // a torn copy.
+    interrupt_after(&merged, 5);
+    std::fs::remove_file(merged.join("rgb/000009.png")).expect("remove");
+    std::fs::write(merged.join("lf/000008.exr"), b"torn").expect("write");
+    let output = merge(&[]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("--overwrite"),
+        "{}",
+        stderr(&output)
+    );
+    assert!(merge(&["--overwrite"]).status.success());
+    assert_same_tree(&single, &merged);
+    // A file synth did not write stops the merge before anything is removed.
+    std::fs::write(merged.join("rgb/holiday.jpg"), b"mine").expect("write");
+    let before = tree(&merged);
+    let output = merge(&["--overwrite"]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("rgb/holiday.jpg"),
+        "{}",
+        stderr(&output)
+    );
+    assert!(tree(&merged) == before);
+}
+
+#[test]
+fn resume_accepts_the_runs_own_flags_and_refuses_others_with_a_diff() {
+    let dir = TempDir::new("resume-flags");
+    let full = dir.path().join("full");
+    generate_into(&full, &[]);
+    let out = dir.path().join("out");
+    generate_into(&out, &[]);
+    interrupt_after(&out, 4);
+    let before = tree(&out);
+    let out_str = out.to_str().expect("utf-8");
+    let mut differing = vec!["generate", "--resume", "--out", out_str];
+    differing.extend([
+        "--n",
+        "13",
+        "--seed",
+        "21",
+        "--size",
+        "96x72",
+        "--lf-precision",
+        "f16",
+    ]);
+    let output = synth(&differing);
+    let err = stderr(&output);
+    assert_eq!(output.status.code(), Some(2), "{err}");
+    assert!(err.contains("--n (manifest 12, given 13)"), "{err}");
+    assert!(
+        err.contains("--lf-precision (manifest f32, given f16)"),
+        "{err}"
+    );
+    assert!(
+        !err.contains("--seed") && !err.contains("--size"),
+        "equal flags are no difference: {err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(tree(&out) == before);
+    // The original command line with --resume added continues the run.
+    let mut same = vec![
+        "generate",
+        "--quiet",
+        "--resume",
+        "--out",
+        out_str,
+        "--category",
+        "chair",
+    ];
+    same.extend_from_slice(&RUN);
+    run_ok(&same);
+    assert_same_tree(&full, &out);
+}

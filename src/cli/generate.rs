@@ -11,12 +11,13 @@ use anyhow::{Context as _, bail};
 
 use crate::category::Category;
 use crate::cli::models::{OnBadModelArg, ScaleFromArg};
+use crate::dataset::MANIFEST_FILE;
 use crate::dataset::exr::ExrCompression;
+use crate::dataset::files::check_new_dataset;
 use crate::dataset::manifest::{BackgroundsRecord, LibraryRecord, Manifest};
-use crate::dataset::{ANNOTATIONS_FILE, MANIFEST_FILE};
 use crate::generate::{
-    BackgroundPhotos, DATASET_DIRS, DEFAULT_BACKGROUND_CACHE_BYTES, DEFAULT_MODEL_CACHE_BYTES,
-    GenerateConfig, GenerateSummary, LibrarySpec, ModelSource, ModelWeights, RunLibrary, Shard,
+    BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES, DEFAULT_MODEL_CACHE_BYTES, GenerateConfig,
+    GenerateError, GenerateSummary, LibrarySpec, ModelSource, ModelWeights, RunLibrary, Shard,
     generate,
 };
 use crate::mesh::library::{OnBadModel, ScaleFrom};
@@ -39,12 +40,12 @@ pub struct GenerateArgs {
     /// unless --scene is given, and overrides the scene's category when it is.
     #[arg(long)]
     pub category: Option<String>,
-    /// Number of samples of the whole run (all shards) [default: 100].
-    #[arg(long)]
-    pub n: Option<u64>,
-    /// Run seed: sample i depends only on (seed, i) [default: 0].
-    #[arg(long)]
-    pub seed: Option<u64>,
+    /// Number of samples of the whole run (all shards), a positive integer [default: 100].
+    #[arg(long, allow_hyphen_values = true, value_name = "N")]
+    pub n: Option<String>,
+    /// Run seed, an integer in 0..2^64: sample i depends only on (seed, i) [default: 0].
+    #[arg(long, allow_hyphen_values = true)]
+    pub seed: Option<String>,
     /// Dataset root [default: generated/CATEGORY, or generated/CATEGORY/shard-K-of-N].
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -71,8 +72,9 @@ pub struct GenerateArgs {
     /// writes files about 30% smaller at about 4x the encoding time [default: rle].
     #[arg(long)]
     pub exr_compression: Option<String>,
-    /// Location-field sample type: f32 (exact) or f16 (half the size; reprojects within a few
-    /// hundredths of a pixel) [default: f32].
+    /// Location-field sample type: f32 (exact) or f16 (half the size; coordinates keep 11
+    /// significant bits, so points reproject within about 1/2000 of the object's size in
+    /// pixels: a few tenths of a pixel for an object filling a 512x512 image) [default: f32].
     #[arg(long, value_name = "f32|f16")]
     pub lf_precision: Option<String>,
     /// Store each location field cropped to its foreground rectangle (the EXR data window; the
@@ -148,6 +150,22 @@ fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
     parse().with_context(|| format!("--size {text}: expected WIDTHxHEIGHT, e.g. 512x512"))
 }
 
+/// Parses a positive count such as `--n`'s.
+fn parse_count(flag: &str, text: &str) -> anyhow::Result<u64> {
+    match text.trim().parse::<u64>() {
+        Ok(0) => bail!("{flag} 0: nothing to generate; {flag} must be at least 1"),
+        Ok(n) => Ok(n),
+        Err(_) => bail!("{flag} {text}: must be a positive integer"),
+    }
+}
+
+/// Parses `--seed`: an integer in 0..2^64.
+fn parse_seed(text: &str) -> anyhow::Result<u64> {
+    text.trim()
+        .parse()
+        .with_context(|| format!("--seed {text}: must be an integer in 0..2^64"))
+}
+
 /// Parses `MIN..MAX` or `N` into the smallest and largest object counts (range checks are the
 /// scene's).
 fn parse_objects(text: &str) -> anyhow::Result<(u32, u32)> {
@@ -189,55 +207,22 @@ fn resolve_scene(args: &GenerateArgs) -> anyhow::Result<SceneSpec> {
     Ok(scene)
 }
 
-/// Whether a directory entry is one that `synth generate` writes.
-fn is_dataset_entry(name: &str) -> bool {
-    DATASET_DIRS.contains(&name) || name == ANNOTATIONS_FILE || name == MANIFEST_FILE
-}
-
-/// Checks that `out` can take a new dataset, clearing an old one with --overwrite. Touches
-/// nothing unless every check passes.
-fn prepare_out_dir(out: &Path, overwrite: bool) -> anyhow::Result<()> {
+/// Checks that `out` can take a new dataset (with --overwrite: that it holds nothing synth did
+/// not write). Reads only: the run checks again with the output locked, then clears it.
+fn check_out_dir(out: &Path, overwrite: bool) -> anyhow::Result<()> {
+    check_not_dangling(out)?;
     if out.exists() {
         if !out.is_dir() {
             bail!("--out {}: exists and is not a directory", out.display());
         }
-        let entries: Vec<String> = fs::read_dir(out)
-            .with_context(|| format!("--out {}: cannot list directory", out.display()))?
-            .map(|e| e.map(|e| e.file_name().to_string_lossy().into_owned()))
-            .collect::<Result<_, _>>()
-            .with_context(|| format!("--out {}: cannot list directory", out.display()))?;
-        if !entries.is_empty() {
-            if !overwrite {
-                bail!(
-                    "--out {}: directory is not empty; pass --overwrite to replace the dataset \
-                     in it",
-                    out.display()
-                );
+        check_new_dataset(out, overwrite).with_context(|| {
+            if overwrite {
+                "--overwrite".to_owned()
+            } else {
+                "--out".to_owned()
             }
-            let mut foreign: Vec<&String> =
-                entries.iter().filter(|e| !is_dataset_entry(e)).collect();
-            foreign.sort();
-            if let Some(first) = foreign.first() {
-                bail!(
-                    "--out {}: holds '{first}', which synth did not write; refusing to \
-                     overwrite a directory that is not a synth dataset",
-                    out.display()
-                );
-            }
-        }
+        })?;
         probe_writable(out)?;
-        if overwrite {
-            for entry in entries {
-                let path = out.join(&entry);
-                let removed = if path.is_dir() {
-                    fs::remove_dir_all(&path)
-                } else {
-                    fs::remove_file(&path)
-                };
-                removed
-                    .with_context(|| format!("--overwrite: cannot remove {}", path.display()))?;
-            }
-        }
     } else {
         let ancestor = out
             .ancestors()
@@ -257,6 +242,23 @@ fn prepare_out_dir(out: &Path, overwrite: bool) -> anyhow::Result<()> {
             );
         }
         probe_writable(ancestor).with_context(|| format!("--out {}", out.display()))?;
+    }
+    Ok(())
+}
+
+/// Refuses an output path that is a symbolic link to nothing (creating it would fail with a
+/// puzzling "File exists").
+pub fn check_not_dangling(out: &Path) -> anyhow::Result<()> {
+    if let Ok(meta) = fs::symlink_metadata(out)
+        && meta.file_type().is_symlink()
+        && !out.exists()
+    {
+        let target = fs::read_link(out).unwrap_or_default();
+        bail!(
+            "--out {}: is a symbolic link to {}, which does not exist",
+            out.display(),
+            target.display()
+        );
     }
     Ok(())
 }
@@ -376,12 +378,6 @@ pub fn library_spec(
     }))
 }
 
-/// Validates the flags into a configuration without touching the file system; the model
-/// library, if any, is loaded by [`load_library`].
-pub fn config_from_args(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
-    Ok(plan(args)?.config)
-}
-
 /// A run's configuration and what is still to be loaded into it.
 struct Plan {
     config: GenerateConfig,
@@ -419,10 +415,12 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
             backgrounds,
         });
     }
-    let n = args.n.unwrap_or(DEFAULT_N);
-    if n == 0 {
-        bail!("--n 0: nothing to generate; --n must be at least 1");
-    }
+    let n = args
+        .n
+        .as_deref()
+        .map(|text| parse_count("--n", text))
+        .transpose()?
+        .unwrap_or(DEFAULT_N);
     if n > MAX_SAMPLES {
         bail!("--n {n}: at most {MAX_SAMPLES} samples per run");
     }
@@ -467,29 +465,29 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
             None => root,
         }
     });
+    let seed = args
+        .seed
+        .as_deref()
+        .map(parse_seed)
+        .transpose()?
+        .unwrap_or(0);
+    let mut config = GenerateConfig::new(scene, n, seed, out_dir);
+    config.backend = backend;
+    config.exr_compression = exr_compression;
+    config.lf_precision = args
+        .lf_precision
+        .as_deref()
+        .map(str::parse)
+        .transpose()
+        .map_err(|e: String| anyhow::anyhow!("--lf-precision: {e}"))?
+        .unwrap_or_default();
+    config.lf_crop = args.lf_crop;
+    config.encoder_threads = args.threads;
+    config.shard = shard;
+    config.overwrite = args.overwrite;
+    config.model_cache_bytes = args.model_cache_mb * 1024 * 1024;
     Ok(Plan {
-        config: GenerateConfig {
-            scene,
-            n,
-            seed: args.seed.unwrap_or(0),
-            out_dir,
-            backend,
-            exr_compression,
-            lf_precision: args
-                .lf_precision
-                .as_deref()
-                .map(str::parse)
-                .transpose()
-                .map_err(|e: String| anyhow::anyhow!("--lf-precision: {e}"))?
-                .unwrap_or_default(),
-            lf_crop: args.lf_crop,
-            encoder_threads: args.threads,
-            shard,
-            resume: false,
-            model_cache_bytes: args.model_cache_mb * 1024 * 1024,
-            models: ModelSource::Procedural,
-            backgrounds: None,
-        },
+        config,
         library: spec,
         backgrounds: args.backgrounds.clone(),
     })
@@ -526,46 +524,6 @@ fn resume_config(
     Option<LibraryRecord>,
     Option<BackgroundsRecord>,
 )> {
-    let given: Vec<&str> = [
-        ("--category", args.category.is_some()),
-        ("--n", args.n.is_some()),
-        ("--seed", args.seed.is_some()),
-        ("--size", args.size.is_some()),
-        ("--scene", args.scene.is_some()),
-        ("--objects", args.objects.is_some()),
-        ("--exr-compression", args.exr_compression.is_some()),
-        ("--lf-precision", args.lf_precision.is_some()),
-        ("--lf-crop", args.lf_crop),
-        ("--shard", args.shard.is_some() || args.shard_from_env),
-        ("--overwrite", args.overwrite),
-    ]
-    .into_iter()
-    .filter_map(|(flag, set)| set.then_some(flag))
-    .collect();
-    if !given.is_empty() {
-        bail!(
-            "--resume takes the run's settings from its manifest.json; drop {}",
-            given.join(", ")
-        );
-    }
-    let loader_flags: Vec<&str> = [
-        ("--up", args.up.is_some()),
-        ("--front", args.front.is_some()),
-        ("--scale-from", args.scale_from.is_some()),
-        ("--unit-m", args.unit_m.is_some()),
-        ("--on-bad-model", args.on_bad_model.is_some()),
-        ("--model-weights", args.model_weights.is_some()),
-    ]
-    .into_iter()
-    .filter_map(|(flag, set)| set.then_some(flag))
-    .collect();
-    if !loader_flags.is_empty() {
-        bail!(
-            "--resume loads the run's model library with the options in its manifest.json; \
-             drop {}",
-            loader_flags.join(", ")
-        );
-    }
     let Some(out_dir) = args.out.clone() else {
         bail!("--resume needs --out DIR, the dataset to continue");
     };
@@ -578,33 +536,239 @@ fn resume_config(
     })?;
     let manifest: Manifest = serde_json::from_str(&text)
         .with_context(|| format!("--resume: {}: not a synth manifest", path.display()))?;
-    let scene: SceneSpec = serde_json::from_value(manifest.scene.clone())
-        .with_context(|| format!("--resume: {}: bad scene", path.display()))?;
-    let origin = path.display().to_string();
-    let scene = SceneSpec::from_toml_str(&scene.to_toml_string()?, &origin)?;
-    Ok((
-        GenerateConfig {
-            scene,
-            n: manifest.n,
-            seed: manifest.seed,
-            out_dir,
-            backend: parse_backend(&args.backend)?,
-            exr_compression: manifest.exr_compression,
-            lf_precision: manifest.lf_precision,
-            lf_crop: manifest.lf_crop,
-            encoder_threads: args.threads,
-            shard: manifest.shard.map(|s| Shard {
-                index: s.index,
-                count: s.count,
-            }),
-            resume: true,
-            model_cache_bytes: args.model_cache_mb * 1024 * 1024,
-            models: ModelSource::Procedural,
-            backgrounds: None,
-        },
-        manifest.library,
-        manifest.backgrounds,
-    ))
+    let mut config = GenerateConfig::from_manifest(&manifest, out_dir).context("--resume")?;
+    config.backend = parse_backend(&args.backend)?;
+    config.encoder_threads = args.threads;
+    config.model_cache_bytes = args.model_cache_mb * 1024 * 1024;
+    let differences = resume_differences(args, &manifest)?;
+    if !differences.is_empty() {
+        let list: Vec<String> = differences
+            .iter()
+            .map(|d| format!("{} (manifest {}, given {})", d.flag, d.manifest, d.given))
+            .collect();
+        bail!(
+            "--resume: {}: the run was begun with other settings: {}; drop these flags or \
+             give the run's values",
+            path.display(),
+            list.join(", ")
+        );
+    }
+    Ok((config, manifest.library, manifest.backgrounds))
+}
+
+/// A flag of a resumed run whose value differs from the run's manifest.
+struct Difference {
+    flag: &'static str,
+    manifest: String,
+    given: String,
+}
+
+/// A value as the manifest spells it (`"rle"`, `"f16"`).
+fn spelled(value: &impl serde::Serialize) -> String {
+    match serde_json::to_value(value) {
+        Ok(serde_json::Value::String(s)) => s,
+        Ok(other) => other.to_string(),
+        Err(_) => "?".to_owned(),
+    }
+}
+
+/// The first place two JSON values differ: (dotted key, left value, right value).
+fn first_difference(
+    key: &str,
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+) -> Option<(String, String, String)> {
+    use serde_json::Value;
+    let join = |k: &str| {
+        if key.is_empty() {
+            k.to_owned()
+        } else {
+            format!("{key}.{k}")
+        }
+    };
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            keys.into_iter().find_map(|k| {
+                let null = Value::Null;
+                first_difference(
+                    &join(k),
+                    x.get(k).unwrap_or(&null),
+                    y.get(k).unwrap_or(&null),
+                )
+            })
+        }
+        _ if a == b => None,
+        _ => Some((key.to_owned(), a.to_string(), b.to_string())),
+    }
+}
+
+/// The run-defining flags given with --resume that differ from the run's manifest. A flag
+/// equal to the manifest's value is accepted, so a scheduler may rerun one fixed command line
+/// with --resume added.
+fn resume_differences(args: &GenerateArgs, manifest: &Manifest) -> anyhow::Result<Vec<Difference>> {
+    if args.overwrite {
+        bail!("--resume continues the run in --out; --overwrite would replace it: give one");
+    }
+    let mut out = Vec::new();
+    let mut differ = |flag: &'static str, manifest: String, given: String| {
+        if manifest != given {
+            out.push(Difference {
+                flag,
+                manifest,
+                given,
+            });
+        }
+    };
+    if let Some(text) = &args.n {
+        differ(
+            "--n",
+            manifest.n.to_string(),
+            parse_count("--n", text)?.to_string(),
+        );
+    }
+    if let Some(text) = &args.seed {
+        differ(
+            "--seed",
+            manifest.seed.to_string(),
+            parse_seed(text)?.to_string(),
+        );
+    }
+    let recorded_scene: SceneSpec =
+        serde_json::from_value(manifest.scene.clone()).context("--resume: the manifest's scene")?;
+    if let Some(path) = &args.scene {
+        let given = serde_json::to_value(resolve_scene(args)?)?;
+        if let Some((key, then, now)) = first_difference("", &manifest.scene, &given) {
+            differ(
+                "--scene",
+                format!("{key} = {then}"),
+                format!("{key} = {now} in {}", path.display()),
+            );
+        }
+    } else {
+        if let Some(text) = &args.category {
+            let category: Category = text.parse()?;
+            differ(
+                "--category",
+                recorded_scene.objects().category.to_string(),
+                category.to_string(),
+            );
+        }
+        if let Some(text) = &args.size {
+            let (width, height) = parse_size(text)?;
+            let image = recorded_scene.image();
+            differ(
+                "--size",
+                format!("{}x{}", image.width, image.height),
+                format!("{width}x{height}"),
+            );
+        }
+        if let Some(text) = &args.objects {
+            let (min, max) = parse_objects(text)?;
+            let objects = recorded_scene.objects();
+            differ(
+                "--objects",
+                format!("{}..{}", objects.min, objects.max),
+                format!("{min}..{max}"),
+            );
+        }
+    }
+    if let Some(text) = &args.exr_compression {
+        let given: ExrCompression = text
+            .parse()
+            .map_err(|e: String| anyhow::anyhow!("--exr-compression: {e}"))?;
+        differ(
+            "--exr-compression",
+            spelled(&manifest.exr_compression),
+            spelled(&given),
+        );
+    }
+    if let Some(text) = &args.lf_precision {
+        let given: crate::dataset::exr::LfPrecision = text
+            .parse()
+            .map_err(|e: String| anyhow::anyhow!("--lf-precision: {e}"))?;
+        differ(
+            "--lf-precision",
+            spelled(&manifest.lf_precision),
+            spelled(&given),
+        );
+    }
+    if args.lf_crop {
+        differ("--lf-crop", manifest.lf_crop.to_string(), true.to_string());
+    }
+    let shard = match (&args.shard, args.shard_from_env) {
+        (Some(text), _) => Some(parse_shard(text)?),
+        (None, true) => Some(shard_from_env(args.shards)?),
+        (None, false) => None,
+    };
+    if let Some(shard) = shard {
+        differ(
+            "--shard",
+            manifest
+                .shard
+                .map_or("none".to_owned(), |s| format!("{}/{}", s.index, s.count)),
+            format!("{}/{}", shard.index, shard.count),
+        );
+    }
+    let loader_given = args.up.is_some()
+        || args.front.is_some()
+        || args.scale_from.is_some()
+        || args.unit_m.is_some()
+        || args.on_bad_model.is_some()
+        || args.model_weights.is_some();
+    match (&manifest.library, loader_given) {
+        (_, false) => {}
+        (None, true) => bail!(
+            "--resume: the run draws procedural models; drop the model-loading flags (--up, \
+             --front, --scale-from, --unit-m, --on-bad-model, --model-weights)"
+        ),
+        (Some(record), true) => {
+            let recorded = LibrarySpec::from_record(record)?;
+            if let Some(given) = library_spec(args, record.category)? {
+                let axis = |a: Option<crate::mesh::normalise::Axis>| {
+                    a.map_or("unset".to_owned(), |a| spelled(&a))
+                };
+                if args.up.is_some() {
+                    differ("--up", axis(recorded.up), axis(given.up));
+                }
+                if args.front.is_some() {
+                    differ("--front", axis(recorded.front), axis(given.front));
+                }
+                if args.scale_from.is_some() {
+                    differ(
+                        "--scale-from",
+                        format!("{:?}", recorded.scale_from).to_lowercase(),
+                        format!("{:?}", given.scale_from).to_lowercase(),
+                    );
+                }
+                if args.unit_m.is_some() {
+                    differ(
+                        "--unit-m",
+                        format!("{:?}", recorded.unit_m),
+                        format!("{:?}", given.unit_m),
+                    );
+                }
+                if args.on_bad_model.is_some() {
+                    differ(
+                        "--on-bad-model",
+                        format!("{:?}", recorded.on_bad_model).to_lowercase(),
+                        format!("{:?}", given.on_bad_model).to_lowercase(),
+                    );
+                }
+                if let Some(file) = &args.model_weights {
+                    differ(
+                        "--model-weights",
+                        record
+                            .weights_file
+                            .clone()
+                            .unwrap_or_else(|| "none".to_owned()),
+                        file.to_string_lossy().into_owned(),
+                    );
+                }
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// The one-line summary printed at the end of a run.
@@ -626,7 +790,11 @@ pub fn summary_line(summary: &GenerateSummary, out: &Path) -> String {
             1 => ", 1 bad file skipped".to_owned(),
             k => format!(", {k} bad files skipped"),
         };
-        format!(" from {} library models{skipped}", summary.library_models)
+        let models = match summary.library_models {
+            1 => "1 library model".to_owned(),
+            k => format!("{k} library models"),
+        };
+        format!(" from {models}{skipped}")
     } else {
         String::new()
     };
@@ -665,8 +833,10 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
             load_backgrounds(&mut config, dir)?;
         }
     }
-    if !config.resume {
-        prepare_out_dir(&config.out_dir, args.overwrite)?;
+    if config.resume {
+        check_not_dangling(&config.out_dir)?;
+    } else {
+        check_out_dir(&config.out_dir, args.overwrite)?;
     }
     let cancel = Arc::new(AtomicBool::new(false));
     {
@@ -690,13 +860,16 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
             bar.set_position(done);
         }
     };
-    let summary = generate(&config, &progress, &cancel).with_context(|| {
+    let summary = generate(&config, &progress, &cancel).map_err(|e| {
         let out = config.out_dir.display();
-        if config.out_dir.join(MANIFEST_FILE).exists() {
+        let resumable = config.out_dir.join(MANIFEST_FILE).exists()
+            && !matches!(e, GenerateError::Lock(_) | GenerateError::Overwrite(_));
+        let context = if resumable {
             format!("generate into {out} (the dataset is resumable: synth generate --resume --out {out})")
         } else {
             format!("generate into {out}")
-        }
+        };
+        anyhow::Error::new(e).context(context)
     })?;
     if let Some(bar) = &bar {
         bar.finish_and_clear();
@@ -712,4 +885,39 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(EXIT_INTERRUPTED));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_counts_library_models_in_words() {
+        let mut summary = GenerateSummary {
+            samples: 3,
+            library_models: 1,
+            adapter: "llvmpipe".into(),
+            ..GenerateSummary::default()
+        };
+        let line = summary_line(&summary, Path::new("out"));
+        assert!(line.contains(" from 1 library model to out "), "{line}");
+        summary.library_models = 2;
+        summary.skipped_models = 1;
+        let line = summary_line(&summary, Path::new("out"));
+        assert!(
+            line.contains(" from 2 library models, 1 bad file skipped to out "),
+            "{line}"
+        );
+    }
+
+    #[test]
+    fn counts_and_seeds_say_what_they_must_be() {
+        assert_eq!(parse_count("--n", "12").expect("12"), 12);
+        for bad in ["-5", "1.5", "", "x"] {
+            let err = parse_count("--n", bad).expect_err(bad).to_string();
+            assert!(err.contains("must be a positive integer"), "{err}");
+        }
+        assert!(parse_seed("-1").is_err());
+        assert_eq!(parse_seed(" 7 ").expect("7"), 7);
+    }
 }

@@ -10,9 +10,13 @@ use crate::dataset::merge::{Transfer, merge_shards};
 /// Arguments of `synth merge`.
 #[derive(Debug, clap::Args)]
 pub struct MergeArgs {
-    /// The merged dataset's root (must be absent or empty).
+    /// The merged dataset's root (must be absent or empty, unless --overwrite).
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace the synth dataset already in --out, such as an interrupted merge: removes
+    /// exactly the files synth wrote and refuses if it holds any other.
+    #[arg(long)]
+    pub overwrite: bool,
     /// Hard-link sample files instead of copying them (same file system).
     #[arg(long)]
     pub link: bool,
@@ -31,7 +35,8 @@ pub fn run(args: MergeArgs) -> anyhow::Result<ExitCode> {
     } else {
         Transfer::Copy
     };
-    let bytes = merge_shards(&args.out, &args.shards, how)
+    super::generate::check_not_dangling(&args.out)?;
+    let bytes = merge_shards(&args.out, &args.shards, how, args.overwrite)
         .with_context(|| format!("merge into {}", args.out.display()))?;
     if !args.quiet {
         eprintln!(

@@ -2,15 +2,17 @@
 //!
 //! Shards of a run hold contiguous blocks of its samples (`synth generate --shard K/N`). The
 //! merge copies (or hard-links) every sample file, concatenates the annotation lines in shard
-//! order, unites the models and writes the manifest of the whole run last, so that an
-//! interrupted merge is recognisable by its missing manifest.
+//! order and unites the models. The manifest of the whole run is written first marked
+//! unfinished (`complete: false`) and last as it is, so an interrupted merge is recognisable,
+//! and a rerun with `overwrite` replaces it. The merge holds the output's lock throughout.
 
 use std::collections::BTreeMap;
 use std::fs;
 use std::io::{BufRead as _, BufReader, Write as _};
 use std::path::{Path, PathBuf};
 
-use super::files::write_atomic;
+use super::files::{OverwriteError, check_new_dataset, prepare_new_dataset, write_atomic};
+use super::lock::{LockError, OutputLock};
 use super::manifest::{Manifest, ModelInfo};
 use super::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, SAMPLE_DIRS};
 
@@ -32,9 +34,12 @@ pub enum MergeError {
     /// The shards do not belong to one run or do not cover it.
     #[error("shards do not form one run: {0}")]
     Mismatch(String),
-    /// The output directory is not empty.
-    #[error("{0}: output directory exists and is not empty")]
-    OutputNotEmpty(PathBuf),
+    /// The output directory cannot take the merged dataset.
+    #[error(transparent)]
+    Output(#[from] OverwriteError),
+    /// The output directory is locked by another process.
+    #[error(transparent)]
+    Lock(#[from] LockError),
 }
 
 /// How sample files reach the merged dataset.
@@ -161,12 +166,38 @@ fn transfer_file(from: &Path, to: &Path, how: Transfer) -> Result<u64, DatasetEr
     fs::copy(from, to).map_err(io(to))
 }
 
-/// Merges shard datasets into `out` (absent or empty). Returns the bytes copied.
-pub fn merge_shards(out: &Path, shards: &[PathBuf], how: Transfer) -> Result<u64, MergeError> {
+fn manifest_bytes(manifest: &Manifest) -> Result<Vec<u8>, DatasetError> {
+    let mut bytes = serde_json::to_vec_pretty(manifest).map_err(|e| DatasetError::Encode {
+        what: "manifest",
+        detail: e.to_string(),
+    })?;
+    bytes.push(b'\n');
+    Ok(bytes)
+}
+
+/// Merges shard datasets into `out`, which must be absent or empty; with `overwrite`, `out`
+/// may hold a synth dataset (an interrupted merge, say), whose files are removed first (it is
+/// refused, untouched, when it holds anything synth did not write). Returns the bytes copied.
+pub fn merge_shards(
+    out: &Path,
+    shards: &[PathBuf],
+    how: Transfer,
+    overwrite: bool,
+) -> Result<u64, MergeError> {
     let manifest = merged_manifest(shards)?;
-    if out.exists() && fs::read_dir(out).map_err(io(out))?.next().is_some() {
-        return Err(MergeError::OutputNotEmpty(out.to_owned()));
+    if out.is_dir() {
+        check_new_dataset(out, overwrite)?;
     }
+    fs::create_dir_all(out).map_err(io(out))?;
+    let _lock = OutputLock::acquire(out)?;
+    prepare_new_dataset(out, overwrite)?;
+    write_atomic(
+        &out.join(MANIFEST_FILE),
+        &manifest_bytes(&Manifest {
+            complete: false,
+            ..manifest.clone()
+        })?,
+    )?;
     for dir in SAMPLE_DIRS {
         let path = out.join(dir);
         fs::create_dir_all(&path).map_err(io(&path))?;
@@ -235,12 +266,6 @@ pub fn merge_shards(out: &Path, shards: &[PathBuf], how: Transfer) -> Result<u64
             manifest.n
         )));
     }
-    let mut manifest_bytes =
-        serde_json::to_vec_pretty(&manifest).map_err(|e| DatasetError::Encode {
-            what: "manifest",
-            detail: e.to_string(),
-        })?;
-    manifest_bytes.push(b'\n');
-    write_atomic(&out.join(MANIFEST_FILE), &manifest_bytes)?;
+    write_atomic(&out.join(MANIFEST_FILE), &manifest_bytes(&manifest)?)?;
     Ok(bytes)
 }

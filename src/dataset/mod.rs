@@ -14,6 +14,7 @@ pub mod annotation;
 pub mod atomic;
 pub mod exr;
 pub mod files;
+pub mod lock;
 pub mod manifest;
 pub mod merge;
 pub mod outputs;

@@ -32,7 +32,8 @@ use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
 use crate::dataset::exr::{ExrCompression, LfEncoding, LfPrecision};
-use crate::dataset::files::write_atomic;
+use crate::dataset::files::{OverwriteError, prepare_new_dataset, write_atomic};
+use crate::dataset::lock::{LockError, OutputLock};
 use crate::dataset::manifest::{
     Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo, ShardInfo,
 };
@@ -55,6 +56,35 @@ pub use crate::dataset::SAMPLE_DIRS as DATASET_DIRS;
 pub const MAX_VIEW_ATTEMPTS: u32 = 64;
 /// Frames queued between the renderer and the encoders, per encoder thread.
 const QUEUE_FRAMES_PER_ENCODER: usize = 2;
+/// Memory the frames in flight (queued, and being encoded) may take; at large image sizes fewer
+/// encoder threads and a shorter queue keep them within it (see [`frames_in_flight`]). The
+/// output bytes do not depend on it.
+pub const FRAME_MEMORY_BUDGET_BYTES: u64 = 2 << 30;
+/// Bytes per pixel of a rendered frame: sRGB colour (4), location field (12), instance id (4).
+const FRAME_BYTES_PER_PX: u64 = 20;
+/// Bytes per pixel an encoder thread adds to its frame while it assembles and encodes the
+/// sample: background, composite, depth and foreground mask, the encoded files and the EXR
+/// encoder's working copies.
+const ENCODE_BYTES_PER_PX: u64 = 64;
+
+/// Encoder threads and queue length for frames of `width x height` within `budget_bytes`:
+/// at most `threads` encoders, each holding a frame and its encoding; then up to
+/// [`QUEUE_FRAMES_PER_ENCODER`] queued frames per encoder in what is left. At least one encoder
+/// always runs (a frame larger than the budget is encoded alone, the queue empty).
+pub fn frames_in_flight(
+    width: u32,
+    height: u32,
+    threads: usize,
+    budget_bytes: u64,
+) -> (usize, usize) {
+    let px = u64::from(width) * u64::from(height);
+    let per_encoder = px * (FRAME_BYTES_PER_PX + ENCODE_BYTES_PER_PX);
+    let per_queued = px * FRAME_BYTES_PER_PX;
+    let encoders = (budget_bytes / per_encoder.max(1)).clamp(1, threads.max(1) as u64);
+    let left = budget_bytes.saturating_sub(encoders * per_encoder);
+    let queue = (left / per_queued.max(1)).min(encoders * QUEUE_FRAMES_PER_ENCODER as u64);
+    (encoders as usize, queue as usize)
+}
 
 /// One shard of a run: shard `index` of `count` renders a contiguous block of the run's samples.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -98,6 +128,10 @@ pub struct GenerateConfig {
     pub shard: Option<Shard>,
     /// Continue the interrupted run in `out_dir` instead of starting a new one.
     pub resume: bool,
+    /// Replace the dataset in `out_dir`: remove exactly the files synth wrote there, refusing
+    /// (touching nothing) when it holds anything else. Without it a new run needs `out_dir`
+    /// absent or empty.
+    pub overwrite: bool,
     /// Memory budget for cached models (CPU and device copies), bytes.
     pub model_cache_bytes: u64,
     /// Where the models come from: the procedural pool or a loaded library.
@@ -108,6 +142,62 @@ pub struct GenerateConfig {
 }
 
 impl GenerateConfig {
+    /// A new run of `n` samples of `scene` with run seed `seed` into `out_dir`, everything else
+    /// at its default: the first backend that works ([`BackendChoice::Auto`]), RLE-compressed
+    /// f32 location fields stored whole, one encoder thread per core, the whole run (no shard),
+    /// `out_dir` absent or empty (no resume, no overwrite), [`DEFAULT_MODEL_CACHE_BYTES`] of
+    /// cached models, procedural models and no background photos.
+    pub fn new(scene: SceneSpec, n: u64, seed: u64, out_dir: impl Into<PathBuf>) -> Self {
+        Self {
+            scene,
+            n,
+            seed,
+            out_dir: out_dir.into(),
+            backend: BackendChoice::Auto,
+            exr_compression: ExrCompression::default(),
+            lf_precision: LfPrecision::default(),
+            lf_crop: false,
+            encoder_threads: None,
+            shard: None,
+            resume: false,
+            overwrite: false,
+            model_cache_bytes: DEFAULT_MODEL_CACHE_BYTES,
+            models: ModelSource::Procedural,
+            backgrounds: None,
+        }
+    }
+
+    /// The configuration that resumes the run `manifest` describes in `out_dir`: its scene
+    /// (validated again), n, seed, encodings and shard, with `resume` set and the other fields
+    /// at [`GenerateConfig::new`]'s defaults. The run's model library and background photos
+    /// are not loaded here: set [`GenerateConfig::models`] and
+    /// [`GenerateConfig::backgrounds`] from `manifest.library` and `manifest.backgrounds`.
+    pub fn from_manifest(
+        manifest: &Manifest,
+        out_dir: impl Into<PathBuf>,
+    ) -> Result<Self, GenerateError> {
+        let out_dir = out_dir.into();
+        let path = out_dir.join(MANIFEST_FILE);
+        let scene: SceneSpec = serde_json::from_value(manifest.scene.clone()).map_err(|e| {
+            GenerateError::ResumeMismatch {
+                path: path.clone(),
+                detail: format!("bad scene: {e}"),
+            }
+        })?;
+        crate::scene::validate::validate(&scene, &path.display().to_string())?;
+        Ok(Self {
+            exr_compression: manifest.exr_compression,
+            lf_precision: manifest.lf_precision,
+            lf_crop: manifest.lf_crop,
+            shard: manifest.shard.map(|s| Shard {
+                index: s.index,
+                count: s.count,
+            }),
+            resume: true,
+            ..Self::new(scene, manifest.n, manifest.seed, out_dir)
+        })
+    }
+
     /// The sample indices this configuration renders.
     pub fn range(&self) -> Range<u64> {
         self.shard.map_or(0..self.n, |s| s.range(self.n))
@@ -192,6 +282,15 @@ pub enum GenerateError {
         /// What differs.
         detail: String,
     },
+    /// The output is locked by another process or cannot be locked.
+    #[error(transparent)]
+    Lock(#[from] LockError),
+    /// The output holds files that a new run may not replace.
+    #[error(transparent)]
+    Overwrite(#[from] OverwriteError),
+    /// A resumed run's recorded scene is not valid.
+    #[error(transparent)]
+    Scene(#[from] crate::scene::SceneError),
     /// An encoder thread stopped unexpectedly.
     #[error("an encoder thread stopped unexpectedly")]
     EncoderLost,
@@ -241,6 +340,39 @@ pub fn create_layout(out_dir: &Path) -> Result<(), DatasetError> {
         fs::create_dir_all(&path).map_err(|source| DatasetError::Io { path, source })?;
     }
     Ok(())
+}
+
+/// Creates `dir` if needed and takes its lock, held until the returned guard drops; a second
+/// writer fails at once. Also returns the outermost folder this created, if any.
+fn lock_output(dir: &Path) -> Result<(OutputLock, Option<PathBuf>), GenerateError> {
+    let created = dir
+        .ancestors()
+        .take_while(|a| !a.as_os_str().is_empty() && fs::symlink_metadata(a).is_err())
+        .last()
+        .map(Path::to_owned);
+    fs::create_dir_all(dir).map_err(|source| DatasetError::Io {
+        path: dir.to_owned(),
+        source,
+    })?;
+    let lock = match OutputLock::acquire(dir) {
+        Ok(lock) => lock,
+        Err(e) => {
+            if let Some(created) = &created {
+                remove_empty_dirs(dir, created);
+            }
+            return Err(e.into());
+        }
+    };
+    Ok((lock, created))
+}
+
+/// Removes `dir` and its ancestors up to `outermost`, while they are empty.
+fn remove_empty_dirs(dir: &Path, outermost: &Path) {
+    for a in dir.ancestors() {
+        if fs::remove_dir(a).is_err() || a == outermost {
+            break;
+        }
+    }
 }
 
 /// User + system CPU time of this process so far (Linux `/proc/self/stat`), if the OS tells.
@@ -321,7 +453,21 @@ pub fn generate(
     if config.resume {
         check_resumed_library(config)?;
     }
-    let mut renderer = Renderer::new(config.backend)?;
+    let (lock, created) = lock_output(&config.out_dir)?;
+    let mut renderer = match Renderer::new(config.backend) {
+        Ok(renderer) => renderer,
+        Err(e) => {
+            // Leave no trace of a run that never started.
+            drop(lock);
+            if let Some(created) = created {
+                remove_empty_dirs(&config.out_dir, &created);
+            }
+            return Err(e.into());
+        }
+    };
+    if !config.resume {
+        prepare_new_dataset(&config.out_dir, config.overwrite)?;
+    }
     let adapter = renderer.adapter().to_string();
     create_layout(&config.out_dir)?;
 
@@ -355,10 +501,15 @@ pub fn generate(
     };
     progress(done_before);
 
-    let encoder_threads = config
-        .encoder_threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1);
+    let image = config.scene.image();
+    let (encoder_threads, queue_frames) = frames_in_flight(
+        image.width,
+        image.height,
+        config
+            .encoder_threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        FRAME_MEMORY_BUDGET_BYTES,
+    );
     let sampler = config
         .models
         .sampler(config.scene.objects().procedural_models);
@@ -374,7 +525,7 @@ pub fn generate(
         }
     };
 
-    let (job_tx, job_rx) = mpsc::sync_channel::<Job>(encoder_threads * QUEUE_FRAMES_PER_ENCODER);
+    let (job_tx, job_rx) = mpsc::sync_channel::<Job>(queue_frames);
     let job_rx = Mutex::new(job_rx);
     let (done_tx, done_rx) = mpsc::channel::<Done>();
     let encode_time = Mutex::new(Duration::ZERO);
@@ -840,4 +991,35 @@ fn encode_and_write(config: &GenerateConfig, job: &Job) -> Result<Done, Generate
         line,
         bytes,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_in_flight_fit_the_budget_and_leave_small_images_alone() {
+        // 512 x 512: every thread and the full queue.
+        assert_eq!(
+            frames_in_flight(512, 512, 16, FRAME_MEMORY_BUDGET_BYTES),
+            (16, 32)
+        );
+        for side in [2048u32, 4096, 8192] {
+            let (encoders, queue) = frames_in_flight(side, side, 16, FRAME_MEMORY_BUDGET_BYTES);
+            let px = u64::from(side) * u64::from(side);
+            let used = encoders as u64 * px * (FRAME_BYTES_PER_PX + ENCODE_BYTES_PER_PX)
+                + queue as u64 * px * FRAME_BYTES_PER_PX;
+            assert!(encoders >= 1);
+            assert!(
+                used <= FRAME_MEMORY_BUDGET_BYTES || (encoders, queue) == (1, 0),
+                "{side}: {encoders} encoders, {queue} queued take {used} bytes"
+            );
+        }
+        // The largest image: one frame encoded at a time, none queued.
+        assert_eq!(
+            frames_in_flight(8192, 8192, 16, FRAME_MEMORY_BUDGET_BYTES),
+            (1, 0)
+        );
+        assert_eq!(frames_in_flight(64, 64, 0, FRAME_MEMORY_BUDGET_BYTES).0, 1);
+    }
 }
