@@ -42,7 +42,7 @@ fn real_models(c: &mut Criterion) {
 
 fn procedural_files(c: &mut Criterion) {
     // A three-seat sofa: the largest family (about 5,000 triangles).
-    let mesh = procedural::generate(Category::Sofa, 0).mesh;
+    let mesh = procedural::build_model(Category::Sofa, 0).mesh;
     let dir = std::env::temp_dir().join(format!("synth-bench-loaders-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let obj = dir.join("sofa.obj");

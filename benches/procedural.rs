@@ -17,7 +17,7 @@ fn generate(c: &mut Criterion) {
         group.bench_function(category.name(), |b| {
             b.iter(|| {
                 seed += 1;
-                black_box(procedural::generate(category, seed))
+                black_box(procedural::build_model(category, seed))
             })
         });
     }
@@ -26,7 +26,7 @@ fn generate(c: &mut Criterion) {
 
 fn encode(c: &mut Criterion) {
     // A three-seat sofa: the largest family (about 5,000 triangles).
-    let model = procedural::generate(Category::Sofa, 0);
+    let model = procedural::build_model(Category::Sofa, 0);
     let metadata = GlbMetadata {
         node_name: "sofa-0000".into(),
         mesh_name: model.variant.clone(),

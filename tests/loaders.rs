@@ -332,7 +332,7 @@ fn glb_chunks(bytes: &[u8]) -> (Value, Vec<u8>) {
 fn glb_external_and_embedded_gltf_round_trip_procedural_models() {
     let temp = TempDir::new("gltf-variants");
     for category in Category::ALL {
-        let original = procedural::generate(category, 11).mesh;
+        let original = procedural::build_model(category, 11).mesh;
         let glb_path = temp.path().join(format!("{category}.glb"));
         write_glb(&original, &glb_path, &GlbMetadata::default()).expect("write glb");
         let (json, bin) = glb_chunks(&fs::read(&glb_path).expect("read glb"));
@@ -372,7 +372,7 @@ fn obj_round_trips_procedural_models() {
     let temp = TempDir::new("obj-round-trip");
     for category in Category::ALL {
         for seed in [0, 5] {
-            let original = procedural::generate(category, seed).mesh;
+            let original = procedural::build_model(category, seed).mesh;
             let path = temp.path().join(format!("{category}-{seed}.obj"));
             write_obj(&original, &path, "round trip").expect("write obj");
             let model = load_model(&path, &file_units()).expect("loads");
@@ -403,7 +403,7 @@ fn texture_png() -> (image::RgbaImage, Vec<u8>) {
 #[test]
 fn gltf_base_color_textures_load_from_buffer_views_and_data_uris() {
     let (texels, png) = texture_png();
-    let mut mesh = procedural::generate(Category::Table, 3).mesh;
+    let mut mesh = procedural::build_model(Category::Table, 3).mesh;
     mesh.uvs = mesh
         .positions
         .iter()
@@ -588,7 +588,7 @@ fn library_policies_fail_on_the_first_bad_file_or_skip_them_all() {
     }
     fs::create_dir_all(temp.path().join("good")).expect("dir");
     write_obj(
-        &procedural::generate(Category::Chair, 1).mesh,
+        &procedural::build_model(Category::Chair, 1).mesh,
         &temp.path().join("good/chair.obj"),
         "",
     )
@@ -708,7 +708,7 @@ fn text_decoding_handles_boms_utf16_and_latin1() {
 fn sidecars_and_catalogs_give_axes_sizes_and_categories() {
     let temp = TempDir::new("sidecar");
     // A table file read as Z-up (front at -y), scaled by its sidecar to a 1.6 m height.
-    let mesh = procedural::generate(Category::Table, 2).mesh;
+    let mesh = procedural::build_model(Category::Table, 2).mesh;
     let path = temp.path().join("zup.obj");
     write_obj(&mesh, &path, "").expect("write");
     fs::write(
@@ -738,7 +738,7 @@ fn sidecars_and_catalogs_give_axes_sizes_and_categories() {
     // A catalog one level up lists a chair and a table; a chair library keeps the chair.
     let chairs = temp.path().join("lib/chairs");
     fs::create_dir_all(&chairs).expect("dir");
-    let chair = procedural::generate(Category::Chair, 4).mesh;
+    let chair = procedural::build_model(Category::Chair, 4).mesh;
     write_obj(&chair, &chairs.join("a.obj"), "").expect("write");
     write_obj(&mesh, &chairs.join("b.obj"), "").expect("write");
     fs::write(
@@ -919,7 +919,7 @@ fn mutated_files_never_panic() {
     let (_, png) = texture_png();
     fs::write(temp.path().join("t.png"), &png).expect("png");
 
-    let mesh = procedural::generate(Category::Chair, 8).mesh;
+    let mesh = procedural::build_model(Category::Chair, 8).mesh;
     let glb = glb_bytes(&mesh, &GlbMetadata::default()).expect("glb");
     let (mut json, bin) = glb_chunks(&glb);
     json["buffers"][0]["uri"] = json!(format!(

@@ -147,7 +147,7 @@ fn check_model(model: &ProceduralModel) {
 
 fn check_category(category: Category) {
     for seed in 0..SEEDS_PER_CATEGORY {
-        check_model(&procedural::generate(category, seed));
+        check_model(&procedural::build_model(category, seed));
     }
 }
 
@@ -194,9 +194,9 @@ fn pool_models_are_checked_too() {
 #[test]
 fn models_are_a_function_of_category_and_seed() {
     for category in Category::ALL {
-        let a = procedural::generate(category, 11);
-        assert_eq!(a, procedural::generate(category, 11));
-        assert_ne!(a.mesh, procedural::generate(category, 12).mesh);
+        let a = procedural::build_model(category, 11);
+        assert_eq!(a, procedural::build_model(category, 11));
+        assert_ne!(a.mesh, procedural::build_model(category, 12).mesh);
         assert!(!a.parameters.is_empty());
     }
 }
@@ -281,14 +281,14 @@ fn mean_z_of(model: &ProceduralModel, name: &str) -> Option<f64> {
 #[test]
 fn fronts_face_plus_z() {
     for seed in 0..ORIENTATION_SEEDS {
-        let chair = procedural::generate(Category::Chair, seed);
+        let chair = procedural::build_model(Category::Chair, seed);
         let back = ["back", "rail", "slat"]
             .iter()
             .find_map(|n| mean_z_of(&chair, n))
             .expect("every chair has a back");
         assert!(back < 0.0, "chair seed {seed}: back at z = {back}");
 
-        let sofa = procedural::generate(Category::Sofa, seed);
+        let sofa = procedural::build_model(Category::Sofa, seed);
         let seat = mean_z_of(&sofa, "seat_cushion").expect("seat cushions");
         let frame_top = sofa
             .mesh
@@ -302,7 +302,7 @@ fn fronts_face_plus_z() {
             "sofa seed {seed}: seat in front of the back"
         );
 
-        let bed = procedural::generate(Category::Bed, seed);
+        let bed = procedural::build_model(Category::Bed, seed);
         let pillows = mean_z_of(&bed, "pillow").expect("pillows");
         assert!(pillows < 0.0, "bed seed {seed}: pillows at the head, -z");
         if let Some(head) = mean_z_of(&bed, "headboard") {
@@ -312,7 +312,7 @@ fn fronts_face_plus_z() {
             assert!(foot > 0.0, "bed seed {seed}: footboard at z = {foot}");
         }
 
-        let car = procedural::generate(Category::Car, seed);
+        let car = procedural::build_model(Category::Car, seed);
         let head = mean_z_of(&car, "headlight").expect("headlights");
         let tail = mean_z_of(&car, "taillight").expect("tail-lights");
         assert!(head > 0.0 && tail < 0.0, "car seed {seed}: nose at +z");
@@ -322,7 +322,7 @@ fn fronts_face_plus_z() {
 #[test]
 fn cars_have_windows_wheels_and_body_type_dimensions() {
     for seed in 0..SEEDS_PER_CATEGORY {
-        let model = procedural::generate(Category::Car, seed);
+        let model = procedural::build_model(Category::Car, seed);
         let body_type = model.variant.trim_start_matches("car/");
         let ranges = car::body_ranges(body_type).expect("a documented body type");
         let dims = model.mesh.dims();
@@ -352,7 +352,7 @@ fn a_sedan_is_about_the_size_of_a_real_one() {
     let seed = (0..VARIETY_SEEDS)
         .find(|&seed| procedural::variant(Category::Car, seed) == "car/sedan")
         .expect("a sedan among the variety seeds");
-    let sedan = procedural::generate(Category::Car, seed);
+    let sedan = procedural::build_model(Category::Car, seed);
     let d = sedan.mesh.dims();
     assert!((d.z - 4.7).abs() < 0.35, "length {}", d.z);
     assert!((d.y - 1.45).abs() < 0.06, "height {}", d.y);

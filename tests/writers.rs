@@ -34,7 +34,7 @@ fn read_back(obj: &str, mtl: &str) -> (Vec<tobj::Model>, Vec<tobj::Material>) {
 fn procedural_models_read_back_through_tobj() {
     for category in Category::ALL {
         for seed in 0..3 {
-            let model = procedural::generate(category, seed);
+            let model = procedural::build_model(category, seed);
             let mesh = &model.mesh;
             let (obj, mtl) = obj_text(mesh, "m", "m.mtl", &model.variant).expect("valid mesh");
             let (models, materials) = read_back(&obj, &mtl);
@@ -85,7 +85,7 @@ fn procedural_models_read_back_through_tobj() {
 
 #[test]
 fn names_with_spaces_and_duplicates_stay_distinct() {
-    let mut mesh = procedural::generate(Category::Sofa, 0).mesh;
+    let mut mesh = procedural::build_model(Category::Sofa, 0).mesh;
     mesh.materials[0].name = "seat cushion".into();
     mesh.materials[1].name = "seat_cushion".into();
     let (_, mtl) = obj_text(&mesh, "m", "m.mtl", "").expect("valid mesh");
@@ -95,7 +95,7 @@ fn names_with_spaces_and_duplicates_stay_distinct() {
 
 #[test]
 fn textured_meshes_write_their_textures_and_read_back() {
-    let mut mesh = procedural::generate(Category::Car, 2).mesh;
+    let mut mesh = procedural::build_model(Category::Car, 2).mesh;
     assert!(mesh.materials.len() > 3);
     // UVs from the positions, two textures shared by three materials.
     mesh.uvs = mesh
@@ -161,7 +161,7 @@ fn textured_meshes_write_their_textures_and_read_back() {
 
 #[test]
 fn an_invalid_mesh_is_refused_as_obj_with_the_file_name() {
-    let mut mesh = procedural::generate(Category::Chair, 0).mesh;
+    let mut mesh = procedural::build_model(Category::Chair, 0).mesh;
     mesh.normals.pop();
     let err = write_obj(&mesh, Path::new("/nonexistent/x.obj"), "").expect_err("invalid");
     assert!(matches!(err, ObjError::InvalidMesh { .. }));
@@ -174,7 +174,7 @@ fn word(bytes: &[u8], at: usize) -> u32 {
 
 #[test]
 fn glb_container_header_and_chunks_are_aligned() {
-    let mesh = procedural::generate(Category::Table, 1).mesh;
+    let mesh = procedural::build_model(Category::Table, 1).mesh;
     let bytes = glb_bytes(&mesh, &GlbMetadata::default()).expect("valid mesh");
     assert_eq!(word(&bytes, 0), u32::from_le_bytes(*b"glTF"));
     assert_eq!(word(&bytes, 4), 2);
@@ -192,7 +192,7 @@ fn glb_container_header_and_chunks_are_aligned() {
 fn procedural_models_read_back_through_gltf() {
     for category in Category::ALL {
         for seed in 0..3 {
-            let model = procedural::generate(category, seed);
+            let model = procedural::build_model(category, seed);
             let mesh = &model.mesh;
             let metadata = GlbMetadata {
                 node_name: "node".into(),
@@ -256,7 +256,7 @@ fn procedural_models_read_back_through_gltf() {
 
 #[test]
 fn an_invalid_mesh_is_refused_as_glb() {
-    let mut mesh = procedural::generate(Category::Bed, 0).mesh;
+    let mut mesh = procedural::build_model(Category::Bed, 0).mesh;
     mesh.triangle_materials.pop();
     assert!(matches!(
         glb_bytes(&mesh, &GlbMetadata::default()),

@@ -735,11 +735,6 @@ impl RunLibrary {
         &self.sampler
     }
 
-    /// Whether every mesh is held in memory (else evicted models are read again).
-    pub fn is_resident(&self) -> bool {
-        self.resident
-    }
-
     /// Checks that this library is the one `recorded` describes (a resumed run or a shard
     /// of the same run): the same models with the same contents and weights.
     pub fn check_matches(&self, recorded: &LibraryRecord) -> Result<(), LibraryError> {
@@ -1065,8 +1060,8 @@ mod tests {
 
     #[test]
     fn mesh_bytes_grow_with_the_mesh() {
-        let small = crate::procedural::generate(crate::Category::Table, 1).mesh;
-        let big = crate::procedural::generate(crate::Category::Sofa, 1).mesh;
+        let small = crate::procedural::build_model(crate::Category::Table, 1).mesh;
+        let big = crate::procedural::build_model(crate::Category::Sofa, 1).mesh;
         assert!(mesh_bytes(&small) > 0);
         assert_eq!(
             mesh_bytes(&small) < mesh_bytes(&big),
@@ -1104,7 +1099,7 @@ mod tests {
 
     #[test]
     fn fingerprints_see_any_change() {
-        let mesh = crate::procedural::generate(crate::Category::Chair, 4).mesh;
+        let mesh = crate::procedural::build_model(crate::Category::Chair, 4).mesh;
         let base = mesh_fingerprint(&mesh);
         assert_eq!(base, mesh_fingerprint(&mesh.clone()));
         let mut moved = mesh.clone();

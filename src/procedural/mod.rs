@@ -53,8 +53,8 @@ pub(crate) struct FamilyOutput {
     pub parameters: BTreeMap<&'static str, f64>,
 }
 
-/// Generates the model of `category` for `seed`; the same inputs always give the same model.
-pub fn generate(category: Category, seed: u64) -> ProceduralModel {
+/// Builds the model of `category` for `seed`; the same inputs always give the same model.
+pub fn build_model(category: Category, seed: u64) -> ProceduralModel {
     let FamilyOutput {
         mesh,
         parts,
@@ -77,7 +77,7 @@ pub fn generate(category: Category, seed: u64) -> ProceduralModel {
     }
 }
 
-/// The variant `generate(category, seed)` has (e.g. `chair/sled/slatted/arms`), found without
+/// The variant `build_model(category, seed)` has (e.g. `chair/sled/slatted/arms`), found without
 /// building the mesh: the variant choices are the first draws of every family.
 pub fn variant(category: Category, seed: u64) -> String {
     match category {
@@ -102,7 +102,7 @@ pub fn pool_seed(category: Category, run_seed: u64, index: u64) -> u64 {
 /// `synth generate --seed run_seed` renders under [`model_id`] and that
 /// `synth models export --seed run_seed` writes.
 pub fn pool_model(category: Category, run_seed: u64, index: u64) -> ProceduralModel {
-    generate(category, pool_seed(category, run_seed, index))
+    build_model(category, pool_seed(category, run_seed, index))
 }
 
 /// The id of model `index` of a category's pool, e.g. `chair-0007`.

@@ -112,14 +112,6 @@ impl Shape {
     pub fn mirrored_x(self) -> Self {
         self.scaled(Vec3::new(-1.0, 1.0, 1.0))
     }
-
-    /// Every triangle moved to material slot `slot`.
-    pub fn with_slot(mut self, slot: usize) -> Self {
-        for t in &mut self.triangles {
-            t.slot = slot;
-        }
-        self
-    }
 }
 
 /// An axis-aligned box centred on the origin with flat faces.
