@@ -343,6 +343,9 @@ fn overwrite_refuses_files_synth_did_not_write_at_any_depth() {
         std::fs::write(&path, b"keep me").expect("write");
         assert_overwrite_refused(&out, entry);
         std::fs::remove_file(&path).expect("remove");
+        if entry.starts_with("lf/archive") {
+            std::fs::remove_dir(out.join("lf/archive")).expect("rmdir");
+        }
     }
     // An empty folder of the user's, and symbolic links (synth writes none; following one
     // would delete outside the dataset).

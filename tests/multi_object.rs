@@ -448,9 +448,11 @@ fn objects_flag_errors_are_one_line() {
         assert_eq!(err.trim().lines().count(), 1, "--objects {value}: {err}");
         assert!(!out.exists(), "--objects {value}: wrote {}", out.display());
     }
+    // --resume takes --objects only when it equals the run's; here there is no run.
     let output = synth(&["generate", "--resume", "--out", out_str, "--objects", "2"]);
+    assert_eq!(output.status.code(), Some(2));
     assert!(
-        stderr(&output).contains("drop --objects"),
+        stderr(&output).contains("cannot read the run's manifest"),
         "{}",
         stderr(&output)
     );

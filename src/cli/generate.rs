@@ -527,6 +527,7 @@ fn resume_config(
     let Some(out_dir) = args.out.clone() else {
         bail!("--resume needs --out DIR, the dataset to continue");
     };
+    check_not_dangling(&out_dir)?;
     let path = out_dir.join(MANIFEST_FILE);
     let text = fs::read_to_string(&path).with_context(|| {
         format!(

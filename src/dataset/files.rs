@@ -29,12 +29,13 @@ pub const EXPORT_FILES: [&str; 4] = [
     "preview.png",
 ];
 
-/// Folders `synth export bop` and `synth export nocs` write into a dataset root by default.
-pub const EXPORT_FOLDERS: [&str; 2] = ["bop", "nocs"];
+/// Folders `synth export` writes into a dataset root by default: bop and nocs as their output,
+/// pix3d beside `pix3d.json` (masks and models).
+pub const EXPORT_FOLDERS: [&str; 3] = ["bop", "nocs", "pix3d"];
 
 /// The shapes of the files inside each of [`EXPORT_FOLDERS`], relative to it: `#` stands for
 /// a run of digits, `*` for any non-empty name.
-const EXPORT_FOLDER_FILES: [(&str, &[&str]); 2] = [
+const EXPORT_FOLDER_FILES: [(&str, &[&str]); 3] = [
     (
         "bop",
         &[
@@ -60,6 +61,16 @@ const EXPORT_FOLDER_FILES: [(&str, &[&str]); 2] = [
             "train/#/#_depth.png",
             "train/#/#_meta.txt",
             "obj_models/train/*/*/bbox.txt",
+        ],
+    ),
+    (
+        "pix3d",
+        &[
+            "mask/*/#_#.png",
+            "model/*/*/model.obj",
+            "model/*/*/model.mtl",
+            "model/*/*/model-texture#.png",
+            "model/*/*/3d_keypoints.txt",
         ],
     ),
 ];

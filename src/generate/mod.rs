@@ -69,7 +69,7 @@ const ENCODE_BYTES_PER_PX: u64 = 64;
 
 /// Encoder threads and queue length for frames of `width x height` within `budget_bytes`:
 /// at most `threads` encoders, each holding a frame and its encoding; then up to
-/// [`QUEUE_FRAMES_PER_ENCODER`] queued frames per encoder in what is left. At least one encoder
+/// two queued frames per encoder in what is left. At least one encoder
 /// always runs (a frame larger than the budget is encoded alone, the queue empty).
 pub fn frames_in_flight(
     width: u32,
