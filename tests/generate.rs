@@ -335,7 +335,7 @@ fn overwrite_refuses_files_synth_did_not_write_at_any_depth() {
         "models/sofa_final_v7.obj",
         "lf/archive/old.exr",
         "depth/000002.exr", // the layout's name, but past the run's 2 samples
-        "bop/notes.txt",    // inside an export folder, but not an export's file
+        "bop/notes.txt",    // named like an export folder, without its marker
         "notes.txt",
     ] {
         let path = out.join(entry);
@@ -343,8 +343,10 @@ fn overwrite_refuses_files_synth_did_not_write_at_any_depth() {
         std::fs::write(&path, b"keep me").expect("write");
         assert_overwrite_refused(&out, entry);
         std::fs::remove_file(&path).expect("remove");
-        if entry.starts_with("lf/archive") {
-            std::fs::remove_dir(out.join("lf/archive")).expect("rmdir");
+        for made in ["lf/archive", "bop"] {
+            if entry.starts_with(made) {
+                std::fs::remove_dir(out.join(made)).expect("rmdir");
+            }
         }
     }
     // An empty folder of the user's, and symbolic links (synth writes none; following one

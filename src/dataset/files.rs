@@ -3,7 +3,7 @@
 //!
 //! A dataset root holds what [`crate::dataset`] lists (the sample folders, `annotations.jsonl`,
 //! `manifest.json`), synth's temporary files (`*.partial`) and lock file, and what `synth
-//! export` and `synth preview` write into it by default ([`EXPORT_FILES`], [`EXPORT_FOLDERS`]).
+//! export` and `synth preview` write into it ([`crate::dataset::outputs::is_synth_output`]).
 //! [`synth_files`] recognises these by the manifest and the layout and refuses the directory
 //! when it holds anything else, at any depth.
 
@@ -15,65 +15,12 @@ use std::path::{Path, PathBuf};
 
 use super::lock::LOCK_FILE;
 use super::manifest::Manifest;
+use super::outputs::is_synth_output;
 use super::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, SAMPLE_DIRS};
 use crate::category::Category;
 
 /// Suffix of the temporary file a write goes to before it is renamed into place.
 pub const TEMP_SUFFIX: &str = ".partial";
-
-/// Files `synth export` (coco, pix3d) and `synth preview` write into a dataset root by default.
-pub const EXPORT_FILES: [&str; 4] = [
-    "coco.json",
-    "pix3d.json",
-    "pix3d_meshrcnn.json",
-    "preview.png",
-];
-
-/// Folders `synth export` writes into a dataset root by default: bop and nocs as their output,
-/// pix3d beside `pix3d.json` (masks and models).
-pub const EXPORT_FOLDERS: [&str; 3] = ["bop", "nocs", "pix3d"];
-
-/// The shapes of the files inside each of [`EXPORT_FOLDERS`], relative to it: `#` stands for
-/// a run of digits, `*` for any non-empty name.
-const EXPORT_FOLDER_FILES: [(&str, &[&str]); 3] = [
-    (
-        "bop",
-        &[
-            "camera.json",
-            "obj_ids.json",
-            "models/models_info.json",
-            "models/obj_#.ply",
-            "train/#/scene_camera.json",
-            "train/#/scene_gt.json",
-            "train/#/scene_gt_info.json",
-            "train/#/rgb/#.png",
-            "train/#/depth/#.png",
-            "train/#/mask/#_#.png",
-            "train/#/mask_visib/#_#.png",
-        ],
-    ),
-    (
-        "nocs",
-        &[
-            "train/#/#_color.png",
-            "train/#/#_coord.png",
-            "train/#/#_mask.png",
-            "train/#/#_depth.png",
-            "train/#/#_meta.txt",
-            "obj_models/train/*/*/bbox.txt",
-        ],
-    ),
-    (
-        "pix3d",
-        &[
-            "mask/*/#_#.png",
-            "model/*/*/model.obj",
-            "model/*/*/model.mtl",
-            "model/*/*/model-texture#.png",
-            "model/*/*/3d_keypoints.txt",
-        ],
-    ),
-];
 
 /// Prefix of the probe file a writer creates and removes to learn whether a folder is writable.
 pub const WRITE_PROBE_PREFIX: &str = ".synth-write-probe-";
@@ -164,6 +111,8 @@ pub struct SynthFiles {
 
 /// What a root's manifest says synth may have written into it.
 struct Known {
+    /// The dataset root.
+    root: PathBuf,
     /// Whether the root has a synth manifest: without one, only synth's lock and temporary
     /// files and empty layout folders are recognised.
     manifest: bool,
@@ -181,8 +130,9 @@ struct Known {
 
 impl Known {
     /// Nothing but empty layout folders: a root without a manifest.
-    fn nothing() -> Self {
+    fn nothing(root: &Path) -> Self {
         Self {
+            root: root.to_owned(),
             manifest: false,
             samples: 0..0,
             annotated: BTreeSet::new(),
@@ -213,6 +163,7 @@ impl Known {
             _ => BTreeSet::new(),
         };
         Self {
+            root: root.to_owned(),
             manifest: true,
             samples,
             annotated: annotated_files(root),
@@ -226,7 +177,7 @@ impl Known {
         let rel = rel.strip_suffix(TEMP_SUFFIX).unwrap_or(rel);
         let Some((top, rest)) = rel.split_once('/') else {
             let dataset_file =
-                rel == MANIFEST_FILE || rel == ANNOTATIONS_FILE || EXPORT_FILES.contains(&rel);
+                rel == MANIFEST_FILE || rel == ANNOTATIONS_FILE || self.is_export_output(rel);
             return (self.manifest && dataset_file)
                 || rel == LOCK_FILE
                 || rel
@@ -238,9 +189,13 @@ impl Known {
             _ if SAMPLE_DIRS.contains(&top) => {
                 self.annotated.contains(rel) || self.is_sample_file(top, rest)
             }
-            _ => export_folder_patterns(top)
-                .is_some_and(|patterns| patterns.iter().any(|p| matches_path(rest, p))),
+            _ => self.manifest && self.is_export_output(rel),
         }
+    }
+
+    /// Whether `synth export` or `synth preview` wrote `rel` (a file or a folder).
+    fn is_export_output(&self, rel: &str) -> bool {
+        is_synth_output(&self.root, Path::new(rel))
     }
 
     fn is_sample_file(&self, dir: &str, name: &str) -> bool {
@@ -276,23 +231,12 @@ impl Known {
     }
 
     fn is_dir(&self, rel: &str) -> bool {
-        let Some((top, rest)) = rel.split_once('/') else {
-            return SAMPLE_DIRS.contains(&rel) || EXPORT_FOLDERS.contains(&rel);
-        };
-        export_folder_patterns(top).is_some_and(|patterns| {
-            patterns.iter().any(|p| {
-                let segments: Vec<&str> = p.split('/').collect();
-                (1..segments.len()).any(|k| matches_path(rest, &segments[..k].join("/")))
-            })
-        })
+        let top = rel.split_once('/').map_or(rel, |(top, _)| top);
+        if SAMPLE_DIRS.contains(&top) {
+            return top == rel;
+        }
+        self.manifest && self.is_export_output(rel)
     }
-}
-
-fn export_folder_patterns(folder: &str) -> Option<&'static [&'static str]> {
-    EXPORT_FOLDER_FILES
-        .iter()
-        .find(|(name, _)| *name == folder)
-        .map(|(_, patterns)| *patterns)
 }
 
 /// The sample files the lines of `root`'s `annotations.jsonl` name; lines that do not parse
@@ -309,17 +253,6 @@ fn annotated_files(root: &Path) -> BTreeSet<String> {
         }
     }
     files
-}
-
-/// Whether a `/`-separated path matches a pattern segment by segment.
-fn matches_path(path: &str, pattern: &str) -> bool {
-    let (path, pattern): (Vec<&str>, Vec<&str>) =
-        (path.split('/').collect(), pattern.split('/').collect());
-    path.len() == pattern.len()
-        && path
-            .iter()
-            .zip(&pattern)
-            .all(|(s, p)| matches_pattern(s, p))
 }
 
 /// Whether a name matches a pattern: `#` stands for one or more ASCII digits, `*` for one or
@@ -363,7 +296,7 @@ pub fn synth_files(root: &Path) -> Result<SynthFiles, OverwriteError> {
                 })?;
             Known::from_manifest(root, &manifest)
         }
-        _ => Known::nothing(),
+        _ => Known::nothing(root),
     };
     let mut found = SynthFiles::default();
     let mut foreign = Vec::new();
@@ -500,25 +433,13 @@ mod tests {
         assert!(!matches_pattern("12a", "#"));
         assert!(matches_pattern("000001_000002.png", "#_#.png"));
         assert!(!matches_pattern("000001_.png", "#_#.png"));
-        assert!(matches_path(
-            "train/00001/0003_color.png",
-            "train/#/#_color.png"
-        ));
-        assert!(!matches_path(
-            "train/00001/x/0003_color.png",
-            "train/#/#_color.png"
-        ));
-        assert!(matches_path(
-            "obj_models/train/chair/chair-0001/bbox.txt",
-            "obj_models/train/*/*/bbox.txt"
-        ));
     }
 
     #[test]
     fn sample_files_are_named_by_the_layout_and_the_range() {
         let known = Known {
             samples: 0..12,
-            ..Known::nothing()
+            ..Known::nothing(Path::new("/nonexistent"))
         };
         assert!(known.is_file("rgb/000011.png"));
         assert!(known.is_file("lf/000003.exr.partial"));
@@ -527,15 +448,14 @@ mod tests {
         assert!(!known.is_file("rgb/000011.exr"), "wrong extension");
         assert!(!known.is_file("rgb/IMG_0001.jpg"));
         assert!(!known.is_dir("lf/archive"));
-        assert!(known.is_dir("bop/train/000000/mask_visib"));
-        assert!(!known.is_dir("bop/mine"));
+        assert!(!known.is_dir("bop/mine"), "no export marker");
     }
 
     #[test]
     fn model_files_are_the_listed_ones_or_an_unfinished_runs() {
         let mut known = Known {
             listed_models: ["models/chair-0001.obj".to_owned()].into(),
-            ..Known::nothing()
+            ..Known::nothing(Path::new("/nonexistent"))
         };
         assert!(known.is_file("models/chair-0001.obj"));
         assert!(!known.is_file("models/chair-0002.obj"));
