@@ -454,7 +454,12 @@ pub fn generate(
         check_resumed_library(config)?;
     }
     let (lock, created) = lock_output(&config.out_dir)?;
-    let mut renderer = match Renderer::new(config.backend) {
+    let render = config.scene.render();
+    let options = crate::render::RenderOptions {
+        antialias_samples: render.antialias,
+        mipmaps: render.mipmaps,
+    };
+    let mut renderer = match Renderer::with_options(config.backend, options) {
         Ok(renderer) => renderer,
         Err(e) => {
             // Leave no trace of a run that never started.

@@ -41,5 +41,5 @@ pub use sample::{
 };
 pub use spec::{
     BackgroundSpec, CameraSpec, CategoryMix, ImageSpec, LightingSpec, ObjectsSpec, PoseSpec,
-    RandomisationSpec, SceneSpec,
+    RandomisationSpec, RenderSpec, SceneSpec,
 };

@@ -29,6 +29,10 @@ pub struct SceneSpec {
     /// without randomisation keep the manifest bytes they had before the section existed.
     #[serde(skip_serializing_if = "RandomisationSpec::is_default")]
     pub(super) randomisation: RandomisationSpec,
+    /// Left out of the serialised scene while every key is at its default, like
+    /// `randomisation`.
+    #[serde(skip_serializing_if = "RenderSpec::is_default")]
+    pub(super) render: RenderSpec,
 }
 
 /// `[image]`: the size of the rendered images.
@@ -280,7 +284,42 @@ impl RandomisationSpec {
     }
 }
 
+/// `[render]`: how the RGB image is rendered, every option off by default. Neither option
+/// changes the location field, the mask or the depth (`docs/realism.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RenderSpec {
+    /// Samples per pixel of the RGB image: 1 (off) or 4 (4x multisampling).
+    pub antialias: u32,
+    /// Mip chains for model textures, sampled trilinearly and anisotropically.
+    pub mipmaps: bool,
+}
+
+impl Default for RenderSpec {
+    fn default() -> Self {
+        Self {
+            antialias: 1,
+            mipmaps: false,
+        }
+    }
+}
+
+impl RenderSpec {
+    /// The accepted values of `antialias`.
+    pub const ANTIALIAS: [u32; 2] = [1, 4];
+
+    /// Whether every key holds its default.
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 impl SceneSpec {
+    /// `[render]`.
+    pub fn render(&self) -> &RenderSpec {
+        &self.render
+    }
+
     /// `[image]`.
     pub fn image(&self) -> &ImageSpec {
         &self.image

@@ -6,7 +6,7 @@
 use crate::category::Category;
 use crate::scene::distribution::{FocalDistribution, Interval};
 use crate::scene::error::SceneError;
-use crate::scene::spec::SceneSpec;
+use crate::scene::spec::{RenderSpec, SceneSpec};
 
 /// Allowed image width and height in pixels.
 pub const IMAGE_SIZE_PX: Interval = Interval::new(16.0, 8192.0);
@@ -193,6 +193,15 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
         }
     }
     check.ordered("randomisation.blur_sigma_px", blur.min, blur.max)?;
+
+    let antialias = spec.render().antialias;
+    if !RenderSpec::ANTIALIAS.contains(&antialias) {
+        return Err(check.outside(
+            "render.antialias",
+            f64::from(antialias),
+            "{1 (off), 4}".to_owned(),
+        ));
+    }
     Ok(())
 }
 
@@ -309,6 +318,32 @@ mod tests {
             .expect_err("unknown key");
         assert!(matches!(unknown, SceneError::Parse { .. }), "{unknown}");
         assert!(unknown.to_string().contains("noise_sigma"), "{unknown}");
+    }
+
+    #[test]
+    fn render_options_are_checked_and_serialised_only_when_set() {
+        for bad in [0, 2, 3, 8] {
+            let text = format!("[render]\nantialias = {bad}\n");
+            let error = SceneSpec::from_toml_str(&text, "s.toml")
+                .expect_err("bad sample count")
+                .to_string();
+            assert_eq!(
+                error,
+                format!(
+                    "s.toml: render.antialias = {bad} is outside the allowed range {{1 (off), 4}}"
+                )
+            );
+        }
+        let plain = SceneSpec::from_toml_str("[render]\nantialias = 1\n", "s.toml").expect("ok");
+        assert!(!plain.to_toml_string().expect("toml").contains("[render]"));
+        let set = SceneSpec::from_toml_str("[render]\nantialias = 4\nmipmaps = true\n", "s.toml")
+            .expect("ok");
+        let text = set.to_toml_string().expect("toml");
+        assert!(
+            text.contains("[render]\nantialias = 4\nmipmaps = true\n"),
+            "{text}"
+        );
+        assert_eq!(SceneSpec::from_toml_str(&text, "again").expect("ok"), set);
     }
 
     #[test]
