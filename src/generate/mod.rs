@@ -8,6 +8,7 @@
 mod backgrounds;
 pub mod effects;
 mod models;
+mod process;
 mod resume;
 
 use crate::category::Category;
@@ -20,6 +21,7 @@ pub use models::{
     RunLibrary, WeightLine, dataset_model_ids, draw_model_index, read_weights_file,
 };
 pub mod sample;
+pub use process::{peak_rss_bytes, process_cpu_time};
 
 use rand::RngExt as _;
 use std::collections::BTreeMap;
@@ -373,26 +375,6 @@ fn remove_empty_dirs(dir: &Path, outermost: &Path) {
             break;
         }
     }
-}
-
-/// User + system CPU time of this process so far (Linux `/proc/self/stat`), if the OS tells.
-pub fn process_cpu_time() -> Option<Duration> {
-    /// Linux reports these times in USER_HZ ticks, 100 per second on every architecture.
-    const TICKS_PER_SECOND: u64 = 100;
-    let stat = fs::read_to_string("/proc/self/stat").ok()?;
-    // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
-    let rest = stat.rsplit_once(')')?.1;
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
-    Some(Duration::from_millis(ticks * 1000 / TICKS_PER_SECOND))
-}
-
-/// Peak resident set size of this process (Linux `VmHWM`), if the OS tells.
-pub fn peak_rss_bytes() -> Option<u64> {
-    let status = fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
 }
 
 fn json_bytes(value: &impl serde::Serialize, what: &'static str) -> Result<Vec<u8>, DatasetError> {
