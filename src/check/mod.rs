@@ -34,7 +34,7 @@ use crate::dataset::exr::LfPrecision;
 use crate::dataset::{DatasetError, ImageAnnotation, read_sample_files};
 use crate::geometry::box_corners;
 use crate::metrics::{rotation_error_rad, translation_error};
-use crate::solver::predictions::{LOCATION_FIELD_GRID, LocationFieldView, sample_location_field};
+use crate::predictions::{LOCATION_FIELD_GRID, LocationFieldView, sample_location_field};
 use crate::solver::{self, Stage2Params};
 use crate::verify::{SampleCheck, SampleFiles, check_loaded};
 

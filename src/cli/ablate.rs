@@ -13,7 +13,8 @@ use crate::simulate::ablation::{DEFAULT_FOCAL_SIGMAS, DEFAULT_MULTI_GROUPS, DEFA
 use crate::simulate::report::{csv_files, markdown, plot_files};
 use crate::simulate::{AblationOptions, Method, NoisePreset, SimDataset, run_focal_ablation};
 
-use super::simulate::{MethodArg, with_threads};
+use super::args::{QuietArg, ThreadsArg, print};
+use super::simulate::MethodArg;
 
 /// Default output folder.
 const DEFAULT_OUT: &str = "generated/ablate-focal";
@@ -75,9 +76,12 @@ pub struct AblateFocalArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
-    /// Worker threads (default: one per core); the result does not depend on it.
-    #[arg(long)]
-    pub threads: Option<usize>,
+    /// `--threads N`.
+    #[command(flatten)]
+    pub threads: ThreadsArg,
+    /// `-q/--quiet`.
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// Runs `synth ablate`.
@@ -109,10 +113,10 @@ fn run_focal(args: AblateFocalArgs) -> anyhow::Result<ExitCode> {
     let dataset = SimDataset::load_many(&args.datasets).context("cannot read the datasets")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let report = with_threads(args.threads, || {
-        run_focal_ablation(&dataset, &preset, &options)
-    })?
-    .with_context(|| format!("cannot run the ablation on {}", dataset.describe()))?;
+    let report = args
+        .threads
+        .install(|| run_focal_ablation(&dataset, &preset, &options))?
+        .with_context(|| format!("cannot run the ablation on {}", dataset.describe()))?;
     let csvs = csv_files(&report);
     let plots = if args.no_plots {
         Vec::new()
@@ -132,18 +136,20 @@ fn run_focal(args: AblateFocalArgs) -> anyhow::Result<ExitCode> {
     for (name, bytes) in &plots {
         write(&args.out, name, bytes)?;
     }
-    for m in &report.main {
-        println!(
-            "Ours-{} (simulated, predicted focal length):",
-            m.method.name()
-        );
-        print!("{}", m.table.render());
+    if !args.quiet.quiet {
+        for m in &report.main {
+            print(format_args!(
+                "Ours-{} (simulated, predicted focal length):\n{}",
+                m.method.name(),
+                m.table.render()
+            ))?;
+        }
+        print(format_args!(
+            "wrote {} and {} more files to {}\n",
+            REPORT_MD,
+            names.len(),
+            args.out.display()
+        ))?;
     }
-    println!(
-        "wrote {} and {} more files to {}",
-        REPORT_MD,
-        names.len(),
-        args.out.display()
-    );
     Ok(ExitCode::SUCCESS)
 }

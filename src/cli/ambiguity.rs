@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 
+use super::args::{QuietArg, print};
 use crate::category::Category;
 use crate::render::{BackendChoice, Renderer};
 use crate::simulate::ambiguity::{
@@ -54,6 +55,9 @@ pub struct AmbiguityArgs {
     /// Graphics backend: auto, vulkan, gl, metal or dx12.
     #[arg(long, default_value = "auto")]
     pub backend: String,
+    /// `-q/--quiet`.
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
@@ -99,12 +103,13 @@ pub fn run(args: AmbiguityArgs) -> anyhow::Result<ExitCode> {
     let text = serde_json::to_string_pretty(&series).context("cannot encode the table")?;
     std::fs::write(&json, text + "\n")
         .with_context(|| format!("cannot write {}", json.display()))?;
-    print!("{table}");
-    println!(
-        "wrote {}, {} and {}",
-        out.display(),
-        md.display(),
-        json.display()
-    );
+    if !args.quiet.quiet {
+        print(format_args!(
+            "{table}wrote {}, {} and {}\n",
+            out.display(),
+            md.display(),
+            json.display()
+        ))?;
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -10,6 +10,7 @@ use std::time::Instant;
 
 use anyhow::Context as _;
 
+use super::args::{QuietArg, ThreadsArg, print};
 use crate::check::{CheckOptions, DEFAULT_WORST, check_dataset, summary_text};
 
 /// Exit code when a sample fails a check.
@@ -29,12 +30,12 @@ pub struct CheckArgs {
     /// How many of the worst samples to list.
     #[arg(long, default_value_t = DEFAULT_WORST)]
     pub worst: usize,
-    /// Worker threads (default: one per core); the result does not depend on it.
-    #[arg(long)]
-    pub threads: Option<usize>,
-    /// Print only the one-line verdict.
-    #[arg(long)]
-    pub quiet: bool,
+    /// `--threads N`.
+    #[command(flatten)]
+    pub threads: ThreadsArg,
+    /// `-q/--quiet`.
+    #[command(flatten)]
+    pub quiet: QuietArg,
     /// Skip the per-pixel geometry (location field, depth, Stage 2); the dataset's structure and
     /// every file's decoding are still checked.
     #[arg(long)]
@@ -49,26 +50,27 @@ pub fn run(args: CheckArgs) -> anyhow::Result<ExitCode> {
         ..CheckOptions::default()
     };
     let started = Instant::now();
-    let report =
-        super::simulate::with_threads(args.threads, || check_dataset(&args.dataset, &options))?
-            .with_context(|| format!("cannot check {}", args.dataset.display()))?;
+    let report = args
+        .threads
+        .install(|| check_dataset(&args.dataset, &options))?
+        .with_context(|| format!("cannot check {}", args.dataset.display()))?;
     let seconds = started.elapsed().as_secs_f64();
-    if args.quiet {
-        println!(
-            "{}: {} samples, {} passed, {} failed{}",
+    if args.quiet.quiet {
+        print(format_args!(
+            "{}: {} samples, {} passed, {} failed{}\n",
             report.root,
             report.samples,
             report.passed,
             report.failed,
             crate::check::problems_suffix(&report)
-        );
+        ))?;
     } else {
-        print!("{}", summary_text(&report));
-        println!(
-            "checked {} samples in {seconds:.1} s ({:.0} samples/s)",
+        print(format_args!(
+            "{}checked {} samples in {seconds:.1} s ({:.0} samples/s)\n",
+            summary_text(&report),
             report.samples,
             report.samples as f64 / seconds.max(1e-9)
-        );
+        ))?;
     }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&report).context("cannot encode the report")?;

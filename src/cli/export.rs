@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use super::args::{QuietArg, print};
 use crate::dataset::Dataset;
 use crate::export::{IfExists, bop, coco, nocs, pix3d};
 
@@ -24,9 +25,9 @@ pub struct ExportArgs {
     /// DATASET/pix3d/ and the Mesh R-CNN file). Without it an existing output is an error.
     #[arg(long)]
     pub overwrite: bool,
-    /// Print nothing on success.
-    #[arg(long)]
-    pub quiet: bool,
+    /// `-q/--quiet`.
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// The external formats.
@@ -87,8 +88,8 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             (out, format!("{} images, {} models", s.images, s.models))
         }
     };
-    if !args.quiet {
-        println!("wrote {}: {report}", out.display());
+    if !args.quiet.quiet {
+        print(format_args!("wrote {}: {report}\n", out.display()))?;
     }
     Ok(ExitCode::SUCCESS)
 }

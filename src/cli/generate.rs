@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context as _, bail};
 
 use crate::category::Category;
-use crate::cli::models::{OnBadModelArg, ScaleFromArg};
+use crate::cli::args::{OnBadModelArg, ScaleFromArg};
 use crate::dataset::MANIFEST_FILE;
 use crate::dataset::exr::ExrCompression;
 use crate::dataset::files::check_new_dataset;
@@ -340,8 +340,8 @@ pub fn library_spec(
     let Some(dir) = &args.models else {
         return Ok(None);
     };
-    let up = super::models::parse_axis("up", &args.up)?;
-    let front = super::models::parse_axis("front", &args.front)?;
+    let up = super::args::parse_axis("up", &args.up)?;
+    let front = super::args::parse_axis("front", &args.front)?;
     if up.is_some() || front.is_some() {
         AxisConvention {
             up: up.unwrap_or(AxisConvention::CANONICAL.up),

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 pub mod ablate;
 pub mod ambiguity;
+pub mod args;
 pub mod check;
 pub mod eval;
 pub mod export;
@@ -54,14 +55,20 @@ pub enum Command {
     Ambiguity(ambiguity::AmbiguityArgs),
 }
 
-/// Parses the process arguments and runs the command; errors print as one line on stderr.
+/// Exit code when the command could not run.
+const EXIT_ERROR: u8 = 2;
+
+/// Parses the process arguments and runs the command; errors print as one line on stderr, each
+/// reason once ([`crate::message::one_line`]). A reader closing standard output (`synth check
+/// ... | head`) ends the command quietly.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,
+        Err(err) if err.is::<args::StdoutClosed>() => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("synth: error: {err:#}");
-            ExitCode::from(2)
+            eprintln!("synth: error: {}", crate::message::one_line(err.as_ref()));
+            ExitCode::from(EXIT_ERROR)
         }
     }
 }

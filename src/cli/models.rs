@@ -19,12 +19,13 @@ use std::time::Instant;
 use anyhow::{Context as _, bail};
 use rayon::prelude::*;
 
+use super::args::{OnBadModelArg, ScaleFromArg, parse_axis};
 use crate::category::Category;
 use crate::mesh::glb::{GlbMetadata, write_glb};
 use crate::mesh::library::{
     self, LibraryOptions, LoadOptions, ModelLibrary, ModelReport, OnBadModel, ScaleFrom,
 };
-use crate::mesh::normalise::{Axis, AxisConvention, SizePrior};
+use crate::mesh::normalise::{AxisConvention, SizePrior};
 use crate::mesh::obj::write_obj;
 use crate::procedural::{self, ProceduralModel};
 
@@ -53,29 +54,6 @@ pub enum ModelsCommand {
     /// synth will use: triangles, materials, textures, extents before and after
     /// normalisation, scale, warnings.
     Inspect(InspectArgs),
-}
-
-/// Where `synth models inspect` takes the scale from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum ScaleFromArg {
-    /// The sidecar or catalog size, else the category's size prior (with --category), else
-    /// the file's units.
-    Auto,
-    /// The sidecar `<model>.json` or `catalog.json` size; an error where there is none.
-    Catalog,
-    /// The category's size range (needs --category).
-    Prior,
-    /// The file's own units times --unit-m.
-    File,
-}
-
-/// What `synth models inspect` does with a file that fails to load.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum OnBadModelArg {
-    /// Stop with the first error, naming the file.
-    Fail,
-    /// Report the file as skipped and go on.
-    Skip,
 }
 
 /// Arguments of `synth models inspect`.
@@ -387,13 +365,6 @@ fn export(args: ExportArgs) -> anyhow::Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// The axis an `--up` / `--front` flag names, if given; errors name the flag.
-pub(crate) fn parse_axis(flag: &str, text: &Option<String>) -> anyhow::Result<Option<Axis>> {
-    text.as_deref()
-        .map(|t| t.parse::<Axis>().with_context(|| format!("--{flag}")))
-        .transpose()
 }
 
 /// Load options from `inspect` flags.

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use super::args::{QuietArg, print};
 use crate::dataset::{Dataset, outputs};
 use crate::export::IfExists;
 use crate::preview::{self, SheetOptions};
@@ -30,9 +31,9 @@ pub struct PreviewArgs {
     /// Replace the PNG if it exists.
     #[arg(long)]
     pub overwrite: bool,
-    /// Print nothing on success.
-    #[arg(long)]
-    pub quiet: bool,
+    /// `-q/--quiet`.
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// Runs `synth preview`.
@@ -55,12 +56,12 @@ pub fn run(args: PreviewArgs) -> anyhow::Result<ExitCode> {
     };
     let if_exists = IfExists::from_overwrite(args.overwrite);
     let (w, h) = preview::write_contact_sheet(&dataset, &options, &out, if_exists)?;
-    if !args.quiet {
-        println!(
-            "wrote {} ({w}x{h}, {} samples)",
+    if !args.quiet.quiet {
+        print(format_args!(
+            "wrote {} ({w}x{h}, {} samples)\n",
             out.display(),
             args.n.min(dataset.images().len())
-        );
+        ))?;
     }
     Ok(ExitCode::SUCCESS)
 }

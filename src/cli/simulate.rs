@@ -12,7 +12,9 @@ use crate::metrics::{
 };
 use crate::simulate::experiment::{ObjectOutcome, single_plan};
 use crate::simulate::{FocalInit, Method, NoisePreset, SimDataset, SolveSettings, run_plan};
-use crate::solver::{DEFAULT_LOSS_SCALE_PX, Loss};
+use crate::solver::{DEFAULT_LOSS_SCALE_PX, RobustForm};
+
+use super::args::{LossArg, QuietArg, ThreadsArg, print};
 
 /// The correspondences to simulate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -30,17 +32,6 @@ impl From<MethodArg> for Method {
             MethodArg::Bb => Method::Bb,
         }
     }
-}
-
-/// The loss of the refinement.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum LossArg {
-    /// Least squares.
-    Squared,
-    /// Cauchy, `s^2 ln(1 + r^2 / s^2)` (the paper's robust loss for s = 1 px).
-    Cauchy,
-    /// Huber.
-    Huber,
 }
 
 /// Where Stage 2's initial focal length comes from.
@@ -107,25 +98,12 @@ pub struct SimulateArgs {
     /// Write the table as CSV (unscaled values).
     #[arg(long)]
     pub csv: Option<PathBuf>,
-    /// Worker threads (default: one per core); the result does not depend on it.
-    #[arg(long)]
-    pub threads: Option<usize>,
-}
-
-/// Runs `f` on a pool of `threads` workers, or on rayon's global pool.
-pub(crate) fn with_threads<T: Send>(
-    threads: Option<usize>,
-    f: impl FnOnce() -> T + Send,
-) -> anyhow::Result<T> {
-    match threads {
-        Some(0) => anyhow::bail!("--threads must be at least 1"),
-        Some(n) => Ok(rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .context("cannot start the worker threads")?
-            .install(f)),
-        None => Ok(f()),
-    }
+    /// `--threads N`.
+    #[command(flatten)]
+    pub threads: ThreadsArg,
+    /// `-q/--quiet`.
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// The JSON report.
@@ -143,22 +121,20 @@ struct Report<'a> {
     objects: &'a [ObjectOutcome],
 }
 
-/// The loss a flag names.
-fn loss_of(loss: LossArg, scale_px: f64) -> anyhow::Result<(Loss, &'static str)> {
-    if !(scale_px.is_finite() && scale_px > 0.0) {
-        anyhow::bail!("--loss-scale {scale_px}: must be a positive number of pixels");
-    }
-    Ok(match loss {
-        LossArg::Squared => (Loss::Squared, "squared"),
-        LossArg::Cauchy => (Loss::cauchy(scale_px), "cauchy"),
-        LossArg::Huber => (Loss::huber(scale_px), "huber"),
-    })
-}
-
 /// Runs `synth simulate`.
 pub fn run(args: SimulateArgs) -> anyhow::Result<ExitCode> {
     let preset = NoisePreset::resolve(&args.noise).context("--noise")?;
-    let (loss, loss_name) = loss_of(args.loss, args.loss_scale)?;
+    let scale_px = args.loss_scale;
+    let loss = (scale_px.is_finite() && scale_px > 0.0)
+        .then(|| args.loss.loss(scale_px, RobustForm::default()))
+        .flatten();
+    let Some(loss) = loss else {
+        anyhow::bail!(
+            "--loss-scale {}: must be a positive number of pixels",
+            args.loss_scale
+        );
+    };
+    let loss_name = args.loss.name();
     let settings = SolveSettings {
         method: args.method.into(),
         focal_init: args.focal_init.into(),
@@ -170,27 +146,32 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<ExitCode> {
     };
     let dataset = SimDataset::load_many(&args.datasets).context("cannot read the datasets")?;
     let plan = single_plan(preset.clone(), settings, args.seed);
-    let result = with_threads(args.threads, || run_plan(&dataset, &plan))?
+    let result = args
+        .threads
+        .install(|| run_plan(&dataset, &plan))?
         .with_context(|| format!("cannot simulate on {}", dataset.describe()))?;
     let Some(v) = result.variants.first() else {
         anyhow::bail!("the simulation produced no results");
     };
     let table = v.table();
-    print!("{}", table.render());
-    println!(
-        "{} objects ({} {} {}, preset {}, seed {}): {} missed, {} not solved; initial MedErr_f x10 = {:.2}",
-        v.objects.len(),
-        settings.method.name(),
-        settings.focal_init.label(),
-        loss_name,
-        preset.name,
-        args.seed,
-        v.missed(),
-        v.unsolved(),
-        v.median_initial_focal_error() * PAPER_SCALE_MED_ERR_F
-    );
-    for (id, reason) in &dataset.model_fallbacks {
-        eprintln!("synth simulate: model {id}: scored with its 8 box corners ({reason})");
+    if !args.quiet.quiet {
+        print(format_args!(
+            "{}{} objects ({} {} {}, preset {}, seed {}): {} missed, {} not solved; initial \
+             MedErr_f x10 = {:.2}\n",
+            table.render(),
+            v.objects.len(),
+            settings.method.name(),
+            settings.focal_init.label(),
+            loss_name,
+            preset.name,
+            args.seed,
+            v.missed(),
+            v.unsolved(),
+            v.median_initial_focal_error() * PAPER_SCALE_MED_ERR_F
+        ))?;
+        for (id, reason) in &dataset.model_fallbacks {
+            eprintln!("synth simulate: model {id}: scored with its 8 box corners ({reason})");
+        }
     }
     if let Some(path) = &args.csv {
         std::fs::write(path, table.to_csv())

@@ -22,10 +22,10 @@ use crate::camera::{Intrinsics, f_mm_to_px};
 use crate::category::Category;
 use crate::geometry::Box2;
 use crate::metrics::{self, ProjectionParams};
+use crate::predictions::{LOCATION_FIELD_GRID, LocationFieldView, sample_location_field};
 use crate::procedural::{model_id, pool_model};
 use crate::render::{FrameSpec, Lighting, ObjectInstance, RenderedFrame, Renderer};
 use crate::scene::{centred_rotation, pose_through_pixel};
-use crate::solver::predictions::{LOCATION_FIELD_GRID, LocationFieldView, sample_location_field};
 use crate::solver::{RefineParams, Stage2Params};
 
 /// Default focal lengths in millimetres on the 32 mm sensor (wide angle to telephoto).

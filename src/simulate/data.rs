@@ -14,8 +14,8 @@ use crate::dataset::{
     sample_path,
 };
 use crate::geometry::box_corners;
+use crate::predictions::LocationFieldView;
 use crate::seed::{Stream, derive_seed};
-use crate::solver::predictions::LocationFieldView;
 
 /// Mixes the index of a dataset into the noise seed of its images, so that two datasets given
 /// together draw different noise; the first keeps the run seed itself.

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::solver::predictions::LOCATION_FIELD_GRID;
+use crate::predictions::LOCATION_FIELD_GRID;
 
 /// Folder of the built-in presets, relative to the repository root.
 pub const NOISE_PRESET_DIR: &str = "scenes/noise";

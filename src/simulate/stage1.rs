@@ -16,9 +16,9 @@ use super::noise::NoisePreset;
 use crate::camera::{Intrinsics, Pose};
 use crate::category::Category;
 use crate::geometry::{Box2, box_corners};
+use crate::predictions::{GridSample, LocationFieldView, grid_samples};
 use crate::scene::normal_quantile;
 use crate::seed::{Stream, SynthRng, derive_seed, rng_from_seed};
-use crate::solver::predictions::LocationFieldView;
 
 /// The instance key of the per-image focal-length draw (instance ids start at 1).
 const IMAGE_KEY: u64 = 0;
@@ -432,63 +432,6 @@ fn simulate_box_corners(
     out
 }
 
-/// One grid sample of the location field that hit the object.
-#[derive(Clone, Copy, Debug)]
-struct GridSample {
-    /// Row-major cell index.
-    cell: usize,
-    /// Whether it is the first sample of its pixel (later ones are dropped).
-    first_of_pixel: bool,
-    /// The pixel's centre.
-    pixel_centre: Point2<f64>,
-    /// The true location-field value there.
-    point: Vector3<f64>,
-}
-
-/// Samples the true field on the grid inside `bbox` exactly as
-/// [`crate::solver::predictions::sample_location_field`] does, keeping the cell of each sample.
-fn grid_samples(
-    view: &LocationFieldView<'_>,
-    bbox: &Box2,
-    mask_value: u16,
-    grid: usize,
-) -> Vec<GridSample> {
-    let (w, h) = (view.width, view.height);
-    let mut out = Vec::new();
-    if view.xyz.len() != w * h || view.mask.len() != w * h {
-        return out;
-    }
-    let mut taken = std::collections::HashSet::new();
-    for j in 0..grid {
-        let v = bbox.y_min + (j as f64 + 0.5) * bbox.height() / grid as f64;
-        for i in 0..grid {
-            let u = bbox.x_min + (i as f64 + 0.5) * bbox.width() / grid as f64;
-            if !(u >= 0.0 && v >= 0.0) {
-                continue;
-            }
-            let (col, row) = (u.floor() as usize, v.floor() as usize);
-            if col >= w || row >= h {
-                continue;
-            }
-            let index = row * w + col;
-            if view.mask[index] != mask_value {
-                continue;
-            }
-            let [x, y, z] = view.xyz[index];
-            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
-                continue;
-            }
-            out.push(GridSample {
-                cell: j * grid + i,
-                first_of_pixel: taken.insert(index),
-                pixel_centre: Point2::new(col as f64 + 0.5, row as f64 + 0.5),
-                point: Vector3::new(f64::from(x), f64::from(y), f64::from(z)),
-            });
-        }
-    }
-    out
-}
-
 /// The grid mask after `steps` 4-neighbour erosions (cells outside the grid count as empty).
 fn erode(occupied: &[bool], grid: usize, steps: u32) -> Vec<bool> {
     let mut current = occupied.to_vec();
@@ -648,7 +591,7 @@ fn simulate_location_field(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::solver::predictions::sample_location_field;
+    use crate::predictions::sample_location_field;
 
     #[test]
     fn draws_are_fixed_by_their_keys() {

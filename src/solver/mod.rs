@@ -10,14 +10,13 @@
 //!
 //! Split by step: `epnp.rs` (general EPnP), `planar.rs` (the homography branch for planar and
 //! near-planar point sets), `loss.rs`, `refine.rs` (the LM core, single and multi-object),
-//! `p3p.rs` (Grunert's P3P, for 4 and 5 points), `ransac.rs`, `stage2.rs` (the chained pipeline) and `predictions.rs` (the predictions and
-//! solutions schema that `synth solve` and `synth eval` read and write).
+//! `p3p.rs` (Grunert's P3P, for 4 and 5 points), `ransac.rs` and `stage2.rs` (the chained
+//! pipeline). The predictions files that feed it are `crate::predictions`'s business.
 
 mod epnp;
 mod loss;
 mod p3p;
 mod planar;
-pub mod predictions;
 mod ransac;
 mod refine;
 mod stage2;
@@ -284,24 +283,6 @@ pub fn reprojection_rmse_px(
         sum += (q - p).norm_squared();
     }
     (sum / points_3d.len() as f64).sqrt()
-}
-
-/// Reprojection error in pixels of each point; infinite for points not in front of the camera.
-pub fn reprojection_errors_px(
-    points_3d: &[Vector3<f64>],
-    points_2d: &[Point2<f64>],
-    intrinsics: &Intrinsics,
-    camera_from_object: &Pose,
-) -> Vec<f64> {
-    points_3d
-        .iter()
-        .zip(points_2d)
-        .map(|(x, p)| {
-            intrinsics
-                .project(&camera_from_object.transform(x))
-                .map_or(f64::INFINITY, |q| (q - p).norm())
-        })
-        .collect()
 }
 
 /// The proper rotation nearest (in Frobenius norm) to a 3x3 matrix, by SVD.

@@ -1,7 +1,7 @@
 //! The predictions and solutions schema: JSON Lines, one [`ImagePrediction`] per line, that
 //! `synth solve` reads and writes back with poses filled in and `synth eval` scores. Described
-//! for users in `docs/predictions.md`. Types, validation and location-field sampling only; the
-//! files themselves are read by the CLI.
+//! for users in `docs/predictions.md`. Types and validation only: the location-field sampling is
+//! in `grid.rs`, the files are read in `read.rs`.
 //!
 //! Per image: `image_id`, `width`, `height`, the predicted focal length (`f_px`, or `f_mm` on the
 //! 32 mm sensor), optionally the principal point (`cx`, `cy`, default the image centre). Per
@@ -15,10 +15,6 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{Intrinsics, Pose, f_mm_to_px};
 use crate::category::Category;
 use crate::geometry::{Box2, box_corners};
-
-/// Side of the grid that location fields are sampled on inside the object's 2D box (the
-/// paper's 28 x 28 mask resolution).
-pub const LOCATION_FIELD_GRID: usize = 28;
 
 /// How far `R^T R` may be from the identity (Frobenius norm) for a predicted `R` to count as a
 /// rotation; it is then projected onto the nearest one.
@@ -488,68 +484,12 @@ impl PosePrediction {
                 determinant,
             });
         }
-        let rotation = super::nearest_rotation(&r);
+        let rotation = crate::solver::nearest_rotation(&r);
         Ok(Pose::new(
             Rotation3::from_matrix_unchecked(rotation),
             Vector3::from(self.t),
         ))
     }
-}
-
-/// A location field in memory: XYZ per pixel (row-major) and the instance mask.
-#[derive(Clone, Copy, Debug)]
-pub struct LocationFieldView<'a> {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// Object-frame XYZ in metres per pixel, row-major, `width * height` entries.
-    pub xyz: &'a [[f32; 3]],
-    /// Instance id per pixel, row-major, `width * height` entries.
-    pub mask: &'a [u16],
-}
-
-/// Samples a location field on a `grid x grid` lattice of cell centres inside `bbox`: each sample
-/// takes the pixel it falls in if the mask there equals `mask_value` and its XYZ is finite, and
-/// yields the pixel centre and its XYZ (each pixel at most once).
-pub fn sample_location_field(
-    field: &LocationFieldView<'_>,
-    bbox: &Box2,
-    mask_value: u16,
-    grid: usize,
-) -> Correspondences {
-    let mut out = Correspondences::default();
-    let mut taken = std::collections::HashSet::new();
-    let (w, h) = (field.width, field.height);
-    if field.xyz.len() != w * h || field.mask.len() != w * h {
-        return out;
-    }
-    for j in 0..grid {
-        let v = bbox.y_min + (j as f64 + 0.5) * bbox.height() / grid as f64;
-        for i in 0..grid {
-            let u = bbox.x_min + (i as f64 + 0.5) * bbox.width() / grid as f64;
-            if !(u >= 0.0 && v >= 0.0) {
-                continue;
-            }
-            let (col, row) = (u.floor() as usize, v.floor() as usize);
-            if col >= w || row >= h {
-                continue;
-            }
-            let index = row * w + col;
-            if field.mask[index] != mask_value || !taken.insert(index) {
-                continue;
-            }
-            let [x, y, z] = field.xyz[index];
-            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
-                continue;
-            }
-            out.points_3d
-                .push(Vector3::new(f64::from(x), f64::from(y), f64::from(z)));
-            out.points_2d
-                .push(Point2::new(col as f64 + 0.5, row as f64 + 0.5));
-        }
-    }
-    out
 }
 
 #[cfg(test)]
@@ -656,34 +596,5 @@ mod tests {
             t: [0.0, 0.0, 1.0],
         };
         assert!(reflection.to_pose().is_err());
-    }
-
-    #[test]
-    fn location_field_sampling_takes_masked_pixel_centres() {
-        // A 4 x 3 field whose XYZ encodes the pixel; the object (id 2) covers columns 1..3.
-        let (w, h) = (4usize, 3usize);
-        let xyz: Vec<[f32; 3]> = (0..w * h).map(|i| [i as f32, 0.0, 1.0]).collect();
-        let mask: Vec<u16> = (0..w * h)
-            .map(|i| if (1..3).contains(&(i % w)) { 2 } else { 0 })
-            .collect();
-        let view = LocationFieldView {
-            width: w,
-            height: h,
-            xyz: &xyz,
-            mask: &mask,
-        };
-        let c = sample_location_field(&view, &Box2::from([0.0, 0.0, 4.0, 3.0]), 2, 28);
-        // Every pixel of the object once: 2 columns x 3 rows.
-        assert_eq!(c.points_2d.len(), 6);
-        for (p2, p3) in c.points_2d.iter().zip(&c.points_3d) {
-            let (col, row) = ((p2.x - 0.5) as usize, (p2.y - 0.5) as usize);
-            assert_eq!(p3.x as usize, row * w + col);
-            assert!(mask[row * w + col] == 2);
-        }
-        assert!(
-            sample_location_field(&view, &Box2::from([0.0, 0.0, 4.0, 3.0]), 7, 28)
-                .points_2d
-                .is_empty()
-        );
     }
 }

@@ -1,0 +1,458 @@
+//! Stage 2 on a predictions file: every object with correspondences is solved (EPnP or RANSAC,
+//! then the joint pose and focal refinement, or one refinement per image with `joint`), and the
+//! same records are written back with `pose`, `f_px` and `solver` filled in. Objects that cannot
+//! be solved keep no pose and say why in `solver.message`; unreadable lines are skipped. What
+//! went wrong is also handed to the caller as [`SolveEvent`]s, in file order.
+
+use std::collections::HashMap;
+use std::fs;
+use std::io::{BufWriter, Write as _};
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+
+use nalgebra::{Point2, Vector3};
+
+use super::field::{FieldError, LoadedField, load_location_field};
+use super::grid::{LOCATION_FIELD_GRID, sample_location_field};
+use super::read::{PredictionsFileError, UnreadableLine, read_predictions};
+use super::schema::{
+    CorrespondenceSource, Correspondences, ImagePrediction, LocationFieldRef, ObjectPrediction,
+    PosePrediction, PredictionError, SolveStatus, SolverReport,
+};
+use crate::camera::Intrinsics;
+use crate::message;
+use crate::solver::{
+    Loss, ObjectCorrespondences, RefineStatus, RobustForm, SolverError, Stage2Params, Stage2Result,
+};
+
+/// How to solve a predictions file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SolveOptions {
+    /// The single-object pipeline (with `joint`, its initial poses only).
+    pub stage2: Stage2Params,
+    /// Refine all objects of an image together with one shared focal length (1 + 6N
+    /// parameters), starting from the initial poses.
+    pub joint: bool,
+    /// The folder that relative location-field paths are relative to (the predictions file's).
+    pub base_dir: PathBuf,
+}
+
+impl SolveOptions {
+    /// The steps as recorded in `solver.method`: `epnp` or `ransac`, then `+refine` or `+joint`.
+    pub fn method(&self) -> String {
+        let init = if self.stage2.ransac.is_some() {
+            "ransac"
+        } else {
+            "epnp"
+        };
+        if self.joint {
+            format!("{init}+joint")
+        } else if self.stage2.skip_refinement {
+            init.to_owned()
+        } else {
+            format!("{init}+refine")
+        }
+    }
+
+    /// The loss as recorded in `solver.loss`: `squared`, `cauchy(S px, FORM)`, `huber(S px, FORM)`.
+    pub fn loss_name(&self) -> String {
+        let form_name = |form: RobustForm| match form {
+            RobustForm::PerCoordinate => "coordinate",
+            _ => "norm",
+        };
+        match self.stage2.refine.loss {
+            Loss::Squared => "squared".to_owned(),
+            Loss::Cauchy { scale_px, form } => {
+                format!("cauchy({scale_px} px, {})", form_name(form))
+            }
+            Loss::Huber { scale_px, form } => format!("huber({scale_px} px, {})", form_name(form)),
+        }
+    }
+}
+
+/// Why a predictions file cannot be solved at all.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SolveFileError {
+    /// The predictions cannot be read.
+    #[error(transparent)]
+    Predictions(#[from] PredictionsFileError),
+    /// The output is the predictions file itself.
+    #[error(
+        "the output {} is the predictions file; writing it would destroy the input",
+        path.display()
+    )]
+    OutputIsInput {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The output cannot be created.
+    #[error("cannot create {}", path.display())]
+    Create {
+        /// The output.
+        path: PathBuf,
+        /// The system's reason.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The output cannot be written.
+    #[error("cannot write {}", path.display())]
+    Write {
+        /// The output.
+        path: PathBuf,
+        /// The system's reason.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// Why one object has no solution.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ObjectSolveError {
+    /// The prediction is invalid.
+    #[error(transparent)]
+    Prediction(#[from] PredictionError),
+    /// Its location field cannot be used.
+    #[error(transparent)]
+    Field(#[from] FieldError),
+    /// Stage 2 failed.
+    #[error(transparent)]
+    Solver(#[from] SolverError),
+}
+
+/// Something the caller may want to report, in file order.
+#[derive(Clone, Copy, Debug)]
+#[non_exhaustive]
+pub enum SolveEvent<'a> {
+    /// A line is not a prediction record; it is skipped.
+    UnreadableLine {
+        /// The 1-based line number.
+        line: usize,
+        /// Why.
+        error: &'a UnreadableLine,
+    },
+    /// An object has no solution.
+    ObjectFailed {
+        /// The image.
+        image_id: u64,
+        /// The object.
+        instance_id: u32,
+        /// Why (as in its `solver.message`).
+        message: &'a str,
+    },
+}
+
+/// Counts of what happened.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SolveSummary {
+    /// Images read.
+    pub images: usize,
+    /// Objects read.
+    pub objects: usize,
+    /// Objects solved, refinement converged.
+    pub solved: usize,
+    /// Objects solved, refinement at its iteration cap.
+    pub not_converged: usize,
+    /// Objects with a given pose and no correspondences, passed through.
+    pub given: usize,
+    /// Objects without a solution.
+    pub failed: usize,
+    /// Lines that are not prediction records.
+    pub bad_lines: usize,
+}
+
+impl SolveSummary {
+    /// Whether every line was read and every object solved (or given).
+    pub fn is_complete(&self) -> bool {
+        self.failed + self.bad_lines == 0
+    }
+}
+
+/// Solves every image of the predictions file `pred` and writes the solutions to `out`.
+pub fn solve_file(
+    pred: &Path,
+    out: &Path,
+    options: &SolveOptions,
+    mut on_event: impl FnMut(SolveEvent<'_>),
+) -> Result<SolveSummary, SolveFileError> {
+    let lines = read_predictions(pred)?;
+    if let (Ok(a), Ok(b)) = (fs::canonicalize(pred), fs::canonicalize(out))
+        && a == b
+    {
+        return Err(SolveFileError::OutputIsInput {
+            path: out.to_owned(),
+        });
+    }
+    let write_error = |source| SolveFileError::Write {
+        path: out.to_owned(),
+        source,
+    };
+    let output = fs::File::create(out).map_err(|source| SolveFileError::Create {
+        path: out.to_owned(),
+        source,
+    })?;
+    let mut writer = BufWriter::new(output);
+    let mut summary = SolveSummary::default();
+    for line in lines {
+        let line = line?;
+        let mut image = match line.record {
+            Ok(image) => image,
+            Err(error) => {
+                on_event(SolveEvent::UnreadableLine {
+                    line: line.line,
+                    error: &error,
+                });
+                summary.bad_lines += 1;
+                continue;
+            }
+        };
+        solve_image(&mut image, options, &mut summary, &mut on_event);
+        serde_json::to_writer(&mut writer, &image).map_err(|e| write_error(e.into()))?;
+        writer.write_all(b"\n").map_err(write_error)?;
+    }
+    writer.flush().map_err(write_error)?;
+    Ok(summary)
+}
+
+/// The location fields of one image, loaded once for all its objects.
+type FieldCache = HashMap<(PathBuf, PathBuf), Rc<LoadedField>>;
+
+/// Solves every object of an image in place, counting outcomes into `summary`.
+pub fn solve_image(
+    image: &mut ImagePrediction,
+    options: &SolveOptions,
+    summary: &mut SolveSummary,
+    on_event: &mut impl FnMut(SolveEvent<'_>),
+) {
+    summary.images += 1;
+    summary.objects += image.objects.len();
+    let intrinsics = image.intrinsics();
+    let mut fields = FieldCache::new();
+    // Per object: its correspondences and initial solution, if it has one.
+    let mut solved: Vec<Option<(Correspondences, Stage2Result)>> = Vec::new();
+    for index in 0..image.objects.len() {
+        let outcome = solve_object(image, index, &intrinsics, options, &mut fields);
+        let object = &mut image.objects[index];
+        match outcome {
+            Ok(Some((c, result))) => {
+                let k = intrinsics.as_ref().map(|k| k.f_px).unwrap_or_default();
+                object.pose = Some(PosePrediction::from_pose(&result.pose()));
+                object.f_px = Some(result.f_px);
+                object.solver = Some(report(options, &result, c.points_3d.len(), k));
+                solved.push(Some((c, result)));
+            }
+            Ok(None) => {
+                object.solver = Some(SolverReport::new(SolveStatus::Given));
+                solved.push(None);
+            }
+            Err(e) => {
+                object.pose = None;
+                object.f_px = None;
+                object.solver = Some(SolverReport::failed(message::one_line(&e)));
+                solved.push(None);
+            }
+        }
+    }
+    if options.joint
+        && let Ok(k) = &intrinsics
+    {
+        refine_jointly(image, k, options, &solved);
+    }
+    for object in &image.objects {
+        let Some(report) = &object.solver else {
+            continue;
+        };
+        match report.status {
+            SolveStatus::Solved => summary.solved += 1,
+            SolveStatus::NotConverged => summary.not_converged += 1,
+            SolveStatus::Given => summary.given += 1,
+            _ => {
+                summary.failed += 1;
+                on_event(SolveEvent::ObjectFailed {
+                    image_id: image.image_id,
+                    instance_id: object.instance_id,
+                    message: report.message.as_deref().unwrap_or("failed"),
+                });
+            }
+        }
+    }
+}
+
+/// The correspondences of one object, or `None` when it has none.
+fn correspondences(
+    object: &ObjectPrediction,
+    image: &ImagePrediction,
+    options: &SolveOptions,
+    fields: &mut FieldCache,
+) -> Result<Option<Correspondences>, ObjectSolveError> {
+    let source = object.source()?;
+    if source != Some(CorrespondenceSource::LocationField) {
+        return Ok(object.inline_correspondences()?);
+    }
+    let Some(lf) = &object.location_field else {
+        return Ok(None);
+    };
+    let bbox = object.checked_bbox()?.ok_or(PredictionError::MissingBox)?;
+    let exr_path = options.base_dir.join(&lf.exr);
+    let mask_path = options.base_dir.join(&lf.mask);
+    let key = (exr_path.clone(), mask_path.clone());
+    let field = match fields.get(&key) {
+        Some(f) => Rc::clone(f),
+        None => {
+            let loaded = Rc::new(load_location_field(&exr_path, &mask_path)?);
+            fields.insert(key, Rc::clone(&loaded));
+            loaded
+        }
+    };
+    if (field.width, field.height) != (image.width as usize, image.height as usize) {
+        return Err(FieldError::ImageSize {
+            path: exr_path,
+            width: field.width,
+            height: field.height,
+            image_width: image.width,
+            image_height: image.height,
+        }
+        .into());
+    }
+    let mask_value = location_field_mask_value(lf, object)?;
+    Ok(Some(sample_location_field(
+        &field.view(),
+        &bbox,
+        mask_value,
+        LOCATION_FIELD_GRID,
+    )))
+}
+
+/// The mask value of an object's location field: given, or its instance id.
+fn location_field_mask_value(
+    lf: &LocationFieldRef,
+    object: &ObjectPrediction,
+) -> Result<u16, FieldError> {
+    match lf.mask_value {
+        Some(v) => Ok(v),
+        None => u16::try_from(object.instance_id).map_err(|source| FieldError::MaskValue {
+            instance_id: object.instance_id,
+            source,
+        }),
+    }
+}
+
+/// The report of a solved object.
+fn report(
+    options: &SolveOptions,
+    result: &Stage2Result,
+    given: usize,
+    f_px_initial: f64,
+) -> SolverReport {
+    let refinement = result.refinement.as_ref();
+    let status = match refinement.map(|r| r.status) {
+        Some(RefineStatus::MaxIterations) => SolveStatus::NotConverged,
+        _ => SolveStatus::Solved,
+    };
+    SolverReport {
+        status,
+        message: None,
+        method: Some(options.method()),
+        loss: refinement.map(|_| options.loss_name()),
+        correspondences: Some(given),
+        used: Some(result.used_count),
+        f_px_initial: Some(f_px_initial),
+        iterations: refinement.map(|r| r.iterations),
+        stop: refinement.map(|r| r.status.name().to_owned()),
+        initial_cost: refinement.map(|r| r.initial_cost),
+        final_cost: refinement.map(|r| r.final_cost),
+        reproj_rmse_px: Some(result.reproj_rmse_px),
+    }
+}
+
+/// One object: `Ok(None)` for a pose-only prediction.
+fn solve_object(
+    image: &ImagePrediction,
+    index: usize,
+    intrinsics: &Result<Intrinsics, PredictionError>,
+    options: &SolveOptions,
+    fields: &mut FieldCache,
+) -> Result<Option<(Correspondences, Stage2Result)>, ObjectSolveError> {
+    let object = &image.objects[index];
+    object.checked_bbox()?;
+    let Some(c) = correspondences(object, image, options, fields)? else {
+        return match &object.pose {
+            Some(pose) => pose.to_pose().map(|_| None).map_err(Into::into),
+            None => Err(PredictionError::NothingToSolve.into()),
+        };
+    };
+    let k = intrinsics.as_ref().map_err(Clone::clone)?;
+    let result = crate::solver::solve(&c.points_3d, &c.points_2d, k, &options.stage2)?;
+    Ok(Some((c, result)))
+}
+
+/// An object of a joint refinement: its index in the image, the correspondences the initial
+/// solution used, and that solution.
+type JointMember<'a> = (usize, Vec<Vector3<f64>>, Vec<Point2<f64>>, &'a Stage2Result);
+
+/// `joint`: the objects with an initial pose refined together with one focal length.
+fn refine_jointly(
+    image: &mut ImagePrediction,
+    intrinsics: &Intrinsics,
+    options: &SolveOptions,
+    solved: &[Option<(Correspondences, Stage2Result)>],
+) {
+    let members: Vec<JointMember<'_>> = solved
+        .iter()
+        .enumerate()
+        .filter_map(|(i, s)| s.as_ref().map(|(c, r)| (i, c, r)))
+        .map(|(i, c, r)| {
+            let (p3, p2): (Vec<_>, Vec<_>) = c
+                .points_3d
+                .iter()
+                .zip(&c.points_2d)
+                .zip(&r.used)
+                .filter(|(_, u)| **u)
+                .map(|((a, b), _)| (*a, *b))
+                .unzip();
+            (i, p3, p2, r)
+        })
+        .collect();
+    if members.is_empty() {
+        return;
+    }
+    let objects: Vec<ObjectCorrespondences<'_>> = members
+        .iter()
+        .map(|(_, p3, p2, r)| ObjectCorrespondences {
+            points_3d: p3,
+            points_2d: p2,
+            initial: r.initial_pose,
+        })
+        .collect();
+    match crate::solver::refine_multi(&objects, intrinsics, &options.stage2.refine) {
+        Ok(joint) => {
+            for (m, (index, _, _, _)) in members.iter().enumerate() {
+                let object = &mut image.objects[*index];
+                object.pose = Some(PosePrediction::from_pose(&joint.poses[m]));
+                object.f_px = Some(joint.f_px);
+                if let Some(report) = object.solver.as_mut() {
+                    report.status = if joint.status.is_converged() {
+                        SolveStatus::Solved
+                    } else {
+                        SolveStatus::NotConverged
+                    };
+                    report.loss = Some(options.loss_name());
+                    report.iterations = Some(joint.iterations);
+                    report.stop = Some(joint.status.name().to_owned());
+                    report.initial_cost = Some(joint.initial_cost);
+                    report.final_cost = Some(joint.final_cost);
+                    report.reproj_rmse_px = Some(joint.reproj_rmse_px[m]);
+                }
+            }
+        }
+        Err(e) => {
+            for (index, _, _, _) in &members {
+                let object = &mut image.objects[*index];
+                object.pose = None;
+                object.f_px = None;
+                object.solver = Some(SolverReport::failed(format!("joint refinement: {e}")));
+            }
+        }
+    }
+}
