@@ -20,7 +20,7 @@ use super::stage1::{
 };
 use crate::camera::{Intrinsics, f_mm_to_px};
 use crate::category::Category;
-use crate::metrics::{self, ObjectErrors, ProjectionParams, Table};
+use crate::metrics::{self, MetricsError, ObjectErrors, ProjectionParams, Table};
 use crate::seed::{Stream, derive_seed};
 use crate::solver::{self, Loss, RansacParams, RefineParams, SolverError, Stage2Params};
 
@@ -150,9 +150,39 @@ pub struct ObjectOutcome {
     pub errors: ObjectErrors,
     /// `|f_init - f_gt| / f_gt` of the initial focal length Stage 2 started from.
     pub initial_focal_error: f64,
-    /// Why there is no pose: `missed` (not detected) or the solver's error.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub failure: Option<String>,
+    /// Why there is no pose: `missed` (not detected), the solver's error or why it cannot be
+    /// scored; written as its message.
+    #[serde(
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "serialize_failure"
+    )]
+    pub failure: Option<ObjectFailure>,
+}
+
+/// Why an object of a variant has no errors to score.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ObjectFailure {
+    /// The simulated detector missed it.
+    #[error("missed")]
+    Missed,
+    /// Stage 2 found no pose.
+    #[error(transparent)]
+    Solver(#[from] SolverError),
+    /// The solution cannot be scored.
+    #[error("cannot score: {0}")]
+    Score(#[from] MetricsError),
+}
+
+/// An [`ObjectFailure`] in reports: its message.
+fn serialize_failure<S: serde::Serializer>(
+    failure: &Option<ObjectFailure>,
+    serializer: S,
+) -> Result<S::Ok, S::Error> {
+    match failure {
+        Some(f) => serializer.collect_str(f),
+        None => serializer.serialize_none(),
+    }
 }
 
 /// The outcomes of one variant, in image order.
@@ -163,9 +193,6 @@ pub struct VariantResult {
     /// Every object.
     pub objects: Vec<ObjectOutcome>,
 }
-
-/// The label of missed objects' failures.
-pub const MISSED: &str = "missed";
 
 impl VariantResult {
     /// The errors grouped by category, categories in their fixed order.
@@ -198,32 +225,11 @@ impl VariantResult {
         metrics::acc_rt_curve(&pose, thresholds)
     }
 
-    /// The mean over categories of the per-category `Acc_Rt` curves (as the paper's mean row
-    /// averages categories).
-    pub fn mean_acc_rt_curve(&self, thresholds: &[f64]) -> Vec<[f64; 2]> {
-        let groups = self.by_category();
-        let curves: Vec<Vec<[f64; 2]>> = groups
-            .values()
-            .map(|e| {
-                let pose: Vec<f64> = e.iter().map(|x| x.pose).collect();
-                metrics::acc_rt_curve(&pose, thresholds)
-            })
-            .collect();
-        thresholds
-            .iter()
-            .enumerate()
-            .map(|(i, &t)| {
-                let n = curves.len().max(1) as f64;
-                [t, curves.iter().map(|c| c[i][1]).sum::<f64>() / n]
-            })
-            .collect()
-    }
-
     /// Objects not detected.
     pub fn missed(&self) -> usize {
         self.objects
             .iter()
-            .filter(|o| o.failure.as_deref() == Some(MISSED))
+            .filter(|o| o.failure == Some(ObjectFailure::Missed))
             .count()
     }
 
@@ -231,7 +237,11 @@ impl VariantResult {
     pub fn unsolved(&self) -> usize {
         self.objects
             .iter()
-            .filter(|o| o.failure.as_ref().is_some_and(|f| f != MISSED))
+            .filter(|o| {
+                o.failure
+                    .as_ref()
+                    .is_some_and(|f| *f != ObjectFailure::Missed)
+            })
             .count()
     }
 
@@ -240,7 +250,7 @@ impl VariantResult {
         let v: Vec<f64> = self
             .objects
             .iter()
-            .filter(|o| o.failure.as_deref() != Some(MISSED))
+            .filter(|o| o.failure != Some(ObjectFailure::Missed))
             .map(|o| o.initial_focal_error)
             .collect();
         metrics::median(&v).unwrap_or(f64::NAN)
@@ -314,7 +324,7 @@ pub fn score(
     truth: &ObjectTruth<'_>,
     solution: &solver::Stage2Result,
     pred_box: &crate::geometry::Box2,
-) -> Result<ObjectErrors, String> {
+) -> Result<ObjectErrors, MetricsError> {
     let gt = ProjectionParams {
         pose: truth.pose,
         intrinsics: truth.intrinsics,
@@ -333,7 +343,6 @@ pub fn score(
         &pred,
         Some(pred_box),
     )
-    .map_err(|e| format!("cannot score: {e}"))
 }
 
 /// The initial focal length of a variant.
@@ -368,7 +377,7 @@ fn evaluate(
         failure: None,
     };
     if !prediction.detected {
-        outcome.failure = Some(MISSED.to_owned());
+        outcome.failure = Some(ObjectFailure::Missed);
         return outcome;
     }
     let correspondences = match settings.method {
@@ -380,8 +389,10 @@ fn evaluate(
         ..truth.intrinsics
     };
     let result = solve_correspondences(correspondences, &intrinsics, settings, ransac_seed)
-        .map_err(|e| e.to_string())
-        .and_then(|solution| score(truth, &solution, &prediction.bbox));
+        .map_err(ObjectFailure::from)
+        .and_then(|solution| {
+            score(truth, &solution, &prediction.bbox).map_err(ObjectFailure::from)
+        });
     match result {
         Ok(errors) => outcome.errors = errors,
         Err(reason) => outcome.failure = Some(reason),
@@ -474,13 +485,11 @@ fn run_image(
 pub fn run_plan(dataset: &SimDataset, plan: &Plan) -> Result<PlanResult, SimulateError> {
     for (i, v) in plan.variants.iter().enumerate() {
         if v.preset >= plan.presets.len() {
-            return Err(SimulateError::BadPlan {
-                detail: format!(
-                    "variant {i} ({}) names preset {} of {}",
-                    v.label,
-                    v.preset,
-                    plan.presets.len()
-                ),
+            return Err(SimulateError::UnknownPreset {
+                variant: i,
+                label: v.label.clone(),
+                preset: v.preset,
+                presets: plan.presets.len(),
             });
         }
     }

@@ -67,6 +67,20 @@ pub enum SimulateError {
         /// What is wrong.
         detail: String,
     },
+    /// A variant names a noise preset the plan does not have.
+    #[error(
+        "invalid experiment plan: variant {variant} ({label}) names preset {preset} of {presets}"
+    )]
+    UnknownPreset {
+        /// The variant's index in the plan.
+        variant: usize,
+        /// Its label.
+        label: String,
+        /// The preset index it names.
+        preset: usize,
+        /// How many presets the plan has.
+        presets: usize,
+    },
     /// A plot could not be drawn.
     #[error("cannot draw plot {name}: {detail}")]
     Plot {
