@@ -71,14 +71,17 @@ pub struct UnknownCategory {
     pub name: String,
 }
 
+/// Parses a category name in any letter case (`chair`, `Chair`, `CHAIR`).
 impl FromStr for Category {
     type Err = UnknownCategory;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         Category::ALL
             .into_iter()
-            .find(|c| c.name() == s)
-            .ok_or_else(|| UnknownCategory { name: s.to_owned() })
+            .find(|c| c.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| UnknownCategory {
+                name: crate::message::quote(s).into_owned(),
+            })
     }
 }
 
@@ -92,5 +95,15 @@ mod tests {
             assert_eq!(c.name().parse::<Category>(), Ok(c));
         }
         assert!("lamp".parse::<Category>().is_err());
+    }
+
+    #[test]
+    fn names_parse_in_any_case() {
+        assert_eq!("Chair".parse::<Category>(), Ok(Category::Chair));
+        assert_eq!("SOFA".parse::<Category>(), Ok(Category::Sofa));
+        assert!("chairs".parse::<Category>().is_err());
+        let long = "x".repeat(100_000);
+        let err = long.parse::<Category>().expect_err("unknown");
+        assert!(err.to_string().len() < 400, "the name is quoted capped");
     }
 }

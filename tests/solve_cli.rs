@@ -657,3 +657,185 @@ fn location_field_predictions_are_sampled_and_solved() {
         stderr(&out)
     );
 }
+
+/// Runs synth with its standard output on a pipe whose reader is already gone.
+fn synth_into_closed_pipe(args: &[&str]) -> Output {
+    let (reader, writer) = std::io::pipe().expect("pipe");
+    drop(reader);
+    let child = Command::new(env!("CARGO_BIN_EXE_synth"))
+        .args(args)
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run synth");
+    child.wait_with_output().expect("wait for synth")
+}
+
+/// `synth eval ... | head` that stops reading: synth exits quietly, without a panic.
+#[test]
+fn a_closed_stdout_ends_the_command_quietly() {
+    let dir = test_dir("epipe");
+    let gt = dir.join("gt");
+    fs::create_dir_all(&gt).expect("gt dir");
+    let images = write_dataset(&gt);
+    let pred = dir.join("pred.jsonl");
+    let mut lines = exact_predictions(&images);
+    for line in &mut lines {
+        for object in line["objects"].as_array_mut().expect("objects") {
+            object["pose"] = json!({"R": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "t": [0, 0, 5]});
+            object.as_object_mut().expect("object").remove("vector19");
+            object.as_object_mut().expect("object").remove("points");
+        }
+    }
+    write_jsonl(&pred, &lines);
+    let out = synth_into_closed_pipe(&[
+        "eval",
+        "--gt",
+        gt.to_str().expect("utf-8"),
+        "--pred",
+        pred.to_str().expect("utf-8"),
+    ]);
+    let err = stderr(&out);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!err.contains("Broken pipe"), "{err}");
+    assert_eq!(out.status.code(), Some(0), "{err}");
+}
+
+/// `-q` is the same flag on every subcommand that prints, and silences what is not an error.
+#[test]
+fn quiet_is_accepted_by_every_printing_subcommand() {
+    for command in [
+        &["generate"][..],
+        &["merge"],
+        &["solve"],
+        &["eval"],
+        &["export", "coco"],
+        &["preview"],
+        &["check"],
+        &["simulate"],
+        &["ablate", "focal"],
+        &["ambiguity"],
+    ] {
+        for flag in ["-q", "--quiet"] {
+            let mut args = command.to_vec();
+            args.extend([flag, "--help"]);
+            let out = synth(&args);
+            assert_eq!(out.status.code(), Some(0), "{args:?}: {}", stderr(&out));
+        }
+    }
+    let dir = test_dir("quiet");
+    let gt = dir.join("gt");
+    fs::create_dir_all(&gt).expect("gt dir");
+    let images = write_dataset(&gt);
+    let pred = dir.join("pred.jsonl");
+    write_jsonl(&pred, &exact_predictions(&images));
+    let sol = dir.join("sol.jsonl");
+    let (pred_arg, sol_arg, gt_arg) = (
+        pred.to_str().expect("utf-8"),
+        sol.to_str().expect("utf-8"),
+        gt.to_str().expect("utf-8"),
+    );
+    let out = synth(&["solve", "-q", "--pred", pred_arg, "--out", sol_arg]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        out.stdout.is_empty() && out.stderr.is_empty(),
+        "{}",
+        stderr(&out)
+    );
+    let out = synth(&["eval", "-q", "--gt", gt_arg, "--pred", sol_arg]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        out.stdout.is_empty() && out.stderr.is_empty(),
+        "{}",
+        stderr(&out)
+    );
+    // Without -q both report.
+    let out = synth(&["eval", "--gt", gt_arg, "--pred", sol_arg]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("scored 3 objects"));
+}
+
+/// A predictions line with a huge string: the error names the line and quotes a capped part.
+#[test]
+fn errors_quote_huge_input_capped() {
+    let dir = test_dir("huge");
+    let pred = dir.join("pred.jsonl");
+    let huge = "A".repeat(1 << 20);
+    fs::write(
+        &pred,
+        format!("{{\"image_id\": \"{huge}\", \"width\": 640, \"height\": 480}}\n"),
+    )
+    .expect("write");
+    let sol = dir.join("sol.jsonl");
+    let out = synth(&[
+        "solve",
+        "--pred",
+        pred.to_str().expect("utf-8"),
+        "--out",
+        sol.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(err.len() < 2000, "{} bytes of stderr", err.len());
+    assert!(err.contains("pred.jsonl:1: invalid type: string"), "{err}");
+    assert!(err.contains("characters ...]"), "{err}");
+}
+
+/// `synth eval` on predictions that were never solved says to run `synth solve`.
+#[test]
+fn eval_of_unsolved_predictions_suggests_solve() {
+    let dir = test_dir("unsolved");
+    let gt = dir.join("gt");
+    fs::create_dir_all(&gt).expect("gt dir");
+    let images = write_dataset(&gt);
+    let pred = dir.join("pred.jsonl");
+    write_jsonl(&pred, &exact_predictions(&images));
+    let out = synth(&[
+        "eval",
+        "--gt",
+        gt.to_str().expect("utf-8"),
+        "--pred",
+        pred.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(
+        err.contains("3 objects have correspondences but no pose: run `synth solve"),
+        "{err}"
+    );
+}
+
+/// Errors say each reason once: a library error that quotes its cause, wrapped in a context,
+/// used to print "X: Y: Y".
+#[test]
+fn errors_say_their_reason_once() {
+    let dir = test_dir("once");
+    let pred = dir.join("pred.jsonl");
+    fs::write(&pred, "").expect("write");
+    let out = synth(&[
+        "eval",
+        "--gt",
+        dir.join("nowhere").to_str().expect("utf-8"),
+        "--pred",
+        pred.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    let reason = std::io::Error::from_raw_os_error(2).to_string();
+    assert_eq!(err.matches(&reason).count(), 1, "{err}");
+    assert!(err.contains("nowhere/annotations.jsonl"), "{err}");
+}
+
+/// `--backend metal` on a system without Metal says so instead of suggesting a driver; the
+/// category is accepted in any case (`Chair`).
+#[test]
+fn a_foreign_backend_is_named_as_such() {
+    if cfg!(any(target_os = "macos", target_os = "ios")) {
+        return;
+    }
+    let out = synth(&["ambiguity", "--category", "Chair", "--backend", "metal"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert!(err.contains("'metal' is not available on"), "{err}");
+    assert!(!err.contains("Mesa") && !err.contains("apt-get"), "{err}");
+}

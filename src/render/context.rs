@@ -122,8 +122,25 @@ fn adapter_rank(info: &wgpu::AdapterInfo) -> u32 {
     type_rank * 10 + backend_rank
 }
 
+/// Whether this operating system has Metal (Apple's).
+const HAS_METAL: bool = cfg!(any(target_os = "macos", target_os = "ios"));
+/// Whether this operating system has DX12 (Windows').
+const HAS_DX12: bool = cfg!(target_os = "windows");
+
 impl GpuContext {
     pub(crate) fn open(choice: BackendChoice) -> Result<Self, RenderError> {
+        let native = match choice {
+            BackendChoice::Metal => HAS_METAL,
+            BackendChoice::Dx12 => HAS_DX12,
+            _ => true,
+        };
+        if !native {
+            // No driver to install would help: say so rather than suggest Mesa.
+            return Err(RenderError::BackendUnavailable {
+                backend: choice.to_string(),
+                os: std::env::consts::OS,
+            });
+        }
         let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle();
         descriptor.backends = choice.backends();
         let instance = wgpu::Instance::new(descriptor);

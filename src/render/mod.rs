@@ -41,6 +41,17 @@ pub enum RenderError {
         /// The last device error, if an adapter was found but failed to open.
         detail: Option<String>,
     },
+    /// The backend does not exist on this operating system.
+    #[error(
+        "backend '{backend}' is not available on {os} (Metal runs on macOS and iOS, DX12 on \
+         Windows); use auto, vulkan or gl"
+    )]
+    BackendUnavailable {
+        /// The backend that was asked for.
+        backend: String,
+        /// The operating system, as `std::env::consts::OS` names it.
+        os: &'static str,
+    },
     /// The mesh cannot be rendered.
     #[error("invalid mesh: {0}")]
     Mesh(#[from] MeshError),
