@@ -8,6 +8,7 @@
 //!
 //! | module | layer | what it owns |
 //! |---|---|---|
+//! | [`message`] | 0 | errors as one line, each reason once; quotes of user input capped |
 //! | [`camera`] | 1 | the pinhole camera: intrinsics, the object-to-camera pose, projection |
 //! | [`category`] | 1 | the object categories synth knows by name |
 //! | [`seed`] | 1 | seed derivation: how every random stream is keyed |
@@ -19,6 +20,7 @@
 //! | [`metrics`] | 4 | the paper's pose and focal-length metrics; no GPU, no I/O |
 //! | [`solver`] | 5 | Stage 2: pose and focal length from 2D-3D correspondences; no GPU, no I/O |
 //! | [`dataset`] | 5 | the on-disk dataset: layout, annotations, manifest, the one reader, merge |
+//! | [`predictions`] | 6 | predictions and solutions files, Stage 2 over a file, matching them to the ground truth, the 28 x 28 location-field grid |
 //! | [`generate`] | 6 | rendering samples and handing them to a sample sink |
 //! | [`export`] | 7 | the dataset in the field's formats (COCO, Pix3D, BOP, NOCS), one file each |
 //! | [`verify`] | 7 | geometric self-checks of a written sample |

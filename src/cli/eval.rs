@@ -1,5 +1,5 @@
 //! `synth eval`: scores predictions (or `synth solve` solutions) against a dataset's ground truth
-//! with the paper's metrics ([`crate::metrics::eval`]), prints the paper-style table (per
+//! with the paper's metrics ([`crate::predictions::eval`]), prints the paper-style table (per
 //! category and mean), optionally writes JSON and CSV, and lists every prediction it could not
 //! score. Exit code 1 when any prediction could not be scored.
 
@@ -15,11 +15,11 @@ use serde::Serialize;
 use super::args::{QuietArg, print};
 use crate::dataset::{ObjectAnnotation, read_annotations};
 use crate::geometry::box_corners;
-use crate::metrics::eval::{Missed, ModelPoints, ScoredObject, Unscored, evaluate};
 use crate::metrics::{
     ACC_RT_CURVE_STEPS, PAPER_SCALE_MED_ERR_F, PAPER_SCALE_MED_ERR_P, PAPER_SCALE_MED_ERR_R,
     PAPER_SCALE_MED_ERR_RT, PAPER_SCALE_MED_ERR_T, Table,
 };
+use crate::predictions::eval::{Missed, ModelPoints, ScoredObject, Unscored, evaluate};
 use crate::predictions::read_predictions;
 use crate::simulate::data::read_obj_vertices;
 

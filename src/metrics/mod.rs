@@ -8,10 +8,9 @@
 //! `Acc_Rt(threshold)` curve; per category and their mean. Functions take plain types (model
 //! points, [`Pose`], [`Intrinsics`], [`Box2`]) so that simulations reuse them.
 //!
-//! Split: this file holds the per-object formulas, `summary.rs` the aggregation and the table,
-//! `eval.rs` the matching of predictions to the ground truth that `synth eval` scores.
+//! Split: this file holds the per-object formulas, `summary.rs` the aggregation and the table.
+//! Matching a predictions file to a dataset's ground truth is `crate::predictions::eval`'s.
 
-pub mod eval;
 mod summary;
 
 pub use summary::{

@@ -5,8 +5,10 @@
 //! Split by concept: `schema.rs` (the records and their validation, `docs/predictions.md`),
 //! `read.rs` (reading the lines), `grid.rs` (the grid sampler, shared with the Stage-1
 //! simulator and `synth check`), `field.rs` (the location field and mask files a prediction
-//! names), `solve.rs` (Stage 2 on every object of a file). The solver itself knows no files.
+//! names), `solve.rs` (Stage 2 on every object of a file), `eval.rs` (matching a file to a
+//! dataset's ground truth and scoring it, `synth eval`). The solver itself knows no files.
 
+pub mod eval;
 mod field;
 mod grid;
 mod read;

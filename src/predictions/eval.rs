@@ -3,19 +3,23 @@
 //! paper's errors ([`object_errors`]) and grouped by the ground truth's category into the
 //! paper's table and `Acc_Rt` curves. Every prediction that cannot be scored is listed with the
 //! reason, and every ground-truth object without a prediction is listed as missed. No I/O: the
-//! records come parsed, the model points through [`ModelPoints`].
+//! records come parsed, the model points through [`ModelPoints`]. It lives here rather than in
+//! `metrics` because it reads dataset and prediction records, which sit above the metrics.
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::Serialize;
 
-use super::{ObjectErrors, ProjectionParams, Table, acc_rt_curve, curve_thresholds, object_errors};
+use super::read::PredictionLine;
+use super::schema::{ImagePrediction, ObjectPrediction, PredictionError};
 use crate::camera::{Intrinsics, Pose};
 use crate::category::Category;
 use crate::dataset::{ImageAnnotation, ObjectAnnotation};
 use crate::geometry::Box2;
-use crate::predictions::{ImagePrediction, ObjectPrediction, PredictionLine};
+use crate::metrics::{
+    ObjectErrors, ProjectionParams, Table, acc_rt_curve, curve_thresholds, object_errors,
+};
 
 /// The model points an object is scored with (`e_Rt`, `e_P`).
 pub trait ModelPoints {
@@ -144,7 +148,7 @@ fn score_object(
     gt_image: &ImageAnnotation,
     gt_object: &ObjectAnnotation,
     object: &ObjectPrediction,
-    image_intrinsics: &Result<Intrinsics, crate::predictions::PredictionError>,
+    image_intrinsics: &Result<Intrinsics, PredictionError>,
     models: &mut impl ModelPoints,
 ) -> Result<ObjectErrors, String> {
     let pose = object
