@@ -8,12 +8,12 @@
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::read::PredictionLine;
 use super::schema::{ImagePrediction, ObjectPrediction, PredictionError};
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::Intrinsics;
 use crate::category::Category;
 use crate::dataset::{ImageAnnotation, ObjectAnnotation};
 use crate::geometry::Box2;
@@ -114,17 +114,14 @@ impl Evaluation {
 
 /// The ground-truth projection parameters and 2D box of an object.
 fn ground_truth(image: &ImageAnnotation, object: &ObjectAnnotation) -> (ProjectionParams, Box2) {
-    let r = Matrix3::from_fn(|i, j| object.rotation[i][j]);
-    let pose = Pose::new(Rotation3::from_matrix_unchecked(r), Vector3::from(object.t));
-    let intrinsics = Intrinsics {
-        f_px: image.f_px,
-        cx: image.k[0][2],
-        cy: image.k[1][2],
-        width: image.width,
-        height: image.height,
+    let projection = ProjectionParams {
+        pose: object.pose(),
+        intrinsics: image.intrinsics(),
     };
-    let gt_box = object.bbox_visible.unwrap_or(object.bbox_amodal);
-    (ProjectionParams { pose, intrinsics }, gt_box)
+    (
+        projection,
+        object.bbox_visible.unwrap_or(object.bbox_amodal),
+    )
 }
 
 /// Why an object without a pose has none.
