@@ -7,11 +7,12 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use synth::dataset::lock::OutputLock;
 use synth::dataset::outputs::{EXPORT_MARKER_FILE, is_synth_output};
 use synth::dataset::{ANNOTATIONS_FILE, MANIFEST_FILE, SAMPLE_DIRS};
 
 use crate::export::box_dataset;
-use crate::util::{TempDir, TestCommand, stderr, synth, tree};
+use crate::util::{TempDir, TestCommand, generate, stderr, synth, tree};
 
 fn s(path: &Path) -> &str {
     path.to_str().expect("utf-8 path")
@@ -343,5 +344,58 @@ fn exports_and_previews_in_a_dataset_root_are_recognised_as_synths() {
             "pix3d_meshrcnn.json",
             "preview.png"
         ]
+    );
+}
+
+#[test]
+fn an_export_waits_for_no_one_while_another_writer_holds_the_folder() {
+    let dir = TempDir::new("safety-lock");
+    box_dataset(&dir);
+    let root = dir.path();
+    let before = tree(root);
+    let lock = OutputLock::acquire(root).expect("lock");
+    refused(&["export", "coco", s(root)], "in use by");
+    refused(&["preview", s(root)], "in use by");
+    drop(lock);
+    assert!(tree(root) == before, "nothing written while locked");
+    succeeded(&["export", "coco", s(root), "--quiet"]);
+    assert!(
+        !root.join(synth::dataset::lock::LOCK_FILE).exists(),
+        "lock let go"
+    );
+}
+
+#[test]
+fn generate_overwrite_replaces_a_dataset_with_exports_and_a_preview_in_it() {
+    let dir = TempDir::new("safety-generate");
+    let root = dir.path().join("ds");
+    let flags = [
+        "--category",
+        "chair",
+        "--n",
+        "2",
+        "--size",
+        "64x48",
+        "--seed",
+        "3",
+    ];
+    generate(&root, &flags);
+    for format in ["coco", "pix3d", "bop", "nocs"] {
+        succeeded(&["export", format, s(&root), "--quiet"]);
+    }
+    succeeded(&["preview", s(&root), "--quiet"]);
+    let mut overwrite = flags.to_vec();
+    overwrite.push("--overwrite");
+    generate(&root, &overwrite);
+    assert!(root.join(MANIFEST_FILE).is_file());
+    // A user's file beside them is still refused.
+    succeeded(&["export", "coco", s(&root), "--quiet"]);
+    std::fs::write(root.join("notes.txt"), b"mine").expect("write");
+    let mut args = vec!["generate", "--quiet", "--out", s(&root)];
+    args.extend_from_slice(&overwrite);
+    refused(&args, "notes.txt");
+    assert_eq!(
+        std::fs::read(root.join("notes.txt")).expect("kept"),
+        b"mine"
     );
 }

@@ -1,10 +1,13 @@
 //! `synth export`: writes a dataset in an external format (COCO, Pix3D, BOP, NOCS).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use anyhow::Context as _;
+
 use super::args::{QuietArg, print};
-use crate::dataset::Dataset;
+use crate::dataset::lock::OutputLock;
+use crate::dataset::{Dataset, atomic};
 use crate::export::{IfExists, bop, coco, nocs, pix3d};
 
 /// Arguments of `synth export`.
@@ -51,6 +54,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
     let (out, report) = match args.format {
         Format::Coco => {
             let out = args.out.unwrap_or_else(|| default_out(coco::DEFAULT_FILE));
+            let _locks = lock_output_folders(&args.dataset, &[&out])?;
             let s = coco::export(&dataset, &out, if_exists)?;
             let report = format!(
                 "{} images, {} annotations ({} objects without visible pixels left out)",
@@ -60,6 +64,8 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         }
         Format::Pix3d => {
             let out = args.out.unwrap_or_else(|| default_out(pix3d::DEFAULT_FILE));
+            let folder = args.dataset.join(pix3d::FOLDER);
+            let _locks = lock_output_folders(&args.dataset, &[&out, &folder])?;
             let s = pix3d::export(&dataset, &out, if_exists)?;
             let report = format!(
                 "{} entries, {} models ({} objects without visible pixels left out); Mesh R-CNN \
@@ -73,6 +79,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         }
         Format::Bop => {
             let out = args.out.unwrap_or_else(|| default_out(bop::DEFAULT_FOLDER));
+            let _locks = lock_output_folders(&args.dataset, &[&out])?;
             let s = bop::export(&dataset, &out, if_exists)?;
             let report = format!(
                 "{} scenes, {} images, {} poses, {} models",
@@ -84,6 +91,7 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
             let out = args
                 .out
                 .unwrap_or_else(|| default_out(nocs::DEFAULT_FOLDER));
+            let _locks = lock_output_folders(&args.dataset, &[&out])?;
             let s = nocs::export(&dataset, &out, if_exists)?;
             (out, format!("{} images, {} models", s.images, s.models))
         }
@@ -92,4 +100,30 @@ pub fn run(args: ExportArgs) -> anyhow::Result<ExitCode> {
         print(format_args!("wrote {}: {report}\n", out.display()))?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Takes the output lock ([`OutputLock`]) of each folder the outputs go into (the dataset root
+/// for the default names), after checking that none of them lands on the dataset: while the
+/// locks are held no other synth process writes there, and one that tries fails at once naming
+/// this one.
+pub(crate) fn lock_output_folders(
+    dataset: &Path,
+    outputs: &[&Path],
+) -> anyhow::Result<Vec<OutputLock>> {
+    let mut folders: Vec<PathBuf> = Vec::new();
+    for out in outputs {
+        atomic::check_outside_dataset(dataset, out)?;
+        let at = atomic::location(out)?;
+        let folder = at.parent().map_or_else(|| at.clone(), Path::to_path_buf);
+        if !folders.contains(&folder) {
+            folders.push(folder);
+        }
+    }
+    let mut locks = Vec::with_capacity(folders.len());
+    for folder in &folders {
+        std::fs::create_dir_all(folder)
+            .with_context(|| format!("{}: cannot create the folder", folder.display()))?;
+        locks.push(OutputLock::acquire(folder)?);
+    }
+    Ok(locks)
 }

@@ -55,6 +55,7 @@ pub fn run(args: PreviewArgs) -> anyhow::Result<ExitCode> {
         max_panel_width_px: args.max_width,
     };
     let if_exists = IfExists::from_overwrite(args.overwrite);
+    let _locks = super::export::lock_output_folders(&args.dataset, &[&out])?;
     let (w, h) = preview::write_contact_sheet(&dataset, &options, &out, if_exists)?;
     if !args.quiet.quiet {
         print(format_args!(
