@@ -8,7 +8,10 @@
 //!
 //! `cargo bench --bench generate`; env `SYNTH_BENCH_NS` (default `1000,10000`),
 //! `SYNTH_BENCH_RUNS` (default 1; the median run is reported), `SYNTH_BENCH_BACKENDS`
-//! (default `vulkan,gl`). Each run is a child process, so that its peak RSS is its own.
+//! (default `vulkan,gl`), `SYNTH_BENCH_RENDER` (default `plain`; `aa` = `[render] antialias =
+//! 4`, `mip` = `mipmaps = true`, `aa+mip` both: several are run interleaved, run by run, so
+//! that they are paired under the same load). Each run is a child process, so that its peak
+//! RSS is its own.
 
 use std::process::Command;
 use std::sync::atomic::AtomicBool;
@@ -34,7 +37,14 @@ fn child(spec: &str) {
     let backend: BackendChoice = parts.next().unwrap_or("vulkan").parse().expect("backend");
     let n: u64 = parts.next().and_then(|v| v.parse().ok()).expect("n");
     let seed: u64 = parts.next().and_then(|v| v.parse().ok()).unwrap_or(0);
-    let scene = SceneSpec::preset("chair")
+    let render = parts.next().unwrap_or("plain");
+    // The chair preset is the default scene: only `[render]` differs.
+    let toml = format!(
+        "[render]\nantialias = {}\nmipmaps = {}\n",
+        if render.contains("aa") { 4 } else { 1 },
+        render.contains("mip")
+    );
+    let scene = SceneSpec::from_toml_str(&toml, "bench")
         .and_then(|s| s.with_image_size(512, 512, "bench"))
         .expect("chair preset");
     let out = std::env::temp_dir().join(format!("synth-bench-{}", std::process::id()));
@@ -75,14 +85,16 @@ fn main() {
         .unwrap_or(1)
         .max(1);
     let backends = list("SYNTH_BENCH_BACKENDS", "vulkan,gl");
+    let renders = list("SYNTH_BENCH_RENDER", "plain");
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let exe = std::env::current_exe().expect("bench executable");
     println!(
         "synth generate benchmark: 512x512, chair preset, one object, {cores} cores, {runs} run(s) each"
     );
     println!(
-        "{:<7} {:>6} {:>9} {:>9} {:>11} {:>9} {:>8} {:>8} {:>8} {:>9} {:>7}  adapter",
+        "{:<7} {:<7} {:>6} {:>9} {:>9} {:>11} {:>9} {:>8} {:>8} {:>8} {:>9} {:>7}  adapter",
         "backend",
+        "render",
         "n",
         "samples/s",
         "render ms",
@@ -96,49 +108,53 @@ fn main() {
     );
     for backend in &backends {
         for n in &ns {
-            let mut rows: Vec<Vec<String>> = Vec::new();
+            let mut all_rows: Vec<Vec<Vec<String>>> = vec![Vec::new(); renders.len()];
             for run in 0..runs {
-                let output = Command::new(&exe)
-                    .env(CHILD_ENV, format!("{backend}:{n}:{run}"))
-                    .env("NODEVICE_SELECT", "1")
-                    .output()
-                    .expect("run bench child");
-                let line = String::from_utf8_lossy(&output.stdout)
-                    .lines()
-                    .find(|l| l.starts_with("ok\t") || l.starts_with("err\t"))
-                    .unwrap_or("err\tno output")
-                    .to_owned();
-                let fields: Vec<String> = line.split('\t').map(str::to_owned).collect();
-                if fields[0] != "ok" {
-                    println!(
-                        "{backend:<7} {n:>6} unavailable: {}",
-                        fields.get(1).cloned().unwrap_or_default()
-                    );
-                    break;
+                for (render, rows) in renders.iter().zip(&mut all_rows) {
+                    let output = Command::new(&exe)
+                        .env(CHILD_ENV, format!("{backend}:{n}:{run}:{render}"))
+                        .env("NODEVICE_SELECT", "1")
+                        .output()
+                        .expect("run bench child");
+                    let line = String::from_utf8_lossy(&output.stdout)
+                        .lines()
+                        .find(|l| l.starts_with("ok\t") || l.starts_with("err\t"))
+                        .unwrap_or("err\tno output")
+                        .to_owned();
+                    let fields: Vec<String> = line.split('\t').map(str::to_owned).collect();
+                    if fields[0] != "ok" {
+                        println!(
+                            "{backend:<7} {render:<7} {n:>6} unavailable: {}",
+                            fields.get(1).cloned().unwrap_or_default()
+                        );
+                        continue;
+                    }
+                    rows.push(fields);
                 }
-                rows.push(fields);
             }
-            if rows.is_empty() {
-                continue;
+            for (render, mut rows) in renders.iter().zip(all_rows) {
+                if rows.is_empty() {
+                    continue;
+                }
+                let rate = |r: &Vec<String>| r[1].parse::<f64>().unwrap_or(0.0);
+                rows.sort_by(|a, b| rate(a).total_cmp(&rate(b)));
+                let r = &rows[rows.len() / 2];
+                let f = |k: usize| r[k].parse::<f64>().unwrap_or(f64::NAN);
+                // The limit: every core busy at the run's CPU cost per sample (all threads).
+                let cpu_ms = f(8);
+                let limit = cores as f64 * 1e3 / cpu_ms;
+                println!(
+                    "{backend:<7} {render:<7} {n:>6} {:>9.1} {:>9.2} {:>11.2} {:>9.2} {cpu_ms:>8.2} {limit:>8.1} {:>7.0}% {:>9.2} {:>7.0}  {}",
+                    f(1),
+                    f(2),
+                    f(3),
+                    f(4),
+                    100.0 * f(1) / limit,
+                    f(5),
+                    f(6),
+                    r[9]
+                );
             }
-            let rate = |r: &Vec<String>| r[1].parse::<f64>().unwrap_or(0.0);
-            rows.sort_by(|a, b| rate(a).total_cmp(&rate(b)));
-            let r = &rows[rows.len() / 2];
-            let f = |k: usize| r[k].parse::<f64>().unwrap_or(f64::NAN);
-            // The limit: every core busy at the run's CPU cost per sample (all threads).
-            let cpu_ms = f(8);
-            let limit = cores as f64 * 1e3 / cpu_ms;
-            println!(
-                "{backend:<7} {n:>6} {:>9.1} {:>9.2} {:>11.2} {:>9.2} {cpu_ms:>8.2} {limit:>8.1} {:>7.0}% {:>9.2} {:>7.0}  {}",
-                f(1),
-                f(2),
-                f(3),
-                f(4),
-                100.0 * f(1) / limit,
-                f(5),
-                f(6),
-                r[9]
-            );
         }
     }
 }
