@@ -403,6 +403,8 @@ fn a_directory_that_is_no_dataset_is_an_error_naming_it() {
         "{message}"
     );
     assert_eq!(message.trim_end().lines().count(), 1, "{message}");
+    let root = dir.path().to_str().expect("utf-8");
+    assert_eq!(message.matches(root).count(), 1, "{message}");
 }
 
 #[test]

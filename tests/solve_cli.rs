@@ -656,6 +656,40 @@ fn location_field_predictions_are_sampled_and_solved() {
         "{}",
         stderr(&out)
     );
+
+    // Paths climbing out of the predictions file's folder, absolute or through a symlink, are
+    // refused before anything is read: the object fails, naming the image, object and path.
+    #[cfg(unix)]
+    std::os::unix::fs::symlink("/etc/passwd", dir.join("out.exr")).expect("symlink");
+    let mut escapes = vec![
+        ("../../etc/passwd", "contains '..'"),
+        ("/etc/passwd", "is absolute"),
+    ];
+    if cfg!(unix) {
+        escapes.push(("out.exr", "resolves to /etc/passwd, outside the folder"));
+    }
+    for (exr, reason) in escapes {
+        write_jsonl(
+            &pred,
+            &[
+                json!({"image_id": 0, "width": w, "height": h, "f_px": k.f_px, "objects": [
+                {"instance_id": 3, "bbox": bbox, "location_field": {"exr": exr, "mask": "mask.png"}}]}),
+            ],
+        );
+        let out = synth(&[
+            "solve",
+            "--pred",
+            pred.to_str().expect("utf-8"),
+            "--out",
+            sol.to_str().expect("utf-8"),
+        ]);
+        assert_eq!(out.status.code(), Some(1), "{exr}: {}", stderr(&out));
+        let message = stderr(&out);
+        let expected = format!("image 0 object 3: location_field exr {exr:?} {reason}");
+        assert!(message.contains(&expected), "{exr}: {message}");
+        let o = &read_lines(&sol)[0]["objects"][0];
+        assert!(o["pose"].is_null(), "{exr}: {o}");
+    }
 }
 
 /// Runs synth with its standard output on a pipe whose reader is already gone.
@@ -715,6 +749,7 @@ fn quiet_is_accepted_by_every_printing_subcommand() {
         &["simulate"],
         &["ablate", "focal"],
         &["ambiguity"],
+        &["models", "export"],
     ] {
         for flag in ["-q", "--quiet"] {
             let mut args = command.to_vec();

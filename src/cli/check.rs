@@ -53,7 +53,8 @@ pub fn run(args: CheckArgs) -> anyhow::Result<ExitCode> {
     let report = args
         .threads
         .install(|| check_dataset(&args.dataset, &options))?
-        .with_context(|| format!("cannot check {}", args.dataset.display()))?;
+        // Every error names the dataset root (or the file in it) already.
+        .context("cannot check")?;
     let seconds = started.elapsed().as_secs_f64();
     if args.quiet.quiet {
         print(format_args!(

@@ -19,7 +19,7 @@ use std::time::Instant;
 use anyhow::{Context as _, bail};
 use rayon::prelude::*;
 
-use super::args::{OnBadModelArg, ScaleFromArg, parse_axis};
+use super::args::{OnBadModelArg, QuietArg, ScaleFromArg, parse_axis, print};
 use crate::category::Category;
 use crate::mesh::glb::{GlbMetadata, write_glb};
 use crate::mesh::library::{
@@ -131,9 +131,9 @@ pub struct ExportArgs {
     /// Replace model files that already exist in the output directory.
     #[arg(long)]
     pub overwrite: bool,
-    /// Print nothing but errors.
-    #[arg(long)]
-    pub quiet: bool,
+    /// `-q/--quiet`.
+    #[command(flatten)]
+    pub quiet: QuietArg,
 }
 
 /// Runs `synth models`.
@@ -339,7 +339,7 @@ fn export(args: ExportArgs) -> anyhow::Result<ExitCode> {
     let staging = plan
         .out
         .join(format!(".synth-export-{}", std::process::id()));
-    let result = write_all(&plan, &staging, args.quiet);
+    let result = write_all(&plan, &staging, args.quiet.quiet);
     let _ = fs::remove_dir_all(&staging);
     let written = match result {
         Ok(w) => w,
@@ -351,9 +351,9 @@ fn export(args: ExportArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let seconds = start.elapsed().as_secs_f64();
-    if !args.quiet {
-        println!(
-            "wrote {} {} models ({}) to {}: {} triangles, {:.1} MB in {:.2} s ({:.0} models/s)",
+    if !args.quiet.quiet {
+        print(format_args!(
+            "wrote {} {} models ({}) to {}: {} triangles, {:.1} MB in {:.2} s ({:.0} models/s)\n",
             plan.n,
             plan.category,
             plan.format.label(),
@@ -362,7 +362,7 @@ fn export(args: ExportArgs) -> anyhow::Result<ExitCode> {
             written.bytes as f64 / 1e6,
             seconds,
             plan.n as f64 / seconds.max(1e-9)
-        );
+        ))?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -518,17 +518,20 @@ fn inspect(args: &InspectArgs) -> anyhow::Result<ExitCode> {
         }
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&library_json(&library))?);
+        print(format_args!(
+            "{}\n",
+            serde_json::to_string_pretty(&library_json(&library))?
+        ))?;
         return Ok(ExitCode::SUCCESS);
     }
     for m in &library.models {
-        print!("{}", describe_report(&m.id, &m.model.report));
+        print(describe_report(&m.id, &m.model.report))?;
     }
     for s in &library.skipped {
-        println!("skipped {}: {}", s.id, s.error);
+        print(format_args!("skipped {}: {}\n", s.id, s.error))?;
     }
     if args.path.is_dir() {
-        println!("{}", library.summary());
+        print(format_args!("{}\n", library.summary()))?;
     }
     Ok(ExitCode::SUCCESS)
 }

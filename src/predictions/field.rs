@@ -5,6 +5,7 @@ use std::num::TryFromIntError;
 use std::path::{Path, PathBuf};
 
 use super::grid::LocationFieldView;
+use crate::dataset::paths::{UnsafePath, resolve_inside};
 
 /// A loaded location field and mask, shared by the objects of an image.
 #[derive(Clone, Debug, PartialEq)]
@@ -107,6 +108,19 @@ pub enum FieldError {
         /// The image's height.
         image_height: u32,
     },
+    /// A path of the location field leads outside the predictions file's folder.
+    #[error(
+        "location_field {field} {path:?} {reason}; its paths are relative to the predictions \
+         file's folder and must stay inside it"
+    )]
+    UnsafePath {
+        /// `exr` or `mask`.
+        field: &'static str,
+        /// The path as written.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// The instance id is no 16-bit mask value.
     #[error("instance_id {instance_id} does not fit a 16-bit mask; give mask_value")]
     MaskValue {
@@ -116,6 +130,27 @@ pub enum FieldError {
         #[source]
         source: TryFromIntError,
     },
+}
+
+/// `folder.join(relative)` for a path the predictions file gives, refused unless it stays inside
+/// `folder` (no `..`, not absolute, no symlink out).
+pub fn resolve_field_path(
+    folder: &Path,
+    field: &'static str,
+    relative: &str,
+) -> Result<PathBuf, FieldError> {
+    resolve_inside(folder, relative).map_err(|e| FieldError::UnsafePath {
+        field,
+        path: relative.to_owned(),
+        reason: match e {
+            UnsafePath::Empty => "is empty".to_owned(),
+            UnsafePath::Absolute { .. } => "is absolute".to_owned(),
+            UnsafePath::ParentDir { .. } => "contains '..'".to_owned(),
+            UnsafePath::Escapes { target, .. } => {
+                format!("resolves to {}, outside the folder", target.display())
+            }
+        },
+    })
 }
 
 /// Reads a location field EXR (float channels R, G, B = X, Y, Z) and its instance mask PNG

@@ -12,7 +12,7 @@ use std::rc::Rc;
 
 use nalgebra::{Point2, Vector3};
 
-use super::field::{FieldError, LoadedField, load_location_field};
+use super::field::{FieldError, LoadedField, load_location_field, resolve_field_path};
 use super::grid::{LOCATION_FIELD_GRID, sample_location_field};
 use super::read::{PredictionsFileError, UnreadableLine, read_predictions};
 use super::schema::{
@@ -294,8 +294,8 @@ fn correspondences(
         return Ok(None);
     };
     let bbox = object.checked_bbox()?.ok_or(PredictionError::MissingBox)?;
-    let exr_path = options.base_dir.join(&lf.exr);
-    let mask_path = options.base_dir.join(&lf.mask);
+    let exr_path = resolve_field_path(&options.base_dir, "exr", &lf.exr)?;
+    let mask_path = resolve_field_path(&options.base_dir, "mask", &lf.mask)?;
     let key = (exr_path.clone(), mask_path.clone());
     let field = match fields.get(&key) {
         Some(f) => Rc::clone(f),
