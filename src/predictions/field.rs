@@ -5,7 +5,9 @@ use std::num::TryFromIntError;
 use std::path::{Path, PathBuf};
 
 use super::grid::LocationFieldView;
+use crate::dataset::DatasetError;
 use crate::dataset::paths::{UnsafePath, resolve_inside};
+use crate::dataset::reader::{read_location_field_exr, read_mask_png};
 
 /// A loaded location field and mask, shared by the objects of an image.
 #[derive(Clone, Debug, PartialEq)]
@@ -36,44 +38,10 @@ impl LoadedField {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum FieldError {
-    /// The EXR cannot be read.
-    #[error(
-        "cannot read location field {} (needs float channels R, G, B = X, Y, Z)",
-        path.display()
-    )]
-    Exr {
-        /// The file.
-        path: PathBuf,
-        /// The decoder's reason.
-        #[source]
-        source: exr::error::Error,
-    },
-    /// The mask cannot be opened.
-    #[error("cannot open mask {}", path.display())]
-    OpenMask {
-        /// The file.
-        path: PathBuf,
-        /// The system's reason.
-        #[source]
-        source: std::io::Error,
-    },
-    /// The mask cannot be decoded.
-    #[error("cannot decode mask {}", path.display())]
-    DecodeMask {
-        /// The file.
-        path: PathBuf,
-        /// The decoder's reason.
-        #[source]
-        source: image::ImageError,
-    },
-    /// The mask is not one-channel 8- or 16-bit.
-    #[error("mask {} is {color:?}; it must be a one-channel 8- or 16-bit PNG", path.display())]
-    MaskFormat {
-        /// The file.
-        path: PathBuf,
-        /// What it is.
-        color: image::ColorType,
-    },
+    /// The EXR or the mask cannot be read (missing, not a regular file, undecodable, a mask
+    /// that is not 8- or 16-bit grey, an EXR without float channels R, G, B).
+    #[error(transparent)]
+    Read(#[from] DatasetError),
     /// The mask and the location field differ in size.
     #[error(
         "mask {} is {mask_width} x {mask_height}, the location field {width} x {height}",
@@ -154,61 +122,53 @@ pub fn resolve_field_path(
 }
 
 /// Reads a location field EXR (float channels R, G, B = X, Y, Z) and its instance mask PNG
-/// (8- or 16-bit, one channel).
-pub fn load_location_field(exr_path: &Path, mask_path: &Path) -> Result<LoadedField, FieldError> {
-    let image = exr::prelude::read_first_rgba_layer_from_file(
-        exr_path,
-        |resolution, _channels| {
-            let (w, h) = (resolution.width(), resolution.height());
-            (w, h, vec![[0.0f32; 3]; w * h])
+/// (8- or 16-bit, one channel), both `width` x `height` (the image's size), through the dataset
+/// readers (regular files only, decoding bounded by that size).
+pub fn load_location_field(
+    exr_path: &Path,
+    mask_path: &Path,
+    width: u32,
+    height: u32,
+) -> Result<LoadedField, FieldError> {
+    let xyz = read_location_field_exr(exr_path, width, height).map_err(|e| match e {
+        DatasetError::SizeMismatch {
+            path,
+            actual_width,
+            actual_height,
+            ..
+        } => FieldError::ImageSize {
+            path,
+            width: actual_width as usize,
+            height: actual_height as usize,
+            image_width: width,
+            image_height: height,
         },
-        |(w, _h, xyz): &mut (usize, usize, Vec<[f32; 3]>),
-         position,
-         (r, g, b, _a): (f32, f32, f32, f32)| {
-            xyz[position.y() * *w + position.x()] = [r, g, b];
-        },
-    )
-    .map_err(|source| FieldError::Exr {
-        path: exr_path.to_owned(),
-        source,
+        other => other.into(),
     })?;
-    let (width, height, xyz) = image.layer_data.channel_data.pixels;
-    let decoded = image::ImageReader::open(mask_path)
-        .map_err(|source| FieldError::OpenMask {
-            path: mask_path.to_owned(),
-            source,
-        })?
-        .decode()
-        .map_err(|source| FieldError::DecodeMask {
-            path: mask_path.to_owned(),
-            source,
-        })?;
-    let (mask_width, mask_height, mask): (u32, u32, Vec<u16>) = match decoded {
-        image::DynamicImage::ImageLuma8(m) => (
-            m.width(),
-            m.height(),
-            m.into_raw().into_iter().map(u16::from).collect(),
-        ),
-        image::DynamicImage::ImageLuma16(m) => (m.width(), m.height(), m.into_raw()),
-        other => {
-            return Err(FieldError::MaskFormat {
-                path: mask_path.to_owned(),
-                color: other.color(),
-            });
-        }
-    };
-    if (mask_width as usize, mask_height as usize) != (width, height) {
-        return Err(FieldError::MaskSize {
-            path: mask_path.to_owned(),
-            mask_width,
-            mask_height,
-            width,
-            height,
-        });
-    }
+    let mask = read_mask_png(mask_path, width, height).map_err(|e| match e {
+        DatasetError::SizeMismatch {
+            path,
+            actual_width,
+            actual_height,
+            ..
+        } => FieldError::MaskSize {
+            path,
+            mask_width: actual_width,
+            mask_height: actual_height,
+            width: width as usize,
+            height: height as usize,
+        },
+        other => other.into(),
+    })?;
+    // An 8- or 16-bit mask holds nothing above u16::MAX.
+    let mask = mask
+        .ids
+        .into_iter()
+        .map(|id| u16::try_from(id).unwrap_or(u16::MAX))
+        .collect();
     Ok(LoadedField {
-        width,
-        height,
+        width: width as usize,
+        height: height as usize,
         xyz,
         mask,
     })

@@ -300,21 +300,16 @@ fn correspondences(
     let field = match fields.get(&key) {
         Some(f) => Rc::clone(f),
         None => {
-            let loaded = Rc::new(load_location_field(&exr_path, &mask_path)?);
+            let loaded = Rc::new(load_location_field(
+                &exr_path,
+                &mask_path,
+                image.width,
+                image.height,
+            )?);
             fields.insert(key, Rc::clone(&loaded));
             loaded
         }
     };
-    if (field.width, field.height) != (image.width as usize, image.height as usize) {
-        return Err(FieldError::ImageSize {
-            path: exr_path,
-            width: field.width,
-            height: field.height,
-            image_width: image.width,
-            image_height: image.height,
-        }
-        .into());
-    }
     let mask_value = location_field_mask_value(lf, object)?;
     Ok(Some(sample_location_field(
         &field.view(),

@@ -14,7 +14,6 @@ use crate::dataset::{
     sample_path,
 };
 use crate::geometry::box_corners;
-use crate::predictions::LocationFieldView;
 use crate::seed::{Stream, derive_seed};
 
 /// Mixes the index of a dataset into the noise seed of its images, so that two datasets given
@@ -163,30 +162,7 @@ impl SimDataset {
     }
 }
 
-/// A location field and instance mask in memory.
-#[derive(Clone, Debug, PartialEq)]
-pub struct LoadedField {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// Object-frame XYZ per pixel, row-major.
-    pub xyz: Vec<[f32; 3]>,
-    /// Instance id per pixel, row-major.
-    pub mask: Vec<u16>,
-}
-
-impl LoadedField {
-    /// The view Stage-2 sampling takes.
-    pub fn view(&self) -> LocationFieldView<'_> {
-        LocationFieldView {
-            width: self.width,
-            height: self.height,
-            xyz: &self.xyz,
-            mask: &self.mask,
-        }
-    }
-}
+pub use crate::predictions::LoadedField;
 
 /// Reads an image's location field and mask (paths resolved inside `root`), checking that
 /// their sizes agree with the annotation.
