@@ -145,11 +145,11 @@ fn command_line_errors_are_one_line_and_touch_nothing() {
         (vec!["--size", "100000x64"], "image.width"),
         (vec!["--size", "big"], "expected WIDTHxHEIGHT"),
         (vec!["--backend", "directx9"], "unknown backend"),
-        // No Metal adapter exists on Linux: the error says what to install.
+        // Metal does not exist on Linux: the error says so and names the backends that do.
         #[cfg(target_os = "linux")]
         (
             vec!["--backend", "metal"],
-            "apt-get install mesa-vulkan-drivers",
+            "not available on linux (Metal runs on macOS and iOS, DX12 on Windows); use auto, vulkan or gl",
         ),
         (
             vec!["--scene", bad_scene.to_str().expect("utf-8")],
