@@ -38,10 +38,14 @@ impl LoadedField {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum FieldError {
-    /// The EXR or the mask cannot be read (missing, not a regular file, undecodable, a mask
-    /// that is not 8- or 16-bit grey, an EXR without float channels R, G, B).
-    #[error(transparent)]
-    Read(#[from] DatasetError),
+    /// The EXR cannot be read (missing, not a regular file, undecodable, without float
+    /// channels R, G, B).
+    #[error("cannot read the location field")]
+    Exr(#[source] DatasetError),
+    /// The mask cannot be read (missing, not a regular file, undecodable, not 8- or 16-bit
+    /// grey).
+    #[error("cannot read the mask")]
+    Mask(#[source] DatasetError),
     /// The mask and the location field differ in size.
     #[error(
         "mask {} is {mask_width} x {mask_height}, the location field {width} x {height}",
@@ -143,7 +147,7 @@ pub fn load_location_field(
             image_width: width,
             image_height: height,
         },
-        other => other.into(),
+        other => FieldError::Exr(other),
     })?;
     let mask = read_mask_png(mask_path, width, height).map_err(|e| match e {
         DatasetError::SizeMismatch {
@@ -158,7 +162,7 @@ pub fn load_location_field(
             width: width as usize,
             height: height as usize,
         },
-        other => other.into(),
+        other => FieldError::Mask(other),
     })?;
     // An 8- or 16-bit mask holds nothing above u16::MAX.
     let mask = mask
