@@ -1,8 +1,11 @@
 //! `synth generate` as a library: render samples and write them as a dataset.
 //!
 //! Pipeline: the calling thread owns the renderer and draws sample after sample in index order;
-//! a bounded queue hands frames to encoder threads (PNG, EXR, annotations), which write their
-//! files atomically; a collector appends annotation lines in index order. The queue bounds
+//! a bounded queue hands frames to encoder threads, which assemble each sample (annotation,
+//! composited RGB, depth) and hand it to a [`SampleSink`]; a collector commits the samples to
+//! the sink in index order. [`generate`] writes into a [`DiskSink`] (the dataset layout: the
+//! encoder threads encode and write PNG and EXR files atomically, the collector appends the
+//! annotation lines); [`generate_into`] takes any sink. The queue bounds
 //! memory, and rendering overlaps encoding. Sample `i` depends only on `(seed, i)`.
 
 mod backgrounds;
@@ -26,15 +29,14 @@ pub use process::{peak_rss_bytes, process_cpu_time};
 use rand::RngExt as _;
 use std::collections::BTreeMap;
 use std::fs;
-use std::io::Write as _;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
-use crate::dataset::exr::{ExrCompression, LfEncoding, LfPrecision};
-use crate::dataset::files::{OverwriteError, prepare_new_dataset, write_atomic};
+use crate::dataset::exr::{ExrCompression, LfPrecision};
+use crate::dataset::files::OverwriteError;
 use crate::dataset::lock::{LockError, OutputLock};
 use crate::dataset::manifest::{
     Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo, ShardInfo,
@@ -49,8 +51,10 @@ use crate::scene::{SampledRandomisation, SampledView, SceneSpec};
 use crate::seed::{SynthRng, rng_from_seed, sample_seed};
 use sample::{
     OCCLUDED_BELOW_VISIB_FRACT, PlacedObject, SampleError, SampleInput, SampleRandomisation,
-    encode_sample,
+    assemble_sample,
 };
+mod sink;
+pub use sink::{DiskReceipt, DiskSink, Resumed, RunEnd, RunStart, Sample, SampleSink};
 
 /// Directories a dataset root holds.
 pub use crate::dataset::SAMPLE_DIRS as DATASET_DIRS;
@@ -293,6 +297,9 @@ pub enum GenerateError {
     /// A resumed run's recorded scene is not valid.
     #[error(transparent)]
     Scene(#[from] crate::scene::SceneError),
+    /// A [`SampleSink`] could not take a sample or a model.
+    #[error("sample sink: {0}")]
+    Sink(Box<dyn std::error::Error + Send + Sync>),
     /// An encoder thread stopped unexpectedly.
     #[error("an encoder thread stopped unexpectedly")]
     EncoderLost,
@@ -308,11 +315,10 @@ struct Job {
     randomisation: SampledRandomisation,
 }
 
-/// An encoded sample on its way to the collector.
-struct Done {
+/// A sample the sink received, on its way to be committed in order.
+struct Done<R> {
     image_id: u64,
-    line: String,
-    bytes: u64,
+    receipt: R,
 }
 
 fn lighting_of(view: &SampledView) -> Lighting {
@@ -421,9 +427,10 @@ fn manifest_of(
     })
 }
 
-/// Renders and writes the samples of `config.range()`; `progress` is called with the number of
-/// samples of the range that are done. When `cancel` becomes true, the run stops after the
-/// samples in flight and leaves a dataset that `resume` continues.
+/// Renders and writes the samples of `config.range()` as a dataset in `config.out_dir` (the
+/// [`DiskSink`]); `progress` is called with the number of samples of the range that are done.
+/// When `cancel` becomes true, the run stops after the samples in flight and leaves a dataset
+/// that `resume` continues.
 pub fn generate(
     config: &GenerateConfig,
     progress: &(dyn Fn(u64) + Sync),
@@ -431,61 +438,64 @@ pub fn generate(
 ) -> Result<GenerateSummary, GenerateError> {
     let start = Instant::now();
     let cpu_at_start = process_cpu_time();
+    let mut sink = DiskSink::open(config)?;
+    run(config, &mut sink, progress, cancel, start, cpu_at_start)
+}
+
+/// Renders the samples of `config.range()` into `sink` (see [`SampleSink`] for the order of
+/// its calls); `progress` is called with the number of samples of the range that are
+/// committed. When `cancel` becomes true, the run stops after the samples in flight.
+/// `config.out_dir`, `resume` and `overwrite` mean only what `sink` makes of them.
+pub fn generate_into<S: SampleSink>(
+    config: &GenerateConfig,
+    sink: &mut S,
+    progress: &(dyn Fn(u64) + Sync),
+    cancel: &AtomicBool,
+) -> Result<GenerateSummary, GenerateError> {
+    run(
+        config,
+        sink,
+        progress,
+        cancel,
+        Instant::now(),
+        process_cpu_time(),
+    )
+}
+
+fn run<S: SampleSink>(
+    config: &GenerateConfig,
+    sink: &mut S,
+    progress: &(dyn Fn(u64) + Sync),
+    cancel: &AtomicBool,
+    start: Instant,
+    cpu_at_start: Option<Duration>,
+) -> Result<GenerateSummary, GenerateError> {
     let range = config.range();
-    if config.resume {
-        check_resumed_library(config)?;
-    }
-    let (lock, created) = lock_output(&config.out_dir)?;
     let render = config.scene.render();
     let options = crate::render::RenderOptions {
         antialias_samples: render.antialias,
         mipmaps: render.mipmaps,
     };
-    let mut renderer = match Renderer::with_options(config.backend, options) {
-        Ok(renderer) => renderer,
-        Err(e) => {
-            // Leave no trace of a run that never started.
-            drop(lock);
-            if let Some(created) = created {
-                remove_empty_dirs(&config.out_dir, &created);
-            }
-            return Err(e.into());
-        }
-    };
-    if !config.resume {
-        prepare_new_dataset(&config.out_dir, config.overwrite)?;
-    }
+    let mut renderer = Renderer::with_options(config.backend, options)?;
     let adapter = renderer.adapter().to_string();
-    create_layout(&config.out_dir)?;
-
-    let manifest_path = config.out_dir.join(MANIFEST_FILE);
-    let annotations_path = config.out_dir.join(ANNOTATIONS_FILE);
-    let (done_before, mut used_models) = if config.resume {
-        let state = resume::recover(&config.out_dir, range.clone())?;
-        let category = config.scene.objects().category;
-        let mut indices = std::collections::BTreeSet::new();
-        for id in &state.model_ids {
-            let index = config
-                .models
-                .index_of(category, id)
-                .or_else(|| mixed_model_key(config, id))
-                .ok_or_else(|| GenerateError::ResumeMismatch {
-                    path: annotations_path.clone(),
-                    detail: format!("annotations use model {id}, which the run's models lack"),
-                })?;
-            indices.insert(index);
-        }
-        (state.done, indices)
-    } else {
-        write_atomic(
-            &manifest_path,
-            &json_bytes(
-                &manifest_of(config, &adapter, Vec::new(), false)?,
-                "manifest",
-            )?,
-        )?;
-        (0, std::collections::BTreeSet::new())
-    };
+    let resumed = sink.begin(&RunStart {
+        config,
+        adapter: &adapter,
+    })?;
+    let done_before = resumed.done;
+    let category = config.scene.objects().category;
+    let mut used_models = std::collections::BTreeSet::new();
+    for id in &resumed.model_ids {
+        let index = config
+            .models
+            .index_of(category, id)
+            .or_else(|| mixed_model_key(config, id))
+            .ok_or_else(|| GenerateError::ResumeMismatch {
+                path: config.out_dir.join(ANNOTATIONS_FILE),
+                detail: format!("annotations use model {id}, which the run's models lack"),
+            })?;
+        used_models.insert(index);
+    }
     progress(done_before);
 
     let image = config.scene.image();
@@ -514,7 +524,7 @@ pub fn generate(
 
     let (job_tx, job_rx) = mpsc::sync_channel::<Job>(queue_frames);
     let job_rx = Mutex::new(job_rx);
-    let (done_tx, done_rx) = mpsc::channel::<Done>();
+    let (done_tx, done_rx) = mpsc::channel::<Done<S::Receipt>>();
     let encode_time = Mutex::new(Duration::ZERO);
     let mut render_time = Duration::ZERO;
     let mut readback_time = Duration::ZERO;
@@ -522,7 +532,9 @@ pub fn generate(
     let mut written = 0u64;
     let first = range.start + done_before;
 
+    let shared = &*sink;
     std::thread::scope(|scope| {
+        let sink = shared;
         for _ in 0..encoder_threads {
             let done_tx = done_tx.clone();
             let (job_rx, stop, encode_time, record_error) =
@@ -538,7 +550,7 @@ pub fn generate(
                         continue;
                     }
                     let t0 = Instant::now();
-                    match encode_and_write(config, &job) {
+                    match assemble_and_sink(config, &job, sink) {
                         Ok(done) => {
                             let _ = done_tx.send(done);
                         }
@@ -551,35 +563,21 @@ pub fn generate(
         drop(done_tx);
 
         let collector = scope.spawn(|| -> Result<(u64, u64), GenerateError> {
-            let io = |source| DatasetError::Io {
-                path: annotations_path.clone(),
-                source,
-            };
-            let file = fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&annotations_path)
-                .map_err(io)?;
-            let mut file = std::io::BufWriter::new(file);
-            let mut pending: BTreeMap<u64, Done> = BTreeMap::new();
+            let mut pending: BTreeMap<u64, Done<S::Receipt>> = BTreeMap::new();
             let mut next = first;
             let mut bytes = 0u64;
             for done in done_rx {
                 pending.insert(done.image_id, done);
                 let mut advanced = false;
                 while let Some(done) = pending.remove(&next) {
-                    file.write_all(done.line.as_bytes()).map_err(io)?;
-                    bytes += done.bytes + done.line.len() as u64;
+                    bytes += sink.commit(next, done.receipt)?;
                     next += 1;
                     advanced = true;
                 }
                 if advanced {
-                    // Every line on disk is a sample whose files are complete: flush in order.
-                    file.flush().map_err(io)?;
                     progress(next - range.start);
                 }
             }
-            file.flush().map_err(io)?;
             Ok((next - first, bytes))
         });
 
@@ -587,7 +585,7 @@ pub fn generate(
             if stop.load(Ordering::SeqCst) || cancel.load(Ordering::SeqCst) {
                 break;
             }
-            match render_sample(config, &mut renderer, &mut pool, image_id, &sampler) {
+            match render_sample(config, &mut renderer, &mut pool, image_id, &sampler, sink) {
                 Ok((job, render, readback)) => {
                     render_time += render;
                     readback_time += readback;
@@ -617,14 +615,16 @@ pub fn generate(
         return Err(error);
     }
     let interrupted = done_before + written < range.end - range.start;
+    let mut models = Vec::new();
     if !interrupted {
         used_models.extend(pool.infos().keys().copied());
-        let mut models = pool.write_remaining(config, used_models)?;
+        models = pool.write_remaining(config, used_models, &|info, mesh| sink.model(info, mesh))?;
         models.sort_by(|a, b| a.id.cmp(&b.id));
-        let bytes = json_bytes(&manifest_of(config, &adapter, models, true)?, "manifest")?;
-        write_atomic(&manifest_path, &bytes)?;
-        bytes_written += bytes.len() as u64;
     }
+    bytes_written += sink.finish(&RunEnd {
+        interrupted,
+        models: &models,
+    })?;
 
     Ok(GenerateSummary {
         samples: written,
@@ -821,6 +821,7 @@ fn render_sample(
     pool: &mut models::ModelCache,
     image_id: u64,
     sampler: &ModelSampler,
+    sink: &impl SampleSink,
 ) -> Result<(Job, Duration, Duration), GenerateError> {
     let seed = sample_seed(config.seed, image_id);
     let mut rng = rng_from_seed(seed);
@@ -835,7 +836,7 @@ fn render_sample(
     let mut models = Vec::with_capacity(keys.len());
     let mut all_dims = Vec::with_capacity(keys.len());
     for &key in &keys {
-        let entry = pool.get(config, renderer, key)?;
+        let entry = pool.get(config, renderer, key, &|info, mesh| sink.model(info, mesh))?;
         let model = ModelRef {
             id: entry.info.id.clone(),
             source: entry.info.source.clone(),
@@ -920,8 +921,12 @@ fn render_sample(
     ))
 }
 
-/// Assembles, encodes and writes one sample; returns its annotation line.
-fn encode_and_write(config: &GenerateConfig, job: &Job) -> Result<Done, GenerateError> {
+/// Assembles one sample and hands it to `sink`.
+fn assemble_and_sink<S: SampleSink>(
+    config: &GenerateConfig,
+    job: &Job,
+    sink: &S,
+) -> Result<Done<S::Receipt>, GenerateError> {
     let (width, height) = (job.frame.width, job.frame.height);
     let drawn = &job.randomisation;
     let mut record = RandomisationRecord {
@@ -946,7 +951,7 @@ fn encode_and_write(config: &GenerateConfig, job: &Job) -> Result<Done, Generate
         record: drawn.changes_rgb().then_some(record),
         albedo_scales: &drawn.albedo_scales,
     };
-    let encoded = encode_sample(
+    let assembled = assemble_sample(
         &SampleInput {
             image_id: job.image_id,
             seed: job.seed,
@@ -955,28 +960,20 @@ fn encode_and_write(config: &GenerateConfig, job: &Job) -> Result<Done, Generate
             background_rgb: background.as_raw(),
             objects: &job.objects,
         },
-        LfEncoding {
-            compression: config.exr_compression,
-            precision: config.lf_precision,
-            crop_to_foreground: config.lf_crop,
-        },
         &randomisation,
     )?;
-    let mut bytes = 0;
-    for (relative, data) in &encoded.files {
-        write_atomic(&config.out_dir.join(relative), data)?;
-        bytes += data.len() as u64;
-    }
-    let mut line =
-        serde_json::to_string(&encoded.annotation).map_err(|e| DatasetError::Encode {
-            what: "annotation",
-            detail: e.to_string(),
-        })?;
-    line.push('\n');
+    let receipt = sink.sample(Sample {
+        width,
+        height,
+        annotation: assembled.annotation,
+        rgb: assembled.rgb,
+        points_in_object: &job.frame.points_in_object,
+        instance_ids: &job.frame.instance_ids,
+        depth_m: assembled.depth_m,
+    })?;
     Ok(Done {
         image_id: job.image_id,
-        line,
-        bytes,
+        receipt,
     })
 }
 

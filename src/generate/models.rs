@@ -917,7 +917,7 @@ fn source_model(
 }
 
 /// Writes a model into the dataset's `models/` (OBJ, MTL and textures).
-fn write_model(
+pub(super) fn write_model(
     config: &GenerateConfig,
     info: &ModelInfo,
     mesh: &Mesh,
@@ -981,12 +981,13 @@ impl ModelCache {
         config: &GenerateConfig,
         renderer: &mut Renderer,
         index: u64,
+        write_model: &dyn Fn(&ModelInfo, &Mesh) -> Result<(), GenerateError>,
     ) -> Result<&PoolEntry, GenerateError> {
         self.clock += 1;
         if !self.entries.contains_key(&index) {
             let (info, mesh) = source_model(config, index)?;
             if !self.infos.contains_key(&index) {
-                write_model(config, &info, &mesh)?;
+                write_model(&info, &mesh)?;
             }
             let bytes = mesh_bytes(&mesh);
             self.evict_for(bytes, renderer);
@@ -1019,6 +1020,7 @@ impl ModelCache {
         &mut self,
         config: &GenerateConfig,
         indices: impl IntoIterator<Item = u64>,
+        write_model: &dyn Fn(&ModelInfo, &Mesh) -> Result<(), GenerateError>,
     ) -> Result<Vec<ModelInfo>, GenerateError> {
         let mut infos = Vec::new();
         for index in indices {
@@ -1027,7 +1029,7 @@ impl ModelCache {
                 continue;
             }
             let (info, mesh) = source_model(config, index)?;
-            write_model(config, &info, &mesh)?;
+            write_model(&info, &mesh)?;
             self.infos.insert(index, info.clone());
             infos.push(info);
         }

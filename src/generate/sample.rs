@@ -246,14 +246,25 @@ pub fn composite_rgb(frame: &RenderedFrame, background_rgb: &[u8]) -> Vec<u8> {
     rgb
 }
 
-/// Assembles and encodes a sample. `randomisation` changes the RGB image (blur, then noise,
+/// A sample assembled from its frame, before encoding: the annotation (with randomisation
+/// records and albedo factors), the composited RGB image and the depth map.
+#[derive(Clone, Debug)]
+pub struct AssembledSample {
+    /// The annotation record.
+    pub annotation: ImageAnnotation,
+    /// The RGB image, sRGB8, `width * height * 3` bytes, blurred and noised as drawn.
+    pub rgb: Vec<u8>,
+    /// Depth in metres per pixel, 0 on the background (see [`depth_from_location_field`]).
+    pub depth_m: Vec<f32>,
+}
+
+/// Assembles a sample from its frame. `randomisation` changes the RGB image (blur, then noise,
 /// after compositing) and adds its records to the annotation; the location field, mask and
 /// depth never depend on it.
-pub fn encode_sample(
+pub fn assemble_sample(
     input: &SampleInput<'_>,
-    lf_encoding: LfEncoding,
     randomisation: &SampleRandomisation<'_>,
-) -> Result<EncodedSample, SampleError> {
+) -> Result<AssembledSample, SampleError> {
     let paths = SamplePaths::of(input.image_id);
     let mut annotation = annotate(input, &paths)?;
     annotation.randomisation = randomisation.record.clone();
@@ -274,28 +285,69 @@ pub fn encode_sample(
         randomisation.blur_sigma_px,
         randomisation.noise,
     );
-    let depth = depth_from_location_field(frame, input.objects);
-    let files = vec![
-        (paths.rgb, png::encode_rgb(w, h, &rgb)?),
+    let depth_m = depth_from_location_field(frame, input.objects);
+    Ok(AssembledSample {
+        annotation,
+        rgb,
+        depth_m,
+    })
+}
+
+/// Encodes a sample's four files as the on-disk layout stores them: `(relative path, bytes)`
+/// of the RGB PNG, location-field EXR, mask PNG and depth EXR of a `(width, height)` image, at
+/// the paths its annotation names. `points_in_object` and `instance_ids` are the frame's, row-major `width * height`.
+pub fn encode_files(
+    (w, h): (u32, u32),
+    annotation: &ImageAnnotation,
+    rgb: &[u8],
+    points_in_object: &[[f32; 3]],
+    instance_ids: &[u32],
+    depth_m: Vec<f32>,
+    lf_encoding: LfEncoding,
+) -> Result<Vec<(String, Vec<u8>)>, DatasetError> {
+    Ok(vec![
+        (annotation.rgb.clone(), png::encode_rgb(w, h, rgb)?),
         (
-            paths.lf,
+            annotation.lf.clone(),
             exr::encode_location_field_with(
                 w,
                 h,
-                &frame.points_in_object,
-                &frame
-                    .instance_ids
-                    .iter()
-                    .map(|&id| id != 0)
-                    .collect::<Vec<_>>(),
+                points_in_object,
+                &instance_ids.iter().map(|&id| id != 0).collect::<Vec<_>>(),
                 lf_encoding,
             )?,
         ),
-        (paths.mask, png::encode_mask(w, h, &frame.instance_ids)?),
         (
-            paths.depth,
-            exr::encode_depth(w, h, depth, lf_encoding.compression)?,
+            annotation.mask.clone(),
+            png::encode_mask(w, h, instance_ids)?,
         ),
-    ];
+        (
+            annotation.depth.clone(),
+            exr::encode_depth(w, h, depth_m, lf_encoding.compression)?,
+        ),
+    ])
+}
+
+/// Assembles and encodes a sample ([`assemble_sample`], then [`encode_files`]).
+pub fn encode_sample(
+    input: &SampleInput<'_>,
+    lf_encoding: LfEncoding,
+    randomisation: &SampleRandomisation<'_>,
+) -> Result<EncodedSample, SampleError> {
+    let AssembledSample {
+        annotation,
+        rgb,
+        depth_m,
+    } = assemble_sample(input, randomisation)?;
+    let frame = input.frame;
+    let files = encode_files(
+        (frame.width, frame.height),
+        &annotation,
+        &rgb,
+        &frame.points_in_object,
+        &frame.instance_ids,
+        depth_m,
+        lf_encoding,
+    )?;
     Ok(EncodedSample { annotation, files })
 }
