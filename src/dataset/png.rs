@@ -54,20 +54,27 @@ pub fn decode_mask(path: &std::path::Path) -> Result<(u32, u32, Vec<u32>), Datas
         detail: e.to_string(),
     })?;
     let (width, height) = (decoded.width(), decoded.height());
-    let ids = match decoded {
-        image::DynamicImage::ImageLuma8(img) => img.into_raw().into_iter().map(u32::from).collect(),
+    Ok((width, height, mask_ids(path, decoded)?))
+}
+
+/// The instance ids of a decoded mask image read from `path` (8- or 16-bit grey).
+pub(crate) fn mask_ids(
+    path: &std::path::Path,
+    decoded: image::DynamicImage,
+) -> Result<Vec<u32>, DatasetError> {
+    match decoded {
+        image::DynamicImage::ImageLuma8(img) => {
+            Ok(img.into_raw().into_iter().map(u32::from).collect())
+        }
         image::DynamicImage::ImageLuma16(img) => {
-            img.into_raw().into_iter().map(u32::from).collect()
+            Ok(img.into_raw().into_iter().map(u32::from).collect())
         }
-        other => {
-            return Err(DatasetError::Decode {
-                path: path.to_owned(),
-                detail: format!(
-                    "a mask must be 8- or 16-bit grey, found {:?}",
-                    other.color()
-                ),
-            });
-        }
-    };
-    Ok((width, height, ids))
+        other => Err(DatasetError::Decode {
+            path: path.to_owned(),
+            detail: format!(
+                "a mask must be 8- or 16-bit grey, found {:?}",
+                other.color()
+            ),
+        }),
+    }
 }

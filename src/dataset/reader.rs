@@ -541,21 +541,7 @@ pub fn read_rgb_png(path: &Path, width: u32, height: u32) -> Result<RgbImage, Da
 
 /// Reads an instance-mask PNG (8- or 16-bit grey) of the given size.
 pub fn read_mask_png(path: &Path, width: u32, height: u32) -> Result<InstanceMask, DatasetError> {
-    let ids = match decode_png_sized(path, width, height)? {
-        image::DynamicImage::ImageLuma8(img) => img.into_raw().into_iter().map(u32::from).collect(),
-        image::DynamicImage::ImageLuma16(img) => {
-            img.into_raw().into_iter().map(u32::from).collect()
-        }
-        other => {
-            return Err(DatasetError::Decode {
-                path: path.to_owned(),
-                detail: format!(
-                    "a mask must be 8- or 16-bit grey, found {:?}",
-                    other.color()
-                ),
-            });
-        }
-    };
+    let ids = super::png::mask_ids(path, decode_png_sized(path, width, height)?)?;
     Ok(InstanceMask { width, height, ids })
 }
 
