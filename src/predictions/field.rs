@@ -5,9 +5,9 @@ use std::num::TryFromIntError;
 use std::path::{Path, PathBuf};
 
 use super::grid::LocationFieldView;
-use crate::dataset::DatasetError;
 use crate::dataset::paths::{UnsafePath, resolve_inside};
 use crate::dataset::reader::{read_location_field_exr, read_mask_png};
+use crate::dataset::{DatasetError, InstanceMask};
 
 /// A loaded location field and mask, shared by the objects of an image.
 #[derive(Clone, Debug, PartialEq)]
@@ -23,6 +23,27 @@ pub struct LoadedField {
 }
 
 impl LoadedField {
+    /// A `width` x `height` field from its XYZ and its mask as read (an 8- or 16-bit mask
+    /// holds nothing above `u16::MAX`).
+    pub(crate) fn from_read(
+        width: u32,
+        height: u32,
+        xyz: Vec<[f32; 3]>,
+        mask: InstanceMask,
+    ) -> Self {
+        let mask = mask
+            .ids
+            .into_iter()
+            .map(|id| u16::try_from(id).unwrap_or(u16::MAX))
+            .collect();
+        Self {
+            width: width as usize,
+            height: height as usize,
+            xyz,
+            mask,
+        }
+    }
+
     /// The field as the grid sampler reads it.
     pub fn view(&self) -> LocationFieldView<'_> {
         LocationFieldView {
@@ -164,16 +185,5 @@ pub fn load_location_field(
         },
         other => FieldError::Mask(other),
     })?;
-    // An 8- or 16-bit mask holds nothing above u16::MAX.
-    let mask = mask
-        .ids
-        .into_iter()
-        .map(|id| u16::try_from(id).unwrap_or(u16::MAX))
-        .collect();
-    Ok(LoadedField {
-        width: width as usize,
-        height: height as usize,
-        xyz,
-        mask,
-    })
+    Ok(LoadedField::from_read(width, height, xyz, mask))
 }

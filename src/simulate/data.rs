@@ -170,15 +170,5 @@ pub fn load_field(root: &Path, image: &ImageAnnotation) -> Result<LoadedField, S
     let (w, h) = (image.width, image.height);
     let xyz = read_location_field_exr(&sample_path(root, image, SampleFile::LocationField)?, w, h)?;
     let mask = read_mask_png(&sample_path(root, image, SampleFile::Mask)?, w, h)?;
-    let mask = mask
-        .ids
-        .into_iter()
-        .map(|id| u16::try_from(id).unwrap_or(u16::MAX))
-        .collect();
-    Ok(LoadedField {
-        width: w as usize,
-        height: h as usize,
-        xyz,
-        mask,
-    })
+    Ok(LoadedField::from_read(w, h, xyz, mask))
 }
