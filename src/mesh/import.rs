@@ -4,6 +4,7 @@
 //! A leaf of `mesh`: the OBJ and glTF readers and the library on top of them depend on it,
 //! it depends on none of them.
 
+use std::collections::BTreeSet;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -269,6 +270,33 @@ pub struct ImportedMesh {
     pub warnings: Vec<String>,
     /// Faces repaired by dropping an attribute whose index is out of range (OBJ).
     pub repaired_faces: usize,
+}
+
+impl ImportedMesh {
+    /// What a reader of `path` returns: `mesh` with what the reader noticed, or
+    /// [`LoadError::NoTriangles`] where the mesh has no triangle.
+    pub(crate) fn from_reader(
+        path: &Path,
+        mesh: Mesh,
+        textures_found: BTreeSet<String>,
+        textures_missing: BTreeSet<String>,
+        warnings: Vec<String>,
+        repaired_faces: usize,
+    ) -> Result<Self, LoadError> {
+        if mesh.triangles.is_empty() {
+            return Err(LoadError::NoTriangles {
+                path: path.to_owned(),
+                degenerate: 0,
+            });
+        }
+        Ok(Self {
+            mesh,
+            textures_found: textures_found.into_iter().collect(),
+            textures_missing: textures_missing.into_iter().collect(),
+            warnings,
+            repaired_faces,
+        })
+    }
 }
 
 /// The message of a caught panic.

@@ -297,19 +297,7 @@ pub fn read_gltf(path: &Path, root: Option<&Path>) -> Result<ImportedMesh, LoadE
     if uvs.iter().any(Option::is_some) {
         mesh.uvs = uvs.into_iter().map(|uv| uv.unwrap_or([0.0; 2])).collect();
     }
-    if mesh.triangles.is_empty() {
-        return Err(LoadError::NoTriangles {
-            path: path.to_owned(),
-            degenerate: 0,
-        });
-    }
-    Ok(ImportedMesh {
-        mesh,
-        textures_found: textures_found.into_iter().collect(),
-        textures_missing: textures_missing.into_iter().collect(),
-        warnings,
-        repaired_faces: 0,
-    })
+    ImportedMesh::from_reader(path, mesh, textures_found, textures_missing, warnings, 0)
 }
 
 #[cfg(test)]

@@ -505,19 +505,14 @@ pub fn read_obj(path: &Path, root: Option<&Path>) -> Result<ImportedMesh, LoadEr
             location,
         });
     }
-    if mesh.triangles.is_empty() {
-        return Err(LoadError::NoTriangles {
-            path: path.to_owned(),
-            degenerate: 0,
-        });
-    }
-    Ok(ImportedMesh {
+    ImportedMesh::from_reader(
+        path,
         mesh,
-        textures_found: textures_found.into_iter().collect(),
-        textures_missing: textures_missing.into_iter().collect(),
+        textures_found,
+        textures_missing,
         warnings,
         repaired_faces,
-    })
+    )
 }
 
 /// The points of every `v x y z` line of an OBJ file, in file order, whether or not a face
