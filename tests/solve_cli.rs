@@ -9,6 +9,7 @@ use serde_json::{Value, json};
 
 use synth::camera::{Intrinsics, Pose};
 use synth::category::Category;
+use synth::dataset::manifest::Conventions;
 use synth::dataset::{ImageAnnotation, ModelRef, ObjectAnnotation};
 use synth::geometry::{Box2, box_corners, project_box_corners, vector19};
 
@@ -178,7 +179,34 @@ fn write_dataset(root: &Path) -> Vec<(Intrinsics, Vec<GtObject>)> {
     obj += "f 1 2 3\n";
     fs::write(root.join("models/chair-0001.obj"), obj).expect("write obj");
     fs::write(root.join("models/table-0001.obj"), "v 0 0 0\nv 1 2 3\n").expect("write obj");
+    write_manifest(root, &images);
     images
+}
+
+/// The manifest `synth eval` reads the ground truth's model list from: every model the
+/// images use (only chair-0001 and table-0001 have files).
+fn write_manifest(root: &Path, images: &[(Intrinsics, Vec<GtObject>)]) {
+    let model = |id: &str, category: &str| {
+        json!({
+            "id": id, "source": "procedural", "category": category, "variant": "test",
+            "triangles": 1, "dims": [1.0, 1.0, 1.0], "file": format!("models/{id}.obj"),
+            "pool_index": 0,
+        })
+    };
+    let mut ids = std::collections::BTreeMap::new();
+    for object in images.iter().flat_map(|(_, objects)| objects) {
+        let annotation = &object.annotation;
+        ids.insert(annotation.model.id.clone(), annotation.category.to_string());
+    }
+    let models: Vec<Value> = ids.iter().map(|(id, c)| model(id, c)).collect();
+    let n = images.len();
+    let manifest = json!({
+        "generator": "synth", "synth_version": "0.1.0", "format_version": 1, "complete": true,
+        "seed": 0, "n": n, "adapter": "none", "exr_compression": "rle", "scene": {},
+        "conventions": serde_json::to_value(Conventions::current(0.9)).expect("conventions"),
+        "models": models,
+    });
+    fs::write(root.join("manifest.json"), manifest.to_string()).expect("write manifest");
 }
 
 /// Predictions from the ground truth: exact correspondences and a focal length 15% off.
@@ -501,7 +529,7 @@ fn bad_input_is_reported_per_item() {
     ]);
     assert_eq!(out.status.code(), Some(2));
     assert!(
-        stderr(&out).contains("annotations.jsonl"),
+        stderr(&out).contains("not a synth dataset (no manifest.json)"),
         "{}",
         stderr(&out)
     );
@@ -856,9 +884,30 @@ fn errors_say_their_reason_once() {
     assert_eq!(out.status.code(), Some(2));
     let err = stderr(&out);
     assert_eq!(err.lines().count(), 1, "{err}");
+    assert_eq!(
+        err.matches("not a synth dataset (no manifest.json)")
+            .count(),
+        1,
+        "{err}"
+    );
+    assert_eq!(err.matches("nowhere").count(), 1, "{err}");
+
+    let gt = dir.join("gt");
+    fs::create_dir_all(&gt).expect("gt dir");
+    write_dataset(&gt);
+    let out = synth(&[
+        "eval",
+        "--gt",
+        gt.to_str().expect("utf-8"),
+        "--pred",
+        dir.join("missing.jsonl").to_str().expect("utf-8"),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert_eq!(err.lines().count(), 1, "{err}");
     let reason = std::io::Error::from_raw_os_error(2).to_string();
     assert_eq!(err.matches(&reason).count(), 1, "{err}");
-    assert!(err.contains("nowhere/annotations.jsonl"), "{err}");
+    assert_eq!(err.matches("missing.jsonl").count(), 1, "{err}");
 }
 
 /// `--backend metal` on a system without Metal says so instead of suggesting a driver; the

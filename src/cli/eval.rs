@@ -13,7 +13,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::args::{QuietArg, print};
-use crate::dataset::{ObjectAnnotation, read_annotations};
+use crate::dataset::{Dataset, ObjectAnnotation};
 use crate::geometry::box_corners;
 use crate::metrics::{
     ACC_RT_CURVE_STEPS, PAPER_SCALE_MED_ERR_F, PAPER_SCALE_MED_ERR_P, PAPER_SCALE_MED_ERR_R,
@@ -21,10 +21,6 @@ use crate::metrics::{
 };
 use crate::predictions::eval::{Missed, ModelPoints, ScoredObject, Unscored, evaluate};
 use crate::predictions::read_predictions;
-use crate::simulate::data::read_obj_vertices;
-
-/// Folder of the dataset's models, OBJ files named `<model.id>.obj`.
-const MODELS_DIR: &str = "models";
 
 /// Exit code when some predictions could not be scored (the table is still printed).
 const EXIT_PARTIAL: u8 = 1;
@@ -35,7 +31,7 @@ const EXIT_PARTIAL: u8 = 1;
     after_help = "Exit status: 0 when every prediction was scored; 1 when some could not be (the table is still\nprinted; stderr and --json list them with reasons); 2 when the run could not start."
 )]
 pub struct EvalArgs {
-    /// The dataset root (holds annotations.jsonl and models/).
+    /// The dataset root, as `synth generate` writes it (manifest.json, annotations.jsonl, models/).
     #[arg(long)]
     pub gt: PathBuf,
     /// Predictions or solutions: JSON Lines with a pose per object (see docs/predictions.md).
@@ -80,27 +76,26 @@ struct Report<'a> {
 }
 
 /// Model points per model id, loaded once.
-struct Models {
-    root: PathBuf,
+struct Models<'a> {
+    dataset: &'a Dataset,
     points: HashMap<String, Vec<Vector3<f64>>>,
     /// Model ids scored with the 8 box corners instead, with the reason.
     fallbacks: BTreeMap<String, String>,
 }
 
-impl ModelPoints for Models {
-    fn points(&mut self, object: &ObjectAnnotation) -> &[Vector3<f64>] {
+impl ModelPoints for Models<'_> {
+    fn points(&mut self, image_id: u64, object: &ObjectAnnotation) -> &[Vector3<f64>] {
         let id = &object.model.id;
         if !self.points.contains_key(id) {
-            let path = self.root.join(MODELS_DIR).join(format!("{id}.obj"));
-            let points = match read_obj_vertices(&path) {
+            let points = match self.dataset.model_points(image_id, id) {
                 Ok(points) if !points.is_empty() => points,
                 Ok(_) => {
                     self.fallbacks
-                        .insert(id.clone(), format!("{} has no vertices", path.display()));
+                        .insert(id.clone(), "the model has no vertices".to_owned());
                     box_corners(&Vector3::from(object.dims)).to_vec()
                 }
                 Err(reason) => {
-                    self.fallbacks.insert(id.clone(), reason);
+                    self.fallbacks.insert(id.clone(), reason.to_string());
                     box_corners(&Vector3::from(object.dims)).to_vec()
                 }
             };
@@ -112,15 +107,14 @@ impl ModelPoints for Models {
 
 /// Runs `synth eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
-    let annotations = read_annotations(&args.gt)
-        .with_context(|| format!("cannot read the ground truth in {}", args.gt.display()))?;
+    let dataset = Dataset::open(&args.gt).context("cannot read the ground truth")?;
     let mut models = Models {
-        root: args.gt.clone(),
+        dataset: &dataset,
         points: HashMap::new(),
         fallbacks: BTreeMap::new(),
     };
     let lines = read_predictions(&args.pred)?.collect::<Result<Vec<_>, _>>()?;
-    let evaluation = evaluate(&annotations, lines, &mut models);
+    let evaluation = evaluate(dataset.images(), lines, &mut models);
     let table = evaluation.table();
     if !args.quiet.quiet {
         print(format_args!(

@@ -23,8 +23,9 @@ use crate::metrics::{
 
 /// The model points an object is scored with (`e_Rt`, `e_P`).
 pub trait ModelPoints {
-    /// The points of `object`'s model, object frame, metres.
-    fn points(&mut self, object: &ObjectAnnotation) -> &[Vector3<f64>];
+    /// The points of the model of `object`, an object of image `image_id`: object frame,
+    /// metres.
+    fn points(&mut self, image_id: u64, object: &ObjectAnnotation) -> &[Vector3<f64>];
 }
 
 /// One scored object.
@@ -168,7 +169,7 @@ fn score_object(
     let (gt, gt_box) = ground_truth(gt_image, gt_object);
     let pred = ProjectionParams { pose, intrinsics };
     object_errors(
-        models.points(gt_object),
+        models.points(gt_image.image_id, gt_object),
         &gt,
         &gt_box,
         &pred,

@@ -37,13 +37,6 @@ pub struct SimDataset {
     pub model_fallbacks: BTreeMap<String, String>,
 }
 
-/// The `v x y z` lines of an OBJ file, the points `synth eval` scores with; the reason as
-/// text on failure. [`crate::mesh::obj::read_obj_vertices`] is the reader;
-/// [`Dataset::model_points`] reads a dataset's model through it.
-pub fn read_obj_vertices(path: &Path) -> Result<Vec<Vector3<f64>>, String> {
-    crate::mesh::obj::read_obj_vertices(path, None).map_err(|e| e.to_string())
-}
-
 impl SimDataset {
     /// Reads one dataset.
     pub fn load(root: &Path) -> Result<Self, SimulateError> {
