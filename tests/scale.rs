@@ -528,3 +528,27 @@ fn resume_accepts_the_runs_own_flags_and_refuses_others_with_a_diff() {
     run_ok(&same);
     assert_same_tree(&full, &out);
 }
+
+#[test]
+fn merging_a_folder_that_is_not_a_shard_says_so() {
+    let dir = TempDir::new("merge-not-a-dataset");
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).expect("mkdir");
+    let output = synth(&[
+        "merge",
+        "--out",
+        dir.path().join("merged").to_str().expect("utf-8"),
+        empty.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(output.status.code(), Some(2));
+    let err = stderr(&output);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("not a synth dataset (no manifest.json)"),
+        "{err}"
+    );
+    assert!(
+        !dir.path().join("merged").exists(),
+        "nothing written: {err}"
+    );
+}

@@ -59,12 +59,15 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
     }
 }
 
+/// A shard's manifest, through the dataset reader (a folder without one is "not a synth
+/// dataset"); an unreadable manifest is a bad shard.
 fn read_manifest(root: &Path) -> Result<Manifest, MergeError> {
-    let path = root.join(MANIFEST_FILE);
-    let text = fs::read_to_string(&path).map_err(io(&path))?;
-    serde_json::from_str(&text).map_err(|e| MergeError::BadShard {
-        path,
-        problem: format!("not a synth manifest: {e}"),
+    super::read_manifest(root).map_err(|e| match e {
+        DatasetError::BadManifest { path, source } => MergeError::BadShard {
+            path,
+            problem: format!("not a synth manifest: {source}"),
+        },
+        other => other.into(),
     })
 }
 
