@@ -6,44 +6,22 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use crate::util::{TempDir, stderr, synth, tree};
+use crate::util::{TempDir, TestCommand, assert_same_tree, stderr, synth, synth_ok, tree};
 
 const RUN: [&str; 6] = ["--n", "12", "--size", "96x72", "--seed", "21"];
-
-fn run_ok(args: &[&str]) {
-    let output = synth(args);
-    assert!(
-        output.status.success(),
-        "synth {args:?}: {}",
-        stderr(&output)
-    );
-}
 
 fn generate_into(out: &Path, extra: &[&str]) {
     let mut args = vec!["generate", "--quiet", "--out", out.to_str().expect("utf-8")];
     args.extend_from_slice(&RUN);
     args.extend_from_slice(extra);
-    run_ok(&args);
-}
-
-fn assert_same_tree(expected: &Path, actual: &Path) {
-    let (a, b) = (tree(expected), tree(actual));
-    let names = |t: &[(String, Vec<u8>)]| t.iter().map(|(p, _)| p.clone()).collect::<Vec<_>>();
-    assert_eq!(names(&a), names(&b), "different files");
-    for ((path, x), (_, y)) in a.iter().zip(&b) {
-        assert!(x == y, "{path} differs");
-    }
+    synth_ok(&args);
 }
 
 fn spawn_generate(out: &Path) -> std::process::Child {
-    let mut args = vec!["generate", "--quiet", "--out", out.to_str().expect("utf-8")];
-    args.extend_from_slice(&RUN);
-    Command::new(env!("CARGO_BIN_EXE_synth"))
-        .args(&args)
-        .env("NODEVICE_SELECT", "1")
-        .stderr(Stdio::null())
+    TestCommand::new(&["generate", "--quiet", "--out"])
+        .arg(out)
+        .args(&RUN)
         .spawn()
-        .expect("spawn synth")
 }
 
 #[test]
@@ -63,7 +41,7 @@ fn three_shards_merge_into_the_single_run() {
     for d in shard_dirs.iter().rev() {
         args.push(d.to_str().expect("utf-8"));
     }
-    run_ok(&args);
+    synth_ok(&args);
     assert_same_tree(&single, &merged);
 
     // A missing shard is refused, naming what is missing.
@@ -104,14 +82,11 @@ fn shards_from_the_environment() {
         args.extend(["--out", out.to_str().expect("utf-8")]);
         args.extend_from_slice(&RUN);
         args.extend(extra);
-        let output = Command::new(env!("CARGO_BIN_EXE_synth"))
-            .args(&args)
-            .envs(vars.iter().copied())
-            .env_remove("JOB_COMPLETION_INDEX")
-            .env("NODEVICE_SELECT", "1")
-            .envs(vars.iter().copied())
-            .output()
-            .expect("run");
+        let mut command = TestCommand::new(&args).env_remove("JOB_COMPLETION_INDEX");
+        for (key, value) in vars.iter().copied() {
+            command = command.env(key, value);
+        }
+        let output = command.output();
         assert!(output.status.success(), "{}", stderr(&output));
         assert_same_tree(&direct, &out);
     }
@@ -136,7 +111,7 @@ fn killed_runs_resume_into_the_uninterrupted_bytes() {
             // Killed before the run had begun writing: start it again from scratch.
             generate_into(&out, &["--overwrite"]);
         } else {
-            run_ok(&[
+            synth_ok(&[
                 "generate",
                 "--quiet",
                 "--resume",
@@ -171,7 +146,7 @@ fn a_torn_annotation_line_and_temporary_files_are_repaired() {
         manifest.replace("\"complete\": true", "\"complete\": false"),
     )
     .expect("write");
-    run_ok(&[
+    synth_ok(&[
         "generate",
         "--quiet",
         "--resume",
@@ -213,7 +188,7 @@ fn sigint_stops_cleanly_and_resumes() {
         assert!(manifest.contains("\"complete\": false"));
         assert!(tree(&out).iter().all(|(p, _)| !p.ends_with(".partial")));
     }
-    run_ok(&[
+    synth_ok(&[
         "generate",
         "--quiet",
         "--resume",
@@ -308,12 +283,7 @@ fn resume_args(out: &Path) -> Vec<&str> {
 }
 
 fn spawn_resume(out: &Path) -> std::process::Child {
-    Command::new(env!("CARGO_BIN_EXE_synth"))
-        .args(resume_args(out))
-        .env("NODEVICE_SELECT", "1")
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn synth")
+    TestCommand::new(&resume_args(out)).spawn()
 }
 
 /// Waits until `pid` holds the lock of `out` (its lock file names it); false if it exits first.
@@ -429,7 +399,7 @@ fn a_killed_holder_leaves_no_lock() {
     if held {
         assert!(out.join(".synth-lock").exists() || out.join("manifest.json").exists());
     }
-    run_ok(&resume_args(&out));
+    synth_ok(&resume_args(&out));
     assert_same_tree(&full, &out);
 }
 
@@ -525,7 +495,7 @@ fn resume_accepts_the_runs_own_flags_and_refuses_others_with_a_diff() {
         "chair",
     ];
     same.extend_from_slice(&RUN);
-    run_ok(&same);
+    synth_ok(&same);
     assert_same_tree(&full, &out);
 }
 

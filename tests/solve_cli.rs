@@ -13,6 +13,8 @@ use synth::dataset::manifest::Conventions;
 use synth::dataset::{ImageAnnotation, ModelRef, ObjectAnnotation};
 use synth::geometry::{Box2, box_corners, project_box_corners, vector19};
 
+use crate::util::{stderr, synth};
+
 /// A fresh, empty folder for one test.
 fn test_dir(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
@@ -21,17 +23,6 @@ fn test_dir(name: &str) -> PathBuf {
     let _ = fs::remove_dir_all(&dir);
     fs::create_dir_all(&dir).expect("temp dir");
     dir
-}
-
-fn synth(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_synth"))
-        .args(args)
-        .output()
-        .expect("run synth")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 fn read_lines(path: &Path) -> Vec<Value> {

@@ -64,6 +64,18 @@ impl TestCommand {
         self
     }
 
+    /// An environment variable for the run.
+    pub fn env(mut self, key: &str, value: &str) -> Self {
+        self.command.env(key, value);
+        self
+    }
+
+    /// A variable removed from the run's environment.
+    pub fn env_remove(mut self, key: &str) -> Self {
+        self.command.env_remove(key);
+        self
+    }
+
     /// Starts it in the background, output discarded, for a test that stops it mid-way.
     pub fn spawn(mut self) -> std::process::Child {
         self.command
