@@ -241,6 +241,38 @@ def test_joint_refinement_matches_scipy(tmp_path, flags, loss, f_scale, norm_res
         assert abs(f_s - K[0, 0]) < 0.15 * K[0, 0]
 
 
+# The conventions block of a manifest, as synth writes it (synth eval reads the manifest's
+# model list and its occlusion threshold).
+CONVENTIONS = {
+    "camera_axes": "OpenCV: x right, y down, z forward; X_cam = R X_obj + t",
+    "object_frame": "origin at the 3D box centre; +y up; front towards +z; +x = y cross z",
+    "units": "metres; angles in radians; focal length in pixels (f_px) and mm (f_mm)",
+    "pixel_coordinates": "continuous; pixel (i, j) covers [i, i+1) x [j, j+1), centre (i + 0.5, j + 0.5); boxes [x_min, y_min, x_max, y_max]",
+    "corner_order": "corner k = (sx dx/2, sy dy/2, sz dz/2), sx = +1 if k&1 else -1, sy = +1 if k&2 else -1, sz = +1 if k&4 else -1",
+    "vector19": "(u0, v0, ..., u7, v7) in pixels, then (dx, dy, dz) in metres",
+    "sensor_width_mm": 32.0,
+    "location_field": "float32 EXR, channels R, G, B = object X, Y, Z (metres) of the surface seen at the pixel centre; 0 on the background",
+    "depth": "float32 EXR, channel Y = camera z (metres), not the ray length; 0 on the background",
+    "mask": "PNG, 0 = background, k = instance_id k (8-bit; 16-bit past 255 objects)",
+    "occluded": "visib_fract < 0.9",
+    "truncated": "the amodal box leaves [0, width] x [0, height]"
+}
+
+
+def write_manifest(root, gt_lines):
+    """A manifest listing every model the ground-truth lines use, at models/<id>.obj."""
+    ids = sorted({o["model"]["id"]: o["category"] for l in gt_lines for o in l["objects"]}.items())
+    manifest = {
+        "generator": "synth", "synth_version": "0.1.0", "format_version": 1, "complete": True,
+        "seed": 0, "n": len(gt_lines), "adapter": "none", "exr_compression": "rle", "scene": {},
+        "conventions": CONVENTIONS,
+        "models": [{"id": i, "source": "test", "category": c, "variant": "test", "triangles": 1,
+                    "dims": [1.0, 1.0, 1.0], "file": f"models/{i}.obj", "pool_index": 0}
+                   for i, c in ids],
+    }
+    (root / "manifest.json").write_text(json.dumps(manifest))
+
+
 def test_eval_metrics_match_numpy(tmp_path):
     """`synth eval` on hand-written ground truth and predictions: every per-object error equals
     the paper's formula computed here with numpy and scipy (1e-9 relative)."""
@@ -260,7 +292,8 @@ def test_eval_metrics_match_numpy(tmp_path):
         uv = project(K, R, t, corners)
         box = [float(uv[:, 0].min()), float(uv[:, 1].min()), float(uv[:, 0].max()), float(uv[:, 1].max())]
         gt_lines.append({
-            "image_id": i, "rgb": "", "lf": "", "mask": "", "depth": "", "width": WIDTH, "height": HEIGHT,
+            "image_id": i, "rgb": f"rgb/{i:06d}.png", "lf": f"lf/{i:06d}.exr",
+            "mask": f"mask/{i:06d}.png", "depth": f"depth/{i:06d}.exr", "width": WIDTH, "height": HEIGHT,
             "f_px": K[0, 0], "f_mm": K[0, 0] * 32 / WIDTH, "K": K.tolist(), "seed": i,
             "objects": [{
                 "instance_id": 1, "category": "chair", "model": {"id": model_id, "source": "test"},
@@ -291,6 +324,7 @@ def test_eval_metrics_match_numpy(tmp_path):
             "projection": np.mean(np.linalg.norm(project(K, R, t, model) - project(K_p, R_p, t_p, model), axis=1)) / d_bbox,
         })
     (root / "annotations.jsonl").write_text("".join(json.dumps(l) + "\n" for l in gt_lines))
+    write_manifest(root, gt_lines)
     pred = tmp_path / "pred.jsonl"
     pred.write_text("".join(json.dumps(l) + "\n" for l in pred_lines))
     report_path = tmp_path / "eval.json"
