@@ -9,7 +9,7 @@ use serde_json::Value;
 
 use synth::check::{CheckOptions, check_dataset};
 
-use crate::util::{TempDir, stderr, synth};
+use crate::util::{TempDir, png_bomb, stderr, synth};
 
 /// Samples of the test dataset.
 const SAMPLES: &str = "6";
@@ -572,46 +572,11 @@ fn an_rgb_of_the_wrong_size_fails() {
     );
 }
 
-/// CRC-32 (IEEE) of PNG chunk type and data.
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut crc = u32::MAX;
-    for &b in bytes {
-        crc ^= u32::from(b);
-        for _ in 0..8 {
-            crc = if crc & 1 != 0 {
-                (crc >> 1) ^ 0xEDB8_8320
-            } else {
-                crc >> 1
-            };
-        }
-    }
-    !crc
-}
-
-/// A PNG chunk: length, type, data, CRC.
-fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
-    let mut out = (data.len() as u32).to_be_bytes().to_vec();
-    let mut body = kind.to_vec();
-    body.extend_from_slice(data);
-    out.extend_from_slice(&body);
-    out.extend_from_slice(&crc32(&body).to_be_bytes());
-    out
-}
-
 #[test]
 fn a_decompression_bomb_fails_fast() {
-    // A 1-bit 22000 x 22000 PNG: a few dozen bytes that expand to 1.4 GB of RGB.
-    let mut ihdr = 22_000u32.to_be_bytes().to_vec();
-    ihdr.extend_from_slice(&22_000u32.to_be_bytes());
-    ihdr.extend_from_slice(&[1, 0, 0, 0, 0]);
-    // An empty stored zlib stream is enough: the header alone must stop the decode.
-    let idat = [
-        0x78, 0x01, 0x01, 0x00, 0x00, 0xff, 0xff, 0x00, 0x00, 0x00, 0x01,
-    ];
-    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
-    png.extend(chunk(b"IHDR", &ihdr));
-    png.extend(chunk(b"IDAT", &idat));
-    png.extend(chunk(b"IEND", &[]));
+    // A 1-bit greyscale 22000 x 22000 PNG: a few dozen bytes that expand to 1.4 GB of RGB; the
+    // header alone must stop the decode.
+    let png = png_bomb(22_000, 22_000, 1, 0);
     let started = std::time::Instant::now();
     let (_dir, code, report) = damaged("check-bomb", |root| {
         fs::write(root.join("rgb/000004.png"), &png).expect("write");

@@ -21,7 +21,7 @@ use synth::mesh::normalise::{Axis, AxisConvention, SizePrior};
 use synth::mesh::obj::{FALLBACK_BASE_COLOR, decode_text, write_obj};
 use synth::procedural;
 
-use crate::util::{TempDir, stderr, synth};
+use crate::util::{TempDir, png_bomb, stderr, synth};
 
 /// Largest relative difference between a normalised extent and the catalog's.
 const SIZE_TOLERANCE_RATIO: f64 = 0.01;
@@ -983,44 +983,6 @@ fn tetra_obj(scale: f64) -> String {
     format!(
         "v 0 0 0\nv {scale} 0 0\nv 0 {scale} 0\nv 0 0 {scale}\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
     )
-}
-
-/// CRC-32 (IEEE) of a PNG chunk's type and data.
-fn png_crc32(bytes: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for &b in bytes {
-        crc ^= u32::from(b);
-        for _ in 0..8 {
-            crc = if crc & 1 == 1 {
-                (crc >> 1) ^ 0xEDB8_8320
-            } else {
-                crc >> 1
-            };
-        }
-    }
-    !crc
-}
-
-/// A PNG that claims `width x height` pixels (bit depth and colour type as given) with a few
-/// bytes of image data: under 100 bytes, whatever it claims. Decoding it would fail on the
-/// data, so only a bound checked from the header refuses it with the size in the message.
-pub fn png_bomb(width: u32, height: u32, bit_depth: u8, color_type: u8) -> Vec<u8> {
-    let mut bytes = b"\x89PNG\r\n\x1a\n".to_vec();
-    let mut chunk = |kind: &[u8; 4], data: &[u8]| {
-        bytes.extend((data.len() as u32).to_be_bytes());
-        let mut body = kind.to_vec();
-        body.extend(data);
-        bytes.extend(&body);
-        bytes.extend(png_crc32(&body).to_be_bytes());
-    };
-    let mut header = Vec::new();
-    header.extend(width.to_be_bytes());
-    header.extend(height.to_be_bytes());
-    header.extend([bit_depth, color_type, 0, 0, 0]);
-    chunk(b"IHDR", &header);
-    chunk(b"IDAT", &[0x78, 0x9C, 0x03, 0x00]);
-    chunk(b"IEND", &[]);
-    bytes
 }
 
 /// Creates a FIFO with the system's `mkfifo`.

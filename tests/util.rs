@@ -175,3 +175,41 @@ pub fn assert_same_tree(expected: &Path, actual: &Path) {
         assert!(x == y, "{path} differs");
     }
 }
+
+/// CRC-32 (IEEE) of a PNG chunk's type and data.
+fn png_crc32(bytes: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in bytes {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 == 1 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+/// A PNG that claims `width x height` pixels (bit depth and colour type as given) with a few
+/// bytes of image data: under 100 bytes, whatever it claims. Decoding it would fail on the
+/// data, so only a bound checked from the header refuses it with the size in the message.
+pub fn png_bomb(width: u32, height: u32, bit_depth: u8, color_type: u8) -> Vec<u8> {
+    let mut bytes = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut chunk = |kind: &[u8; 4], data: &[u8]| {
+        bytes.extend((data.len() as u32).to_be_bytes());
+        let mut body = kind.to_vec();
+        body.extend(data);
+        bytes.extend(&body);
+        bytes.extend(png_crc32(&body).to_be_bytes());
+    };
+    let mut header = Vec::new();
+    header.extend(width.to_be_bytes());
+    header.extend(height.to_be_bytes());
+    header.extend([bit_depth, color_type, 0, 0, 0]);
+    chunk(b"IHDR", &header);
+    chunk(b"IDAT", &[0x78, 0x9C, 0x03, 0x00]);
+    chunk(b"IEND", &[]);
+    bytes
+}
