@@ -54,7 +54,7 @@ fn sample_view(c: &mut Criterion) {
     c.bench_function("sample_view", |b| {
         b.iter(|| {
             index += 1;
-            let mut rng = rng_from_seed(sample_seed(1, index));
+            let mut rng = rng_from_seed(sample_seed(1, 0, index));
             black_box(spec.sample_view(&mut rng, dims))
         });
     });

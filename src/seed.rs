@@ -1,9 +1,13 @@
 //! Seed derivation: how every random stream in synth is keyed.
 //!
 //! Sample `i` of a run with seed `s` draws all of its randomness from an RNG seeded by
-//! `derive_seed(&[s, Stream::Sample, i])` alone, so a sample is the same whatever the shard
-//! split, thread count or resume point. Other streams (the procedural model pool, ...) use their
-//! own [`Stream`] tag so that they never share numbers with the samples.
+//! `derive_seed(s, Stream::Sample, &[k, i])` alone, where `k` is the run's *draw key*: a hash of
+//! what the run draws from (its categories and its model pool, see [`draw_key`]). So a sample is
+//! the same whatever the shard split, thread count or resume point, and runs that draw from
+//! different things (a chair run and a table run, two model libraries) draw different focal
+//! lengths, poses, lights and backgrounds for the same run seed and index. Other streams (the
+//! procedural model pool, ...) use their own [`Stream`] tag so that they never share numbers
+//! with the samples.
 
 use rand::SeedableRng as _;
 use rand_chacha::ChaCha8Rng;
@@ -24,6 +28,8 @@ pub enum Stream {
     Noise = 0x4e4f_4953,
     /// Sensor noise added to a sample's RGB image (`[randomisation]`).
     SensorNoise = 0x534e_5352,
+    /// The draw key of a run ([`draw_key`]).
+    DrawKey = 0x4452_4157,
 }
 
 /// SplitMix64's finaliser: a bijective 64-bit mix with full avalanche.
@@ -48,9 +54,16 @@ pub fn rng_from_seed(seed: u64) -> SynthRng {
     SynthRng::seed_from_u64(seed)
 }
 
-/// The seed of sample `index` of a run with seed `run_seed`.
-pub fn sample_seed(run_seed: u64, index: u64) -> u64 {
-    derive_seed(run_seed, Stream::Sample, &[index])
+/// The draw key of a run: a hash of the words that describe what it draws from (for
+/// `synth generate`, its categories and model pool: `generate::GenerateConfig::draw_key`).
+/// Independent of the run seed, so that a manifest's key can be checked on its own.
+pub fn draw_key(parts: &[u64]) -> u64 {
+    derive_seed(0, Stream::DrawKey, parts)
+}
+
+/// The seed of sample `index` of a run with seed `run_seed` and draw key `draw_key`.
+pub fn sample_seed(run_seed: u64, draw_key: u64, index: u64) -> u64 {
+    derive_seed(run_seed, Stream::Sample, &[draw_key, index])
 }
 
 #[cfg(test)]
@@ -59,10 +72,13 @@ mod tests {
 
     #[test]
     fn seeds_differ_by_index_stream_and_run() {
-        let a = sample_seed(1, 0);
-        assert_ne!(a, sample_seed(1, 1));
-        assert_ne!(a, sample_seed(2, 0));
-        assert_ne!(a, derive_seed(1, Stream::ModelPool, &[0]));
-        assert_eq!(a, sample_seed(1, 0));
+        let a = sample_seed(1, 7, 0);
+        assert_ne!(a, sample_seed(1, 7, 1));
+        assert_ne!(a, sample_seed(2, 7, 0));
+        assert_ne!(a, sample_seed(1, 8, 0));
+        assert_ne!(a, derive_seed(1, Stream::ModelPool, &[7, 0]));
+        assert_eq!(a, sample_seed(1, 7, 0));
+        assert_ne!(draw_key(&[1, 2]), draw_key(&[2, 1]));
+        assert_ne!(draw_key(&[1]), draw_key(&[1, 0]));
     }
 }

@@ -213,6 +213,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
         format_version: MANIFEST_FORMAT_VERSION,
         complete: true,
         seed: 7,
+        draw_key: None,
         n: scenes.len() as u64,
         shard: None,
         adapter: "ray casting".into(),

@@ -466,3 +466,46 @@ fn a_dangling_out_symlink_is_a_clear_error() {
         assert!(!target.exists());
     }
 }
+
+#[test]
+fn runs_of_different_categories_draw_different_views_for_one_seed() {
+    // Sample i's seed is keyed by what the run draws from, so per-category datasets made with
+    // the same run seed are not copies of one another's focal lengths and poses when merged.
+    let dir = TempDir::new("draw-key");
+    let mut f_mm_by_category: Vec<Vec<f64>> = Vec::new();
+    let mut keys = Vec::new();
+    for category in ["chair", "table", "sofa", "bed", "car"] {
+        let out = dir.path().join(category);
+        let args = ["--category", category, "--n", "6", "--size", "64x48"];
+        generate(&out, &args);
+        let manifest: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("manifest.json")).expect("read"))
+                .expect("json");
+        keys.push(manifest["draw_key"].as_str().expect("draw key").to_owned());
+        f_mm_by_category.push(
+            read_annotations(&out)
+                .expect("annotations")
+                .iter()
+                .map(|a| a.f_mm)
+                .collect(),
+        );
+        // The key is a function of the settings: a second run has the same one.
+        let again = dir.path().join(format!("{category}-again"));
+        generate(&again, &args);
+        assert!(
+            tree(&out) == tree(&again),
+            "{category}: same seed, same bytes"
+        );
+    }
+    for a in 0..keys.len() {
+        for b in a + 1..keys.len() {
+            assert_ne!(keys[a], keys[b]);
+            let shared = f_mm_by_category[a]
+                .iter()
+                .zip(&f_mm_by_category[b])
+                .filter(|(x, y)| x == y)
+                .count();
+            assert_eq!(shared, 0, "categories {a} and {b} share focal lengths");
+        }
+    }
+}

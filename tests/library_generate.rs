@@ -105,7 +105,7 @@ fn real_models_render_self_consistently_at_catalog_size() {
             "--models",
             s(&models),
             "--n",
-            "6",
+            "9",
             "--size",
             "128x96",
             "--seed",
@@ -180,7 +180,7 @@ fn real_models_render_self_consistently_at_catalog_size() {
         }
 
         let annotations = read_annotations(&out).expect("annotations");
-        assert_eq!(annotations.len(), 6);
+        assert_eq!(annotations.len(), 9);
         for a in &annotations {
             let o = &a.objects[0];
             let info = manifest
@@ -366,7 +366,7 @@ fn weighted_draws_follow_the_weights() {
     let sampler = ModelSampler::weighted(&weights(&[3.0, 1.0]), "test").expect("valid");
     let draws: u64 = 400;
     let first = (0..draws)
-        .filter(|&i| draw_model_index(&sampler, 17, i) == 0)
+        .filter(|&i| draw_model_index(&sampler, 17, 5, i) == 0)
         .count() as f64;
     let p = 0.75;
     let sigma = (p * (1.0 - p) / draws as f64).sqrt();
@@ -379,13 +379,13 @@ fn weighted_draws_follow_the_weights() {
     // The draw is a function of (seed, i).
     for i in 0..50 {
         assert_eq!(
-            draw_model_index(&sampler, 17, i),
-            draw_model_index(&sampler, 17, i)
+            draw_model_index(&sampler, 17, 5, i),
+            draw_model_index(&sampler, 17, 5, i)
         );
     }
     // A zero weight is never drawn.
     let sampler = ModelSampler::weighted(&weights(&[3.0, 0.0, 1.0]), "test").expect("valid");
-    assert!((0..draws).all(|i| draw_model_index(&sampler, 3, i) != 1));
+    assert!((0..draws).all(|i| draw_model_index(&sampler, 3, 5, i) != 1));
     // Invalid weights are rejected.
     for bad in [&[1.0, -0.5][..], &[f64::NAN, 1.0], &[0.0, 0.0]] {
         assert!(matches!(

@@ -398,8 +398,12 @@ fn one_object_per_image_draws_the_model_index_then_the_view() {
     let manifest: Manifest =
         serde_json::from_slice(&std::fs::read(out.join("manifest.json")).expect("manifest"))
             .expect("parse manifest");
+    let draw_key = u64::from_str_radix(manifest.draw_key.as_deref().expect("draw key"), 16)
+        .expect("16 hex digits");
     for a in read_annotations(&out).expect("annotations") {
-        let mut rng = rng_from_seed(sample_seed(13, a.image_id));
+        let seed = sample_seed(13, draw_key, a.image_id);
+        assert_eq!(a.seed, seed, "the annotation records the sample's seed");
+        let mut rng = rng_from_seed(seed);
         let index = rng.random_range(0..u64::from(scene.objects().procedural_models));
         let model = manifest
             .models

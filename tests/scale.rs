@@ -522,3 +522,46 @@ fn merging_a_folder_that_is_not_a_shard_says_so() {
         "nothing written: {err}"
     );
 }
+
+#[test]
+fn a_format_1_dataset_is_not_resumed_with_other_samples() {
+    // Format 1 seeded its samples by the run seed and the index alone; continuing it with
+    // draw-keyed seeds would mix two runs in one dataset, so resume refuses, touching nothing.
+    let dir = TempDir::new("resume-format-1");
+    let out = dir.path().join("out");
+    generate_into(&out, &[]);
+    interrupt_after(&out, 4);
+    let path = out.join("manifest.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
+    manifest["format_version"] = 1.into();
+    manifest.as_object_mut().expect("object").remove("draw_key");
+    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
+    let before = tree(&out);
+    let output = synth(&resume_args(&out));
+    let err = stderr(&output);
+    assert_eq!(output.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("format_version 1"), "{err}");
+    assert!(err.contains("manifest.json"), "{err}");
+    assert!(tree(&out) == before);
+}
+
+#[test]
+fn a_changed_draw_key_is_not_resumed() {
+    let dir = TempDir::new("resume-draw-key");
+    let out = dir.path().join("out");
+    generate_into(&out, &[]);
+    interrupt_after(&out, 4);
+    let path = out.join("manifest.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
+    manifest["draw_key"] = "0123456789abcdef".into();
+    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
+    let before = tree(&out);
+    let output = synth(&resume_args(&out));
+    let err = stderr(&output);
+    assert_eq!(output.status.code(), Some(2), "{err}");
+    assert!(err.contains("draw key is 0123456789abcdef"), "{err}");
+    assert!(tree(&out) == before);
+}

@@ -315,7 +315,8 @@ fn overrides_are_validated() {
 #[test]
 fn sampling_is_deterministic_for_a_seed() {
     let spec = SceneSpec::preset("chair").expect("preset");
-    let draw = |seed: u64| spec.sample_view(&mut rng_from_seed(sample_seed(seed, 5)), chair_dims());
+    let draw =
+        |seed: u64| spec.sample_view(&mut rng_from_seed(sample_seed(seed, 0, 5)), chair_dims());
     assert_eq!(draw(1), draw(1));
     assert_ne!(draw(1), draw(2));
 }
@@ -352,7 +353,8 @@ fn box_centre_projects_onto_the_placement_pixel_and_the_view_matches() {
         let preset = SceneSpec::preset(name).expect("preset");
         for (which, scene) in [(name, &preset), ("truncating", &spec)] {
             for i in 0..200 {
-                let view = scene.sample_view(&mut rng_from_seed(sample_seed(11, i)), chair_dims());
+                let view =
+                    scene.sample_view(&mut rng_from_seed(sample_seed(11, 0, i)), chair_dims());
                 let centre = project_object_point(&view.intrinsics, &view.pose, &Vector3::zeros())
                     .expect("centre in front of the camera");
                 assert!(
@@ -382,7 +384,7 @@ fn distance_times_apparent_size_over_focal_is_constant() {
     let dims = chair_dims();
     let mut focal_px = Vec::new();
     for i in 0..500 {
-        let view = spec.sample_view(&mut rng_from_seed(sample_seed(3, i)), dims);
+        let view = spec.sample_view(&mut rng_from_seed(sample_seed(3, 0, i)), dims);
         let ratio = view.distance_m * view.apparent_size / view.intrinsics.f_px;
         let expected = dims.norm() / view.intrinsics.diagonal_px();
         assert!(
@@ -413,7 +415,7 @@ fn near_clearance_keeps_the_box_in_front_of_the_camera() {
     let spec = SceneSpec::from_toml_str(text, "near").expect("scene");
     let dims = chair_dims();
     for i in 0..200 {
-        let view = spec.sample_view(&mut rng_from_seed(sample_seed(9, i)), dims);
+        let view = spec.sample_view(&mut rng_from_seed(sample_seed(9, 0, i)), dims);
         let depth = view.pose.translation.z - dims.norm() / 2.0;
         assert!(
             depth >= 0.1 * dims.norm() - 1e-9,
@@ -436,7 +438,7 @@ fn focal_samples_stay_in_bounds_and_the_log_uniform_median_is_the_geometric_mean
     };
     let mut f_mm: Vec<f64> = (0..DRAWS)
         .map(|i| {
-            spec.sample_view(&mut rng_from_seed(sample_seed(21, i)), chair_dims())
+            spec.sample_view(&mut rng_from_seed(sample_seed(21, 0, i)), chair_dims())
                 .intrinsics
                 .f_mm()
         })
@@ -469,10 +471,10 @@ fn backgrounds_are_deterministic_and_vary_with_the_seed() {
     let mut images = Vec::new();
     for i in 0..60 {
         let background = spec
-            .sample_view(&mut rng_from_seed(sample_seed(8, i)), chair_dims())
+            .sample_view(&mut rng_from_seed(sample_seed(8, 0, i)), chair_dims())
             .background;
         let again = spec
-            .sample_view(&mut rng_from_seed(sample_seed(8, i)), chair_dims())
+            .sample_view(&mut rng_from_seed(sample_seed(8, 0, i)), chair_dims())
             .background;
         assert_eq!(background, again);
         let image = background.render(96, 64);

@@ -43,7 +43,8 @@ pub struct GenerateArgs {
     /// Number of samples of the whole run (all shards), a positive integer [default: 100].
     #[arg(long, allow_hyphen_values = true, value_name = "N")]
     pub n: Option<String>,
-    /// Run seed, an integer in 0..2^64: sample i depends only on (seed, i) [default: 0].
+    /// Run seed, an integer in 0..2^64: sample i depends only on (seed, the run's draw key, i)
+    /// [default: 0].
     #[arg(long, allow_hyphen_values = true)]
     pub seed: Option<String>,
     /// Dataset root [default: generated/CATEGORY, or generated/CATEGORY/shard-K-of-N].

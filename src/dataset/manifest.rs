@@ -5,8 +5,9 @@ use serde::{Deserialize, Serialize};
 use crate::camera::SENSOR_WIDTH_MM;
 use crate::category::Category;
 
-/// The manifest's format version; bumped when a key changes meaning.
-pub const MANIFEST_FORMAT_VERSION: u32 = 1;
+/// The manifest's format version; bumped when a key changes meaning. 2: each sample's seed is
+/// keyed by the run's `draw_key` too (format 1 datasets read the same; they cannot be resumed).
+pub const MANIFEST_FORMAT_VERSION: u32 = 2;
 
 /// The words before the threshold in [`Conventions::occluded`]: `visib_fract < 0.9`.
 const OCCLUDED_RULE_PREFIX: &str = "visib_fract < ";
@@ -218,6 +219,12 @@ pub struct Manifest {
     pub complete: bool,
     /// The run seed.
     pub seed: u64,
+    /// The run's draw key as 16 hex digits: with `seed` and the image id, it keys each sample's
+    /// seed (`synth::seed::sample_seed`), and it hashes what the run draws from (its categories
+    /// and model pool; `GenerateConfig::draw_key`). Absent in format 1, whose samples were seeded
+    /// by `seed` and the image id alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub draw_key: Option<String>,
     /// Number of samples of the whole run.
     pub n: u64,
     /// The shard this dataset holds; absent for a whole run.

@@ -114,6 +114,8 @@ pub fn merged_manifest(shards: &[PathBuf]) -> Result<Manifest, MergeError> {
     let mut adapters: Vec<String> = Vec::new();
     for (index, (root, m)) in &by_index {
         let same_run = m.seed == first.seed
+            && m.draw_key == first.draw_key
+            && m.format_version == first.format_version
             && m.n == first.n
             && m.scene == first.scene
             && m.exr_compression == first.exr_compression

@@ -6,7 +6,8 @@
 //! the sink in index order. [`generate`] writes into a [`DiskSink`] (the dataset layout: the
 //! encoder threads encode and write PNG and EXR files atomically, the collector appends the
 //! annotation lines); [`generate_into`] takes any sink. The queue bounds
-//! memory, and rendering overlaps encoding. Sample `i` depends only on `(seed, i)`.
+//! memory, and rendering overlaps encoding. Sample `i` depends only on `(seed, draw key, i)`
+//! ([`GenerateConfig::draw_key`]).
 
 mod backgrounds;
 pub mod effects;
@@ -191,6 +192,17 @@ impl GenerateConfig {
             }
         })?;
         crate::scene::validate::validate(&scene, &path.display().to_string())?;
+        if manifest.format_version < MANIFEST_FORMAT_VERSION {
+            return Err(GenerateError::ResumeMismatch {
+                path,
+                detail: format!(
+                    "format_version {} seeds its samples without a draw key, so this synth \
+                     would not continue it with the same samples; resume it with the synth \
+                     {} that began it, or start a new run",
+                    manifest.format_version, manifest.synth_version
+                ),
+            });
+        }
         Ok(Self {
             exr_compression: manifest.exr_compression,
             lf_precision: manifest.lf_precision,
@@ -202,6 +214,37 @@ impl GenerateConfig {
             resume: true,
             ..Self::new(scene, manifest.n, manifest.seed, out_dir)
         })
+    }
+
+    /// The run's draw key ([`crate::seed::draw_key`]): a hash of what its samples draw from,
+    /// which keys every sample's seed beside the run seed and the index. Its words, in order:
+    /// the model source (0 for the procedural pool, 1 for a library); for the procedural pool the
+    /// scene's category id, its `procedural_models` and, per category with a weight in
+    /// `[objects.mix]`, the category id and the weight's bits; for a library its category id
+    /// and its fingerprint (the manifest's `library.fingerprint`: every model's id, source,
+    /// weight and contents). So runs of different categories or model pools draw different
+    /// views for the same run seed, and the shards and resumes of one run the same.
+    pub fn draw_key(&self) -> u64 {
+        let objects = self.scene.objects();
+        let mut words = Vec::new();
+        match self.models.library() {
+            None => {
+                words.extend([0, u64::from(objects.category.id())]);
+                words.push(u64::from(objects.procedural_models));
+                for category in Category::ALL {
+                    let weight = objects.mix.weight(category);
+                    if weight != 0.0 {
+                        words.extend([u64::from(category.id()), weight.to_bits()]);
+                    }
+                }
+            }
+            Some(library) => {
+                let record = library.record();
+                words.extend([1, u64::from(record.category.id())]);
+                words.push(u64::from_str_radix(&record.fingerprint, 16).unwrap_or(0));
+            }
+        }
+        crate::seed::draw_key(&words)
     }
 
     /// The sample indices this configuration renders.
@@ -405,6 +448,7 @@ fn manifest_of(
         format_version: MANIFEST_FORMAT_VERSION,
         complete,
         seed: config.seed,
+        draw_key: Some(format!("{:016x}", config.draw_key())),
         n: config.n,
         shard: config.shard.map(|s| ShardInfo {
             index: s.index,
@@ -685,23 +729,38 @@ fn check_resumed_library(config: &GenerateConfig) -> Result<(), GenerateError> {
         }
     }
     match (&manifest.library, config.models.library()) {
-        (None, None) => Ok(()),
-        (Some(recorded), Some(library)) => Ok(library.check_matches(recorded)?),
-        (Some(recorded), None) => Err(GenerateError::ResumeMismatch {
-            path,
-            detail: format!(
-                "the run draws from the model library {}, not procedural models",
-                recorded.dir
-            ),
-        }),
-        (None, Some(library)) => Err(GenerateError::ResumeMismatch {
-            path,
-            detail: format!(
-                "the run draws procedural models, not the library {}",
-                library.record().dir
-            ),
-        }),
+        (None, None) => {}
+        (Some(recorded), Some(library)) => library.check_matches(recorded)?,
+        (Some(recorded), None) => {
+            return Err(GenerateError::ResumeMismatch {
+                path,
+                detail: format!(
+                    "the run draws from the model library {}, not procedural models",
+                    recorded.dir
+                ),
+            });
+        }
+        (None, Some(library)) => {
+            return Err(GenerateError::ResumeMismatch {
+                path,
+                detail: format!(
+                    "the run draws procedural models, not the library {}",
+                    library.record().dir
+                ),
+            });
+        }
     }
+    let draw_key = format!("{:016x}", config.draw_key());
+    if manifest.draw_key.as_deref() != Some(draw_key.as_str()) {
+        return Err(GenerateError::ResumeMismatch {
+            path,
+            detail: format!(
+                "the run's draw key is {}, and these settings give {draw_key}",
+                manifest.draw_key.as_deref().unwrap_or("absent")
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// Generates the pool model with cache key `key` (see [`model_key`]) and describes it.
@@ -823,7 +882,7 @@ fn render_sample(
     sampler: &ModelSampler,
     sink: &impl SampleSink,
 ) -> Result<(Job, Duration, Duration), GenerateError> {
-    let seed = sample_seed(config.seed, image_id);
+    let seed = sample_seed(config.seed, config.draw_key(), image_id);
     let mut rng = rng_from_seed(seed);
     let count = draw_object_count(config, &mut rng);
     let keys: Vec<u64> = (0..count)

@@ -1,6 +1,6 @@
 //! The run's models and where they come from: the category's procedural pool, or a library of
 //! model files (`--models DIR`). Either way a sample draws a model index with a
-//! [`ModelSampler`] from its own RNG, so sample `i` depends only on `(seed, i)`; models are
+//! [`ModelSampler`] from its own RNG, so sample `i` depends only on `(seed, draw key, i)`; models are
 //! built (or loaded) on first use, written into the dataset's `models/`, uploaded once, and
 //! kept within a memory budget by evicting the least recently used. A model is a pure function
 //! of the run seed and its index (procedural) or of its file and the loader options (library),
@@ -195,11 +195,16 @@ impl ModelSampler {
 }
 
 /// The model index sample `image_id` of a one-object run (`objects.min = objects.max = 1`) with
-/// seed `run_seed` draws: the first draw from the sample's RNG, exactly as `synth generate`
-/// makes it. With several objects per image the count may be drawn first (see
-/// `generate::render_sample`).
-pub fn draw_model_index(sampler: &ModelSampler, run_seed: u64, image_id: u64) -> usize {
-    let mut rng = rng_from_seed(sample_seed(run_seed, image_id));
+/// seed `run_seed` and draw key `draw_key` ([`super::GenerateConfig::draw_key`]) draws: the first
+/// draw from the sample's RNG, exactly as `synth generate` makes it. With several objects per
+/// image the count may be drawn first (see `generate::render_sample`).
+pub fn draw_model_index(
+    sampler: &ModelSampler,
+    run_seed: u64,
+    draw_key: u64,
+    image_id: u64,
+) -> usize {
+    let mut rng = rng_from_seed(sample_seed(run_seed, draw_key, image_id));
     sampler.draw(&mut rng)
 }
 

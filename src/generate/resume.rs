@@ -4,7 +4,7 @@
 //! Invariant that makes this sound: a sample's files are renamed into place before its
 //! annotation line is appended, and lines are appended in index order. So every complete line
 //! names a complete sample, and the samples after the last line are redone from scratch (their
-//! bytes depend only on the seed and the index).
+//! bytes depend only on the seed, the draw key and the index).
 
 use std::collections::BTreeSet;
 use std::fs;
