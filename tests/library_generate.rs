@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use synth::dataset::manifest::Manifest;
 use synth::dataset::read_annotations;
-use synth::generate::{LibraryError, ModelSampler, draw_model_index};
+use synth::generate::{ModelSampler, WeightsError, draw_model_index};
 use synth::mesh::library::{CatalogChoice, LoadOptions, ScaleFrom, load_model};
 use synth::verify::check_sample;
 
@@ -390,7 +390,7 @@ fn weighted_draws_follow_the_weights() {
     for bad in [&[1.0, -0.5][..], &[f64::NAN, 1.0], &[0.0, 0.0]] {
         assert!(matches!(
             ModelSampler::weighted(&weights(bad), "test"),
-            Err(LibraryError::InvalidWeight { .. } | LibraryError::AllWeightsZero { .. })
+            Err(WeightsError::InvalidWeight { .. } | WeightsError::AllWeightsZero { .. })
         ));
     }
 }

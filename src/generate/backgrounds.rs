@@ -22,7 +22,7 @@ use image::RgbImage;
 use image::imageops::FilterType;
 
 use super::effects::{crop_fractions, resample_crop};
-use super::models::Fingerprint;
+use super::fingerprint::Fingerprint;
 use crate::dataset::manifest::{BackgroundFileRecord, BackgroundsRecord};
 use crate::mesh::image_decode::{self, RGB8_BYTES_PER_PIXEL};
 use crate::scene::PhotoCrop;

@@ -11,7 +11,10 @@
 
 mod backgrounds;
 pub mod effects;
-mod models;
+mod fingerprint;
+mod model_cache;
+mod model_library;
+mod model_sampler;
 mod process;
 mod resume;
 
@@ -20,9 +23,10 @@ pub use backgrounds::{
     BACKGROUND_EXTENSIONS, BackgroundError, BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES,
     MAX_BACKGROUND_DEPTH,
 };
-pub use models::{
-    DEFAULT_MODEL_CACHE_BYTES, LibraryError, LibrarySpec, ModelSampler, ModelSource, ModelWeights,
-    RunLibrary, WeightLine, dataset_model_ids, draw_model_index, read_weights_file,
+pub use model_cache::DEFAULT_MODEL_CACHE_BYTES;
+pub use model_library::{LibraryError, LibrarySpec, ModelSource, RunLibrary, dataset_model_ids};
+pub use model_sampler::{
+    ModelSampler, ModelWeights, WeightLine, WeightsError, draw_model_index, read_weights_file,
 };
 pub mod sample;
 pub use process::{peak_rss_bytes, process_cpu_time};
@@ -555,7 +559,7 @@ fn run<S: SampleSink>(
         .models
         .sampler(config.scene.objects().procedural_models);
 
-    let mut pool = models::ModelCache::new(config.model_cache_bytes);
+    let mut pool = model_cache::ModelCache::new(config.model_cache_bytes);
     let stop = AtomicBool::new(false);
     let first_error: Mutex<Option<(u64, GenerateError)>> = Mutex::new(None);
     let record_error = |image_id: u64, error: GenerateError| {
@@ -877,7 +881,7 @@ fn draw_category(config: &GenerateConfig, rng: &mut SynthRng) -> Category {
 fn render_sample(
     config: &GenerateConfig,
     renderer: &mut Renderer,
-    pool: &mut models::ModelCache,
+    pool: &mut model_cache::ModelCache,
     image_id: u64,
     sampler: &ModelSampler,
     sink: &impl SampleSink,

@@ -265,7 +265,7 @@ impl SampleSink for DiskSink<'_> {
     }
 
     fn model(&self, info: &ModelInfo, mesh: &Mesh) -> Result<(), GenerateError> {
-        super::models::write_model(self.config, info, mesh)
+        super::model_cache::write_model(self.config, info, mesh)
     }
 
     fn sample(&self, sample: Sample<'_>) -> Result<DiskReceipt, GenerateError> {

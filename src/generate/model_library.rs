@@ -1,13 +1,6 @@
-//! The run's models and where they come from: the category's procedural pool, or a library of
-//! model files (`--models DIR`). Either way a sample draws a model index with a
-//! [`ModelSampler`] from its own RNG, so sample `i` depends only on `(seed, draw key, i)`; models are
-//! built (or loaded) on first use, written into the dataset's `models/`, uploaded once, and
-//! kept within a memory budget by evicting the least recently used. A model is a pure function
-//! of the run seed and its index (procedural) or of its file and the loader options (library),
-//! so an evicted model comes back bit for bit when a later sample draws it again.
+//! The run's model source and running a model library (`--models DIR`) with its fingerprints.
 //!
-//! # Libraries
-//!
+//! A run draws from the category's procedural pool or from a library ([`ModelSource`]).
 //! [`RunLibrary::load`] loads every model of the category at start, in parallel: that is what
 //! validates the directory (the `--on-bad-model` policy acts before anything is written) and
 //! what gives each model its fingerprint (a hash of the normalised mesh, materials and texels)
@@ -20,15 +13,15 @@
 //! as file names: extension dropped, `/` as `-`, every other character outside
 //! `[A-Za-z0-9_-]` as `_`, and `-2`, `-3`, ... appended in id order where two would collide.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use rand::RngExt as _;
 use rayon::prelude::*;
 
-use super::{GenerateConfig, GenerateError};
+use super::fingerprint::{Fingerprint, mesh_fingerprint};
+use super::model_sampler::{ModelSampler, ModelWeights, WeightsError, read_weights_file};
 use crate::category::Category;
 use crate::dataset::manifest::{LibraryModelRecord, LibraryRecord, ModelInfo, SkippedModelRecord};
 use crate::mesh::Mesh;
@@ -36,11 +29,6 @@ use crate::mesh::library::{
     self, Catalog, CatalogChoice, LibraryOptions, LoadError, LoadOptions, OnBadModel, ScaleFrom,
 };
 use crate::mesh::normalise::{Axis, AxisConvention, SizePrior};
-use crate::render::{ModelHandle, Renderer};
-use crate::seed::{rng_from_seed, sample_seed};
-
-/// Default budget for cached models, CPU and GPU copies together.
-pub const DEFAULT_MODEL_CACHE_BYTES: u64 = 256 << 20;
 
 /// Bytes per texel of a decoded RGBA8 texture.
 const TEXEL_BYTES: u64 = 4;
@@ -96,118 +84,6 @@ impl ModelSource {
     }
 }
 
-/// Draws model indices: uniformly, or in proportion to weights.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ModelSampler {
-    /// Number of models.
-    count: usize,
-    /// Running sums of the weights; empty for a uniform draw.
-    cumulative: Vec<f64>,
-}
-
-impl ModelSampler {
-    /// Every one of `count` models equally likely.
-    pub fn uniform(count: usize) -> Self {
-        Self {
-            count,
-            cumulative: Vec::new(),
-        }
-    }
-
-    /// Models drawn in proportion to `weights` (`(id, weight)`, the ids only for messages).
-    /// Weights must be finite and non-negative, and at least one positive; `origin` names
-    /// where they came from in the error. Equal weights draw exactly as [`Self::uniform`].
-    pub fn weighted(weights: &[(String, f64)], origin: &str) -> Result<Self, LibraryError> {
-        for (id, weight) in weights {
-            if !(weight.is_finite() && *weight >= 0.0) {
-                return Err(LibraryError::InvalidWeight {
-                    origin: origin.to_owned(),
-                    id: id.clone(),
-                    weight: *weight,
-                });
-            }
-        }
-        if weights.is_empty() || weights.iter().all(|(_, w)| *w == 0.0) {
-            return Err(LibraryError::AllWeightsZero {
-                origin: origin.to_owned(),
-            });
-        }
-        let first = weights[0].1;
-        if weights.iter().all(|(_, w)| *w == first) {
-            return Ok(Self::uniform(weights.len()));
-        }
-        let mut sum = 0.0;
-        let cumulative = weights
-            .iter()
-            .map(|(_, w)| {
-                sum += w;
-                sum
-            })
-            .collect();
-        Ok(Self {
-            count: weights.len(),
-            cumulative,
-        })
-    }
-
-    /// The number of models.
-    pub fn count(&self) -> usize {
-        self.count
-    }
-
-    /// The probability of drawing model `index`.
-    pub fn probability(&self, index: usize) -> f64 {
-        if index >= self.count {
-            return 0.0;
-        }
-        match self.cumulative.last() {
-            None => 1.0 / self.count as f64,
-            Some(total) => {
-                let before = if index == 0 {
-                    0.0
-                } else {
-                    self.cumulative[index - 1]
-                };
-                (self.cumulative[index] - before) / total
-            }
-        }
-    }
-
-    /// Draws one model index. A uniform draw takes one `random_range(0..count)`, a weighted
-    /// one a `random::<f64>()` scaled by the total weight; zero-weight models are never drawn.
-    pub fn draw(&self, rng: &mut impl rand::Rng) -> usize {
-        let Some(&total) = self.cumulative.last() else {
-            return rng.random_range(0..self.count as u64) as usize;
-        };
-        let x = rng.random::<f64>() * total;
-        // The first model whose running sum exceeds x; a zero weight repeats the sum before it
-        // and so is never the first.
-        let k = self.cumulative.partition_point(|&c| c <= x);
-        if k < self.count {
-            return k;
-        }
-        // x rounded up to the total: the last model with a positive weight.
-        (1..=self.count)
-            .rev()
-            .find(|&k| self.probability(k - 1) > 0.0)
-            .map_or(0, |k| k - 1)
-    }
-}
-
-/// The model index sample `image_id` of a one-object run (`objects.min = objects.max = 1`) with
-/// seed `run_seed` and draw key `draw_key` ([`super::GenerateConfig::draw_key`]) draws: the first
-/// draw from the sample's RNG, exactly as `synth generate` makes it. With several objects per
-/// image the count may be drawn first (see `generate::render_sample`).
-pub fn draw_model_index(
-    sampler: &ModelSampler,
-    run_seed: u64,
-    draw_key: u64,
-    image_id: u64,
-) -> usize {
-    let mut rng = rng_from_seed(sample_seed(run_seed, draw_key, image_id));
-    sampler.draw(&mut rng)
-}
-
 /// Why a library cannot be used for a run.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -215,24 +91,9 @@ pub enum LibraryError {
     /// A model file or the directory failed to load.
     #[error(transparent)]
     Load(#[from] LoadError),
-    /// The weights file cannot be read.
-    #[error("{path}: cannot read the weights file: {source}")]
-    WeightsRead {
-        /// The weights file.
-        path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
-    },
-    /// A line of the weights file is malformed.
-    #[error("{path}:{line}: {problem}")]
-    WeightsSyntax {
-        /// The weights file.
-        path: PathBuf,
-        /// 1-based line number.
-        line: usize,
-        /// What is wrong.
-        problem: String,
-    },
+    /// The sampling weights are unusable.
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
     /// The weights file names a model the library directory does not hold.
     #[error("{path}:{line}: no model file {id:?} under {dir}")]
     UnknownModel {
@@ -244,22 +105,6 @@ pub enum LibraryError {
         id: String,
         /// The library directory.
         dir: PathBuf,
-    },
-    /// A weight is negative, NaN or infinite.
-    #[error("{origin}: model {id}: weight {weight} is not a finite number >= 0")]
-    InvalidWeight {
-        /// Where the weights came from.
-        origin: String,
-        /// The model.
-        id: String,
-        /// The weight.
-        weight: f64,
-    },
-    /// Every weight is zero.
-    #[error("{origin}: every model's weight is zero; at least one must be positive")]
-    AllWeightsZero {
-        /// Where the weights came from.
-        origin: String,
     },
     /// The library is not the one a run began with.
     #[error(
@@ -278,20 +123,6 @@ pub enum LibraryError {
         /// What is wrong.
         problem: String,
     },
-}
-
-/// Where a library run's sampling weights come from.
-#[derive(Clone, Debug, Default, PartialEq)]
-#[non_exhaustive]
-pub enum ModelWeights {
-    /// Every model equally likely.
-    #[default]
-    Uniform,
-    /// A weights file (`--model-weights`): one `ID WEIGHT` per line.
-    File(PathBuf),
-    /// Weights by model source (library id), as a manifest recorded them; a resumed run takes
-    /// them from there.
-    Recorded(BTreeMap<String, f64>),
 }
 
 /// How to load a library for a run: the directory, the category and the loader options.
@@ -371,7 +202,7 @@ fn on_bad_model_name(policy: OnBadModel) -> &'static str {
 struct RunModel {
     info: ModelInfo,
     path: PathBuf,
-    fingerprint: u64,
+    fingerprint: Fingerprint,
     /// The mesh, where the library is resident.
     mesh: Option<Arc<Mesh>>,
 }
@@ -399,83 +230,9 @@ impl fmt::Debug for RunLibrary {
     }
 }
 
-/// 64-bit FNV-1a over 8-byte words: a stable (machine-, run- and Rust-version-independent)
-/// fingerprint for telling whether model contents changed. Not for adversarial input.
-#[derive(Clone, Copy)]
-pub(super) struct Fingerprint(u64);
-
-impl Fingerprint {
-    const OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
-    const PRIME: u64 = 0x0000_0100_0000_01b3;
-
-    pub(super) fn new() -> Self {
-        Self(Self::OFFSET)
-    }
-
-    pub(super) fn word(&mut self, w: u64) {
-        self.0 = (self.0 ^ w).wrapping_mul(Self::PRIME);
-    }
-
-    pub(super) fn bytes(&mut self, bytes: &[u8]) {
-        self.word(bytes.len() as u64);
-        let mut chunks = bytes.chunks_exact(8);
-        for chunk in &mut chunks {
-            let mut w = [0u8; 8];
-            w.copy_from_slice(chunk);
-            self.word(u64::from_le_bytes(w));
-        }
-        let mut last = [0u8; 8];
-        last[..chunks.remainder().len()].copy_from_slice(chunks.remainder());
-        self.word(u64::from_le_bytes(last));
-    }
-
-    fn floats(&mut self, values: impl Iterator<Item = f32>) {
-        for v in values {
-            self.word(u64::from(v.to_bits()));
-        }
-    }
-
-    pub(super) fn hex(self) -> String {
-        format!("{:016x}", self.0)
-    }
-}
-
-/// The fingerprint of a mesh: positions, normals, UVs, triangles, materials and texels.
-fn mesh_fingerprint(mesh: &Mesh) -> u64 {
-    let mut h = Fingerprint::new();
-    h.word(mesh.positions.len() as u64);
-    h.floats(mesh.positions.iter().flatten().copied());
-    h.floats(mesh.normals.iter().flatten().copied());
-    h.word(mesh.uvs.len() as u64);
-    h.floats(mesh.uvs.iter().flatten().copied());
-    h.word(mesh.triangles.len() as u64);
-    for t in &mesh.triangles {
-        h.word(u64::from(t[0]) | u64::from(t[1]) << 32);
-        h.word(u64::from(t[2]));
-    }
-    for &m in &mesh.triangle_materials {
-        h.word(u64::from(m));
-    }
-    h.word(mesh.materials.len() as u64);
-    for m in &mesh.materials {
-        h.bytes(m.name.as_bytes());
-        h.floats(m.base_color.iter().copied());
-        match &m.base_color_texture {
-            None => h.word(0),
-            Some(t) => {
-                h.word(1);
-                h.bytes(t.name.as_bytes());
-                h.word(u64::from(t.image.width()) | u64::from(t.image.height()) << 32);
-                h.bytes(t.image.as_raw());
-            }
-        }
-    }
-    h.0
-}
-
 /// Approximate bytes a mesh occupies on the CPU (positions, normals, UVs, triangles,
 /// material indices, decoded textures).
-fn mesh_cpu_bytes(mesh: &Mesh) -> u64 {
+pub(super) fn mesh_cpu_bytes(mesh: &Mesh) -> u64 {
     let vertex = std::mem::size_of::<[f32; 3]>() * 2 + std::mem::size_of::<[f32; 2]>();
     let triangle = std::mem::size_of::<[u32; 3]>() + std::mem::size_of::<u32>();
     let (textures, _) = crate::mesh::obj::distinct_textures(mesh);
@@ -484,11 +241,6 @@ fn mesh_cpu_bytes(mesh: &Mesh) -> u64 {
         .map(|t| u64::from(t.image.width()) * u64::from(t.image.height()) * TEXEL_BYTES)
         .sum();
     (mesh.positions.len() * vertex + mesh.triangles.len() * triangle) as u64 + texels
-}
-
-/// Approximate bytes a cached mesh occupies, its CPU and device copies together.
-fn mesh_bytes(mesh: &Mesh) -> u64 {
-    mesh_cpu_bytes(mesh) + crate::render::device_bytes(mesh)
 }
 
 /// Dataset model ids for library ids (in library id order): safe as file names, unique.
@@ -522,61 +274,6 @@ pub fn dataset_model_ids(library_ids: &[String]) -> Vec<String> {
             candidate
         })
         .collect()
-}
-
-/// One line of a weights file.
-#[derive(Clone, Debug, PartialEq)]
-pub struct WeightLine {
-    /// 1-based line number.
-    pub line: usize,
-    /// The model: its library id (path relative to the library directory) or dataset id.
-    pub id: String,
-    /// Its weight.
-    pub weight: f64,
-}
-
-/// Reads a weights file: one `ID WEIGHT` per line, the weight the last whitespace-separated
-/// field (so ids may hold spaces); blank lines and lines starting with `#` are ignored.
-pub fn read_weights_file(path: &Path) -> Result<Vec<WeightLine>, LibraryError> {
-    let text = std::fs::read_to_string(path).map_err(|source| LibraryError::WeightsRead {
-        path: path.to_owned(),
-        source,
-    })?;
-    let mut lines = Vec::new();
-    let mut seen = BTreeMap::new();
-    for (k, raw) in text.lines().enumerate() {
-        let line = k + 1;
-        let trimmed = raw.trim();
-        if trimmed.is_empty() || trimmed.starts_with('#') {
-            continue;
-        }
-        let syntax = |problem: String| LibraryError::WeightsSyntax {
-            path: path.to_owned(),
-            line,
-            problem,
-        };
-        let Some((id, weight)) = trimmed.rsplit_once(char::is_whitespace) else {
-            return Err(syntax(format!("expected `ID WEIGHT`, got {trimmed:?}")));
-        };
-        let id = id.trim().to_owned();
-        let weight: f64 = weight
-            .parse()
-            .map_err(|_| syntax(format!("weight {weight:?} is not a number")))?;
-        if !(weight.is_finite() && weight >= 0.0) {
-            return Err(LibraryError::InvalidWeight {
-                origin: format!("{}:{line}", path.display()),
-                id,
-                weight,
-            });
-        }
-        if let Some(first) = seen.insert(id.clone(), line) {
-            return Err(syntax(format!(
-                "model {id:?} is already given on line {first}"
-            )));
-        }
-        lines.push(WeightLine { line, id, weight });
-    }
-    Ok(lines)
 }
 
 impl RunLibrary {
@@ -669,7 +366,7 @@ impl RunLibrary {
                 id: m.info.id.clone(),
                 source: m.info.source.clone(),
                 weight,
-                fingerprint: Fingerprint(m.fingerprint).hex(),
+                fingerprint: m.fingerprint.hex(),
             })
             .collect();
         let skipped: Vec<SkippedModelRecord> = loaded
@@ -790,7 +487,7 @@ impl RunLibrary {
 
     /// The mesh of model `index`: the resident copy, or read from its file again and checked
     /// against the fingerprint taken at load.
-    fn mesh(&self, index: u64) -> Result<(ModelInfo, Arc<Mesh>), LibraryError> {
+    pub(super) fn mesh(&self, index: u64) -> Result<(ModelInfo, Arc<Mesh>), LibraryError> {
         let model = usize::try_from(index)
             .ok()
             .and_then(|k| self.models.get(k))
@@ -895,186 +592,9 @@ fn resolve_weights(
     }
 }
 
-/// A cached model.
-pub(super) struct PoolEntry {
-    /// What the manifest says about it.
-    pub info: ModelInfo,
-    /// The mesh, shared with encoder threads (amodal boxes).
-    pub mesh: Arc<Mesh>,
-    /// Its buffers on the device.
-    pub handle: ModelHandle,
-    bytes: u64,
-    last_used: u64,
-}
-
-/// Model `index` of the run's source and its description.
-fn source_model(
-    config: &GenerateConfig,
-    index: u64,
-) -> Result<(ModelInfo, Arc<Mesh>), GenerateError> {
-    match &config.models {
-        ModelSource::Procedural => {
-            let (info, mesh) = super::pool_model_info(config, index)?;
-            Ok((info, Arc::new(mesh)))
-        }
-        ModelSource::Library(library) => Ok(library.mesh(index)?),
-    }
-}
-
-/// Writes a model into the dataset's `models/` (OBJ, MTL and textures).
-pub(super) fn write_model(
-    config: &GenerateConfig,
-    info: &ModelInfo,
-    mesh: &Mesh,
-) -> Result<(), GenerateError> {
-    let path = config.out_dir.join(&info.file);
-    let comment = match &config.models {
-        ModelSource::Procedural => format!("synth procedural model {} ({})", info.id, info.variant),
-        ModelSource::Library(_) => format!(
-            "synth library model {} from {}\nobject frame: metres, origin at the box centre, +y \
-             up, front towards +z",
-            info.id, info.source
-        ),
-    };
-    crate::mesh::obj::write_obj(mesh, &path, &comment).map_err(|err| GenerateError::Model {
-        id: info.id.clone(),
-        detail: err.to_string(),
-    })?;
-    Ok(())
-}
-
-/// The cache of a run's models.
-pub(super) struct ModelCache {
-    budget_bytes: u64,
-    used_bytes: u64,
-    clock: u64,
-    /// Entries used at or after this clock belong to the sample being drawn: never evicted.
-    pinned_from: u64,
-    entries: HashMap<u64, PoolEntry>,
-    /// Every model drawn so far, by index, cached or not.
-    infos: BTreeMap<u64, ModelInfo>,
-}
-
-impl ModelCache {
-    /// An empty cache with a budget.
-    pub fn new(budget_bytes: u64) -> Self {
-        Self {
-            budget_bytes,
-            used_bytes: 0,
-            clock: 0,
-            pinned_from: 1,
-            entries: HashMap::new(),
-            infos: BTreeMap::new(),
-        }
-    }
-
-    /// Every model drawn so far.
-    pub fn infos(&self) -> &BTreeMap<u64, ModelInfo> {
-        &self.infos
-    }
-
-    /// Starts a new sample: models fetched from now on stay cached (even over the budget) until
-    /// the next call, so that every model of one image is on the device together.
-    pub fn begin_sample(&mut self) {
-        self.pinned_from = self.clock + 1;
-    }
-
-    /// Model `index`, built or loaded, written to the dataset (once per process, so a file
-    /// torn by an earlier, killed process is written again) and uploaded if it is not cached.
-    pub fn get(
-        &mut self,
-        config: &GenerateConfig,
-        renderer: &mut Renderer,
-        index: u64,
-        write_model: &dyn Fn(&ModelInfo, &Mesh) -> Result<(), GenerateError>,
-    ) -> Result<&PoolEntry, GenerateError> {
-        self.clock += 1;
-        if !self.entries.contains_key(&index) {
-            let (info, mesh) = source_model(config, index)?;
-            if !self.infos.contains_key(&index) {
-                write_model(&info, &mesh)?;
-            }
-            let bytes = mesh_bytes(&mesh);
-            self.evict_for(bytes, renderer);
-            let handle = renderer.upload(&mesh)?;
-            self.infos.insert(index, info.clone());
-            self.used_bytes += bytes;
-            self.entries.insert(
-                index,
-                PoolEntry {
-                    info,
-                    mesh,
-                    handle,
-                    bytes,
-                    last_used: 0,
-                },
-            );
-        }
-        let clock = self.clock;
-        let entry = self
-            .entries
-            .get_mut(&index)
-            .ok_or(GenerateError::EncoderLost)?;
-        entry.last_used = clock;
-        Ok(entry)
-    }
-
-    /// Writes the models of `indices` that this process has not written (models only samples
-    /// of an earlier, interrupted process drew) and returns the descriptions of all of them.
-    pub fn write_remaining(
-        &mut self,
-        config: &GenerateConfig,
-        indices: impl IntoIterator<Item = u64>,
-        write_model: &dyn Fn(&ModelInfo, &Mesh) -> Result<(), GenerateError>,
-    ) -> Result<Vec<ModelInfo>, GenerateError> {
-        let mut infos = Vec::new();
-        for index in indices {
-            if let Some(info) = self.infos.get(&index) {
-                infos.push(info.clone());
-                continue;
-            }
-            let (info, mesh) = source_model(config, index)?;
-            write_model(&info, &mesh)?;
-            self.infos.insert(index, info.clone());
-            infos.push(info);
-        }
-        Ok(infos)
-    }
-
-    /// Evicts least recently used models until `incoming` more bytes fit (or nothing is left).
-    fn evict_for(&mut self, incoming: u64, renderer: &mut Renderer) {
-        while self.used_bytes + incoming > self.budget_bytes {
-            let pinned_from = self.pinned_from;
-            let Some((&oldest, _)) = self
-                .entries
-                .iter()
-                .filter(|(_, e)| e.last_used < pinned_from)
-                .min_by_key(|(_, e)| e.last_used)
-            else {
-                break;
-            };
-            if let Some(entry) = self.entries.remove(&oldest) {
-                renderer.remove(entry.handle);
-                self.used_bytes -= entry.bytes;
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn mesh_bytes_grow_with_the_mesh() {
-        let small = crate::procedural::build_model(crate::Category::Table, 1).mesh;
-        let big = crate::procedural::build_model(crate::Category::Sofa, 1).mesh;
-        assert!(mesh_bytes(&small) > 0);
-        assert_eq!(
-            mesh_bytes(&small) < mesh_bytes(&big),
-            small.triangle_count() < big.triangle_count()
-        );
-    }
 
     #[test]
     fn dataset_ids_are_file_names_and_unique() {
@@ -1101,50 +621,6 @@ mod tests {
                 "{id}"
             );
             assert!(!id.is_empty() && !id.contains(".."));
-        }
-    }
-
-    #[test]
-    fn fingerprints_see_any_change() {
-        let mesh = crate::procedural::build_model(crate::Category::Chair, 4).mesh;
-        let base = mesh_fingerprint(&mesh);
-        assert_eq!(base, mesh_fingerprint(&mesh.clone()));
-        let mut moved = mesh.clone();
-        moved.positions[0][1] = f32::from_bits(moved.positions[0][1].to_bits() ^ 1);
-        assert_ne!(base, mesh_fingerprint(&moved));
-        let mut recoloured = mesh.clone();
-        recoloured.materials[0].base_color[2] += 0.01;
-        assert_ne!(base, mesh_fingerprint(&recoloured));
-    }
-
-    #[test]
-    fn samplers_reject_bad_weights_and_skip_zero_weights() {
-        let w = |v: &[f64]| -> Vec<(String, f64)> {
-            v.iter()
-                .enumerate()
-                .map(|(k, &w)| (format!("m{k}"), w))
-                .collect()
-        };
-        for bad in [&[1.0, -1.0][..], &[f64::NAN, 1.0], &[f64::INFINITY]] {
-            assert!(matches!(
-                ModelSampler::weighted(&w(bad), "test"),
-                Err(LibraryError::InvalidWeight { .. })
-            ));
-        }
-        assert!(matches!(
-            ModelSampler::weighted(&w(&[0.0, 0.0]), "test"),
-            Err(LibraryError::AllWeightsZero { .. })
-        ));
-        assert_eq!(
-            ModelSampler::weighted(&w(&[2.0, 2.0, 2.0]), "test").expect("uniform"),
-            ModelSampler::uniform(3)
-        );
-        let sampler = ModelSampler::weighted(&w(&[0.0, 1.0, 0.0, 3.0, 0.0]), "t").expect("ok");
-        assert_eq!(sampler.probability(3), 0.75);
-        let mut rng = rng_from_seed(5);
-        for _ in 0..2000 {
-            let k = sampler.draw(&mut rng);
-            assert!(k == 1 || k == 3, "drew zero-weight model {k}");
         }
     }
 }
