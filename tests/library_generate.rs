@@ -3,7 +3,6 @@
 //! runs, and the models a dataset ships.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use synth::dataset::manifest::Manifest;
@@ -12,7 +11,9 @@ use synth::generate::{ModelSampler, WeightsError, draw_model_index};
 use synth::mesh::library::{CatalogChoice, LoadOptions, ScaleFrom, load_model};
 use synth::verify::check_sample;
 
-use crate::util::{TempDir, assert_same_tree, copy_tree, stderr, synth, synth_ok, tree};
+use crate::util::{
+    TempDir, TestCommand, assert_same_tree, copy_tree, stderr, synth, synth_ok, tree,
+};
 
 /// Pixel tolerance of the location-field round trip.
 const LF_TOLERANCE_PX: f64 = 0.01;
@@ -525,12 +526,8 @@ fn library_runs_are_deterministic_resumable_and_shardable() {
     for (k, delay_ms) in [300u64, 900, 1100].into_iter().enumerate() {
         let out = dir.path().join(format!("killed{k}"));
         let args = library_run(&lib, &out, &[]);
-        let mut child = Command::new(env!("CARGO_BIN_EXE_synth"))
-            .args(&args)
-            .env("NODEVICE_SELECT", "1")
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("spawn synth");
+        let mut child =
+            TestCommand::new(&args.iter().map(String::as_str).collect::<Vec<_>>()).spawn();
         std::thread::sleep(Duration::from_millis(delay_ms));
         let _ = child.kill();
         let _ = child.wait();
