@@ -7,14 +7,14 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context as _, bail};
+use anyhow::{Context as _, anyhow, bail};
 
 use crate::category::Category;
 use crate::cli::args::{OnBadModelArg, ScaleFromArg};
-use crate::dataset::MANIFEST_FILE;
 use crate::dataset::exr::ExrCompression;
 use crate::dataset::files::check_new_dataset;
 use crate::dataset::manifest::{BackgroundsRecord, LibraryRecord, Manifest};
+use crate::dataset::{DatasetError, MANIFEST_FILE, read_manifest};
 use crate::generate::{
     BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES, DEFAULT_MODEL_CACHE_BYTES, GenerateConfig,
     GenerateError, GenerateSummary, LibrarySpec, ModelSource, ModelWeights, RunLibrary, Shard,
@@ -530,14 +530,20 @@ fn resume_config(
     };
     check_not_dangling(&out_dir)?;
     let path = out_dir.join(MANIFEST_FILE);
-    let text = fs::read_to_string(&path).with_context(|| {
-        format!(
+    let manifest = read_manifest(&out_dir).map_err(|e| match e {
+        DatasetError::BadManifest { source, .. } => anyhow::Error::new(source).context(format!(
+            "--resume: {}: not a synth manifest",
+            path.display()
+        )),
+        DatasetError::NotADataset { .. } => anyhow!(
+            "--resume: {}: cannot read the run's manifest: no such file",
+            path.display()
+        ),
+        other => anyhow::Error::new(other).context(format!(
             "--resume: {}: cannot read the run's manifest",
             path.display()
-        )
+        )),
     })?;
-    let manifest: Manifest = serde_json::from_str(&text)
-        .with_context(|| format!("--resume: {}: not a synth manifest", path.display()))?;
     let mut config = GenerateConfig::from_manifest(&manifest, out_dir).context("--resume")?;
     config.backend = parse_backend(&args.backend)?;
     config.encoder_threads = args.threads;

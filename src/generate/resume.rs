@@ -1,4 +1,5 @@
-//! Continuing an interrupted run: find the samples that are done, cut a torn annotation line,
+//! Continuing an interrupted run: check that the run's models and background photos are the
+//! ones its manifest records, find the samples that are done, cut a torn annotation line,
 //! re-verify the last samples' files and clear temporary files.
 //!
 //! Invariant that makes this sound: a sample's files are renamed into place before its
@@ -12,11 +13,12 @@ use std::io::{BufRead as _, BufReader};
 use std::ops::Range;
 use std::path::Path;
 
-use super::{DATASET_DIRS, GenerateError};
-use crate::dataset::exr::{read_exr, read_location_field};
+use super::{DATASET_DIRS, GenerateConfig, GenerateError};
 use crate::dataset::files::TEMP_SUFFIX;
-use crate::dataset::png::decode_mask;
-use crate::dataset::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation};
+use crate::dataset::{
+    ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, read_manifest,
+    read_sample_files,
+};
 
 /// How many of the last done samples a resume decodes again before trusting them.
 pub const RESUME_REVERIFY_SAMPLES: usize = 4;
@@ -36,12 +38,77 @@ fn io_error(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
     }
 }
 
-/// Whether every file of a sample exists and decodes.
+/// Refuses to resume a dataset begun with another model source or library, or other
+/// background photos.
+pub(super) fn check_sources(config: &GenerateConfig) -> Result<(), GenerateError> {
+    let path = config.out_dir.join(MANIFEST_FILE);
+    let manifest = read_manifest(&config.out_dir).map_err(|e| match e {
+        DatasetError::BadManifest { path, source } => GenerateError::ResumeMismatch {
+            path,
+            detail: format!("not a synth manifest: {source}"),
+        },
+        other => GenerateError::Dataset(other),
+    })?;
+    match (&manifest.backgrounds, &config.backgrounds) {
+        (None, None) => {}
+        (Some(recorded), Some(photos)) => photos.check_matches(recorded)?,
+        (Some(recorded), None) => {
+            return Err(GenerateError::ResumeMismatch {
+                path,
+                detail: format!(
+                    "the run draws background photos from {}, and none are given",
+                    recorded.dir
+                ),
+            });
+        }
+        (None, Some(photos)) => {
+            return Err(GenerateError::ResumeMismatch {
+                path,
+                detail: format!(
+                    "the run has no background photos, not those in {}",
+                    photos.record().dir
+                ),
+            });
+        }
+    }
+    match (&manifest.library, config.models.library()) {
+        (None, None) => {}
+        (Some(recorded), Some(library)) => library.check_matches(recorded)?,
+        (Some(recorded), None) => {
+            return Err(GenerateError::ResumeMismatch {
+                path,
+                detail: format!(
+                    "the run draws from the model library {}, not procedural models",
+                    recorded.dir
+                ),
+            });
+        }
+        (None, Some(library)) => {
+            return Err(GenerateError::ResumeMismatch {
+                path,
+                detail: format!(
+                    "the run draws procedural models, not the library {}",
+                    library.record().dir
+                ),
+            });
+        }
+    }
+    let draw_key = format!("{:016x}", config.draw_key());
+    if manifest.draw_key.as_deref() != Some(draw_key.as_str()) {
+        return Err(GenerateError::ResumeMismatch {
+            path,
+            detail: format!(
+                "the run's draw key is {}, and these settings give {draw_key}",
+                manifest.draw_key.as_deref().unwrap_or("absent")
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Whether every file of a sample exists, decodes and has the annotated size.
 fn sample_files_decode(root: &Path, record: &ImageAnnotation) -> bool {
-    decode_mask(&root.join(&record.mask)).is_ok()
-        && read_location_field(&root.join(&record.lf)).is_ok()
-        && read_exr(&root.join(&record.depth)).is_ok()
-        && image::open(root.join(&record.rgb)).is_ok()
+    read_sample_files(root, record).is_ok()
 }
 
 /// Scans `root` for the done samples of `range` and leaves it ready to append the rest.

@@ -21,8 +21,8 @@ use crate::mesh::Mesh;
 
 use super::sample::encode_files;
 use super::{
-    GenerateConfig, GenerateError, check_resumed_library, create_layout, json_bytes, lock_output,
-    manifest_of, remove_empty_dirs, resume,
+    GenerateConfig, GenerateError, create_layout, json_bytes, lock_output, manifest_of,
+    remove_empty_dirs, resume,
 };
 
 /// One assembled sample, as the renderer and the compositor hand it over: typed buffers of a
@@ -189,7 +189,7 @@ impl<'a> DiskSink<'a> {
     /// [`SampleSink::begin`]; dropped before that, it removes the folders it created.
     pub fn open(config: &'a GenerateConfig) -> Result<Self, GenerateError> {
         if config.resume {
-            check_resumed_library(config)?;
+            resume::check_sources(config)?;
         }
         let (lock, created) = lock_output(&config.out_dir)?;
         Ok(Self {
