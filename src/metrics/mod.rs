@@ -15,8 +15,8 @@ mod summary;
 
 pub use summary::{
     ACC_RT_CURVE_STEPS, PAPER_SCALE_MED_ERR_F, PAPER_SCALE_MED_ERR_P, PAPER_SCALE_MED_ERR_R,
-    PAPER_SCALE_MED_ERR_RT, PAPER_SCALE_MED_ERR_T, Summary, Table, TableRow, acc_rt_curve,
-    accuracy, curve_thresholds, median,
+    PAPER_SCALE_MED_ERR_RT, PAPER_SCALE_MED_ERR_T, SUMMARY_CSV_HEADER, Summary, Table, TableRow,
+    acc_rt_curve, accuracy, curve_thresholds, median,
 };
 
 use nalgebra::{Matrix3, Rotation3, Vector3};

@@ -89,7 +89,28 @@ pub struct Summary {
     pub acc_p_01: f64,
 }
 
+/// The CSV columns of a [`Summary`], in the order of [`Summary::csv_fields`].
+pub const SUMMARY_CSV_HEADER: &str =
+    "count,acc_d_05,med_err_r_deg,acc_r_pi6,med_err_t,med_err_rt,med_err_f,med_err_p,acc_p_01";
+
 impl Summary {
+    /// The summary as CSV fields under [`SUMMARY_CSV_HEADER`], unscaled (fractions, degrees for
+    /// `med_err_r_deg`); an empty `acc_d_05` field where no object had a predicted box.
+    pub fn csv_fields(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{}",
+            self.count,
+            self.acc_d_05.map_or_else(String::new, |v| v.to_string()),
+            self.med_err_r_deg,
+            self.acc_r_pi6,
+            self.med_err_t,
+            self.med_err_rt,
+            self.med_err_f,
+            self.med_err_p,
+            self.acc_p_01
+        )
+    }
+
     /// The aggregates of a set of objects; `None` when it is empty.
     pub fn of(errors: &[ObjectErrors]) -> Option<Self> {
         if errors.is_empty() {
@@ -242,24 +263,13 @@ impl Table {
     /// The table as CSV with unscaled values (fractions, degrees for `med_err_r_deg`); an empty
     /// `acc_d_05` cell where no object had a predicted box.
     pub fn to_csv(&self) -> String {
-        let mut out = String::from(
-            "class,count,acc_d_05,med_err_r_deg,acc_r_pi6,med_err_t,med_err_rt,med_err_f,med_err_p,acc_p_01\n",
-        );
+        let mut out = format!("class,{SUMMARY_CSV_HEADER}\n");
         for row in &self.rows {
-            let s = &row.summary;
             let _ = writeln!(
                 out,
-                "{},{},{},{},{},{},{},{},{},{}",
+                "{},{}",
                 csv_field(&row.label),
-                s.count,
-                s.acc_d_05.map_or_else(String::new, |v| v.to_string()),
-                s.med_err_r_deg,
-                s.acc_r_pi6,
-                s.med_err_t,
-                s.med_err_rt,
-                s.med_err_f,
-                s.med_err_p,
-                s.acc_p_01
+                row.summary.csv_fields()
             );
         }
         out

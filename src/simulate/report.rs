@@ -11,7 +11,7 @@ use super::paper::{self, PaperRow};
 use super::plot::{DEFAULT_PLOT_SIZE_PX, LinePlot, PALETTE, Series, render_png};
 use crate::metrics::{
     PAPER_SCALE_MED_ERR_F, PAPER_SCALE_MED_ERR_P, PAPER_SCALE_MED_ERR_R, PAPER_SCALE_MED_ERR_RT,
-    PAPER_SCALE_MED_ERR_T, Summary,
+    PAPER_SCALE_MED_ERR_T, SUMMARY_CSV_HEADER, Summary,
 };
 
 /// Thresholds at which the report tabulates the `Acc_Rt` curves.
@@ -414,25 +414,6 @@ fn sweep_section(
     let _ = writeln!(w);
 }
 
-/// The CSV header of summary rows.
-const SUMMARY_CSV_HEADER: &str =
-    "count,acc_d_05,med_err_r_deg,acc_r_pi6,med_err_t,med_err_rt,med_err_f,med_err_p,acc_p_01";
-
-fn summary_csv(s: &Summary) -> String {
-    format!(
-        "{},{},{},{},{},{},{},{},{}",
-        s.count,
-        s.acc_d_05.map_or_else(String::new, |v| v.to_string()),
-        s.med_err_r_deg,
-        s.acc_r_pi6,
-        s.med_err_t,
-        s.med_err_rt,
-        s.med_err_f,
-        s.med_err_p,
-        s.acc_p_01
-    )
-}
-
 fn rows_csv(rows: &[SummaryRow]) -> String {
     let mut out = format!("method,label,{SUMMARY_CSV_HEADER}\n");
     for r in rows {
@@ -441,7 +422,7 @@ fn rows_csv(rows: &[SummaryRow]) -> String {
             "{},{},{}",
             r.method.name(),
             r.label,
-            summary_csv(&r.summary)
+            r.summary.csv_fields()
         );
     }
     out
@@ -459,7 +440,7 @@ fn sweep_csv(level_name: &str, rows: &[SweepRow]) -> String {
             r.refine_focal,
             r.level,
             r.median_initial_focal_error,
-            summary_csv(&r.summary)
+            r.summary.csv_fields()
         );
     }
     out
@@ -501,7 +482,7 @@ pub fn csv_files(report: &AblationReport) -> Vec<(String, String)> {
                 "{},{},{}",
                 r.method.name(),
                 r.mode,
-                summary_csv(&r.summary)
+                r.summary.csv_fields()
             );
         }
         files.push(("multi_object.csv".to_owned(), out));
