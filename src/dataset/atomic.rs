@@ -384,24 +384,7 @@ impl Drop for StagedDir {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    struct Dir(PathBuf);
-
-    impl Dir {
-        fn new(name: &str) -> Self {
-            let path =
-                std::env::temp_dir().join(format!("synth-atomic-{name}-{}", std::process::id()));
-            let _ = fs::remove_dir_all(&path);
-            fs::create_dir_all(&path).expect("mkdir");
-            Self(path)
-        }
-    }
-
-    impl Drop for Dir {
-        fn drop(&mut self) {
-            let _ = fs::remove_dir_all(&self.0);
-        }
-    }
+    use crate::dataset::TestDir as Dir;
 
     fn names(dir: &Path) -> Vec<String> {
         let mut names: Vec<String> = fs::read_dir(dir)
@@ -426,7 +409,7 @@ mod tests {
 
     #[test]
     fn files_are_refused_replaced_and_never_left_half_written() {
-        let dir = Dir::new("file");
+        let dir = Dir::new("atomic-file");
         let out = dir.0.join("sub/out.json");
         write_file(&out, b"one", IfExists::Refuse).expect("fresh write");
         assert_eq!(fs::read(&out).expect("read"), b"one");
@@ -461,7 +444,7 @@ mod tests {
 
     #[test]
     fn folders_are_built_aside_and_replaced_only_if_synth_wrote_them() {
-        let dir = Dir::new("folder");
+        let dir = Dir::new("atomic-folder");
         let out = dir.0.join("bop");
         let staged = StagedDir::create(&out, "synth export bop\n", IfExists::Refuse).expect("new");
         fs::write(staged.path().join("camera.json"), b"{}").expect("write");
@@ -511,7 +494,7 @@ mod tests {
 
     #[test]
     fn temporaries_of_a_killed_run_are_cleared_unless_they_are_not_synths() {
-        let dir = Dir::new("stale");
+        let dir = Dir::new("atomic-stale");
         let out = dir.0.join("nocs");
         let stale = dir.0.join(".nocs.synth-partial");
         fs::create_dir_all(stale.join("train/00000")).expect("mkdir");
@@ -536,7 +519,7 @@ mod tests {
 
     #[test]
     fn outputs_on_the_dataset_are_refused_however_they_are_named() {
-        let dir = Dir::new("guard");
+        let dir = Dir::new("atomic-guard");
         let root = dataset(&dir.0);
         let ok = |out: &Path| check_outside_dataset(&root, out);
         ok(&root.join("coco.json")).expect("an export beside the dataset");

@@ -34,6 +34,28 @@ pub use reader::{
     sample_path,
 };
 
+/// A temporary folder for the dataset modules' unit tests, `synth-NAME-PID` under the
+/// system's temporary folder, emptied when made and removed on drop.
+#[cfg(test)]
+pub(crate) struct TestDir(pub(crate) PathBuf);
+
+#[cfg(test)]
+impl TestDir {
+    pub(crate) fn new(name: &str) -> Self {
+        let path = std::env::temp_dir().join(format!("synth-{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&path);
+        fs::create_dir_all(&path).expect("mkdir");
+        Self(path)
+    }
+}
+
+#[cfg(test)]
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.0);
+    }
+}
+
 /// File name of the annotation index inside a dataset root.
 pub const ANNOTATIONS_FILE: &str = "annotations.jsonl";
 /// Folders of sample and model files a dataset root holds.

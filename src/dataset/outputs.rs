@@ -132,24 +132,7 @@ fn is_empty_dir(path: &Path) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    struct Dir(std::path::PathBuf);
-
-    impl Dir {
-        fn new(name: &str) -> Self {
-            let path =
-                std::env::temp_dir().join(format!("synth-outputs-{name}-{}", std::process::id()));
-            let _ = fs::remove_dir_all(&path);
-            fs::create_dir_all(&path).expect("mkdir");
-            Self(path)
-        }
-    }
-
-    impl Drop for Dir {
-        fn drop(&mut self) {
-            let _ = fs::remove_dir_all(&self.0);
-        }
-    }
+    use crate::dataset::TestDir as Dir;
 
     fn touch(path: &Path) {
         fs::create_dir_all(path.parent().expect("parent")).expect("mkdir");
@@ -158,7 +141,7 @@ mod tests {
 
     #[test]
     fn default_files_and_marked_folders_are_synth_outputs() {
-        let dir = Dir::new("marked");
+        let dir = Dir::new("outputs-marked");
         let root = &dir.0;
         for name in DEFAULT_OUTPUT_FILES {
             touch(&root.join(name));
@@ -184,7 +167,7 @@ mod tests {
 
     #[test]
     fn user_files_links_and_escapes_are_not() {
-        let dir = Dir::new("foreign");
+        let dir = Dir::new("outputs-foreign");
         let root = &dir.0;
         touch(&root.join("notes.txt"));
         touch(&root.join("nocs/0000_color.png"));
@@ -216,7 +199,7 @@ mod tests {
 
     #[test]
     fn temporaries_of_interrupted_writes_are_synth_outputs() {
-        let dir = Dir::new("partial");
+        let dir = Dir::new("outputs-partial");
         let root = &dir.0;
         let partial_file = partial_name(OsStr::new("coco.json"));
         touch(&root.join(&partial_file));
