@@ -120,33 +120,9 @@ pub fn blur_and_noise(
     let mut values: Vec<f32> = rgb.iter().map(|&v| f32::from(v)).collect();
     if let Some(sigma) = blur_sigma_px {
         let kernel = gaussian_kernel(sigma);
-        let radius = (kernel.len() / 2) as isize;
         let mut pass = vec![0f32; values.len()];
-        // Horizontal pass into `pass`, vertical pass back into `values`.
-        for y in 0..h {
-            for x in 0..w {
-                for c in 0..3 {
-                    let mut acc = 0f32;
-                    for (k, weight) in kernel.iter().enumerate() {
-                        let xs = (x as isize + k as isize - radius).clamp(0, w as isize - 1);
-                        acc += weight * values[(y * w + xs as usize) * 3 + c];
-                    }
-                    pass[(y * w + x) * 3 + c] = acc;
-                }
-            }
-        }
-        for y in 0..h {
-            for x in 0..w {
-                for c in 0..3 {
-                    let mut acc = 0f32;
-                    for (k, weight) in kernel.iter().enumerate() {
-                        let ys = (y as isize + k as isize - radius).clamp(0, h as isize - 1);
-                        acc += weight * pass[(ys as usize * w + x) * 3 + c];
-                    }
-                    values[(y * w + x) * 3 + c] = acc;
-                }
-            }
-        }
+        blur_pass(&values, &mut pass, w, h, &kernel, BlurAxis::Rows);
+        blur_pass(&pass, &mut values, w, h, &kernel, BlurAxis::Columns);
     }
     if let Some(noise) = noise {
         let scale = noise.sigma * FULL_SCALE_8BIT;
@@ -165,6 +141,47 @@ pub fn blur_and_noise(
     }
     for (out, v) in rgb.iter_mut().zip(values) {
         *out = v.round().clamp(0.0, 255.0) as u8;
+    }
+}
+
+/// The direction of one pass of a separable blur.
+#[derive(Clone, Copy)]
+enum BlurAxis {
+    /// Along each row (x).
+    Rows,
+    /// Along each column (y).
+    Columns,
+}
+
+/// One pass of a separable blur over interleaved RGB of `w x h`: each value of `target` is
+/// `kernel` (centred, odd length) applied to `source` along `axis`, edges clamped, summed in
+/// kernel order.
+fn blur_pass(
+    source: &[f32],
+    target: &mut [f32],
+    w: usize,
+    h: usize,
+    kernel: &[f32],
+    axis: BlurAxis,
+) {
+    let radius = (kernel.len() / 2) as isize;
+    let clamp = |i: usize, k: usize, len: usize| {
+        (i as isize + k as isize - radius).clamp(0, len as isize - 1) as usize
+    };
+    for y in 0..h {
+        for x in 0..w {
+            for c in 0..3 {
+                let mut acc = 0f32;
+                for (k, weight) in kernel.iter().enumerate() {
+                    let (xs, ys) = match axis {
+                        BlurAxis::Rows => (clamp(x, k, w), y),
+                        BlurAxis::Columns => (x, clamp(y, k, h)),
+                    };
+                    acc += weight * source[(ys * w + xs) * 3 + c];
+                }
+                target[(y * w + x) * 3 + c] = acc;
+            }
+        }
     }
 }
 
