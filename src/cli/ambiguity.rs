@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 
-use super::args::{QuietArg, print};
+use super::args::{QuietArg, parse_size, print};
 use crate::category::Category;
 use crate::render::{BackendChoice, Renderer};
 use crate::simulate::ambiguity::{
@@ -58,14 +58,6 @@ pub struct AmbiguityArgs {
     /// `-q/--quiet`.
     #[command(flatten)]
     pub quiet: QuietArg,
-}
-
-fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
-    let parse = || -> Option<(u32, u32)> {
-        let (w, h) = text.split_once(['x', 'X'])?;
-        Some((w.trim().parse().ok()?, h.trim().parse().ok()?))
-    };
-    parse().with_context(|| format!("--size {text}: expected WIDTHxHEIGHT, e.g. 256x256"))
 }
 
 /// Runs `synth ambiguity`.

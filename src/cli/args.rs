@@ -1,6 +1,7 @@
 //! Flag types more than one subcommand takes, defined once: the refinement's loss and robust
-//! form, the model-library policies (bad models, scale source), the axis parser, the worker
-//! thread count and `-q/--quiet`; and the one way commands write their results to stdout.
+//! form, the model-library policies (bad models, scale source), the axis and image-size
+//! parsers, the worker thread count and `-q/--quiet`; and the one way commands write their
+//! results to stdout.
 
 use std::fmt::Display;
 use std::io::Write as _;
@@ -89,6 +90,15 @@ pub fn parse_axis(flag: &str, text: &Option<String>) -> anyhow::Result<Option<Ax
     text.as_deref()
         .map(|t| t.parse::<Axis>().with_context(|| format!("--{flag}")))
         .transpose()
+}
+
+/// `--size WIDTHxHEIGHT` (an upper- or lower-case x, spaces around the numbers allowed).
+pub fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
+    let parse = || -> Option<(u32, u32)> {
+        let (w, h) = text.split_once(['x', 'X'])?;
+        Some((w.trim().parse().ok()?, h.trim().parse().ok()?))
+    };
+    parse().with_context(|| format!("--size {text}: expected WIDTHxHEIGHT, e.g. 512x512"))
 }
 
 /// `--threads N`: the size of the worker pool.

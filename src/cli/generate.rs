@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context as _, anyhow, bail};
 
 use crate::category::Category;
-use crate::cli::args::{OnBadModelArg, ScaleFromArg};
+use crate::cli::args::{OnBadModelArg, ScaleFromArg, parse_size};
 use crate::dataset::exr::ExrCompression;
 use crate::dataset::files::check_new_dataset;
 use crate::dataset::manifest::{BackgroundsRecord, LibraryRecord, Manifest};
@@ -141,14 +141,6 @@ pub struct GenerateArgs {
     /// are now, if they moved.
     #[arg(long, value_name = "DIR")]
     pub backgrounds: Option<PathBuf>,
-}
-
-fn parse_size(text: &str) -> anyhow::Result<(u32, u32)> {
-    let parse = || -> Option<(u32, u32)> {
-        let (w, h) = text.split_once(['x', 'X'])?;
-        Some((w.trim().parse().ok()?, h.trim().parse().ok()?))
-    };
-    parse().with_context(|| format!("--size {text}: expected WIDTHxHEIGHT, e.g. 512x512"))
 }
 
 /// Parses a positive count such as `--n`'s.
