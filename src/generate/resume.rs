@@ -49,59 +49,48 @@ pub(super) fn check_sources(config: &GenerateConfig) -> Result<(), GenerateError
         },
         other => GenerateError::Dataset(other),
     })?;
+    let mismatch = |detail: String| GenerateError::ResumeMismatch {
+        path: path.clone(),
+        detail,
+    };
     match (&manifest.backgrounds, &config.backgrounds) {
         (None, None) => {}
         (Some(recorded), Some(photos)) => photos.check_matches(recorded)?,
         (Some(recorded), None) => {
-            return Err(GenerateError::ResumeMismatch {
-                path,
-                detail: format!(
-                    "the run draws background photos from {}, and none are given",
-                    recorded.dir
-                ),
-            });
+            let dir = &recorded.dir;
+            return Err(mismatch(format!(
+                "the run draws background photos from {dir}, and none are given"
+            )));
         }
         (None, Some(photos)) => {
-            return Err(GenerateError::ResumeMismatch {
-                path,
-                detail: format!(
-                    "the run has no background photos, not those in {}",
-                    photos.record().dir
-                ),
-            });
+            let dir = &photos.record().dir;
+            return Err(mismatch(format!(
+                "the run has no background photos, not those in {dir}"
+            )));
         }
     }
     match (&manifest.library, config.models.library()) {
         (None, None) => {}
         (Some(recorded), Some(library)) => library.check_matches(recorded)?,
         (Some(recorded), None) => {
-            return Err(GenerateError::ResumeMismatch {
-                path,
-                detail: format!(
-                    "the run draws from the model library {}, not procedural models",
-                    recorded.dir
-                ),
-            });
+            let dir = &recorded.dir;
+            return Err(mismatch(format!(
+                "the run draws from the model library {dir}, not procedural models"
+            )));
         }
         (None, Some(library)) => {
-            return Err(GenerateError::ResumeMismatch {
-                path,
-                detail: format!(
-                    "the run draws procedural models, not the library {}",
-                    library.record().dir
-                ),
-            });
+            let dir = &library.record().dir;
+            return Err(mismatch(format!(
+                "the run draws procedural models, not the library {dir}"
+            )));
         }
     }
     let draw_key = format!("{:016x}", config.draw_key());
     if manifest.draw_key.as_deref() != Some(draw_key.as_str()) {
-        return Err(GenerateError::ResumeMismatch {
-            path,
-            detail: format!(
-                "the run's draw key is {}, and these settings give {draw_key}",
-                manifest.draw_key.as_deref().unwrap_or("absent")
-            ),
-        });
+        let recorded = manifest.draw_key.as_deref().unwrap_or("absent");
+        return Err(mismatch(format!(
+            "the run's draw key is {recorded}, and these settings give {draw_key}"
+        )));
     }
     Ok(())
 }
