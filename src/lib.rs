@@ -5,6 +5,7 @@
 //! modules of lower layers (tests/architecture.rs holds the code to this table, and to its
 //! completeness). Conventions (axes, units, corner order, pixel centres) are in
 //! `docs/conventions.md` and bind every module.
+//! `docs/architecture.md` follows a sample through the modules and says where moved code went.
 //!
 //! | module | layer | what it owns |
 //! |---|---|---|
