@@ -199,6 +199,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
             seed: image_id as u64,
             objects: annotations,
             randomisation: None,
+            environment: None,
         };
         lines.push_str(&serde_json::to_string(&record).expect("json"));
         lines.push('\n');

@@ -137,6 +137,12 @@ fn run_everything(root: &Path) {
         &root.join("multi"),
         &["--scene", s(&repo("scenes/multi.toml"))],
     );
+    for preset in ["indoor", "street"] {
+        generate(
+            &root.join(preset),
+            &["--scene", s(&repo(&format!("scenes/{preset}.toml")))],
+        );
+    }
     let photos = root.join("photos");
     std::fs::create_dir_all(&photos).expect("mkdir photos");
     write_photo(&photos.join("a.png"));

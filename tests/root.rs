@@ -5,6 +5,7 @@ mod util;
 mod antialias;
 mod architecture;
 mod check;
+mod environment;
 mod export;
 mod export_safety;
 mod generate;

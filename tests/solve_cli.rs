@@ -94,6 +94,7 @@ fn image_annotation(image_id: u64, k: &Intrinsics, objects: &[GtObject]) -> Imag
         seed: image_id,
         objects: objects.iter().map(|o| o.annotation.clone()).collect(),
         randomisation: None,
+        environment: None,
     }
 }
 

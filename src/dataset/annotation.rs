@@ -125,6 +125,9 @@ pub struct ImageAnnotation {
     /// What domain randomisation changed in the RGB image; absent when nothing.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub randomisation: Option<RandomisationRecord>,
+    /// The room or street around the objects (`[environment]`); absent without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environment: Option<crate::scene::EnvironmentRecord>,
 }
 
 impl ObjectAnnotation {

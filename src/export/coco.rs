@@ -431,6 +431,7 @@ pub(crate) mod tests {
             seed: 0,
             objects: vec![object],
             randomisation: None,
+            environment: None,
         };
         let mut ids = vec![0u32; (width * height) as usize];
         let mut depth = vec![0f32; (width * height) as usize];

@@ -50,9 +50,11 @@ use crate::dataset::{
     ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef, RandomisationRecord,
 };
 use crate::mesh::Mesh;
-use crate::render::{BackendChoice, FrameSpec, Lighting, ObjectInstance, RenderError, Renderer};
+use crate::render::{
+    BackendChoice, ContextInstance, FrameSpec, Lighting, ObjectInstance, RenderError, Renderer,
+};
 use crate::scene::layout::{compose, layout_on_ground};
-use crate::scene::{SampledRandomisation, SampledView, SceneSpec};
+use crate::scene::{Environment, SampledRandomisation, SampledView, SceneSpec, sky_background};
 use crate::seed::{SynthRng, rng_from_seed, sample_seed};
 use sample::{
     OCCLUDED_BELOW_VISIB_FRACT, PlacedObject, SampleError, SampleInput, SampleRandomisation,
@@ -360,6 +362,7 @@ struct Job {
     frame: crate::render::RenderedFrame,
     objects: Vec<PlacedObject>,
     randomisation: SampledRandomisation,
+    environment: Option<Environment>,
 }
 
 /// A sample the sink received, on its way to be committed in order.
@@ -863,6 +866,7 @@ fn render_sample(
             .iter()
             .zip(&all_dims)
             .all(|(pose, dims)| corners_in_front(pose, dims))
+            && Environment::camera_allowed(config.scene.environment(), &candidate.pose, &group_dims)
         {
             view = Some((candidate, poses));
             break;
@@ -874,6 +878,12 @@ fn render_sample(
         .scene
         .randomisation()
         .sample(&mut rng, photo_count, models.len());
+    let environment = Environment::sample(
+        config.scene.environment(),
+        &mut rng,
+        &view.pose,
+        &group_dims,
+    );
     let mut objects = Vec::with_capacity(models.len());
     let mut instances = Vec::with_capacity(models.len());
     for (k, (((model, category, mesh, handle), dims), pose)) in
@@ -894,11 +904,24 @@ fn render_sample(
         }
         instances.push(instance);
     }
-    let frame = renderer.render(&FrameSpec {
+    let frame_spec = FrameSpec {
         intrinsics: view.intrinsics,
         lighting: lighting_of(&view),
         objects: &instances,
-    })?;
+    };
+    let frame = match &environment {
+        None => renderer.render(&frame_spec)?,
+        Some(environment) => {
+            let model = renderer.upload_context(&environment.mesh)?;
+            let context = ContextInstance {
+                model,
+                camera_from_context: view.pose,
+            };
+            let frame = renderer.render_in(&frame_spec, Some(&context));
+            renderer.remove(model);
+            frame?
+        }
+    };
     let (render, readback) = (frame.timings.render, frame.timings.readback);
     Ok((
         Job {
@@ -908,6 +931,7 @@ fn render_sample(
             frame,
             objects,
             randomisation,
+            environment,
         },
         render,
         readback,
@@ -927,8 +951,11 @@ fn assemble_and_sink<S: SampleSink>(
         noise_sigma: drawn.noise.map(|n| n.sigma),
         ..RandomisationRecord::default()
     };
-    let background = match (&drawn.photo, &config.backgrounds) {
-        (Some(crop), Some(photos)) => {
+    let sky = job.environment.as_ref().and_then(|e| e.sky.as_ref());
+    let background = match (sky, &drawn.photo, &config.backgrounds) {
+        // An environment's sky replaces the background, photos included.
+        (Some(sky), _, _) => sky_background(sky, &job.view.intrinsics, &job.view.pose),
+        (None, Some(crop), Some(photos)) => {
             let max_zoom = config.scene.randomisation().background_zoom.max;
             let (image, crop_px) = photos.render(crop, width, height, max_zoom)?;
             record.background_image = photos.relative_path(crop.index).map(str::to_owned);
@@ -955,10 +982,12 @@ fn assemble_and_sink<S: SampleSink>(
         },
         &randomisation,
     )?;
+    let mut annotation = assembled.annotation;
+    annotation.environment = job.environment.as_ref().map(|e| e.record.clone());
     let receipt = sink.sample(Sample {
         width,
         height,
-        annotation: assembled.annotation,
+        annotation,
         rgb: assembled.rgb,
         points_in_object: &job.frame.points_in_object,
         instance_ids: &job.frame.instance_ids,

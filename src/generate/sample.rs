@@ -219,6 +219,7 @@ pub fn annotate(
         seed: *seed,
         objects: annotations,
         randomisation: None,
+        environment: None,
     })
 }
 

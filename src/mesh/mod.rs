@@ -5,6 +5,7 @@
 //! 3D box, +y up, front towards +z, +x = y cross z; metres at real-world scale.
 
 pub mod catalog;
+pub mod color;
 pub mod files;
 pub mod glb;
 pub mod gltf;
@@ -125,6 +126,22 @@ impl Mesh {
 
     /// Checks lengths, indices and finiteness, and that the box has extent on every axis.
     pub fn validate(&self) -> Result<(), MeshError> {
+        self.validate_surface()?;
+        let dims = self.dims();
+        for (axis, d) in ["x", "y", "z"].into_iter().zip(dims.iter()) {
+            if *d <= 0.0 {
+                return Err(MeshError::ZeroExtent {
+                    axis,
+                    dims: [dims.x, dims.y, dims.z],
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Mesh::validate`] without the extent check: a surface that may be flat (a street's
+    /// ground), never a model.
+    pub fn validate_surface(&self) -> Result<(), MeshError> {
         if self.triangles.is_empty() {
             return Err(MeshError::Empty);
         }
@@ -188,15 +205,6 @@ impl Mesh {
             .position(|uv| !uv.iter().all(|v| v.is_finite()))
         {
             return Err(MeshError::NonFinite { vertex, what: "uv" });
-        }
-        let dims = self.dims();
-        for (axis, d) in ["x", "y", "z"].into_iter().zip(dims.iter()) {
-            if *d <= 0.0 {
-                return Err(MeshError::ZeroExtent {
-                    axis,
-                    dims: [dims.x, dims.y, dims.z],
-                });
-            }
         }
         Ok(())
     }

@@ -18,8 +18,8 @@ pub use context::{AdapterSummary, BackendChoice};
 pub use mipmaps::{srgb_decode_table, srgb_encode};
 pub use options::RenderOptions;
 pub use renderer::{
-    FrameSpec, Lighting, ModelHandle, ObjectInstance, RenderTimings, RenderedFrame, Renderer,
-    clip_from_camera, device_bytes,
+    CONTEXT_NEAR_M, ContextInstance, FrameSpec, Lighting, ModelHandle, ObjectInstance,
+    RenderTimings, RenderedFrame, Renderer, clip_from_camera, device_bytes,
 };
 
 use crate::mesh::MeshError;

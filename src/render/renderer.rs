@@ -13,6 +13,15 @@ use crate::mesh::Mesh;
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// The near plane of the context pass, metres: context closer to the camera is clipped.
+pub const CONTEXT_NEAR_M: f64 = 0.01;
+
+/// The context pass's near plane never comes closer than this fraction of its far plane.
+/// Smaller than the objects' ([`MIN_NEAR_OVER_FAR`]): a street reaches hundreds of metres and
+/// the ground under a low camera must not be clipped; the context has no coplanar faces closer
+/// than 1 cm, which 32-bit float depth still tells apart at that ratio.
+const CONTEXT_MIN_NEAR_OVER_FAR: f64 = 2e-5;
+
 /// Dynamic uniform offsets are kept at 256 bytes, the strictest alignment real GPUs ask for.
 const UNIFORM_STRIDE: u64 = 256;
 /// Bytes per pixel of the colour target.
@@ -115,6 +124,20 @@ pub struct FrameSpec<'a> {
     pub objects: &'a [ObjectInstance],
 }
 
+/// Scene context drawn behind the objects into the colour image only: a room, a street.
+///
+/// It is drawn in a pass of its own, before the objects and with its own depth range, and the
+/// objects are drawn over it. That is right when no part of it lies between the camera and an
+/// object (the caller's promise: [`crate::scene::Environment`] keeps it so), and it leaves the
+/// XYZ + id target, hence the location field, mask and depth, exactly as without it.
+#[derive(Clone, Copy, Debug)]
+pub struct ContextInstance {
+    /// The uploaded context mesh.
+    pub model: ModelHandle,
+    /// Context to camera.
+    pub camera_from_context: Pose,
+}
+
 /// A rendered frame read back to the CPU. Pixels are row-major, top row first.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderedFrame {
@@ -175,8 +198,13 @@ pub struct Renderer {
     pipeline: wgpu::RenderPipeline,
     /// Present when the colour is anti-aliased.
     antialias: Option<AntialiasPipelines>,
+    /// Colour alone at the colour pass's sample count, for [`ContextInstance`]s.
+    context_pipeline: wgpu::RenderPipeline,
     frame_buffer: wgpu::Buffer,
     frame_group: wgpu::BindGroup,
+    /// The frame uniform of the context pass (its own depth range).
+    context_frame_buffer: wgpu::Buffer,
+    context_frame_group: wgpu::BindGroup,
     object_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
     /// Bound for materials without a texture: one white texel.
@@ -406,6 +434,45 @@ fn pose_matrix(pose: &Pose) -> Matrix4<f64> {
     m
 }
 
+/// The frame uniform of `spec` with depth range `near..far`.
+fn frame_uniform(spec: &FrameSpec<'_>, near: f64, far: f64) -> FrameUniform {
+    let l = &spec.lighting;
+    FrameUniform {
+        clip_from_camera: to_columns(&clip_from_camera(&spec.intrinsics, near, far)),
+        light_direction_in_camera: [
+            l.direction_in_camera[0],
+            l.direction_in_camera[1],
+            l.direction_in_camera[2],
+            0.0,
+        ],
+        light_radiance: [l.radiance[0], l.radiance[1], l.radiance[2], 0.0],
+        ambient: [l.ambient[0], l.ambient[1], l.ambient[2], 0.0],
+        intrinsics: [
+            spec.intrinsics.f_px as f32,
+            spec.intrinsics.cx as f32,
+            spec.intrinsics.cy as f32,
+            0.0,
+        ],
+    }
+}
+
+/// The object uniform of one instance.
+fn object_uniform(pose: &Pose, albedo_scale: [f32; 3], instance_id: u32) -> ObjectUniform {
+    let object_from_camera = pose.rotation.inverse();
+    let centre = -(object_from_camera * pose.translation);
+    let m = object_from_camera.matrix();
+    ObjectUniform {
+        camera_from_object: to_columns(&pose_matrix(pose)),
+        object_from_camera_rotation: std::array::from_fn(|c| {
+            [m[(0, c)] as f32, m[(1, c)] as f32, m[(2, c)] as f32, 0.0]
+        }),
+        camera_centre_in_object: [centre.x as f32, centre.y as f32, centre.z as f32, 0.0],
+        albedo_scale: [albedo_scale[0], albedo_scale[1], albedo_scale[2], 0.0],
+        instance_id,
+        pad: [0; 3],
+    }
+}
+
 /// The object pipeline with fragment entry point `entry`, writing `formats` (one per colour
 /// attachment) at `samples` samples per pixel.
 fn object_pipeline(
@@ -535,13 +602,26 @@ impl Renderer {
                 options.antialias_samples,
             ),
         });
-        let frame_buffer = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("frame"),
-            size: frame_size,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let frame_group = uniform_group(device, &frame_layout, &frame_buffer, frame_size);
+        let context_pipeline = object_pipeline(
+            device,
+            &layout,
+            &module,
+            "fs_color",
+            &[Some(COLOR_FORMAT)],
+            options.antialias_samples,
+        );
+        let frame_uniform = |label| {
+            let buffer = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: frame_size,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let group = uniform_group(device, &frame_layout, &buffer, frame_size);
+            (buffer, group)
+        };
+        let (frame_buffer, frame_group) = frame_uniform("frame");
+        let (context_frame_buffer, context_frame_group) = frame_uniform("context frame");
         let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
         let white = image::RgbaImage::from_pixel(1, 1, image::Rgba([255; 4]));
         let white_texture = upload_texture(&gpu, &white, "white", false);
@@ -568,8 +648,11 @@ impl Renderer {
             options,
             pipeline,
             antialias,
+            context_pipeline,
             frame_buffer,
             frame_group,
+            context_frame_buffer,
+            context_frame_group,
             object_layout,
             material_layout,
             white_texture,
@@ -624,6 +707,17 @@ impl Renderer {
     /// corners for the location field. Textures shared by several materials are uploaded once.
     pub fn upload(&mut self, mesh: &Mesh) -> Result<ModelHandle, RenderError> {
         mesh.validate()?;
+        self.upload_valid(mesh)
+    }
+
+    /// Uploads the mesh of a [`ContextInstance`]: like [`Renderer::upload`], but the mesh may
+    /// be flat ([`Mesh::validate_surface`]).
+    pub fn upload_context(&mut self, mesh: &Mesh) -> Result<ModelHandle, RenderError> {
+        mesh.validate_surface()?;
+        self.upload_valid(mesh)
+    }
+
+    fn upload_valid(&mut self, mesh: &Mesh) -> Result<ModelHandle, RenderError> {
         let limits = self.gpu.device.limits();
         let mut order: Vec<usize> = (0..mesh.triangles.len()).collect();
         order.sort_by_key(|&t| mesh.triangle_materials[t]);
@@ -851,16 +945,45 @@ impl Renderer {
         (near, far)
     }
 
+    /// Near and far planes that hold every vertex of the context: its bounding sphere's far
+    /// side, and a near plane of [`CONTEXT_NEAR_M`] or the far plane's
+    /// [`CONTEXT_MIN_NEAR_OVER_FAR`], whichever is farther.
+    fn context_depth_range(&self, context: &ContextInstance) -> (f64, f64) {
+        let radius = self
+            .models
+            .get(context.model.0)
+            .and_then(Option::as_ref)
+            .map_or(0.0, |m| m.radius_m);
+        let far = ((context.camera_from_context.translation.norm() + radius) * 1.01).max(1e-3);
+        (CONTEXT_NEAR_M.max(far * CONTEXT_MIN_NEAR_OVER_FAR), far)
+    }
+
     /// Renders a frame and reads it back.
     pub fn render(&mut self, spec: &FrameSpec<'_>) -> Result<RenderedFrame, RenderError> {
-        for object in spec.objects {
-            if self.models.get(object.model.0).is_none_or(Option::is_none) {
-                return Err(RenderError::UnknownModel(object.model.0));
+        self.render_in(spec, None)
+    }
+
+    /// Renders a frame with `context` (if any) behind its objects and reads it back. The
+    /// context changes the colour image only.
+    pub fn render_in(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        context: Option<&ContextInstance>,
+    ) -> Result<RenderedFrame, RenderError> {
+        let handles = spec
+            .objects
+            .iter()
+            .map(|o| o.model)
+            .chain(context.map(|c| c.model));
+        for handle in handles {
+            if self.models.get(handle.0).is_none_or(Option::is_none) {
+                return Err(RenderError::UnknownModel(handle.0));
             }
         }
         let (width, height) = (spec.intrinsics.width, spec.intrinsics.height);
         self.ensure_targets(width, height)?;
-        let needed = spec.objects.len().max(1) as u64;
+        // The context's uniforms follow the objects'.
+        let needed = (spec.objects.len() + usize::from(context.is_some())).max(1) as u64;
         if needed > self.object_capacity {
             let capacity = needed.next_power_of_two();
             let (buffer, group) =
@@ -870,48 +993,25 @@ impl Renderer {
             self.object_capacity = capacity;
         }
         let (near, far) = self.depth_range(spec);
-        let l = &spec.lighting;
-        let frame = FrameUniform {
-            clip_from_camera: to_columns(&clip_from_camera(&spec.intrinsics, near, far)),
-            light_direction_in_camera: [
-                l.direction_in_camera[0],
-                l.direction_in_camera[1],
-                l.direction_in_camera[2],
-                0.0,
-            ],
-            light_radiance: [l.radiance[0], l.radiance[1], l.radiance[2], 0.0],
-            ambient: [l.ambient[0], l.ambient[1], l.ambient[2], 0.0],
-            intrinsics: [
-                spec.intrinsics.f_px as f32,
-                spec.intrinsics.cx as f32,
-                spec.intrinsics.cy as f32,
-                0.0,
-            ],
-        };
+        let frame = frame_uniform(spec, near, far);
         self.gpu
             .queue
             .write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&frame));
+        if let Some(context) = context {
+            let (near, far) = self.context_depth_range(context);
+            let frame = frame_uniform(spec, near, far);
+            self.gpu
+                .queue
+                .write_buffer(&self.context_frame_buffer, 0, bytemuck::bytes_of(&frame));
+        }
         let mut object_bytes = vec![0u8; (needed * UNIFORM_STRIDE) as usize];
-        for (k, object) in spec.objects.iter().enumerate() {
-            let pose = &object.camera_from_object;
-            let object_from_camera = pose.rotation.inverse();
-            let centre = -(object_from_camera * pose.translation);
-            let m = object_from_camera.matrix();
-            let uniform = ObjectUniform {
-                camera_from_object: to_columns(&pose_matrix(pose)),
-                object_from_camera_rotation: std::array::from_fn(|c| {
-                    [m[(0, c)] as f32, m[(1, c)] as f32, m[(2, c)] as f32, 0.0]
-                }),
-                camera_centre_in_object: [centre.x as f32, centre.y as f32, centre.z as f32, 0.0],
-                albedo_scale: [
-                    object.albedo_scale[0],
-                    object.albedo_scale[1],
-                    object.albedo_scale[2],
-                    0.0,
-                ],
-                instance_id: object.instance_id,
-                pad: [0; 3],
-            };
+        let poses = spec
+            .objects
+            .iter()
+            .map(|o| (o.camera_from_object, o.albedo_scale, o.instance_id))
+            .chain(context.map(|c| (c.camera_from_context, ObjectInstance::UNIT_ALBEDO, 0)));
+        for (k, (pose, albedo_scale, instance_id)) in poses.enumerate() {
+            let uniform = object_uniform(&pose, albedo_scale, instance_id);
             let start = k * UNIFORM_STRIDE as usize;
             object_bytes[start..start + std::mem::size_of::<ObjectUniform>()]
                 .copy_from_slice(bytemuck::bytes_of(&uniform));
@@ -926,8 +1026,9 @@ impl Renderer {
             .enumerate()
             .map(|(k, o)| (k, o.model))
             .collect();
+        let context_draw = context.map(|c| (spec.objects.len(), c.model));
         let started = std::time::Instant::now();
-        self.draw(&all, true)?;
+        self.draw(&all, true, context_draw)?;
         let ((color_srgb, points_in_object, instance_ids), readback) = self.read_back(true)?;
         let mut timings = RenderTimings {
             render: started.elapsed() - readback,
@@ -939,7 +1040,7 @@ impl Renderer {
         } else {
             let mut counts = Vec::with_capacity(spec.objects.len());
             for (k, object) in spec.objects.iter().enumerate() {
-                self.draw(&[(k, object.model)], false)?;
+                self.draw(&[(k, object.model)], false, None)?;
                 let started = std::time::Instant::now();
                 let ((_, _, ids), readback) = self.read_back(false)?;
                 timings.render += started.elapsed() - readback;
@@ -960,10 +1061,12 @@ impl Renderer {
     }
 
     /// Draws the given objects of the current frame into the targets and copies them out.
+    /// `context`, `(uniform slot, model)`, is drawn first, into the colour alone.
     fn draw(
         &mut self,
         objects: &[(usize, ModelHandle)],
         with_color: bool,
+        context: Option<(usize, ModelHandle)>,
     ) -> Result<(), RenderError> {
         let targets = self.targets.as_ref().ok_or(RenderError::NoTargets)?;
         let color_view = targets.color.create_view(&Default::default());
@@ -993,6 +1096,49 @@ impl Renderer {
             resolve_target: None,
             ops: clear,
         });
+        // With a context the colour pass loads what the context pass drew.
+        let context = context.filter(|_| with_color);
+        let color_ops = if context.is_some() {
+            wgpu::Operations {
+                load: wgpu::LoadOp::Load,
+                store: wgpu::StoreOp::Store,
+            }
+        } else {
+            clear
+        };
+        let multisampled = targets.multisampled.as_ref().map(|(color, depth)| {
+            (
+                color.create_view(&Default::default()),
+                depth.create_view(&Default::default()),
+            )
+        });
+        if let Some(context) = context {
+            let (color, depth) = multisampled
+                .as_ref()
+                .map_or((&color_view, &depth_view), |(c, d)| (c, d));
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("context pass"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: color,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: depth_attachment(depth),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            self.record(
+                &mut pass,
+                &self.context_pipeline,
+                &self.context_frame_group,
+                &[context],
+            );
+        }
         match &self.antialias {
             None => {
                 let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -1002,7 +1148,7 @@ impl Renderer {
                             view: &color_view,
                             depth_slice: None,
                             resolve_target: None,
-                            ops: clear,
+                            ops: color_ops,
                         }),
                         ids_attachment,
                     ],
@@ -1011,7 +1157,7 @@ impl Renderer {
                     occlusion_query_set: None,
                     multiview_mask: None,
                 });
-                self.record(&mut pass, &self.pipeline, objects);
+                self.record(&mut pass, &self.pipeline, &self.frame_group, objects);
             }
             Some(antialias) => {
                 {
@@ -1023,32 +1169,28 @@ impl Renderer {
                         occlusion_query_set: None,
                         multiview_mask: None,
                     });
-                    self.record(&mut pass, &antialias.ids, objects);
+                    self.record(&mut pass, &antialias.ids, &self.frame_group, objects);
                 }
                 if with_color {
-                    let (color, depth) = targets
-                        .multisampled
-                        .as_ref()
-                        .ok_or(RenderError::NoTargets)?;
-                    let color_multisampled = color.create_view(&Default::default());
-                    let depth_multisampled = depth.create_view(&Default::default());
+                    let (color_multisampled, depth_multisampled) =
+                        multisampled.as_ref().ok_or(RenderError::NoTargets)?;
                     let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                         label: Some("multisampled colour pass"),
                         color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                            view: &color_multisampled,
+                            view: color_multisampled,
                             depth_slice: None,
                             resolve_target: Some(&color_view),
                             ops: wgpu::Operations {
-                                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                                load: color_ops.load,
                                 store: wgpu::StoreOp::Discard,
                             },
                         })],
-                        depth_stencil_attachment: depth_attachment(&depth_multisampled),
+                        depth_stencil_attachment: depth_attachment(depth_multisampled),
                         timestamp_writes: None,
                         occlusion_query_set: None,
                         multiview_mask: None,
                     });
-                    self.record(&mut pass, &antialias.color, objects);
+                    self.record(&mut pass, &antialias.color, &self.frame_group, objects);
                 }
             }
         }
@@ -1096,10 +1238,11 @@ impl Renderer {
         &self,
         pass: &mut wgpu::RenderPass<'_>,
         pipeline: &wgpu::RenderPipeline,
+        frame_group: &wgpu::BindGroup,
         objects: &[(usize, ModelHandle)],
     ) {
         pass.set_pipeline(pipeline);
-        pass.set_bind_group(0, &self.frame_group, &[]);
+        pass.set_bind_group(0, frame_group, &[]);
         for &(k, handle) in objects {
             // Object k of the frame spec has its uniforms at slot k.
             let Some(Some(model)) = self.models.get(handle.0) else {

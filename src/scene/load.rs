@@ -13,8 +13,8 @@ use crate::scene::spec::{ImageSpec, SceneSpec};
 use crate::scene::validate;
 
 /// Names of the built-in presets, each embedded from `scenes/<name>.toml`.
-pub const PRESET_NAMES: [&str; 8] = [
-    "default", "chair", "table", "sofa", "bed", "car", "multi", "pretrain",
+pub const PRESET_NAMES: [&str; 10] = [
+    "default", "chair", "table", "sofa", "bed", "car", "multi", "pretrain", "indoor", "street",
 ];
 
 /// The text of a built-in preset.
@@ -26,6 +26,8 @@ fn preset_text(name: &str) -> Option<&'static str> {
         "sofa" => include_str!("../../scenes/sofa.toml"),
         "bed" => include_str!("../../scenes/bed.toml"),
         "car" => include_str!("../../scenes/car.toml"),
+        "indoor" => include_str!("../../scenes/indoor.toml"),
+        "street" => include_str!("../../scenes/street.toml"),
         "multi" => include_str!("../../scenes/multi.toml"),
         "pretrain" => include_str!("../../scenes/pretrain.toml"),
         _ => return None,

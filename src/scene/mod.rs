@@ -11,10 +11,12 @@
 //! validated overrides, on top of `spec` and `validate`), `validate` (ranges),
 //! `distribution` (intervals and focal distributions), `sample` (the per-sample draws and the
 //! pose construction), `layout` (several objects on one ground plane), `background` (CPU
-//! backgrounds), `randomisation` (the per-sample domain-randomisation draws), `error`.
+//! backgrounds), `randomisation` (the per-sample domain-randomisation draws), `environment`
+//! (the room or street around the objects: its draws, its mesh and the sky), `error`.
 
 mod background;
 mod distribution;
+mod environment;
 mod error;
 pub mod layout;
 mod load;
@@ -30,6 +32,10 @@ pub use background::{
 pub use distribution::{
     FocalDistribution, Interval, IntervalLengthError, normal_cdf, normal_quantile,
 };
+pub use environment::{
+    ENVIRONMENT_DRAWS, Environment, EnvironmentRecord, MAX_INSET_M, MIN_CAMERA_HEIGHT_M,
+    MIN_MARGIN_M, Sky, sky_background,
+};
 pub use error::SceneError;
 pub use load::PRESET_NAMES;
 pub use randomisation::{
@@ -40,6 +46,6 @@ pub use sample::{
     DRAWS_PER_VIEW, Light, SampledView, centred_rotation, pose_through_pixel, view_direction,
 };
 pub use spec::{
-    BackgroundSpec, CameraSpec, CategoryMix, ImageSpec, LightingSpec, ObjectsSpec, PoseSpec,
-    RandomisationSpec, RenderSpec, SceneSpec,
+    BackgroundSpec, CameraSpec, CategoryMix, EnvironmentKind, EnvironmentSpec, ImageSpec,
+    LightingSpec, ObjectsSpec, PoseSpec, RandomisationSpec, RenderSpec, SceneSpec,
 };

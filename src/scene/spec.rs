@@ -33,6 +33,10 @@ pub struct SceneSpec {
     /// `randomisation`.
     #[serde(skip_serializing_if = "RenderSpec::is_default")]
     pub(super) render: RenderSpec,
+    /// Left out of the serialised scene while every key is at its default (no environment),
+    /// like `randomisation`.
+    #[serde(skip_serializing_if = "EnvironmentSpec::is_default")]
+    pub(super) environment: EnvironmentSpec,
 }
 
 /// `[image]`: the size of the rendered images.
@@ -314,7 +318,71 @@ impl RenderSpec {
     }
 }
 
+/// What surrounds the objects in the RGB image (`[environment]`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvironmentKind {
+    /// Nothing: the objects over the `[background]` (and photo) backgrounds.
+    #[default]
+    None,
+    /// A room: floor, four walls with baseboards, a door and windows, and a ceiling.
+    Room,
+    /// Open ground: a road with sidewalks and verges under a sky.
+    Ground,
+}
+
+/// `[environment]`: scene context rendered with the sample's camera, so that floor lines, wall
+/// edges and the horizon carry the sample's true perspective (`docs/realism.md`). It changes the
+/// RGB image only: the objects rest on its floor and nothing of it ever lies between the camera
+/// and an object, so the location field, mask and depth are those of the objects alone.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvironmentSpec {
+    /// `none` (default), `room` or `ground`.
+    pub kind: EnvironmentKind,
+    /// How far each wall (room) or road edge (ground) lies beyond the nearest of the objects'
+    /// footprints and the camera, metres, drawn per side.
+    pub margin_m: Interval,
+    /// Height of the room's walls, metres; raised above the camera when it is higher.
+    pub wall_height_m: Interval,
+    /// Probability that the room has a ceiling (it has none when the camera is above the
+    /// drawn wall height).
+    pub ceiling_probability: f64,
+    /// Rotation of the room or road about the vertical axis against the objects' group, degrees.
+    pub yaw_deg: Interval,
+    /// Probability of each of the room's walls holding a window.
+    pub window_probability: f64,
+    /// Probability that one wall of the room holds a door.
+    pub door_probability: f64,
+}
+
+impl Default for EnvironmentSpec {
+    fn default() -> Self {
+        Self {
+            kind: EnvironmentKind::None,
+            margin_m: Interval::new(0.4, 3.0),
+            wall_height_m: Interval::new(2.5, 3.2),
+            ceiling_probability: 0.7,
+            yaw_deg: Interval::new(-20.0, 20.0),
+            window_probability: 0.5,
+            door_probability: 0.6,
+        }
+    }
+}
+
+impl EnvironmentSpec {
+    /// Whether every key holds its default.
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 impl SceneSpec {
+    /// `[environment]`.
+    pub fn environment(&self) -> &EnvironmentSpec {
+        &self.environment
+    }
+
     /// `[render]`.
     pub fn render(&self) -> &RenderSpec {
         &self.render

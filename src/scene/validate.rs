@@ -56,6 +56,12 @@ pub const BACKGROUND_ZOOM: Interval = Interval::new(1.0, 16.0);
 pub const NOISE_SIGMA: Interval = Interval::new(0.0, 0.5);
 /// Largest blur standard deviation in pixels (the lower end, 0, is excluded).
 pub const MAX_BLUR_SIGMA_PX: f64 = 10.0;
+/// Allowed `environment.margin_m` bounds, metres: at least [`crate::scene::MIN_MARGIN_M`].
+pub const ENVIRONMENT_MARGIN_M: Interval = Interval::new(crate::scene::MIN_MARGIN_M, 50.0);
+/// Allowed `environment.wall_height_m` bounds, metres.
+pub const WALL_HEIGHT_M: Interval = Interval::new(2.0, 20.0);
+/// Allowed `environment.yaw_deg` bounds.
+pub const YAW_DEG: Interval = Interval::new(-180.0, 180.0);
 
 /// Checks every value of `spec` against its allowed range.
 pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
@@ -193,6 +199,34 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
         }
     }
     check.ordered("randomisation.blur_sigma_px", blur.min, blur.max)?;
+
+    let environment = spec.environment();
+    check.interval(
+        "environment.margin_m",
+        environment.margin_m,
+        ENVIRONMENT_MARGIN_M,
+    )?;
+    check.interval(
+        "environment.wall_height_m",
+        environment.wall_height_m,
+        WALL_HEIGHT_M,
+    )?;
+    check.value(
+        "environment.ceiling_probability",
+        environment.ceiling_probability,
+        PROBABILITY,
+    )?;
+    check.interval("environment.yaw_deg", environment.yaw_deg, YAW_DEG)?;
+    check.value(
+        "environment.window_probability",
+        environment.window_probability,
+        PROBABILITY,
+    )?;
+    check.value(
+        "environment.door_probability",
+        environment.door_probability,
+        PROBABILITY,
+    )?;
 
     let antialias = spec.render().antialias;
     if !RenderSpec::ANTIALIAS.contains(&antialias) {
