@@ -263,7 +263,7 @@ fn bench_stage2(c: &mut Criterion<ThreadTime>) {
 
 fn bench_ransac(c: &mut Criterion<ThreadTime>) {
     let params = RansacParams {
-        threshold_px: 4.0,
+        threshold: synth::solver::RansacThreshold::Px(4.0),
         ..RansacParams::default()
     };
     let mut g = group(c, "ransac");

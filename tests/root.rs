@@ -18,6 +18,7 @@ mod multi_object;
 mod procedural;
 mod python_clients;
 mod randomise;
+mod ransac;
 mod render;
 mod scale;
 mod scene;

@@ -10,7 +10,8 @@ use synth::camera::{Intrinsics, Pose};
 use synth::geometry::box_corners;
 use synth::metrics::rotation_error_rad;
 use synth::solver::{
-    self, Loss, ObjectCorrespondences, RansacParams, RefineParams, SolverError, Stage2Params,
+    self, Loss, ObjectCorrespondences, RansacParams, RansacThreshold, RefineParams, SolverError,
+    Stage2Params,
 };
 
 /// The number of location-field correspondences of the paper's 28 x 28 grid that an object
@@ -324,7 +325,7 @@ fn robust_losses_and_ransac_survive_twenty_percent_outliers() {
     };
     let ransac = Stage2Params {
         ransac: Some(RansacParams {
-            threshold_px: 4.0,
+            threshold: RansacThreshold::Px(4.0),
             seed: 7,
             ..RansacParams::default()
         }),
@@ -383,7 +384,7 @@ fn exhaustive_ransac_rejects_bad_box_corners() {
             p.y += distance * angle.sin();
         }
         let params = RansacParams {
-            threshold_px: 5.0,
+            threshold: RansacThreshold::Px(5.0),
             ..RansacParams::default()
         };
         let r = solver::ransac(

@@ -13,7 +13,7 @@ use crate::simulate::ablation::{DEFAULT_FOCAL_SIGMAS, DEFAULT_MULTI_GROUPS, DEFA
 use crate::simulate::report::{csv_files, markdown, plot_files};
 use crate::simulate::{AblationOptions, Method, NoisePreset, SimDataset, run_focal_ablation};
 
-use super::args::{QuietArg, ThreadsArg, print};
+use super::args::{QuietArg, RansacThresholdArgs, ThreadsArg, print};
 use super::simulate::MethodArg;
 
 /// Default output folder.
@@ -76,6 +76,9 @@ pub struct AblateFocalArgs {
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// The inlier threshold of the RANSAC rows (Table 3).
+    #[command(flatten)]
+    pub ransac: RansacThresholdArgs,
     /// `--threads N`.
     #[command(flatten)]
     pub threads: ThreadsArg,
@@ -109,6 +112,7 @@ fn run_focal(args: AblateFocalArgs) -> anyhow::Result<ExitCode> {
         focal_sigmas: args.focal_sigmas.clone(),
         noise_scales: args.noise_scales.clone(),
         multi_groups: args.multi_groups,
+        ransac_threshold: args.ransac.threshold()?,
     };
     let dataset = SimDataset::load_many(&args.datasets).context("cannot read the datasets")?;
     std::fs::create_dir_all(&args.out)

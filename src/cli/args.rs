@@ -1,7 +1,7 @@
 //! Flag types more than one subcommand takes, defined once: the refinement's loss and robust
-//! form, the model-library policies (bad models, scale source), the axis and image-size
-//! parsers, the worker thread count and `-q/--quiet`; and the one way commands write their
-//! results to stdout.
+//! form, RANSAC's threshold, the model-library policies (bad models, scale source), the axis
+//! and image-size parsers, the worker thread count and `-q/--quiet`; and the one way commands
+//! write their results to stdout.
 
 use std::fmt::Display;
 use std::io::Write as _;
@@ -9,7 +9,7 @@ use std::io::Write as _;
 use anyhow::Context as _;
 
 use crate::mesh::normalise::Axis;
-use crate::solver::{Loss, RobustForm};
+use crate::solver::{DEFAULT_RANSAC_THRESHOLD_FRACTION, Loss, RansacThreshold, RobustForm};
 
 /// The loss of the refinement.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -60,6 +60,51 @@ impl From<RobustFormArg> for RobustForm {
             RobustFormArg::Coordinate => RobustForm::PerCoordinate,
         }
     }
+}
+
+/// RANSAC's inlier threshold, the same on `synth solve`, `synth simulate` and `synth ablate`.
+#[derive(Clone, Copy, Debug, clap::Args)]
+pub struct RansacThresholdArgs {
+    /// RANSAC inlier threshold as a fraction of the diagonal of the 2D box of an object's
+    /// observed points (its box corners or location-field pixels).
+    #[arg(long, default_value_t = DEFAULT_RANSAC_THRESHOLD_FRACTION)]
+    pub ransac_threshold: f64,
+    /// RANSAC inlier threshold in pixels, for every object; replaces --ransac-threshold.
+    #[arg(long)]
+    pub ransac_threshold_px: Option<f64>,
+}
+
+impl RansacThresholdArgs {
+    /// The threshold the flags ask for; an error naming the flag unless it is a positive number.
+    pub fn threshold(&self) -> anyhow::Result<RansacThreshold> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        match self.ransac_threshold_px {
+            Some(px) if positive(px) => Ok(RansacThreshold::Px(px)),
+            Some(px) => {
+                anyhow::bail!("--ransac-threshold-px must be a positive number of pixels, got {px}")
+            }
+            None if positive(self.ransac_threshold) => {
+                Ok(RansacThreshold::BoxFraction(self.ransac_threshold))
+            }
+            None => anyhow::bail!(
+                "--ransac-threshold must be a positive fraction of the box diagonal, got {}",
+                self.ransac_threshold
+            ),
+        }
+    }
+}
+
+/// `--ransac` and its threshold (`synth solve`, `synth simulate`).
+#[derive(Clone, Copy, Debug, clap::Args)]
+pub struct RansacArgs {
+    /// Initial pose by RANSAC (exhaustive over small sets such as the 8 box corners,
+    /// LO-RANSAC otherwise; local optimisation refines the focal length), refined on its
+    /// inliers; the all-points solution is kept when the consensus does not beat it.
+    #[arg(long)]
+    pub ransac: bool,
+    /// The threshold.
+    #[command(flatten)]
+    pub threshold: RansacThresholdArgs,
 }
 
 /// Where the models' real-world scale comes from.

@@ -14,7 +14,7 @@ use crate::simulate::experiment::{ObjectOutcome, single_plan};
 use crate::simulate::{FocalInit, Method, NoisePreset, SimDataset, SolveSettings, run_plan};
 use crate::solver::{DEFAULT_LOSS_SCALE_PX, RobustForm};
 
-use super::args::{LossArg, QuietArg, ThreadsArg, print};
+use super::args::{LossArg, QuietArg, RansacArgs, ThreadsArg, print};
 
 /// The correspondences to simulate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -77,9 +77,9 @@ pub struct SimulateArgs {
     /// Scale of the robust losses in pixels.
     #[arg(long, default_value_t = DEFAULT_LOSS_SCALE_PX)]
     pub loss_scale: f64,
-    /// RANSAC over EPnP hypotheses before the refinement.
-    #[arg(long)]
-    pub ransac: bool,
+    /// `--ransac` and its threshold.
+    #[command(flatten)]
+    pub ransac: RansacArgs,
     /// Stop after the initial EPnP pose.
     #[arg(long)]
     pub no_refine: bool,
@@ -140,7 +140,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<ExitCode> {
         focal_init: args.focal_init.into(),
         loss,
         loss_name,
-        ransac: args.ransac,
+        ransac: args.ransac.ransac,
+        ransac_threshold: args.ransac.threshold.threshold()?,
         refine: !args.no_refine,
         refine_focal: !args.fixed_focal,
     };

@@ -7,12 +7,9 @@ use std::process::ExitCode;
 
 use anyhow::bail;
 
-use super::args::{LossArg, QuietArg, RobustFormArg};
+use super::args::{LossArg, QuietArg, RansacArgs, RobustFormArg};
 use crate::predictions::{SolveEvent, SolveOptions, SolveSummary, solve_file};
 use crate::solver::{DEFAULT_LOSS_SCALE_PX, RansacParams, RefineParams, Stage2Params};
-
-/// Default RANSAC inlier threshold in pixels (OpenCV's `solvePnPRansac` default).
-const DEFAULT_RANSAC_THRESHOLD_PX: f64 = 8.0;
 
 /// Default iteration cap of the refinement.
 const DEFAULT_MAX_ITERATIONS: usize = 100;
@@ -41,13 +38,9 @@ pub struct SolveArgs {
     /// What a robust loss is applied to.
     #[arg(long, value_enum, default_value_t = RobustFormArg::Norm)]
     pub robust_form: RobustFormArg,
-    /// Initial pose by RANSAC (exhaustive over small sets such as the 8 box corners,
-    /// LO-RANSAC otherwise); the refinement then uses its inliers only.
-    #[arg(long)]
-    pub ransac: bool,
-    /// RANSAC inlier threshold in pixels.
-    #[arg(long, default_value_t = DEFAULT_RANSAC_THRESHOLD_PX)]
-    pub ransac_threshold_px: f64,
+    /// `--ransac` and its threshold.
+    #[command(flatten)]
+    pub ransac: RansacArgs,
     /// Seed of RANSAC's sampler.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -75,12 +68,7 @@ fn options(args: &SolveArgs) -> anyhow::Result<SolveOptions> {
     let Some(loss) = args.loss.loss(scale_px, args.robust_form.into()) else {
         bail!("--loss-scale-px must be a positive number of pixels, got {scale_px}");
     };
-    if !(args.ransac_threshold_px.is_finite() && args.ransac_threshold_px > 0.0) {
-        bail!(
-            "--ransac-threshold-px must be a positive number of pixels, got {}",
-            args.ransac_threshold_px
-        );
-    }
+    let threshold = args.ransac.threshold.threshold()?;
     Ok(SolveOptions {
         stage2: Stage2Params {
             refine: RefineParams {
@@ -90,8 +78,8 @@ fn options(args: &SolveArgs) -> anyhow::Result<SolveOptions> {
                 ..RefineParams::default()
             },
             skip_refinement: args.no_refine || args.joint,
-            ransac: args.ransac.then_some(RansacParams {
-                threshold_px: args.ransac_threshold_px,
+            ransac: args.ransac.ransac.then_some(RansacParams {
+                threshold,
                 seed: args.seed,
                 ..RansacParams::default()
             }),

@@ -165,6 +165,14 @@ pub struct SolverReport {
     /// Root-mean-square reprojection error of the used correspondences, pixels.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reproj_rmse_px: Option<f64>,
+    /// With RANSAC, which solution was kept: `consensus` (RANSAC's inliers, refined),
+    /// `all_inliers` (the all-points solution, every point an inlier of it) or `fallback` (the
+    /// all-points solution, no consensus with a lower MSAC score).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ransac: Option<String>,
+    /// With RANSAC, its inlier threshold in pixels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ransac_threshold_px: Option<f64>,
 }
 
 impl SolverReport {
@@ -183,6 +191,8 @@ impl SolverReport {
             initial_cost: None,
             final_cost: None,
             reproj_rmse_px: None,
+            ransac: None,
+            ransac_threshold_px: None,
         }
     }
 

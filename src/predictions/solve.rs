@@ -358,6 +358,8 @@ fn report(
         initial_cost: refinement.map(|r| r.initial_cost),
         final_cost: refinement.map(|r| r.final_cost),
         reproj_rmse_px: Some(result.reproj_rmse_px),
+        ransac: result.ransac.map(|r| r.choice.name().to_owned()),
+        ransac_threshold_px: result.ransac.map(|r| r.threshold_px),
     }
 }
 

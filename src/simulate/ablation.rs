@@ -21,7 +21,7 @@ use super::experiment::{
 use super::multi::{MultiResult, run_multi};
 use super::noise::NoisePreset;
 use crate::metrics::{ACC_RT_CURVE_STEPS, Summary, Table, curve_thresholds};
-use crate::solver::{DEFAULT_LOSS_SCALE_PX, Loss};
+use crate::solver::{DEFAULT_LOSS_SCALE_PX, Loss, RansacThreshold};
 
 /// Default focal spreads (`log_sigma`) of the focal sweep.
 pub const DEFAULT_FOCAL_SIGMAS: [f64; 6] = [0.0, 0.05, 0.1, 0.2, 0.3, 0.5];
@@ -50,6 +50,8 @@ pub struct AblationOptions {
     pub noise_scales: Vec<f64>,
     /// Simulated multi-object images (0: none).
     pub multi_groups: usize,
+    /// The inlier threshold of the RANSAC rows.
+    pub ransac_threshold: RansacThreshold,
 }
 
 impl Default for AblationOptions {
@@ -61,6 +63,7 @@ impl Default for AblationOptions {
             focal_sigmas: DEFAULT_FOCAL_SIGMAS.to_vec(),
             noise_scales: DEFAULT_NOISE_SCALES.to_vec(),
             multi_groups: DEFAULT_MULTI_GROUPS,
+            ransac_threshold: RansacThreshold::default(),
         }
     }
 }
@@ -216,6 +219,7 @@ fn build_plan(preset: &NoisePreset, options: &AblationOptions, keep_images: usiz
             preset: 0,
             settings: SolveSettings {
                 ransac: true,
+                ransac_threshold: options.ransac_threshold,
                 ..standard
             },
         });

@@ -22,7 +22,9 @@ use crate::camera::{Intrinsics, f_mm_to_px};
 use crate::category::Category;
 use crate::metrics::{self, MetricsError, ObjectErrors, ProjectionParams, Table};
 use crate::seed::{Stream, derive_seed};
-use crate::solver::{self, Loss, RansacParams, RefineParams, SolverError, Stage2Params};
+use crate::solver::{
+    self, Loss, RansacParams, RansacThreshold, RefineParams, SolverError, Stage2Params,
+};
 
 /// The key that separates RANSAC's sampler seed from the noise draws of the same object.
 const RANSAC_SEED_KEY: u64 = 0x5241_4e53;
@@ -88,6 +90,9 @@ pub struct SolveSettings {
     pub loss_name: &'static str,
     /// RANSAC (EPnP hypotheses at the initial focal length) before the refinement.
     pub ransac: bool,
+    /// RANSAC's inlier threshold.
+    #[serde(skip)]
+    pub ransac_threshold: RansacThreshold,
     /// Refine the pose; `false` keeps the initial EPnP pose and focal length.
     pub refine: bool,
     /// Refine the focal length with the pose (the paper's 7 parameters); `false` holds it at
@@ -105,6 +110,7 @@ impl SolveSettings {
             loss: Loss::Squared,
             loss_name: "squared",
             ransac: false,
+            ransac_threshold: RansacThreshold::default(),
             refine: true,
             refine_focal: true,
         }
@@ -280,7 +286,7 @@ pub struct PlanResult {
 }
 
 /// The errors of an object without a prediction: it fails every accuracy and sorts last in
-/// every median.
+/// every median. A detected object that Stage 2 could not solve keeps its box's IoU.
 pub fn failed_errors() -> ObjectErrors {
     ObjectErrors {
         iou: Some(0.0),
@@ -307,6 +313,7 @@ pub fn solve_correspondences(
         },
         skip_refinement: !settings.refine,
         ransac: settings.ransac.then_some(RansacParams {
+            threshold: settings.ransac_threshold,
             seed: ransac_seed,
             ..RansacParams::default()
         }),
@@ -395,7 +402,11 @@ fn evaluate(
         });
     match result {
         Ok(errors) => outcome.errors = errors,
-        Err(reason) => outcome.failure = Some(reason),
+        Err(reason) => {
+            // The detection stands whatever Stage 2 did: Acc_D0.5 scores the box.
+            outcome.errors.iou = Some(truth.gt_box.iou(&prediction.bbox));
+            outcome.failure = Some(reason);
+        }
     }
     outcome
 }

@@ -95,22 +95,24 @@ pub fn epnp(
 }
 
 /// How hard EPnP works on 4 and 5 points.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Thoroughness {
-    /// P3P on every triple and a fixed-focal polish of the winner.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Thoroughness<'a> {
+    /// P3P on every triple beside general EPnP, and a fixed-focal polish of the winner.
     Full,
-    /// P3P on the first triple only (general EPnP only when that triple is degenerate), no
-    /// polish: a RANSAC hypothesis, which is scored on all correspondences and refined later.
-    Sample,
+    /// A RANSAC hypothesis: the given P3P poses (those of every triple of the sample, which the
+    /// caller computes once per triple), general EPnP only when there are none, no polish
+    /// (local optimisation refits it on its inliers).
+    Sample(&'a [Pose]),
 }
 
-/// EPnP on validated input with its principal axes already computed.
+/// EPnP on validated input with its principal axes already computed. On 4 and 5 points P3P on
+/// every triple joins the hypotheses.
 pub(crate) fn epnp_unchecked(
     points_3d: &[Vector3<f64>],
     points_2d: &[Point2<f64>],
     intrinsics: &Intrinsics,
     axes: &PrincipalAxes,
-    thoroughness: Thoroughness,
+    thoroughness: Thoroughness<'_>,
 ) -> Result<EpnpSolution, SolverError> {
     let normalized: Vec<Vector2<f64>> = points_2d
         .iter()
@@ -137,17 +139,23 @@ pub(crate) fn epnp_unchecked(
     };
     let few_points = points_3d.len() < WEAK_PERSPECTIVE_START_BELOW;
     if thickness >= PLANAR_THICKNESS {
-        let p3p_poses = if few_points {
-            p3p_hypotheses(points_3d, &normalized, thoroughness)
-        } else {
-            Vec::new()
-        };
-        // A RANSAC sample whose first triple gave P3P poses needs no more hypotheses.
-        let sample_done = thoroughness == Thoroughness::Sample && !p3p_poses.is_empty();
-        for pose in p3p_poses {
-            consider(pose, EpnpBranch::General);
+        match thoroughness {
+            Thoroughness::Full if few_points => {
+                for pose in p3p_hypotheses(points_3d, &normalized) {
+                    consider(pose, EpnpBranch::General);
+                }
+            }
+            Thoroughness::Sample(poses) => {
+                for pose in poses {
+                    consider(*pose, EpnpBranch::General);
+                }
+            }
+            Thoroughness::Full => {}
         }
-        if !sample_done {
+        // P3P on every triple of a small sample is its minimal solver; general EPnP, poorly
+        // conditioned on so few points, runs only where those gave nothing.
+        let minimal_done = matches!(thoroughness, Thoroughness::Sample(poses) if !poses.is_empty());
+        if !minimal_done {
             for pose in general_hypotheses(points_3d, &normalized, axes) {
                 consider(pose, EpnpBranch::General);
             }
@@ -194,13 +202,8 @@ fn polish(
         .map(|r| r.pose())
 }
 
-/// P3P on every triple of the points (4 or 5 of them), or on the first triple for a RANSAC
-/// sample: up to 4 poses per triple.
-fn p3p_hypotheses(
-    points_3d: &[Vector3<f64>],
-    normalized: &[Vector2<f64>],
-    thoroughness: Thoroughness,
-) -> Vec<Pose> {
+/// P3P on every triple of the points (4 or 5 of them): up to 4 poses per triple.
+fn p3p_hypotheses(points_3d: &[Vector3<f64>], normalized: &[Vector2<f64>]) -> Vec<Pose> {
     let bearings: Vec<Vector3<f64>> = normalized
         .iter()
         .map(|m| Vector3::new(m.x, m.y, 1.0).normalize())
@@ -214,9 +217,6 @@ fn p3p_hypotheses(
                     &[points_3d[i], points_3d[j], points_3d[k]],
                     &[bearings[i], bearings[j], bearings[k]],
                 ));
-                if thoroughness == Thoroughness::Sample {
-                    return poses;
-                }
             }
         }
     }

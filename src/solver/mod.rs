@@ -5,13 +5,14 @@
 //! rotation (so3, right-multiplied updates), the translation and the focal length (7 parameters,
 //! or 6 with the focal length fixed) by Levenberg-Marquardt with analytic Jacobians. [`ransac`]
 //! (exhaustive over small sets such as the 8 box corners, LO-RANSAC over dense sets) is the
-//! outlier-robust alternative to a robust [`Loss`], and [`refine_multi`] shares one focal length
+//! outlier-robust alternative to a robust [`Loss`] (with local optimisation that refines the
+//! focal length, and a fallback to the all-points solution), and [`refine_multi`] shares one focal length
 //! between several objects of an image (1 + 6N parameters). [`solve`] chains the steps.
 //!
 //! Split by step: `epnp.rs` (general EPnP), `planar.rs` (the homography branch for planar and
 //! near-planar point sets), `loss.rs`, `refine.rs` (the LM core, single and multi-object),
 //! `p3p.rs` (Grunert's P3P, for 4 and 5 points), `ransac.rs` and `stage2.rs` (the chained
-//! pipeline). The predictions files that feed it are `crate::predictions`'s business.
+//! pipeline, and the choice between RANSAC's consensus and the all-points solution). The predictions files that feed it are `crate::predictions`'s business.
 
 mod epnp;
 mod loss;
@@ -23,12 +24,16 @@ mod stage2;
 
 pub use epnp::{EpnpBranch, EpnpSolution, NEAR_PLANAR_THICKNESS, PLANAR_THICKNESS, epnp};
 pub use loss::{DEFAULT_LOSS_SCALE_PX, Loss, RobustForm};
-pub use ransac::{RansacParams, RansacResult, ransac, ransac_exhaustive, ransac_lo};
+pub use ransac::{
+    DEFAULT_RANSAC_THRESHOLD_FRACTION, LOCAL_FOCAL_MIN_INLIERS, MIN_RANSAC_THRESHOLD_PX,
+    RansacParams, RansacResult, RansacThreshold, box_diagonal_px, ransac, ransac_exhaustive,
+    ransac_lo,
+};
 pub use refine::{
     MAX_DAMPING, MultiRefineResult, ObjectCorrespondences, RefineParams, RefineResult,
     RefineStatus, refine, refine_multi,
 };
-pub use stage2::{Stage2Params, Stage2Result, solve};
+pub use stage2::{RansacChoice, RansacOutcome, Stage2Params, Stage2Result, solve};
 
 use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3};
 
