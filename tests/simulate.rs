@@ -296,7 +296,10 @@ fn ablation_reports_are_byte_deterministic_for_a_seed() {
         assert!(report.contains(section), "report lacks '{section}'");
     }
     let png = image::open(a.join("acc_rt_bb.png")).expect("valid PNG");
-    assert_eq!((png.width(), png.height()), (720, 480));
+    assert_eq!(
+        (png.width(), png.height()),
+        synth::simulate::plot::DEFAULT_PLOT_SIZE_PX
+    );
 }
 
 #[test]

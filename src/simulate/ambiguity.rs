@@ -45,8 +45,8 @@ const BACKGROUND: [u8; 3] = [128, 128, 128];
 const DIFFERENCE_GAIN: f64 = 4.0;
 /// Gap between tiles, and height of the caption strip under each, in pixels.
 const GAP_PX: u32 = 6;
-/// Font scale of captions.
-const CAPTION_SCALE: u32 = 1;
+/// Caption text size in pixels (line height).
+const CAPTION_PX: f32 = 13.0;
 /// Caption lines under each tile.
 const CAPTION_LINES: u32 = 2;
 /// The light: from the upper left, behind the camera.
@@ -346,7 +346,7 @@ fn stage2_on_frame(
 /// each captioned with its focal length, distance, mask IoU and `e_t`.
 pub fn contact_sheet(series: &AmbiguitySeries, frames: &[RenderedFrame]) -> RgbImage {
     let (w, h) = (series.width, series.height);
-    let caption_h = CAPTION_LINES * (text_height(CAPTION_SCALE) + 3) + 4;
+    let caption_h = CAPTION_LINES * (text_height(CAPTION_PX) + 3) + 4;
     let n = frames.len() as u32;
     let sheet_w = n * w + (n + 1) * GAP_PX;
     let sheet_h = 2 * (h + caption_h) + 3 * GAP_PX;
@@ -372,7 +372,7 @@ pub fn contact_sheet(series: &AmbiguitySeries, frames: &[RenderedFrame]) -> RgbI
                 format!("{:.0} mm, {:.2} m", row.f_mm, row.distance_m),
             ),
             (
-                GAP_PX + h + 3 + text_height(CAPTION_SCALE) + 3,
+                GAP_PX + h + 3 + text_height(CAPTION_PX) + 3,
                 if k == series.reference {
                     "reference".to_owned()
                 } else {
@@ -384,7 +384,7 @@ pub fn contact_sheet(series: &AmbiguitySeries, frames: &[RenderedFrame]) -> RgbI
                 format!("IoU {:.3}", row.mask_iou),
             ),
             (
-                2 * GAP_PX + 2 * h + caption_h + 3 + text_height(CAPTION_SCALE) + 3,
+                2 * GAP_PX + 2 * h + caption_h + 3 + text_height(CAPTION_PX) + 3,
                 format!("diff {:.3}", row.colour_difference),
             ),
         ];
@@ -397,7 +397,7 @@ pub fn contact_sheet(series: &AmbiguitySeries, frames: &[RenderedFrame]) -> RgbI
                 (i64::from(x0), i64::from(y)),
                 &text,
                 [230, 230, 230],
-                CAPTION_SCALE,
+                CAPTION_PX,
             );
         }
     }

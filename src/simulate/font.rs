@@ -1,137 +1,167 @@
-//! A built-in 5 x 7 bitmap font (printable ASCII) for the labels of plots and contact sheets:
-//! no font files, no system fonts, so every PNG is the same bytes on every machine.
+//! Text for the PNGs synth draws (plot titles, ticks and legends, contact-sheet captions).
+//!
+//! The typeface is DejaVu Sans (Bitstream Vera licence, `assets/fonts/LICENSE-DejaVu.txt`),
+//! embedded at build time, so no system font is looked up. ab_glyph rasterises each glyph into
+//! an anti-aliased coverage mask at its sub-pixel pen position; masks are composited onto RGB8
+//! buffers with one fixed rounding rule. Nothing depends on the machine's fonts, threads or
+//! locale: the same text gives the same bytes everywhere.
 
-/// Glyph width in font pixels.
-pub const GLYPH_WIDTH: u32 = 5;
-/// Glyph height in font pixels.
-pub const GLYPH_HEIGHT: u32 = 7;
-/// Horizontal advance per character in font pixels (glyph plus one column of space).
-pub const ADVANCE: u32 = GLYPH_WIDTH + 1;
+use std::sync::OnceLock;
 
-/// First character of the table.
-const FIRST: u8 = b' ';
+use ab_glyph::{Font as _, FontRef, PxScale, ScaleFont as _, point};
 
-/// Columns of each glyph from `' '` to `'~'`, least significant bit at the top.
-const GLYPHS: [[u8; 5]; 95] = [
-    [0x00, 0x00, 0x00, 0x00, 0x00], // ' '
-    [0x00, 0x00, 0x5F, 0x00, 0x00], // !
-    [0x00, 0x07, 0x00, 0x07, 0x00], // "
-    [0x14, 0x7F, 0x14, 0x7F, 0x14], // #
-    [0x24, 0x2A, 0x7F, 0x2A, 0x12], // $
-    [0x23, 0x13, 0x08, 0x64, 0x62], // %
-    [0x36, 0x49, 0x55, 0x22, 0x50], // &
-    [0x00, 0x05, 0x03, 0x00, 0x00], // '
-    [0x00, 0x1C, 0x22, 0x41, 0x00], // (
-    [0x00, 0x41, 0x22, 0x1C, 0x00], // )
-    [0x14, 0x08, 0x3E, 0x08, 0x14], // *
-    [0x08, 0x08, 0x3E, 0x08, 0x08], // +
-    [0x00, 0x50, 0x30, 0x00, 0x00], // ,
-    [0x08, 0x08, 0x08, 0x08, 0x08], // -
-    [0x00, 0x60, 0x60, 0x00, 0x00], // .
-    [0x20, 0x10, 0x08, 0x04, 0x02], // /
-    [0x3E, 0x51, 0x49, 0x45, 0x3E], // 0
-    [0x00, 0x42, 0x7F, 0x40, 0x00], // 1
-    [0x42, 0x61, 0x51, 0x49, 0x46], // 2
-    [0x21, 0x41, 0x45, 0x4B, 0x31], // 3
-    [0x18, 0x14, 0x12, 0x7F, 0x10], // 4
-    [0x27, 0x45, 0x45, 0x45, 0x39], // 5
-    [0x3C, 0x4A, 0x49, 0x49, 0x30], // 6
-    [0x01, 0x71, 0x09, 0x05, 0x03], // 7
-    [0x36, 0x49, 0x49, 0x49, 0x36], // 8
-    [0x06, 0x49, 0x49, 0x29, 0x1E], // 9
-    [0x00, 0x36, 0x36, 0x00, 0x00], // :
-    [0x00, 0x56, 0x36, 0x00, 0x00], // ;
-    [0x08, 0x14, 0x22, 0x41, 0x00], // <
-    [0x14, 0x14, 0x14, 0x14, 0x14], // =
-    [0x00, 0x41, 0x22, 0x14, 0x08], // >
-    [0x02, 0x01, 0x51, 0x09, 0x06], // ?
-    [0x32, 0x49, 0x79, 0x41, 0x3E], // @
-    [0x7E, 0x11, 0x11, 0x11, 0x7E], // A
-    [0x7F, 0x49, 0x49, 0x49, 0x36], // B
-    [0x3E, 0x41, 0x41, 0x41, 0x22], // C
-    [0x7F, 0x41, 0x41, 0x22, 0x1C], // D
-    [0x7F, 0x49, 0x49, 0x49, 0x41], // E
-    [0x7F, 0x09, 0x09, 0x09, 0x01], // F
-    [0x3E, 0x41, 0x49, 0x49, 0x7A], // G
-    [0x7F, 0x08, 0x08, 0x08, 0x7F], // H
-    [0x00, 0x41, 0x7F, 0x41, 0x00], // I
-    [0x20, 0x40, 0x41, 0x3F, 0x01], // J
-    [0x7F, 0x08, 0x14, 0x22, 0x41], // K
-    [0x7F, 0x40, 0x40, 0x40, 0x40], // L
-    [0x7F, 0x02, 0x0C, 0x02, 0x7F], // M
-    [0x7F, 0x04, 0x08, 0x10, 0x7F], // N
-    [0x3E, 0x41, 0x41, 0x41, 0x3E], // O
-    [0x7F, 0x09, 0x09, 0x09, 0x06], // P
-    [0x3E, 0x41, 0x51, 0x21, 0x5E], // Q
-    [0x7F, 0x09, 0x19, 0x29, 0x46], // R
-    [0x46, 0x49, 0x49, 0x49, 0x31], // S
-    [0x01, 0x01, 0x7F, 0x01, 0x01], // T
-    [0x3F, 0x40, 0x40, 0x40, 0x3F], // U
-    [0x1F, 0x20, 0x40, 0x20, 0x1F], // V
-    [0x3F, 0x40, 0x38, 0x40, 0x3F], // W
-    [0x63, 0x14, 0x08, 0x14, 0x63], // X
-    [0x07, 0x08, 0x70, 0x08, 0x07], // Y
-    [0x61, 0x51, 0x49, 0x45, 0x43], // Z
-    [0x00, 0x7F, 0x41, 0x41, 0x00], // [
-    [0x02, 0x04, 0x08, 0x10, 0x20], // backslash
-    [0x00, 0x41, 0x41, 0x7F, 0x00], // ]
-    [0x04, 0x02, 0x01, 0x02, 0x04], // ^
-    [0x40, 0x40, 0x40, 0x40, 0x40], // _
-    [0x00, 0x01, 0x02, 0x04, 0x00], // `
-    [0x20, 0x54, 0x54, 0x54, 0x78], // a
-    [0x7F, 0x48, 0x44, 0x44, 0x38], // b
-    [0x38, 0x44, 0x44, 0x44, 0x20], // c
-    [0x38, 0x44, 0x44, 0x48, 0x7F], // d
-    [0x38, 0x54, 0x54, 0x54, 0x18], // e
-    [0x08, 0x7E, 0x09, 0x01, 0x02], // f
-    [0x0C, 0x52, 0x52, 0x52, 0x3E], // g
-    [0x7F, 0x08, 0x04, 0x04, 0x78], // h
-    [0x00, 0x44, 0x7D, 0x40, 0x00], // i
-    [0x20, 0x40, 0x44, 0x3D, 0x00], // j
-    [0x7F, 0x10, 0x28, 0x44, 0x00], // k
-    [0x00, 0x41, 0x7F, 0x40, 0x00], // l
-    [0x7C, 0x04, 0x18, 0x04, 0x78], // m
-    [0x7C, 0x08, 0x04, 0x04, 0x78], // n
-    [0x38, 0x44, 0x44, 0x44, 0x38], // o
-    [0x7C, 0x14, 0x14, 0x14, 0x08], // p
-    [0x08, 0x14, 0x14, 0x18, 0x7C], // q
-    [0x7C, 0x08, 0x04, 0x04, 0x08], // r
-    [0x48, 0x54, 0x54, 0x54, 0x20], // s
-    [0x04, 0x3F, 0x44, 0x40, 0x20], // t
-    [0x3C, 0x40, 0x40, 0x20, 0x7C], // u
-    [0x1C, 0x20, 0x40, 0x20, 0x1C], // v
-    [0x3C, 0x40, 0x30, 0x40, 0x3C], // w
-    [0x44, 0x28, 0x10, 0x28, 0x44], // x
-    [0x0C, 0x50, 0x50, 0x50, 0x3C], // y
-    [0x44, 0x64, 0x54, 0x4C, 0x44], // z
-    [0x00, 0x08, 0x36, 0x41, 0x00], // {
-    [0x00, 0x00, 0x7F, 0x00, 0x00], // |
-    [0x00, 0x41, 0x36, 0x08, 0x00], // }
-    [0x08, 0x04, 0x08, 0x10, 0x08], // ~
-];
+/// The embedded typeface, DejaVu Sans 2.37, unmodified.
+const FONT_TTF: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
-/// The glyph of a character; `?` for characters outside printable ASCII.
-fn glyph(c: char) -> &'static [u8; 5] {
-    let index = u32::from(c)
-        .checked_sub(u32::from(FIRST))
-        .filter(|&i| (i as usize) < GLYPHS.len())
-        .unwrap_or(u32::from(b'?' - FIRST));
-    &GLYPHS[index as usize]
+/// The parsed typeface.
+fn font() -> &'static FontRef<'static> {
+    static FONT: OnceLock<FontRef<'static>> = OnceLock::new();
+    FONT.get_or_init(|| {
+        // The file is part of the binary and parsed by a unit test, so this cannot fail at run
+        // time unless the build embedded a different file.
+        FontRef::try_from_slice(FONT_TTF).expect("the embedded DejaVu Sans parses")
+    })
 }
 
-/// Width in image pixels of `text` at integer `scale` (no trailing space).
-pub fn text_width(text: &str, scale: u32) -> u32 {
-    let n = text.chars().count() as u32;
-    (n * ADVANCE).saturating_sub(1) * scale
+/// A line of text as coverage in `[0, 1]` per pixel, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TextMask {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Coverage per pixel, `width * height` values.
+    pub coverage: Vec<f32>,
 }
 
-/// Height in image pixels of one line at `scale`.
-pub fn text_height(scale: u32) -> u32 {
-    GLYPH_HEIGHT * scale
+impl TextMask {
+    /// The mask turned a quarter turn counter-clockwise (text reading bottom to top, as a y-axis
+    /// label).
+    pub fn rotated_ccw(&self) -> TextMask {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut coverage = vec![0.0; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                // (x, y) goes to (y, w - 1 - x) in the rotated mask of width h.
+                coverage[(w - 1 - x) * h + y] = self.coverage[y * w + x];
+            }
+        }
+        TextMask {
+            width: self.height,
+            height: self.width,
+            coverage,
+        }
+    }
 }
 
-/// Draws `text` into an RGB8 buffer of `width x height` with its top-left corner at `(x, y)`,
-/// each font pixel a `scale x scale` square; pixels outside the buffer are skipped.
+/// The advance width in pixels of `text` at `size_px` (kerning included).
+pub fn text_width(text: &str, size_px: f32) -> f32 {
+    let scaled = font().as_scaled(PxScale::from(size_px));
+    let mut width = 0.0;
+    let mut previous = None;
+    for c in text.chars() {
+        let id = scaled.glyph_id(c);
+        if let Some(p) = previous {
+            width += scaled.kern(p, id);
+        }
+        width += scaled.h_advance(id);
+        previous = Some(id);
+    }
+    width
+}
+
+/// The height in pixels of one line at `size_px`: ascent to descent, rounded up.
+pub fn text_height(size_px: f32) -> u32 {
+    size_px.ceil() as u32
+}
+
+/// The distance in pixels from the top of a line to its baseline at `size_px`.
+pub fn ascent(size_px: f32) -> f32 {
+    font().as_scaled(PxScale::from(size_px)).ascent()
+}
+
+/// Rasterises one line of `text` at `size_px` (the line height, ascent minus descent). The
+/// mask is [`text_height`] high and wide enough for the advance and any overhang.
+pub fn render(text: &str, size_px: f32) -> TextMask {
+    let font = font();
+    let scale = PxScale::from(size_px);
+    let scaled = font.as_scaled(scale);
+    let width = text_width(text, size_px).ceil().max(0.0) as u32 + 2;
+    let height = text_height(size_px);
+    let mut coverage = vec![0.0f32; width as usize * height as usize];
+    let baseline = scaled.ascent();
+    // One pixel of room on the left for glyphs that overhang their origin.
+    let mut pen = 1.0f32;
+    let mut previous = None;
+    for c in text.chars() {
+        let id = scaled.glyph_id(c);
+        if let Some(p) = previous {
+            pen += scaled.kern(p, id);
+        }
+        let glyph = id.with_scale_and_position(scale, point(pen, baseline));
+        pen += scaled.h_advance(id);
+        previous = Some(id);
+        let Some(outlined) = font.outline_glyph(glyph) else {
+            continue;
+        };
+        let bounds = outlined.px_bounds();
+        let (x0, y0) = (bounds.min.x as i64, bounds.min.y as i64);
+        outlined.draw(|gx, gy, c| {
+            let (x, y) = (x0 + i64::from(gx), y0 + i64::from(gy));
+            if x >= 0 && y >= 0 && x < i64::from(width) && y < i64::from(height) {
+                let i = y as usize * width as usize + x as usize;
+                coverage[i] = (coverage[i] + c).min(1.0);
+            }
+        });
+    }
+    TextMask {
+        width,
+        height,
+        coverage,
+    }
+}
+
+/// Blends `colour` over one RGB8 pixel with coverage `alpha` in `[0, 1]`.
+pub fn blend(pixel: &mut [u8], colour: [u8; 3], alpha: f32) {
+    let a = alpha.clamp(0.0, 1.0);
+    if a <= 0.0 {
+        return;
+    }
+    for (p, c) in pixel.iter_mut().zip(colour) {
+        let v = f32::from(*p) + (f32::from(c) - f32::from(*p)) * a;
+        *p = v.round().clamp(0.0, 255.0) as u8;
+    }
+}
+
+/// Composites a mask onto an RGB8 buffer of `width x height` with its top-left corner at
+/// `(x, y)`; pixels outside the buffer are skipped.
+pub fn blit(
+    rgb: &mut [u8],
+    width: u32,
+    height: u32,
+    mask: &TextMask,
+    (x, y): (i64, i64),
+    colour: [u8; 3],
+) {
+    for my in 0..i64::from(mask.height) {
+        let py = y + my;
+        if py < 0 || py >= i64::from(height) {
+            continue;
+        }
+        for mx in 0..i64::from(mask.width) {
+            let px = x + mx;
+            if px < 0 || px >= i64::from(width) {
+                continue;
+            }
+            let a = mask.coverage[(my * i64::from(mask.width) + mx) as usize];
+            let i = 3 * (py as usize * width as usize + px as usize);
+            blend(&mut rgb[i..i + 3], colour, a);
+        }
+    }
+}
+
+/// Draws one line of `text` at `size_px` into an RGB8 buffer of `width x height`, the top-left
+/// corner of its line box at `(x, y)`.
 pub fn draw_text(
     rgb: &mut [u8],
     width: u32,
@@ -139,66 +169,85 @@ pub fn draw_text(
     (x, y): (i64, i64),
     text: &str,
     colour: [u8; 3],
-    scale: u32,
+    size_px: f32,
 ) {
-    let scale = scale.max(1);
-    for (n, c) in text.chars().enumerate() {
-        let origin_x = x + i64::from(n as u32 * ADVANCE * scale);
-        for (col, bits) in glyph(c).iter().enumerate() {
-            for row in 0..GLYPH_HEIGHT {
-                if bits & (1 << row) == 0 {
-                    continue;
-                }
-                for dy in 0..scale {
-                    for dx in 0..scale {
-                        let px = origin_x + i64::from(col as u32 * scale + dx);
-                        let py = y + i64::from(row * scale + dy);
-                        if px < 0 || py < 0 || px >= i64::from(width) || py >= i64::from(height) {
-                            continue;
-                        }
-                        let i = 3 * (py as usize * width as usize + px as usize);
-                        rgb[i..i + 3].copy_from_slice(&colour);
-                    }
-                }
-            }
-        }
-    }
+    // `render` leaves one pixel of room left of the pen.
+    blit(
+        rgb,
+        width,
+        height,
+        &render(text, size_px),
+        (x - 1, y),
+        colour,
+    );
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn inked(text: &str, scale: u32) -> (Vec<u8>, u32, u32) {
-        let (w, h) = (text_width(text, scale) + 4, text_height(scale) + 4);
-        let mut rgb = vec![0u8; (3 * w * h) as usize];
-        draw_text(&mut rgb, w, h, (2, 2), text, [255, 255, 255], scale);
+    fn inked(text: &str, size_px: f32) -> (Vec<u8>, u32, u32) {
+        let (w, h) = (
+            text_width(text, size_px).ceil() as u32 + 8,
+            text_height(size_px) + 8,
+        );
+        let mut rgb = vec![255u8; (3 * w * h) as usize];
+        draw_text(&mut rgb, w, h, (4, 4), text, [0, 0, 0], size_px);
         (rgb, w, h)
     }
 
     #[test]
-    fn text_stays_in_its_box_and_glyphs_differ() {
-        for scale in [1, 2, 3] {
-            let (rgb, w, h) = inked("Acc_Rt 0.5", scale);
-            let mut any = false;
+    fn the_embedded_font_parses_and_has_latin_glyphs() {
+        let f = FontRef::try_from_slice(FONT_TTF).expect("parses");
+        for c in "Acc_Rt MedErr_f x10 0123456789 -.%()".chars() {
+            assert_ne!(f.glyph_id(c).0, 0, "{c:?} has no glyph");
+        }
+    }
+
+    #[test]
+    fn text_is_deterministic_anti_aliased_and_stays_in_its_box() {
+        for size in [11.0, 14.0, 20.0] {
+            let (a, w, h) = inked("Acc_Rt (0.5) f_mm", size);
+            let (b, ..) = inked("Acc_Rt (0.5) f_mm", size);
+            assert_eq!(a, b, "same text, same bytes at {size} px");
+            let mut dark = 0;
+            let mut grey = 0;
             for y in 0..h {
                 for x in 0..w {
-                    let on = rgb[(3 * (y * w + x)) as usize] != 0;
-                    any |= on;
-                    if on {
-                        assert!(x >= 2 && x < w - 2 && y >= 2 && y < h - 2, "ink at {x},{y}");
+                    let v = a[(3 * (y * w + x)) as usize];
+                    if v < 255 {
+                        // Ink only inside the line box (1 px of slack for overhang).
+                        assert!(
+                            x + 1 >= 4 && x < w - 3 && y >= 4 && y < h - 4,
+                            "ink at {x},{y}"
+                        );
                     }
+                    dark += usize::from(v < 64);
+                    grey += usize::from((64..192).contains(&v));
                 }
             }
-            assert!(any);
+            assert!(dark > 20, "{size} px: {dark} dark pixels");
+            // Anti-aliased: edges are partly covered.
+            assert!(grey > 10, "{size} px: {grey} grey pixels");
         }
-        let printable: Vec<char> = (b' '..=b'~').map(char::from).collect();
-        for (i, a) in printable.iter().enumerate().skip(1) {
-            for b in &printable[i + 1..] {
-                assert_ne!(glyph(*a), glyph(*b), "{a} and {b} look alike");
-            }
+        // Different text, different ink; the width grows with the text.
+        assert_ne!(render("0.2", 14.0), render("0.5", 14.0));
+        assert!(text_width("MedErr_Rt x10", 14.0) > text_width("MedErr", 14.0));
+        assert!((text_width("ab", 28.0) - 2.0 * text_width("ab", 14.0)).abs() < 0.5);
+    }
+
+    #[test]
+    fn rotation_is_a_quarter_turn() {
+        let m = render("Acc", 14.0);
+        let r = m.rotated_ccw();
+        assert_eq!((r.width, r.height), (m.height, m.width));
+        // The first column of the text is the bottom row of the rotated mask.
+        for y in 0..m.height {
+            assert_eq!(
+                m.coverage[(y * m.width) as usize],
+                r.coverage[((m.width - 1) * r.width + y) as usize]
+            );
         }
-        assert_eq!(glyph('\u{e9}'), glyph('?'));
-        assert_eq!(text_width("ab", 2), 22);
+        assert_eq!(r.rotated_ccw().rotated_ccw().rotated_ccw(), m);
     }
 }

@@ -8,7 +8,9 @@ use super::SimulateError;
 use super::ablation::{AblationReport, SummaryRow, SweepRow};
 use super::experiment::{FocalInit, Method};
 use super::paper::{self, PaperRow};
-use super::plot::{DEFAULT_PLOT_SIZE_PX, LinePlot, PALETTE, Series, render_png};
+use super::plot::{
+    DEFAULT_PLOT_SIZE_PX, Figure, LinePlot, STYLES, Series, render_figure, render_png,
+};
 use crate::metrics::{
     PAPER_SCALE_MED_ERR_F, PAPER_SCALE_MED_ERR_P, PAPER_SCALE_MED_ERR_R, PAPER_SCALE_MED_ERR_RT,
     PAPER_SCALE_MED_ERR_T, SUMMARY_CSV_HEADER, Summary,
@@ -498,31 +500,51 @@ pub fn csv_files(report: &AblationReport) -> Vec<(String, String)> {
     files
 }
 
-/// The y range `[0, max * 1.1]` of finite values, at least `[0, floor]`.
+/// The y range `[0, max]` of finite values, at least `[0, floor]` (the axis rounds it up).
 fn y_range(values: impl IntoIterator<Item = f64>, floor: f64) -> (f64, f64) {
     let max = values
         .into_iter()
         .filter(|v| v.is_finite())
         .fold(floor, f64::max);
-    (0.0, max * 1.1)
+    (0.0, max)
 }
 
-/// One metric of a summary.
+/// One metric of a summary, scaled as the tables print it.
 type SummaryMetric = fn(&Summary) -> f64;
 
-fn sweep_plot(title: &str, x_label: &str, rows: &[SweepRow]) -> Option<LinePlot> {
+/// Size of the sweep figures (four panels and the legend).
+const SWEEP_PLOT_SIZE_PX: (u32, u32) = (1100, 760);
+
+/// The sweep figure: one panel per metric, each scaled as the tables print it, with a line per
+/// method and refinement.
+fn sweep_plot(title: &str, x_label: &str, rows: &[SweepRow]) -> Option<Figure> {
     if rows.is_empty() {
         return None;
     }
-    let mut series = Vec::new();
-    let metrics: [(&str, SummaryMetric); 3] = [
-        ("MedErr_t", |s| s.med_err_t),
-        ("MedErr_Rt x10", |s| s.med_err_rt * PAPER_SCALE_MED_ERR_RT),
-        ("1 - Acc_P0.1", |s| 1.0 - s.acc_p_01),
+    let metrics: [(&str, SummaryMetric, Option<f64>); 4] = [
+        (
+            "MedErr_t x10",
+            |s| s.med_err_t * PAPER_SCALE_MED_ERR_T,
+            None,
+        ),
+        (
+            "MedErr_Rt x10",
+            |s| s.med_err_rt * PAPER_SCALE_MED_ERR_RT,
+            None,
+        ),
+        (
+            "MedErr_f x10",
+            |s| s.med_err_f * PAPER_SCALE_MED_ERR_F,
+            None,
+        ),
+        ("Acc_P0.1 [%]", |s| 100.0 * s.acc_p_01, Some(100.0)),
     ];
-    for (mi, &method) in Method::ALL.iter().enumerate() {
-        for refine_focal in [true, false] {
-            for (k, (name, f)) in metrics.iter().enumerate() {
+    let x_max = rows.iter().map(|r| r.level).fold(0.0, f64::max);
+    let mut panels = Vec::new();
+    for (name, f, fixed_max) in metrics {
+        let mut series = Vec::new();
+        for (mi, &method) in Method::ALL.iter().enumerate() {
+            for (ri, refine_focal) in [true, false].into_iter().enumerate() {
                 let points: Vec<[f64; 2]> = rows
                     .iter()
                     .filter(|r| r.method == method && r.refine_focal == refine_focal)
@@ -531,28 +553,40 @@ fn sweep_plot(title: &str, x_label: &str, rows: &[SweepRow]) -> Option<LinePlot>
                 if points.is_empty() {
                     continue;
                 }
-                let held = if refine_focal { "" } else { ", f held" };
                 series.push(Series {
-                    label: format!("{} {name}{held}", method.name()),
+                    label: format!(
+                        "Ours-{}, refining {}",
+                        method.name(),
+                        refinement_label(refine_focal)
+                    ),
                     points,
-                    colour: PALETTE[k + if refine_focal { 0 } else { 3 }],
-                    dashed: mi == 1,
+                    // Solid, dashed, dotted, dash-dotted in turn.
+                    style: STYLES[[0, 1, 2, 9][2 * mi + ri]],
                 });
             }
         }
+        let y = fixed_max.map_or_else(
+            || {
+                y_range(
+                    series.iter().flat_map(|s| s.points.iter().map(|p| p[1])),
+                    0.1,
+                )
+            },
+            |max| (0.0, max),
+        );
+        panels.push(LinePlot {
+            title: String::new(),
+            x_label: x_label.to_owned(),
+            y_label: name.to_owned(),
+            x_range: (0.0, if x_max > 0.0 { x_max } else { 1.0 }),
+            y_range: y,
+            series,
+        });
     }
-    let x_max = rows.iter().map(|r| r.level).fold(0.0, f64::max);
-    let y = y_range(
-        series.iter().flat_map(|s| s.points.iter().map(|p| p[1])),
-        0.1,
-    );
-    Some(LinePlot {
+    Some(Figure {
         title: title.to_owned(),
-        x_label: x_label.to_owned(),
-        y_label: "error (LF solid, BB dashed)".to_owned(),
-        x_range: (0.0, if x_max > 0.0 { x_max } else { 1.0 }),
-        y_range: y,
-        series,
+        panels,
+        columns: 2,
     })
 }
 
@@ -569,23 +603,26 @@ pub fn plot_files(report: &AblationReport) -> Result<Vec<(String, Vec<u8>)>, Sim
             if curves.is_empty() {
                 continue;
             }
+            // Accuracies in percent, as the tables print them. The simulated curves are solid,
+            // dashed and dotted (they may coincide); the paper's dash-dotted in a darker shade
+            // of the same hue.
+            let percent_points =
+                |points: &[[f64; 2]]| points.iter().map(|p| [p[0], 100.0 * p[1]]).collect();
             let mut series = Vec::new();
             for (k, focal_init) in FOCAL_INITS.iter().enumerate() {
                 if let Some(c) = curves.iter().find(|c| c.focal_init == *focal_init) {
                     series.push(Series {
                         label: format!("{} (simulated)", focal_init.label()),
-                        points: c.points.clone(),
-                        colour: PALETTE[k],
-                        dashed: false,
+                        points: percent_points(&c.points),
+                        style: STYLES[k],
                     });
                 }
             }
             for (k, focal_init) in FOCAL_INITS.iter().enumerate() {
                 series.push(Series {
                     label: format!("{} (paper)", focal_init.label()),
-                    points: paper::figure6(method, *focal_init),
-                    colour: PALETTE[k],
-                    dashed: true,
+                    points: percent_points(&paper::figure6(method, *focal_init)),
+                    style: STYLES[k + 3],
                 });
             }
             let plot = LinePlot {
@@ -594,10 +631,10 @@ pub fn plot_files(report: &AblationReport) -> Result<Vec<(String, Vec<u8>)>, Sim
                     method.name(),
                     refinement_label(refine_focal)
                 ),
-                x_label: "threshold".to_owned(),
-                y_label: "Acc_Rt".to_owned(),
+                x_label: "threshold on e_Rt".to_owned(),
+                y_label: "Acc_Rt [%]".to_owned(),
                 x_range: (0.0, 1.0),
-                y_range: (0.0, 1.0),
+                y_range: (0.0, 100.0),
                 series,
             };
             files.push((
@@ -606,24 +643,24 @@ pub fn plot_files(report: &AblationReport) -> Result<Vec<(String, Vec<u8>)>, Sim
             ));
         }
     }
-    if let Some(plot) = sweep_plot(
+    if let Some(figure) = sweep_plot(
         "Metrics against the focal spread",
         "focal log_sigma",
         &report.focal_sweep,
     ) {
         files.push((
             "sweep_focal.png".to_owned(),
-            render_png(&plot, DEFAULT_PLOT_SIZE_PX)?,
+            render_figure(&figure, SWEEP_PLOT_SIZE_PX)?,
         ));
     }
-    if let Some(plot) = sweep_plot(
+    if let Some(figure) = sweep_plot(
         "Metrics against correspondence noise",
         "noise factor",
         &report.noise_sweep,
     ) {
         files.push((
             "sweep_noise.png".to_owned(),
-            render_png(&plot, DEFAULT_PLOT_SIZE_PX)?,
+            render_figure(&figure, SWEEP_PLOT_SIZE_PX)?,
         ));
     }
     Ok(files)
