@@ -592,6 +592,20 @@ fn preview_draws_a_sheet() {
     assert!(sheet.width() > 2 * WIDTH && sheet.height() > HEIGHT);
     // The x edges of the projected box are drawn in red somewhere.
     assert!(sheet.pixels().any(|p| p.0 == [240, 60, 60]));
+    // Each tile's caption (image id, f_mm) puts light ink in the strip under its panels (the
+    // sheet's gap is 4 px; panels are the images' size), and different images read differently.
+    let strip = |tile: u32| -> Vec<u8> {
+        let x0 = 4 + tile * (2 * WIDTH + 2 + 4);
+        (4 + HEIGHT..4 + HEIGHT + 16)
+            .flat_map(|y| (x0..x0 + 2 * WIDTH).map(move |x| (x, y)))
+            .map(|(x, y)| sheet.get_pixel(x, y).0[0])
+            .collect()
+    };
+    for tile in 0..2 {
+        let lit = strip(tile).iter().filter(|&&v| v > 150).count();
+        assert!(lit > 30, "tile {tile}: {lit} caption pixels");
+    }
+    assert_ne!(strip(0), strip(1));
 }
 
 #[test]

@@ -5,7 +5,8 @@
 //! box (green), the amodal 2D box (yellow) and the projected 3D box, its edges coloured by the
 //! object axis they run along (x red, y green, z blue; corner 0 is the `-x -y -z` corner).
 //! Right: the location field as colours (each coordinate mapped from `[-d/2, d/2]` to
-//! `[0, 255]`) over a dimmed copy of the image, with the same outline.
+//! `[0, 255]`) over a dimmed copy of the image, with the same outline. A caption strip under
+//! the panels names the image id and its focal length in millimetres.
 
 use std::path::Path;
 
@@ -14,6 +15,7 @@ use image::{Rgb, RgbImage};
 use crate::dataset::{Dataset, ImageAnnotation, InstanceMask, atomic};
 use crate::export::{ExportError, IfExists};
 use crate::geometry::{BOX_EDGES, Box2};
+use crate::simulate::font;
 
 /// Default number of samples on a sheet.
 pub const DEFAULT_SAMPLES: usize = 8;
@@ -33,6 +35,10 @@ const AMODAL_BOX: Rgb<u8> = Rgb([240, 210, 40]);
 const AXIS_COLOURS: [Rgb<u8>; 3] = [Rgb([240, 60, 60]), Rgb([60, 240, 60]), Rgb([70, 120, 255])];
 /// How much of the image shows under the location-field colours.
 const DIM_FACTOR: f64 = 0.35;
+/// Caption text size in pixels (line height), colour, and the space around it.
+const CAPTION_PX: f32 = 13.0;
+const CAPTION_INK: [u8; 3] = [235, 235, 235];
+const CAPTION_PAD_PX: u32 = 3;
 
 /// What a sheet shows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -173,10 +179,26 @@ pub fn tile(
             draw_line(&mut left, p, q, AXIS_COLOURS[axis]);
         }
     }
-    let mut out = RgbImage::from_pixel(2 * w + GAP_PX / 2, h, BACKGROUND);
+    let caption_h = font::text_height(CAPTION_PX) + 2 * CAPTION_PAD_PX;
+    let mut out = RgbImage::from_pixel(2 * w + GAP_PX / 2, h + caption_h, BACKGROUND);
     image::imageops::replace(&mut out, &left, 0, 0);
     image::imageops::replace(&mut out, &right, i64::from(w + GAP_PX / 2), 0);
+    let (ow, oh) = out.dimensions();
+    font::draw_text(
+        out.as_mut(),
+        ow,
+        oh,
+        (i64::from(CAPTION_PAD_PX), i64::from(h + CAPTION_PAD_PX)),
+        &caption(image),
+        CAPTION_INK,
+        CAPTION_PX,
+    );
     Ok(out)
+}
+
+/// The caption of a tile: image id and focal length in millimetres.
+pub fn caption(image: &ImageAnnotation) -> String {
+    format!("image {}  f {:.1} mm", image.image_id, image.f_mm)
 }
 
 /// Marks pixels of an instance whose 4-neighbour belongs to another instance or background.
