@@ -213,13 +213,15 @@ fn ground_truth_focal_beats_the_constant_one() {
     }
 }
 
-fn ablate(out: &Path, seed: &str, threads: &str) {
+/// `synth ablate focal` on the test datasets; `noise` `None` leaves `--noise` out.
+fn ablate(out: &Path, seed: &str, threads: &str, noise: Option<&str>) {
     let mut args: Vec<String> = vec!["ablate".into(), "focal".into()];
     args.extend(datasets().iter().map(|p| p.display().to_string()));
+    if let Some(noise) = noise {
+        args.extend(["--noise".to_owned(), noise.to_owned()]);
+    }
     args.extend(
         [
-            "--noise",
-            "pix3d",
             "--out",
             out.to_str().expect("utf-8"),
             "--seed",
@@ -250,8 +252,8 @@ fn ablation_reports_are_byte_deterministic_for_a_seed() {
         dir.path().join("b"),
         dir.path().join("c"),
     );
-    ablate(&a, "5", "1");
-    ablate(&b, "5", "2");
+    ablate(&a, "5", "1", Some("pix3d"));
+    ablate(&b, "5", "2", Some("pix3d"));
     let (ta, tb) = (tree(&a), tree(&b));
     let names: Vec<&str> = ta.iter().map(|(n, _)| n.as_str()).collect();
     for expected in [
@@ -274,7 +276,8 @@ fn ablation_reports_are_byte_deterministic_for_a_seed() {
         );
     }
     assert_eq!(ta, tb, "same seed, different thread counts: same bytes");
-    ablate(&c, "6", "2");
+    // Without --noise: the pix3d preset.
+    ablate(&c, "6", "2", None);
     let md = |t: &[(String, Vec<u8>)]| {
         t.iter()
             .find(|(n, _)| n == "report.md")
@@ -282,7 +285,15 @@ fn ablation_reports_are_byte_deterministic_for_a_seed() {
             .1
             .clone()
     };
-    assert_ne!(md(&ta), md(&tree(&c)), "another seed draws other noise");
+    let md_c = String::from_utf8(md(&tree(&c))).expect("utf-8");
+    assert!(
+        md_c.contains("Noise preset `pix3d` (seed 6)"),
+        "the default preset is not pix3d: {}",
+        md_c.lines()
+            .find(|l| l.contains("Noise preset"))
+            .unwrap_or("")
+    );
+    assert_ne!(md(&ta), md_c.into_bytes(), "another seed draws other noise");
     let report = String::from_utf8(md(&ta)).expect("utf-8");
     for section in [
         "beside the paper's Pix3D numbers",

@@ -1,4 +1,4 @@
-//! `synth ablate focal DATASET --noise PRESET`: the paper's focal-length experiments on
+//! `synth ablate focal DATASET [--noise PRESET]`: the paper's focal-length experiments on
 //! simulated Stage-1 predictions (Figure 6, Tables 3 and 4), joint multi-object refinement and
 //! the sweeps; writes a Markdown report with the paper's numbers beside the simulated ones, CSV
 //! and JSON data and PNG plots.
@@ -18,6 +18,9 @@ use super::simulate::MethodArg;
 
 /// Default output folder.
 const DEFAULT_OUT: &str = "generated/ablate-focal";
+
+/// Default noise preset: the one that stands in for the paper's network on Pix3D.
+const DEFAULT_NOISE: &str = "pix3d";
 
 /// The report's file names.
 const REPORT_MD: &str = "report.md";
@@ -49,8 +52,9 @@ pub struct AblateFocalArgs {
     /// simulated as one, e.g. one per category for a per-category table.
     #[arg(required = true)]
     pub datasets: Vec<PathBuf>,
-    /// The noise preset: a built-in name (none, pix3d, outliers) or a TOML file.
-    #[arg(long)]
+    /// The noise preset: a built-in name (none, pix3d, outliers) or a TOML file; pix3d, the
+    /// preset calibrated to the paper's Pix3D results, when not given.
+    #[arg(long, default_value = DEFAULT_NOISE)]
     pub noise: String,
     /// Output folder.
     #[arg(long, default_value = DEFAULT_OUT)]
