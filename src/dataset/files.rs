@@ -16,7 +16,9 @@ use std::path::{Path, PathBuf};
 use super::lock::LOCK_FILE;
 use super::manifest::Manifest;
 use super::outputs::is_synth_output;
-use super::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, SAMPLE_DIRS};
+use super::{
+    ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, SAMPLE_DIRS, read_manifest,
+};
 use crate::category::Category;
 
 /// Suffix of the temporary file a write goes to before it is renamed into place.
@@ -288,12 +290,13 @@ pub fn synth_files(root: &Path) -> Result<SynthFiles, OverwriteError> {
     let manifest_path = root.join(MANIFEST_FILE);
     let known = match fs::symlink_metadata(&manifest_path) {
         Ok(meta) if meta.is_file() => {
-            let text = fs::read(&manifest_path).map_err(io_error(&manifest_path))?;
-            let manifest: Manifest =
-                serde_json::from_slice(&text).map_err(|e| OverwriteError::NotSynthManifest {
-                    path: manifest_path.clone(),
-                    detail: e.to_string(),
-                })?;
+            let manifest = read_manifest(root).map_err(|e| match e {
+                DatasetError::BadManifest { path, source } => OverwriteError::NotSynthManifest {
+                    path,
+                    detail: source.to_string(),
+                },
+                other => OverwriteError::Dataset(other),
+            })?;
             Known::from_manifest(root, &manifest)
         }
         _ => Known::nothing(root),
