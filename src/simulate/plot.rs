@@ -810,7 +810,8 @@ fn draw_panel(
     }
     // Series: lines, then markers, each series composited on its own so that later series
     // show over earlier ones only where they have ink.
-    let clip = rect.grown(-1);
+    // Lines clip a stroke's width outside the frame, so that one along an edge shows whole.
+    let clip = rect.grown(SERIES_WIDTH_PX.ceil() as i64);
     let marker_clip = rect.grown(marker_radius(3).ceil() as i64 + 2);
     let count = legend.len();
     for s in &plot.series {

@@ -500,13 +500,14 @@ pub fn csv_files(report: &AblationReport) -> Vec<(String, String)> {
     files
 }
 
-/// The y range `[0, max]` of finite values, at least `[0, floor]` (the axis rounds it up).
+/// The y range `[0, max * 1.05]` of finite values, at least `[0, floor]`: room above the
+/// highest line, which the axis then rounds up to a tick.
 fn y_range(values: impl IntoIterator<Item = f64>, floor: f64) -> (f64, f64) {
     let max = values
         .into_iter()
         .filter(|v| v.is_finite())
         .fold(floor, f64::max);
-    (0.0, max)
+    (0.0, max * 1.05)
 }
 
 /// One metric of a summary, scaled as the tables print it.
