@@ -219,3 +219,38 @@ fn ransac_with_outliers_finds_the_pose() {
         assert!(m_ransac < m_plain, "{m_ransac} against {m_plain}");
     }
 }
+
+/// The robust refinement converges (never the iteration cap) with the default Cauchy scale
+/// (1 px) in both forms, on 40 box-corner objects with 1.5 px noise and the initial focal
+/// length 15% off, and ends no higher than it started. (The cost against scipy's TRF from the
+/// same start is checked in tests/python/test_crosscheck.py.)
+#[test]
+fn cauchy_refinement_converges_on_noisy_box_corners() {
+    use synth::solver::{Loss, RefineParams, RobustForm};
+    let mut rng = ChaCha8Rng::seed_from_u64(25);
+    let mut scenes = Vec::new();
+    for trial in 0..40 {
+        let mut scene = random_scene(&mut rng, Shape::BoxCorners, Range::Near);
+        add_noise(&mut rng, &mut scene.points_2d, 1.5);
+        let factor = if trial % 2 == 0 { 0.85 } else { 1.15 };
+        scenes.push((scene.clone(), with_focal(&scene.intrinsics, factor)));
+    }
+    for form in [RobustForm::ResidualNorm, RobustForm::PerCoordinate] {
+        let params = Stage2Params {
+            refine: RefineParams {
+                loss: Loss::Cauchy {
+                    scale_px: 1.0,
+                    form,
+                },
+                ..RefineParams::default()
+            },
+            ..Stage2Params::default()
+        };
+        for (i, (scene, start)) in scenes.iter().enumerate() {
+            let sol = solve(scene, start, &params);
+            let r = sol.refinement.expect("refined");
+            assert!(r.status.is_converged(), "{form:?} {i}: {:?}", r.status);
+            assert!(r.final_cost <= r.initial_cost, "{form:?} {i}");
+        }
+    }
+}

@@ -11,10 +11,10 @@
 //! - Cauchy: `rho(z) = s^2 ln(1 + z / s^2)` (the paper's `ln(1 + x^2)` for `s = 1`);
 //! - Huber: `rho(z) = z` for `z <= s^2`, else `2 s sqrt(z) - s^2`.
 //!
-//! The minimiser is found by iteratively reweighted least squares: each Gauss-Newton step weighs
-//! a residual by `rho'(z)`, which gives the exact gradient of the robust cost (Ceres reduces
-//! to the same for Cauchy, whose `rho''` is negative). scipy adds a second-order correction to
-//! the Hessian model; that changes the path, not the minimiser.
+//! The refinement weighs each residual by `rho'(z)` (iteratively reweighted least squares, the
+//! exact gradient of the robust cost) and adds the loss's second-order term `rho''(z)` to the
+//! Hessian model, as a Newton method on the loss would: IRLS alone converges only linearly in
+//! the flat focal / depth valley where many residuals lie beyond the scale.
 
 /// Default scale of the robust losses in pixels.
 pub const DEFAULT_LOSS_SCALE_PX: f64 = 1.0;
@@ -86,6 +86,15 @@ impl Loss {
         }
     }
 
+    /// The same loss and form at another scale (the squared loss is unchanged).
+    pub fn with_scale_px(&self, scale_px: f64) -> Self {
+        match *self {
+            Self::Squared => Self::Squared,
+            Self::Cauchy { form, .. } => Self::Cauchy { scale_px, form },
+            Self::Huber { form, .. } => Self::Huber { scale_px, form },
+        }
+    }
+
     /// `rho(z)` of a squared residual `z`.
     pub fn rho(&self, z: f64) -> f64 {
         match *self {
@@ -119,6 +128,26 @@ impl Loss {
         }
     }
 
+    /// `rho''(z)`: 0 for the squared loss and inside Huber's quadratic part, negative where
+    /// the loss is concave in `z`.
+    pub fn second_derivative(&self, z: f64) -> f64 {
+        match *self {
+            Self::Squared => 0.0,
+            Self::Cauchy { scale_px, .. } => {
+                let s2 = scale_px * scale_px;
+                let w = 1.0 / (1.0 + z / s2);
+                -w * w / s2
+            }
+            Self::Huber { scale_px, .. } => {
+                if z <= scale_px * scale_px {
+                    0.0
+                } else {
+                    -0.5 * scale_px / (z * z.sqrt())
+                }
+            }
+        }
+    }
+
     /// Whether the scale is a positive finite number (always true for the squared loss).
     pub fn is_valid(&self) -> bool {
         self.scale_px().is_none_or(|s| s.is_finite() && s > 0.0)
@@ -140,6 +169,22 @@ mod tests {
                     (numeric - loss.weight(z)).abs() < 1e-6,
                     "{loss:?} at {z}: {numeric} vs {}",
                     loss.weight(z)
+                );
+            }
+        }
+    }
+
+    /// `rho''(z)` by central differences of the weight must match `second_derivative(z)`.
+    #[test]
+    fn second_derivatives_are_derivatives_of_the_weights() {
+        for loss in [Loss::Squared, Loss::cauchy(2.0), Loss::huber(1.5)] {
+            for z in [0.01, 0.5, 3.0, 50.0, 1e4] {
+                let h = 1e-6 * z;
+                let numeric = (loss.weight(z + h) - loss.weight(z - h)) / (2.0 * h);
+                let analytic = loss.second_derivative(z);
+                assert!(
+                    (numeric - analytic).abs() < 1e-6 * (1.0 + analytic.abs()),
+                    "{loss:?} at {z}: {numeric} vs {analytic}"
                 );
             }
         }

@@ -37,6 +37,10 @@ use crate::camera::{Intrinsics, Pose};
 /// Damping above which the refinement gives up looking for a decrease.
 pub const MAX_DAMPING: f64 = 1e16;
 
+/// The scales, as multiples of the loss's own, of the intermediate steps of the graduated
+/// refinement of a robust loss (see `run`).
+const CONTINUATION_SCALES: [f64; 3] = [8.0, 4.0, 2.0];
+
 /// Floor of the damping diagonal relative to its largest entry, so that a parameter the data
 /// does not constrain still gets a finite step.
 const DAMPING_DIAGONAL_FLOOR: f64 = 1e-12;
@@ -260,7 +264,11 @@ struct State {
 
 /// The normal equations of one object: 7x7 over (w, t, log f) and the gradient.
 struct ObjectSystem {
+    /// The model Hessian (halved): `sum w J^T J` plus, for a robust loss, the second-order
+    /// term of the loss, `sum 2 rho''(z) (J^T r)(J^T r)^T`; indefinite where the loss is concave.
     hessian: SMatrix<f64, 7, 7>,
+    /// The diagonal of `sum w J^T J`, which scales the damping and the gradient criterion.
+    diagonal: SVector<f64, 7>,
     gradient: SVector<f64, 7>,
 }
 
@@ -315,6 +323,7 @@ impl Problem<'_, '_> {
             let row1 = Vector3::new(r[(1, 0)], r[(1, 1)], r[(1, 2)]);
             let row2 = Vector3::new(r[(2, 0)], r[(2, 1)], r[(2, 2)]);
             let mut hessian = SMatrix::<f64, 7, 7>::zeros();
+            let mut curvature = SMatrix::<f64, 7, 7>::zeros();
             let mut gradient = SVector::<f64, 7>::zeros();
             for (x, obs) in o.points_3d.iter().zip(o.points_2d) {
                 let pc = r * x + t;
@@ -341,11 +350,28 @@ impl Problem<'_, '_> {
                         let z = ru * ru + rv * rv;
                         cost_sum += self.loss.rho(z);
                         let w = self.loss.weight(z);
+                        let second = self.loss.second_derivative(z);
+                        if second != 0.0 {
+                            // d^2 rho(|r|^2) = 2 rho' J^T J + 4 rho'' (J^T r)(J^T r)^T, halved.
+                            let q = j_u * ru + j_v * rv;
+                            curvature.syger(2.0 * second, &q, &q, 1.0);
+                        }
                         (w, w)
                     }
                     RobustForm::PerCoordinate => {
-                        cost_sum += self.loss.rho(ru * ru) + self.loss.rho(rv * rv);
-                        (self.loss.weight(ru * ru), self.loss.weight(rv * rv))
+                        let (zu, zv) = (ru * ru, rv * rv);
+                        cost_sum += self.loss.rho(zu) + self.loss.rho(zv);
+                        let (second_u, second_v) = (
+                            self.loss.second_derivative(zu),
+                            self.loss.second_derivative(zv),
+                        );
+                        if second_u != 0.0 {
+                            curvature.syger(2.0 * second_u * zu, &j_u, &j_u, 1.0);
+                        }
+                        if second_v != 0.0 {
+                            curvature.syger(2.0 * second_v * zv, &j_v, &j_v, 1.0);
+                        }
+                        (self.loss.weight(zu), self.loss.weight(zv))
                     }
                 };
                 weighted_sum += weight_u * ru * ru + weight_v * rv * rv;
@@ -355,7 +381,16 @@ impl Problem<'_, '_> {
                 gradient.axpy(weight_v * rv, &j_v, 1.0);
             }
             hessian.fill_upper_triangle_with_lower_triangle();
-            systems.push(ObjectSystem { hessian, gradient });
+            let diagonal = hessian.diagonal();
+            if self.loss != Loss::Squared {
+                curvature.fill_upper_triangle_with_lower_triangle();
+                hessian += curvature;
+            }
+            systems.push(ObjectSystem {
+                hessian,
+                diagonal,
+                gradient,
+            });
         }
         Some(Linearization {
             objects: systems,
@@ -377,11 +412,12 @@ fn damped_step(lin: &Linearization, lambda: f64, refine_focal: bool) -> Option<(
     let max_diagonal = lin
         .objects
         .iter()
-        .flat_map(|o| (0..7).map(move |i| o.hessian[(i, i)]))
+        .flat_map(|o| o.diagonal.iter().copied())
         .fold(0.0f64, f64::max);
     let floor = DAMPING_DIAGONAL_FLOOR * max_diagonal;
     let damp = |h: f64| lambda * h.max(floor);
 
+    let mut focal_hessian = 0.0;
     let mut focal_diagonal = 0.0;
     let mut focal_gradient = 0.0;
     let mut schur = 0.0;
@@ -390,21 +426,22 @@ fn damped_step(lin: &Linearization, lambda: f64, refine_focal: bool) -> Option<(
     for o in &lin.objects {
         let mut b: Matrix6<f64> = o.hessian.fixed_view::<6, 6>(0, 0).into();
         for i in 0..6 {
-            b[(i, i)] += damp(b[(i, i)]);
+            b[(i, i)] += damp(o.diagonal[i]);
         }
         let chol = b.cholesky()?;
         let g: Vector6<f64> = o.gradient.fixed_rows::<6>(0).into();
         let hf: Vector6<f64> = o.hessian.fixed_view::<6, 1>(0, 6).into();
         let y = chol.solve(&g);
         let z = chol.solve(&hf);
-        focal_diagonal += o.hessian[(6, 6)];
+        focal_hessian += o.hessian[(6, 6)];
+        focal_diagonal += o.diagonal[6];
         focal_gradient += o.gradient[6];
         schur -= hf.dot(&z);
         rhs += hf.dot(&y);
         blocks.push((y, z));
     }
     let focal = if refine_focal {
-        let denominator = focal_diagonal + damp(focal_diagonal) + schur;
+        let denominator = focal_hessian + damp(focal_diagonal) + schur;
         if !is_positive(denominator) {
             return None;
         }
@@ -420,7 +457,7 @@ fn damped_step(lin: &Linearization, lambda: f64, refine_focal: bool) -> Option<(
         let g: Vector6<f64> = o.gradient.fixed_rows::<6>(0).into();
         predicted -= g.dot(d);
         for i in 0..6 {
-            predicted += damp(o.hessian[(i, i)]) * d[i] * d[i];
+            predicted += damp(o.diagonal[i]) * d[i] * d[i];
         }
     }
     if refine_focal {
@@ -477,10 +514,10 @@ fn scaled_gradient(lin: &Linearization, refine_focal: bool) -> f64 {
     let mut focal_diagonal = 0.0;
     for o in &lin.objects {
         for i in 0..6 {
-            check(o.gradient[i], o.hessian[(i, i)]);
+            check(o.gradient[i], o.diagonal[i]);
         }
         focal_gradient += o.gradient[6];
-        focal_diagonal += o.hessian[(6, 6)];
+        focal_diagonal += o.diagonal[6];
     }
     if refine_focal {
         check(focal_gradient, focal_diagonal);
@@ -488,8 +525,71 @@ fn scaled_gradient(lin: &Linearization, refine_focal: bool) -> f64 {
     worst
 }
 
-/// The Levenberg-Marquardt loop on validated input.
+/// The refinement on validated input. A robust loss is non-convex, and from a start far off
+/// (the focal length of a prediction) its Levenberg-Marquardt path can end in another valley
+/// than the one around the least-squares solution. So it runs twice: from the start, and by
+/// graduated non-convexity (least squares, then the loss at [`CONTINUATION_SCALES`] times its
+/// scale, each from the last, then the loss itself); the lower final cost wins (the direct run
+/// on a tie).
 fn run(
+    objects: &[ObjectCorrespondences<'_>],
+    intrinsics: &Intrinsics,
+    params: &RefineParams,
+) -> Result<MultiRefineResult, SolverError> {
+    let direct = run_from(objects, intrinsics, params)?;
+    let Some(scale_px) = params.loss.scale_px() else {
+        return Ok(direct);
+    };
+    let mut stages = vec![Loss::Squared];
+    stages.extend(
+        CONTINUATION_SCALES
+            .iter()
+            .map(|m| params.loss.with_scale_px(m * scale_px)),
+    );
+    stages.push(params.loss);
+    let mut poses: Vec<Pose> = objects.iter().map(|o| o.initial).collect();
+    let mut f_px = intrinsics.f_px;
+    let mut iterations = direct.iterations;
+    let mut last = None;
+    for loss in stages {
+        let starts: Vec<ObjectCorrespondences<'_>> = objects
+            .iter()
+            .zip(&poses)
+            .map(|(o, pose)| ObjectCorrespondences {
+                initial: *pose,
+                ..*o
+            })
+            .collect();
+        let k = Intrinsics {
+            f_px,
+            ..*intrinsics
+        };
+        let Ok(stage) = run_from(&starts, &k, &RefineParams { loss, ..*params }) else {
+            return Ok(MultiRefineResult {
+                iterations,
+                ..direct
+            });
+        };
+        iterations += stage.iterations;
+        poses.clone_from(&stage.poses);
+        f_px = stage.f_px;
+        last = Some(stage);
+    }
+    Ok(match last {
+        Some(graduated) if graduated.final_cost < direct.final_cost => MultiRefineResult {
+            initial_cost: direct.initial_cost,
+            iterations,
+            ..graduated
+        },
+        _ => MultiRefineResult {
+            iterations,
+            ..direct
+        },
+    })
+}
+
+/// The Levenberg-Marquardt loop on validated input.
+fn run_from(
     objects: &[ObjectCorrespondences<'_>],
     intrinsics: &Intrinsics,
     params: &RefineParams,

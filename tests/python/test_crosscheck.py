@@ -339,3 +339,73 @@ def test_eval_metrics_match_numpy(tmp_path):
     summary = report["table"]["rows"][0]["summary"]
     assert summary["med_err_p"] == pytest.approx(np.median([e["projection"] for e in expected]), rel=1e-9)
     assert summary["med_err_r_deg"] == pytest.approx(np.degrees(np.median([e["rotation_rad"] for e in expected])), rel=1e-9)
+
+
+def box_corner_scene(rng, noise_px):
+    """A chair-sized box (about 0.5 x 0.9 x 0.5 m) seen from a random direction filling 40-70%
+    of the image: its 8 corners (the BB correspondences) with Gaussian noise."""
+    dims = np.array([0.5, 0.9, 0.5]) * rng.uniform(0.8, 1.25, 3)
+    X = np.array([[(1 if k & 1 else -1), (1 if k & 2 else -1), (1 if k & 4 else -1)]
+                  for k in range(8)], dtype=float) * dims / 2
+    f = rng.uniform(0.8, 2.5) * WIDTH
+    K = np.array([[f, 0, WIDTH / 2], [0, f, HEIGHT / 2], [0, 0, 1.0]])
+    R = Rotation.random(random_state=rng.integers(1 << 31)).as_matrix()
+    depth = f * np.linalg.norm(dims) / (rng.uniform(0.4, 0.7) * WIDTH)
+    t = np.array([rng.uniform(-0.05, 0.05) * depth, rng.uniform(-0.05, 0.05) * depth, depth])
+    x = project(K, R, t, X) + noise_px * rng.standard_normal((8, 2))
+    return K, R, t, X, x
+
+
+def robust_test_set():
+    """The fixed test set of the robust-convergence check: 40 box-corner chairs with 1.5 px
+    noise and 12 location-field-like objects (200 surface points, 1 px noise, 10% moved 20-50
+    px), the initial focal length 15% off (low for even cases, high for odd)."""
+    rng = np.random.default_rng(14)
+    cases = [box_corner_scene(rng, 1.5) for _ in range(40)]
+    cases += [scene(rng, 200, noise_px=1.0, outlier_fraction=0.1) for _ in range(12)]
+    return [(K, X, x, (0.85 if i % 2 == 0 else 1.15) * K[0, 0])
+            for i, (K, _, _, X, x) in enumerate(cases)]
+
+
+@pytest.mark.parametrize("form", ["norm", "coordinate"])
+def test_cauchy_refinement_converges_and_is_never_above_scipy(tmp_path, form):
+    """Cauchy at the default scale (1 px) on the fixed robust test set: every object converges
+    (status `solved`, never the iteration cap), and synth's final cost is never above that of
+    scipy's least_squares(method='trf') from the same start (1e-9 relative): loss='cauchy' for
+    the per-coordinate form, the norm form posed as least squares on `e_i sqrt(rho / |e_i|^2)`."""
+    cases = robust_test_set()
+    flat = [(f0, X, x) for _, X, x, f0 in cases]
+    (tmp_path / "start").mkdir()
+    starts = solve(tmp_path / "start", flat, "--no-refine")
+    refined = solve(tmp_path, flat, "--loss", "cauchy", "--robust-form", form)
+    norm = form == "norm"
+    worst = 0.0
+    for (R_s, t_s, f_s), (R0, t0, f0), (K, X, x, _) in zip(refined, starts, cases):
+        R_py, t_py, f_py = scipy_refine_trf(K, X, x, R0, t0, f0, norm)
+        cost_synth = robust_cost(K, X, x, R_s, t_s, f_s, "cauchy", 1.0, norm)
+        cost_scipy = robust_cost(K, X, x, R_py, t_py, f_py, "cauchy", 1.0, norm)
+        worst = max(worst, cost_synth / cost_scipy - 1)
+        assert cost_synth <= cost_scipy * (1 + 1e-9), (cost_synth, cost_scipy, f_s, f_py)
+    print(f"cauchy-{form}: synth's cost at most {worst:+.2e} relative to scipy's")
+
+
+def scipy_refine_trf(K, X, x, R0, t0, f0, norm_residuals):
+    """scipy's TRF on the 7-parameter problem from (R0, t0, f0), Cauchy at scale 1 px."""
+    c = K[:2, 2]
+
+    def residuals(p):
+        R = Rotation.from_rotvec(p[:3]).as_matrix()
+        cam = X @ R.T + p[3:6]
+        r = cam[:, :2] / cam[:, 2:3] * np.exp(p[6]) + c - x
+        if not norm_residuals:
+            return r.ravel()
+        z = np.sum(r * r, axis=1)
+        safe = np.maximum(z, 1e-300)
+        factor = np.where(z > 1e-300, np.sqrt(np.log1p(safe) / safe), 1.0)
+        return (r * factor[:, None]).ravel()
+
+    p0 = np.concatenate([Rotation.from_matrix(R0).as_rotvec(), t0, [np.log(f0)]])
+    loss = "linear" if norm_residuals else "cauchy"
+    sol = least_squares(residuals, p0, jac="3-point", method="trf", loss=loss, f_scale=1.0,
+                        x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=20000)
+    return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:6], float(np.exp(sol.x[6]))
