@@ -398,6 +398,48 @@ fn solve_modes_change_what_is_refined() {
     assert_eq!(ransac[1]["objects"][0]["solver"]["method"], "ransac+refine");
 }
 
+/// A refinement stopped at its iteration cap (`--max-iterations 1`, the initial focal length
+/// 15% off) is `not_converged`: its pose is written, stderr names the object, and the exit
+/// status is 1 as the docs say (0 only when everything was solved); with the default cap the
+/// same predictions converge and exit 0.
+#[test]
+fn not_converged_objects_make_the_exit_status_one() {
+    let dir = test_dir("not-converged");
+    let gt = dir.join("gt");
+    fs::create_dir_all(&gt).expect("gt dir");
+    let images = write_dataset(&gt);
+    let pred = dir.join("pred.jsonl");
+    write_jsonl(&pred, &exact_predictions(&images));
+    let sol = dir.join("sol.jsonl");
+    let args = |extra: &[&'static str]| {
+        let mut a = vec![
+            "solve".to_owned(),
+            "--pred".to_owned(),
+            pred.to_str().expect("utf-8").to_owned(),
+            "--out".to_owned(),
+            sol.to_str().expect("utf-8").to_owned(),
+        ];
+        a.extend(extra.iter().map(|s| (*s).to_owned()));
+        a
+    };
+    let capped = args(&["--max-iterations", "1"]);
+    let out = synth(&capped.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("iteration cap"),
+        "stderr names the object: {}",
+        stderr(&out)
+    );
+    let lines = read_lines(&sol);
+    let first = &lines[0]["objects"][0];
+    assert_eq!(first["solver"]["status"], "not_converged", "{first}");
+    assert_eq!(first["solver"]["stop"], "max_iterations");
+    assert!(first["pose"].is_object(), "the pose is written: {first}");
+    let converged = args(&[]);
+    let out = synth(&converged.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+}
+
 /// Bad input: every problem is reported per item with a reason, the good items are still
 /// solved, nothing panics, and both commands exit with 1.
 #[test]

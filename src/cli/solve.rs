@@ -1,6 +1,7 @@
 //! `synth solve`: Stage 2 on a predictions file (docs/predictions.md). The flags become
 //! [`SolveOptions`]; [`crate::predictions::solve_file`] does the work; this file prints what it
-//! reports. The exit code is 1 when any object or line failed.
+//! reports. The exit code is 1 when any object or line failed or any refinement did not
+//! converge.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -14,13 +15,14 @@ use crate::solver::{DEFAULT_LOSS_SCALE_PX, RansacParams, RefineParams, Stage2Par
 /// Default iteration cap of the refinement.
 const DEFAULT_MAX_ITERATIONS: usize = 100;
 
-/// Exit code when some objects or lines could not be solved (the output is still written).
+/// Exit code when some objects or lines could not be solved, or a refinement stopped at its
+/// iteration cap (the output is still written).
 const EXIT_PARTIAL: u8 = 1;
 
 /// Arguments of `synth solve`.
 #[derive(Debug, clap::Args)]
 #[command(
-    after_help = "Exit status: 0 when every object was solved; 1 when some objects or lines failed (the\nsolutions are still written, failures say why in solver.message and on stderr); 2 when the run\ncould not start."
+    after_help = "Exit status: 0 when every object was solved and its refinement converged; 1 when some\nobjects or lines failed or a refinement stopped at its iteration cap (the solutions are still\nwritten, not-converged poses included; each says why in solver.message or solver.status and on\nstderr); 2 when the run could not start."
 )]
 pub struct SolveArgs {
     /// Predictions file: JSON Lines, one image per line (see docs/predictions.md).
@@ -106,6 +108,14 @@ pub fn run(args: SolveArgs) -> anyhow::Result<ExitCode> {
             instance_id,
             message,
         } => eprintln!("synth solve: image {image_id} object {instance_id}: {message}"),
+        SolveEvent::ObjectNotConverged {
+            image_id,
+            instance_id,
+            iterations,
+        } => eprintln!(
+            "synth solve: image {image_id} object {instance_id}: the refinement stopped at its \
+             iteration cap ({iterations} steps; --max-iterations); its pose is written"
+        ),
     })?;
     let SolveSummary {
         images,

@@ -132,6 +132,15 @@ pub enum SolveEvent<'a> {
         /// Why.
         error: &'a UnreadableLine,
     },
+    /// An object's refinement stopped at its iteration cap; its pose is still written.
+    ObjectNotConverged {
+        /// The image.
+        image_id: u64,
+        /// The object.
+        instance_id: u32,
+        /// The steps it took.
+        iterations: usize,
+    },
     /// An object has no solution.
     ObjectFailed {
         /// The image.
@@ -163,9 +172,10 @@ pub struct SolveSummary {
 }
 
 impl SolveSummary {
-    /// Whether every line was read and every object solved (or given).
+    /// Whether every line was read and every object solved (or given), its refinement
+    /// converged.
     pub fn is_complete(&self) -> bool {
-        self.failed + self.bad_lines == 0
+        self.failed + self.not_converged + self.bad_lines == 0
     }
 }
 
@@ -265,7 +275,14 @@ pub fn solve_image(
         };
         match report.status {
             SolveStatus::Solved => summary.solved += 1,
-            SolveStatus::NotConverged => summary.not_converged += 1,
+            SolveStatus::NotConverged => {
+                summary.not_converged += 1;
+                on_event(SolveEvent::ObjectNotConverged {
+                    image_id: image.image_id,
+                    instance_id: object.instance_id,
+                    iterations: report.iterations.unwrap_or_default(),
+                });
+            }
             SolveStatus::Given => summary.given += 1,
             _ => {
                 summary.failed += 1;
