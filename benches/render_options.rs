@@ -26,6 +26,7 @@ const CONFIGS: [Config; 5] = [
         options: RenderOptions {
             antialias_samples: 1,
             mipmaps: false,
+            shadows: false,
         },
         side_px: 512,
     },
@@ -34,6 +35,7 @@ const CONFIGS: [Config; 5] = [
         options: RenderOptions {
             antialias_samples: 4,
             mipmaps: false,
+            shadows: false,
         },
         side_px: 512,
     },
@@ -42,6 +44,7 @@ const CONFIGS: [Config; 5] = [
         options: RenderOptions {
             antialias_samples: 1,
             mipmaps: true,
+            shadows: false,
         },
         side_px: 512,
     },
@@ -50,6 +53,7 @@ const CONFIGS: [Config; 5] = [
         options: RenderOptions {
             antialias_samples: 4,
             mipmaps: true,
+            shadows: false,
         },
         side_px: 512,
     },
@@ -58,6 +62,7 @@ const CONFIGS: [Config; 5] = [
         options: RenderOptions {
             antialias_samples: 1,
             mipmaps: false,
+            shadows: false,
         },
         side_px: 1024,
     },

@@ -6,6 +6,10 @@
 // projection is the pixel centre, in r, g, b, and the instance id in a. Float targets are not
 // renderable on GL, so floats travel as their bits.
 //
+// Shadows (when `frame.shadow.x` is 1): `vs_shadow` renders the objects' depth along the light
+// into a shadow map first; shading multiplies the directional term by the light reaching the
+// point (`light_reaching`). With shadows off that factor is exactly 1.
+//
 // Entry points: `fs_main` writes both targets in one single-sample pass (the default).
 // With anti-aliasing on, `fs_ids` writes the XYZ + id target alone in the single-sample pass and
 // `fs_color` writes target 0 alone in a separate multisampled pass, resolved to one colour
@@ -31,6 +35,12 @@ struct Frame {
     ambient: vec4<f32>,
     // (f_px, cx, cy, unused): the pinhole intrinsics.
     intrinsics: vec4<f32>,
+    // Camera coordinates to the shadow map's clip coordinates (an orthographic view along the
+    // light).
+    light_clip_from_camera: mat4x4<f32>,
+    // (on: 1 or 0, depth bias in shadow-map depth units, one texel in shadow-map UV, normal
+    // offset in metres).
+    shadow: vec4<f32>,
 };
 
 struct Object {
@@ -56,6 +66,9 @@ struct Material {
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
+// Depth of the objects seen along the light (1 x 1 and unused while shadows are off).
+@group(0) @binding(1) var shadow_map: texture_depth_2d;
+@group(0) @binding(2) var shadow_sampler: sampler_comparison;
 @group(1) @binding(0) var<uniform> object: Object;
 @group(2) @binding(0) var<uniform> material: Material;
 // The material's colour texture (sRGB texels, decoded to linear by sampling); 1x1 white when it
@@ -72,6 +85,7 @@ struct VertexOutput {
     @location(3) @interpolate(flat) corner_a: vec3<f32>,
     @location(4) @interpolate(flat) corner_b: vec3<f32>,
     @location(5) @interpolate(flat) corner_c: vec3<f32>,
+    @location(6) point_in_camera: vec3<f32>,
 };
 
 @vertex
@@ -92,7 +106,47 @@ fn vs_main(
     out.corner_a = corner_a;
     out.corner_b = corner_b;
     out.corner_c = corner_c;
+    out.point_in_camera = point_in_camera.xyz;
     return out;
+}
+
+// The shadow pass: depth along the light only.
+@vertex
+fn vs_shadow(
+    @location(0) position_in_object: vec3<f32>,
+) -> @builtin(position) vec4<f32> {
+    let point_in_camera = object.camera_from_object * vec4<f32>(position_in_object, 1.0);
+    return frame.light_clip_from_camera * point_in_camera;
+}
+
+// The fraction of the directional light reaching `point_in_camera` (camera coordinates, with
+// the unit shading `normal`): 1 while shadows are off or outside the shadow map, else the mean
+// of 3 x 3 filtered depth comparisons around it, from a point moved off the surface along the
+// normal against self-shadowing.
+fn light_reaching(point_in_camera: vec3<f32>, normal: vec3<f32>) -> f32 {
+    if (frame.shadow.x == 0.0) {
+        return 1.0;
+    }
+    let p = point_in_camera + normal * frame.shadow.w;
+    let clip = frame.light_clip_from_camera * vec4<f32>(p, 1.0);
+    let ndc = clip.xyz / clip.w;
+    let uv = vec2<f32>(ndc.x * 0.5 + 0.5, 0.5 - ndc.y * 0.5);
+    if (any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0)) || ndc.z < 0.0 || ndc.z > 1.0) {
+        return 1.0;
+    }
+    var lit = 0.0;
+    for (var dy = -1; dy <= 1; dy++) {
+        for (var dx = -1; dx <= 1; dx++) {
+            let offset = vec2<f32>(f32(dx), f32(dy)) * frame.shadow.z;
+            lit += textureSampleCompareLevel(
+                shadow_map,
+                shadow_sampler,
+                uv + offset,
+                ndc.z - frame.shadow.y,
+            );
+        }
+    }
+    return lit / 9.0;
 }
 
 struct FragmentOutput {
@@ -107,7 +161,8 @@ fn shade(in: VertexOutput, front_facing: bool) -> vec4<f32> {
     if (!front_facing) {
         normal = -normal;
     }
-    let lambert = max(dot(normal, frame.light_direction_in_camera.xyz), 0.0);
+    let lambert = max(dot(normal, frame.light_direction_in_camera.xyz), 0.0)
+        * light_reaching(in.point_in_camera, normal);
     let shading = frame.ambient.rgb + frame.light_radiance.rgb * lambert;
     let texel = textureSample(base_color_texture, base_color_sampler, in.uv).rgb;
     let albedo = material.base_color.rgb * texel * object.albedo_scale.rgb;

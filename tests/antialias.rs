@@ -20,11 +20,13 @@ const UNLIT: Lighting = Lighting {
 const ANTIALIAS: RenderOptions = RenderOptions {
     antialias_samples: 4,
     mipmaps: false,
+    shadows: false,
 };
 
 const MIPMAPS: RenderOptions = RenderOptions {
     antialias_samples: 1,
     mipmaps: true,
+    shadows: false,
 };
 
 /// Renderers with `options` on every CPU backend present.
@@ -197,6 +199,7 @@ fn antialiased_and_mipmapped_frames_are_deterministic() {
     let options = RenderOptions {
         antialias_samples: 4,
         mipmaps: true,
+        shadows: false,
     };
     let texture = checker(64, 1);
     let mesh = quad([-1.0, 1.0], [-1.0, 1.0], 8.0, Some(texture));
@@ -325,6 +328,7 @@ fn unsupported_sample_counts_are_refused() {
         let options = RenderOptions {
             antialias_samples: samples,
             mipmaps: false,
+            shadows: false,
         };
         let error = Renderer::with_options(BackendChoice::Auto, options)
             .err()

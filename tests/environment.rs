@@ -334,3 +334,212 @@ fn the_environment_is_left_out_of_the_manifest_at_its_default() {
         );
     }
 }
+
+#[test]
+fn objects_cast_shadows_on_the_floor_when_shadows_are_on() {
+    // A chair on a red floor, lit from straight above: with shadows on, the floor right below
+    // its seat is darker than the floor beside it; with them off the two are equal.
+    let model = synth::procedural::pool_model(Category::Chair, 0, 0).mesh;
+    let dims = model.dims();
+    let floor_y = -dims.y / 2.0;
+    let floor = red_floor(12.0, floor_y as f32);
+    let intrinsics = Intrinsics::from_f_mm(28.0, 160, 120);
+    let rotation = centred_rotation(f64::to_radians(20.0), f64::to_radians(50.0), 0.0);
+    let pose = pose_through_pixel(
+        &intrinsics,
+        &rotation,
+        3.0,
+        Point2::new(intrinsics.cx, intrinsics.cy),
+    );
+    // Towards the light: the object's +y in camera coordinates.
+    let up = pose.rotation * Vector3::y();
+    let lighting = Lighting {
+        direction_in_camera: [up.x as f32, up.y as f32, up.z as f32],
+        radiance: [0.8; 3],
+        ambient: [0.2; 3],
+    };
+    let floor_pixel = |x: f64, z: f64| {
+        let p = pose.transform(&Vector3::new(x, floor_y, z));
+        let q = intrinsics.project(&p).expect("in front");
+        (q.x as u32, q.y as u32)
+    };
+    // Below the seat's centre, and 1.5 m to the side.
+    let (under, beside) = (floor_pixel(0.0, 0.0), floor_pixel(1.5, 0.0));
+    let red_at = |shadows: bool| {
+        let options = synth::render::RenderOptions {
+            shadows,
+            ..Default::default()
+        };
+        let mut renderer = Renderer::with_options(BackendChoice::Auto, options).expect("renderer");
+        let object = renderer.upload(&model).expect("upload");
+        let context = renderer.upload_context(&floor).expect("floor");
+        let instances = [ObjectInstance::new(object, pose, 1)];
+        let frame = renderer
+            .render_in(
+                &FrameSpec {
+                    intrinsics,
+                    lighting,
+                    objects: &instances,
+                },
+                Some(&ContextInstance {
+                    model: context,
+                    camera_from_context: pose,
+                }),
+            )
+            .expect("render");
+        let red = |(col, row): (u32, u32)| {
+            let i = (row * intrinsics.width + col) as usize;
+            assert_eq!(frame.instance_ids[i], 0, "({col}, {row}) shows the floor");
+            frame.color_srgb[4 * i]
+        };
+        (red(under), red(beside))
+    };
+    let (under_lit, beside_lit) = red_at(false);
+    assert_eq!(
+        under_lit, beside_lit,
+        "without shadows the floor is evenly lit"
+    );
+    assert_eq!(
+        beside_lit, 255,
+        "a light from straight above lights the floor fully"
+    );
+    let (under_shadowed, beside) = red_at(true);
+    assert_eq!(
+        beside, beside_lit,
+        "the floor beside the chair is lit as before"
+    );
+    // Lit: 0.2 + 0.8 = 1 (sRGB 255); in the seat's shadow at most the ambient 0.2 plus a
+    // filtered edge, sRGB 124 for 0.2.
+    assert!(
+        under_shadowed < 160,
+        "under the seat: red {under_shadowed}, lit {beside}"
+    );
+}
+
+#[test]
+fn shadows_fall_away_from_the_light_and_only_with_shadows_on() {
+    // Oblique lights from several sides: with shadows on some floor pixels darken (the chair's
+    // shadow); with them off none differ from the unshadowed Lambert floor.
+    let model = synth::procedural::pool_model(Category::Chair, 0, 0).mesh;
+    let dims = model.dims();
+    let floor = red_floor(12.0, (-dims.y / 2.0) as f32);
+    let intrinsics = Intrinsics::from_f_mm(28.0, 160, 120);
+    let rotation = centred_rotation(f64::to_radians(20.0), f64::to_radians(50.0), 0.0);
+    let pose = pose_through_pixel(
+        &intrinsics,
+        &rotation,
+        3.0,
+        Point2::new(intrinsics.cx, intrinsics.cy),
+    );
+    let render = |shadows: bool, lighting: Lighting| {
+        let options = synth::render::RenderOptions {
+            shadows,
+            ..Default::default()
+        };
+        let mut renderer = Renderer::with_options(BackendChoice::Auto, options).expect("renderer");
+        let object = renderer.upload(&model).expect("upload");
+        let context = renderer.upload_context(&floor).expect("floor");
+        let instances = [ObjectInstance::new(object, pose, 1)];
+        renderer
+            .render_in(
+                &FrameSpec {
+                    intrinsics,
+                    lighting,
+                    objects: &instances,
+                },
+                Some(&ContextInstance {
+                    model: context,
+                    camera_from_context: pose,
+                }),
+            )
+            .expect("render")
+    };
+    for (elevation_deg, azimuth_deg) in [(60.0f64, 0.0f64), (45.0, 90.0), (35.0, 200.0)] {
+        let (e, a) = (elevation_deg.to_radians(), azimuth_deg.to_radians());
+        let towards_light =
+            pose.rotation * Vector3::new(e.cos() * a.sin(), e.sin(), e.cos() * a.cos());
+        let lighting = Lighting {
+            direction_in_camera: [
+                towards_light.x as f32,
+                towards_light.y as f32,
+                towards_light.z as f32,
+            ],
+            radiance: [0.8; 3],
+            ambient: [0.2; 3],
+        };
+        let plain = render(false, lighting);
+        let shadowed = render(true, lighting);
+        let floor_pixels: Vec<usize> = (0..plain.instance_ids.len())
+            .filter(|&i| plain.instance_ids[i] == 0 && plain.color_srgb[4 * i + 3] == 255)
+            .collect();
+        // Lit floor: 0.2 + 0.8 sin(elevation) in linear light, well above the ambient's 124.
+        let lit = plain.color_srgb[4 * floor_pixels[0]];
+        assert!(floor_pixels.iter().all(|&i| plain.color_srgb[4 * i] == lit));
+        assert!(lit > 200, "the floor is lit from above: red {lit}");
+        let darkened = floor_pixels
+            .iter()
+            .filter(|&&i| shadowed.color_srgb[4 * i] < lit.saturating_sub(40))
+            .count();
+        assert!(
+            darkened > 50,
+            "elevation {elevation_deg}, azimuth {azimuth_deg}: {darkened} floor pixels in shadow"
+        );
+        assert!(
+            darkened < floor_pixels.len() / 4,
+            "{darkened} of {} shadowed",
+            floor_pixels.len()
+        );
+    }
+}
+
+#[test]
+fn a_light_from_above_lights_the_faces_that_look_up() {
+    // A chair seen from 60 degrees above shows mostly faces that look up: a light from above
+    // makes it brighter than the same light from below (two-sided shading must not turn the
+    // visible faces' normals away from the camera).
+    let model = synth::procedural::pool_model(Category::Chair, 0, 0).mesh;
+    let intrinsics = Intrinsics::from_f_mm(28.0, 160, 120);
+    let rotation = centred_rotation(f64::to_radians(20.0), f64::to_radians(60.0), 0.0);
+    let pose = pose_through_pixel(
+        &intrinsics,
+        &rotation,
+        3.0,
+        Point2::new(intrinsics.cx, intrinsics.cy),
+    );
+    let mut renderer = Renderer::new(BackendChoice::Auto).expect("renderer");
+    let object = renderer.upload(&model).expect("upload");
+    let mut brightness = |sign: f64| {
+        let l = pose.rotation * (Vector3::y() * sign);
+        let lighting = Lighting {
+            direction_in_camera: [l.x as f32, l.y as f32, l.z as f32],
+            radiance: [0.8; 3],
+            ambient: [0.2; 3],
+        };
+        let instances = [ObjectInstance::new(object, pose, 1)];
+        let f = renderer
+            .render(&FrameSpec {
+                intrinsics,
+                lighting,
+                objects: &instances,
+            })
+            .expect("render");
+        let object_pixels: Vec<usize> = (0..f.instance_ids.len())
+            .filter(|&i| f.instance_ids[i] != 0)
+            .collect();
+        let sum: u64 = object_pixels
+            .iter()
+            .map(|&i| {
+                f.color_srgb[4 * i..4 * i + 3]
+                    .iter()
+                    .map(|&c| u64::from(c))
+                    .sum::<u64>()
+            })
+            .sum();
+        sum as f64 / object_pixels.len() as f64
+    };
+    let (from_above, from_below) = (brightness(1.0), brightness(-1.0));
+    assert!(
+        from_above > 1.2 * from_below,
+        "mean RGB sum {from_above} lit from above, {from_below} from below"
+    );
+}

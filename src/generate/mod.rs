@@ -526,6 +526,7 @@ fn run<S: SampleSink>(
     let options = crate::render::RenderOptions {
         antialias_samples: render.antialias,
         mipmaps: render.mipmaps,
+        shadows: render.shadows,
     };
     let mut renderer = Renderer::with_options(config.backend, options)?;
     let adapter = renderer.adapter().to_string();

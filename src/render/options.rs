@@ -1,4 +1,4 @@
-//! How the RGB image is rendered: anti-aliasing and texture filtering. Neither changes the
+//! How the RGB image is rendered: anti-aliasing, texture filtering and shadows. None changes the
 //! location field, the instance mask or depth, which always come from the single-sample pass.
 
 /// Rendering options of a [`Renderer`](super::Renderer). The default renders as synth always
@@ -11,6 +11,10 @@ pub struct RenderOptions {
     /// Give every texture a full mip chain (box-filtered in linear light on the CPU) and sample
     /// it trilinearly, with anisotropic filtering where the adapter has it.
     pub mipmaps: bool,
+    /// Shadows of the directional light: the objects cast them on each other and on the scene
+    /// context, through a shadow map ([`super::renderer::SHADOW_MAP_PX`] texels square, filtered
+    /// over 3 x 3 comparisons).
+    pub shadows: bool,
 }
 
 impl Default for RenderOptions {
@@ -18,6 +22,7 @@ impl Default for RenderOptions {
         Self {
             antialias_samples: Self::NO_ANTIALIAS,
             mipmaps: false,
+            shadows: false,
         }
     }
 }

@@ -3,7 +3,7 @@
 use std::num::NonZeroU64;
 
 use bytemuck::{Pod, Zeroable};
-use nalgebra::Matrix4;
+use nalgebra::{Matrix4, Vector3};
 
 use super::context::{AdapterSummary, BackendChoice, GpuContext};
 use super::{RenderError, RenderOptions, mipmaps, shaders};
@@ -15,6 +15,27 @@ const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// The near plane of the context pass, metres: context closer to the camera is clipped.
 pub const CONTEXT_NEAR_M: f64 = 0.01;
+
+/// Side of the shadow map in texels, when shadows are on.
+pub const SHADOW_MAP_PX: u32 = 2048;
+
+/// The shadow map's depth range reaches this far before and behind the objects along the light,
+/// metres, so that every receiver in the scene is compared.
+const SHADOW_DEPTH_MARGIN_M: f64 = 50.0;
+
+/// Depth bias of the shadow comparison, in shadow-map texels (converted to depth units).
+const SHADOW_BIAS_TEXELS: f64 = 1.0;
+
+/// The shaded point moves this many shadow-map texels along its normal before the comparison.
+const SHADOW_NORMAL_OFFSET_TEXELS: f64 = 1.5;
+
+/// The light's view of a frame, for its shadow map.
+struct ShadowView {
+    light_clip_from_camera: Matrix4<f64>,
+    /// In shadow-map depth units.
+    depth_bias: f64,
+    normal_offset_m: f64,
+}
 
 /// The context pass's near plane never comes closer than this fraction of its far plane.
 /// Smaller than the objects' ([`MIN_NEAR_OVER_FAR`]): a street reaches hundreds of metres and
@@ -49,6 +70,9 @@ struct FrameUniform {
     light_radiance: [f32; 4],
     ambient: [f32; 4],
     intrinsics: [f32; 4],
+    light_clip_from_camera: [[f32; 4]; 4],
+    /// On (1 or 0), depth bias, one texel in UV, normal offset in metres.
+    shadow: [f32; 4],
 }
 
 #[repr(C)]
@@ -205,11 +229,19 @@ pub struct Renderer {
     /// The frame uniform of the context pass (its own depth range).
     context_frame_buffer: wgpu::Buffer,
     context_frame_group: wgpu::BindGroup,
+    /// Depth along the light, for shadows.
+    shadow_pipeline: wgpu::RenderPipeline,
+    /// The frame uniform with a stand-in shadow map, for drawing the shadow map.
+    shadow_frame_group: wgpu::BindGroup,
+    /// `SHADOW_MAP_PX` square with shadows on, else 1 x 1 and never drawn.
+    shadow_map: wgpu::TextureView,
     object_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
     /// Bound for materials without a texture: one white texel.
     white_texture: wgpu::TextureView,
     sampler: wgpu::Sampler,
+    /// `sampler` without anisotropic filtering, for context meshes.
+    context_sampler: wgpu::Sampler,
     object_buffer: wgpu::Buffer,
     object_group: wgpu::BindGroup,
     object_capacity: u64,
@@ -235,6 +267,69 @@ fn uniform_layout(
             },
             count: None,
         }],
+    })
+}
+
+/// The frame group: the frame uniform, the shadow map and its comparison sampler.
+fn frame_layout(device: &wgpu::Device, size: u64) -> wgpu::BindGroupLayout {
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("frame"),
+        entries: &[
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: NonZeroU64::new(size),
+                },
+                count: None,
+            },
+            wgpu::BindGroupLayoutEntry {
+                binding: 1,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Depth,
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                },
+                count: None,
+            },
+            wgpu::BindGroupLayoutEntry {
+                binding: 2,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
+                count: None,
+            },
+        ],
+    })
+}
+
+/// A frame group over `buffer` with `shadow_map` sampled through `sampler`.
+fn frame_group(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
+    buffer: &wgpu::Buffer,
+    shadow_map: &wgpu::TextureView,
+    sampler: &wgpu::Sampler,
+) -> wgpu::BindGroup {
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("frame"),
+        layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: buffer.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::TextureView(shadow_map),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: wgpu::BindingResource::Sampler(sampler),
+            },
+        ],
     })
 }
 
@@ -434,10 +529,26 @@ fn pose_matrix(pose: &Pose) -> Matrix4<f64> {
     m
 }
 
-/// The frame uniform of `spec` with depth range `near..far`.
-fn frame_uniform(spec: &FrameSpec<'_>, near: f64, far: f64) -> FrameUniform {
+/// The frame uniform of `spec` with depth range `near..far` and `shadow` (the light's view and
+/// the shadow parameters; off when `None`).
+fn frame_uniform(
+    spec: &FrameSpec<'_>,
+    near: f64,
+    far: f64,
+    shadow: Option<&ShadowView>,
+) -> FrameUniform {
     let l = &spec.lighting;
     FrameUniform {
+        light_clip_from_camera: shadow
+            .map_or([[0.0; 4]; 4], |s| to_columns(&s.light_clip_from_camera)),
+        shadow: shadow.map_or([0.0; 4], |s| {
+            [
+                1.0,
+                s.depth_bias as f32,
+                (1.0 / f64::from(SHADOW_MAP_PX)) as f32,
+                s.normal_offset_m as f32,
+            ]
+        }),
         clip_from_camera: to_columns(&clip_from_camera(&spec.intrinsics, near, far)),
         light_direction_in_camera: [
             l.direction_in_camera[0],
@@ -512,7 +623,7 @@ fn object_pipeline(
         },
         primitive: wgpu::PrimitiveState {
             topology: wgpu::PrimitiveTopology::TriangleList,
-            front_face: wgpu::FrontFace::Cw,
+            front_face: wgpu::FrontFace::Ccw,
             // Culling is off: imported CAD meshes mix windings, and the depth test alone
             // decides what is visible.
             cull_mode: None,
@@ -535,6 +646,73 @@ fn object_pipeline(
             compilation_options: Default::default(),
             targets: &targets,
         }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
+/// The sampler of base-colour textures: repeating, bilinear, trilinear across mip levels with
+/// mipmaps on, and anisotropic where `anisotropic` (mipmaps on and the adapter has it).
+fn base_colour_sampler(
+    device: &wgpu::Device,
+    options: RenderOptions,
+    anisotropic: bool,
+) -> wgpu::Sampler {
+    device.create_sampler(&wgpu::SamplerDescriptor {
+        label: Some("base colour"),
+        address_mode_u: wgpu::AddressMode::Repeat,
+        address_mode_v: wgpu::AddressMode::Repeat,
+        address_mode_w: wgpu::AddressMode::Repeat,
+        mag_filter: wgpu::FilterMode::Linear,
+        min_filter: wgpu::FilterMode::Linear,
+        mipmap_filter: if options.mipmaps {
+            wgpu::MipmapFilterMode::Linear
+        } else {
+            wgpu::MipmapFilterMode::Nearest
+        },
+        anisotropy_clamp: if options.mipmaps && anisotropic {
+            RenderOptions::MAX_ANISOTROPY
+        } else {
+            1
+        },
+        ..Default::default()
+    })
+}
+
+/// The shadow pass: `vs_shadow` writes the objects' depth along the light, no colour.
+fn shadow_pipeline(
+    device: &wgpu::Device,
+    layout: &wgpu::PipelineLayout,
+    module: &wgpu::ShaderModule,
+) -> wgpu::RenderPipeline {
+    let attributes = wgpu::vertex_attr_array![0 => Float32x3];
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("shadow"),
+        layout: Some(layout),
+        vertex: wgpu::VertexState {
+            module,
+            entry_point: Some("vs_shadow"),
+            compilation_options: Default::default(),
+            buffers: &[Some(wgpu::VertexBufferLayout {
+                array_stride: std::mem::size_of::<GpuVertex>() as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &attributes,
+            })],
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            cull_mode: None,
+            ..Default::default()
+        },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: DEPTH_FORMAT,
+            depth_write_enabled: Some(true),
+            depth_compare: Some(wgpu::CompareFunction::Less),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: Default::default(),
+        fragment: None,
         multiview_mask: None,
         cache: None,
     })
@@ -566,7 +744,7 @@ impl Renderer {
         let frame_size = std::mem::size_of::<FrameUniform>() as u64;
         let object_size = std::mem::size_of::<ObjectUniform>() as u64;
         let material_size = std::mem::size_of::<MaterialUniform>() as u64;
-        let frame_layout = uniform_layout(device, "frame", false, frame_size);
+        let frame_layout = frame_layout(device, frame_size);
         let object_layout = uniform_layout(device, "object", true, object_size);
         let material_layout = material_layout(device, material_size);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -591,72 +769,102 @@ impl Renderer {
             1,
         );
         // With anti-aliasing: XYZ + id alone at one sample, colour alone multisampled.
-        let antialias = options.antialiased().then(|| AntialiasPipelines {
-            ids: object_pipeline(device, &layout, &module, "fs_ids", &[Some(ID_FORMAT)], 1),
-            color: object_pipeline(
+        // Colour alone at the colour pass's sample count: the anti-aliased objects' pass and
+        // the context pass.
+        let color_only = || {
+            object_pipeline(
                 device,
                 &layout,
                 &module,
                 "fs_color",
                 &[Some(COLOR_FORMAT)],
                 options.antialias_samples,
-            ),
+            )
+        };
+        let antialias = options.antialiased().then(|| AntialiasPipelines {
+            ids: object_pipeline(device, &layout, &module, "fs_ids", &[Some(ID_FORMAT)], 1),
+            color: color_only(),
         });
-        let context_pipeline = object_pipeline(
-            device,
-            &layout,
-            &module,
-            "fs_color",
-            &[Some(COLOR_FORMAT)],
-            options.antialias_samples,
+        let context_pipeline = color_only();
+        let shadow_side = if options.shadows { SHADOW_MAP_PX } else { 1 };
+        let depth_texture = |label, side, usage| {
+            device
+                .create_texture(&wgpu::TextureDescriptor {
+                    label: Some(label),
+                    size: wgpu::Extent3d {
+                        width: side,
+                        height: side,
+                        depth_or_array_layers: 1,
+                    },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format: DEPTH_FORMAT,
+                    usage,
+                    view_formats: &[],
+                })
+                .create_view(&Default::default())
+        };
+        let shadow_map = depth_texture(
+            "shadow map",
+            shadow_side,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
         );
-        let frame_uniform = |label| {
+        // Bound while the shadow map itself is being drawn.
+        let no_shadow_map = depth_texture("no shadow map", 1, wgpu::TextureUsages::TEXTURE_BINDING);
+        let shadow_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("shadow map"),
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            compare: Some(wgpu::CompareFunction::LessEqual),
+            ..Default::default()
+        });
+        let frame_uniform = |label, shadow_map: &wgpu::TextureView| {
             let buffer = device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
                 size: frame_size,
                 usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             });
-            let group = uniform_group(device, &frame_layout, &buffer, frame_size);
+            let group = frame_group(device, &frame_layout, &buffer, shadow_map, &shadow_sampler);
             (buffer, group)
         };
-        let (frame_buffer, frame_group) = frame_uniform("frame");
-        let (context_frame_buffer, context_frame_group) = frame_uniform("context frame");
+        let shadow_frame_group = |buffer: &wgpu::Buffer| {
+            frame_group(
+                device,
+                &frame_layout,
+                buffer,
+                &no_shadow_map,
+                &shadow_sampler,
+            )
+        };
+        let (frame_buffer, frame_bind_group) = frame_uniform("frame", &shadow_map);
+        let shadow_frame_group = shadow_frame_group(&frame_buffer);
+        let (context_frame_buffer, context_frame_group) =
+            frame_uniform("context frame", &shadow_map);
+        let shadow_pipeline = shadow_pipeline(device, &layout, &module);
         let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
         let white = image::RgbaImage::from_pixel(1, 1, image::Rgba([255; 4]));
         let white_texture = upload_texture(&gpu, &white, "white", false);
-        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
-            label: Some("base colour"),
-            address_mode_u: wgpu::AddressMode::Repeat,
-            address_mode_v: wgpu::AddressMode::Repeat,
-            address_mode_w: wgpu::AddressMode::Repeat,
-            mag_filter: wgpu::FilterMode::Linear,
-            min_filter: wgpu::FilterMode::Linear,
-            mipmap_filter: if options.mipmaps {
-                wgpu::MipmapFilterMode::Linear
-            } else {
-                wgpu::MipmapFilterMode::Nearest
-            },
-            anisotropy_clamp: if options.mipmaps && gpu.anisotropic_filtering {
-                RenderOptions::MAX_ANISOTROPY
-            } else {
-                1
-            },
-            ..Default::default()
-        });
+        let sampler = base_colour_sampler(device, options, gpu.anisotropic_filtering);
+        let context_sampler = base_colour_sampler(device, options, false);
         Ok(Self {
             options,
             pipeline,
             antialias,
             context_pipeline,
             frame_buffer,
-            frame_group,
+            frame_group: frame_bind_group,
             context_frame_buffer,
             context_frame_group,
+            shadow_pipeline,
+            shadow_frame_group,
+            shadow_map,
             object_layout,
             material_layout,
             white_texture,
             sampler,
+            context_sampler,
             object_buffer,
             object_group,
             object_capacity: 1,
@@ -707,17 +915,26 @@ impl Renderer {
     /// corners for the location field. Textures shared by several materials are uploaded once.
     pub fn upload(&mut self, mesh: &Mesh) -> Result<ModelHandle, RenderError> {
         mesh.validate()?;
-        self.upload_valid(mesh)
+        self.upload_valid(mesh, false)
     }
 
     /// Uploads the mesh of a [`ContextInstance`]: like [`Renderer::upload`], but the mesh may
     /// be flat ([`Mesh::validate_surface`]).
     pub fn upload_context(&mut self, mesh: &Mesh) -> Result<ModelHandle, RenderError> {
         mesh.validate_surface()?;
-        self.upload_valid(mesh)
+        self.upload_valid(mesh, true)
     }
 
-    fn upload_valid(&mut self, mesh: &Mesh) -> Result<ModelHandle, RenderError> {
+    /// A context's textures are sampled without anisotropic filtering: the ground of a street
+    /// reaches the horizon at grazing angles everywhere, where a software rasteriser's
+    /// anisotropic filtering costs seconds per frame (trilinear filtering keeps it free of
+    /// moire, slightly blurred towards the horizon).
+    fn upload_valid(&mut self, mesh: &Mesh, context: bool) -> Result<ModelHandle, RenderError> {
+        let sampler = if context {
+            &self.context_sampler
+        } else {
+            &self.sampler
+        };
         let limits = self.gpu.device.limits();
         let mut order: Vec<usize> = (0..mesh.triangles.len()).collect();
         order.sort_by_key(|&t| mesh.triangle_materials[t]);
@@ -828,7 +1045,7 @@ impl Renderer {
                     },
                     wgpu::BindGroupEntry {
                         binding: 2,
-                        resource: wgpu::BindingResource::Sampler(&self.sampler),
+                        resource: wgpu::BindingResource::Sampler(sampler),
                     },
                 ],
             }));
@@ -958,6 +1175,64 @@ impl Renderer {
         (CONTEXT_NEAR_M.max(far * CONTEXT_MIN_NEAR_OVER_FAR), far)
     }
 
+    /// The light's orthographic view of the objects' bounding spheres, square, reaching
+    /// [`SHADOW_DEPTH_MARGIN_M`] before and behind them along the light.
+    fn shadow_view(&self, spec: &FrameSpec<'_>) -> ShadowView {
+        let d = &spec.lighting.direction_in_camera;
+        let towards_light = Vector3::new(f64::from(d[0]), f64::from(d[1]), f64::from(d[2]));
+        let forward = -towards_light.normalize();
+        let helper = if forward.y.abs() < 0.9 {
+            Vector3::y()
+        } else {
+            Vector3::x()
+        };
+        let right = helper.cross(&forward).normalize();
+        let up = forward.cross(&right);
+        let mut lo = Vector3::repeat(f64::INFINITY);
+        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+        for object in spec.objects {
+            let radius = self
+                .models
+                .get(object.model.0)
+                .and_then(Option::as_ref)
+                .map_or(0.0, |m| m.radius_m);
+            let c = object.camera_from_object.translation;
+            let in_light = Vector3::new(c.dot(&right), c.dot(&up), c.dot(&forward));
+            lo = lo.inf(&(in_light - Vector3::repeat(radius)));
+            hi = hi.sup(&(in_light + Vector3::repeat(radius)));
+        }
+        let centre = (lo + hi) / 2.0;
+        let side = (hi.x - lo.x).max(hi.y - lo.y).max(1e-3);
+        let (z0, z1) = (lo.z - SHADOW_DEPTH_MARGIN_M, hi.z + SHADOW_DEPTH_MARGIN_M);
+        // Rows: NDC x and y in [-1, 1] over the square, z in [0, 1] over [z0, z1].
+        let sx = 2.0 / side;
+        let sz = 1.0 / (z1 - z0);
+        let light_clip_from_camera = Matrix4::new(
+            sx * right.x,
+            sx * right.y,
+            sx * right.z,
+            -sx * centre.x,
+            sx * up.x,
+            sx * up.y,
+            sx * up.z,
+            -sx * centre.y,
+            sz * forward.x,
+            sz * forward.y,
+            sz * forward.z,
+            -sz * z0,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        );
+        let texel_m = side / f64::from(SHADOW_MAP_PX);
+        ShadowView {
+            light_clip_from_camera,
+            depth_bias: SHADOW_BIAS_TEXELS * texel_m * sz,
+            normal_offset_m: SHADOW_NORMAL_OFFSET_TEXELS * texel_m,
+        }
+    }
+
     /// Renders a frame and reads it back.
     pub fn render(&mut self, spec: &FrameSpec<'_>) -> Result<RenderedFrame, RenderError> {
         self.render_in(spec, None)
@@ -993,13 +1268,14 @@ impl Renderer {
             self.object_capacity = capacity;
         }
         let (near, far) = self.depth_range(spec);
-        let frame = frame_uniform(spec, near, far);
+        let shadow = self.options.shadows.then(|| self.shadow_view(spec));
+        let frame = frame_uniform(spec, near, far, shadow.as_ref());
         self.gpu
             .queue
             .write_buffer(&self.frame_buffer, 0, bytemuck::bytes_of(&frame));
         if let Some(context) = context {
             let (near, far) = self.context_depth_range(context);
-            let frame = frame_uniform(spec, near, far);
+            let frame = frame_uniform(spec, near, far, shadow.as_ref());
             self.gpu
                 .queue
                 .write_buffer(&self.context_frame_buffer, 0, bytemuck::bytes_of(&frame));
@@ -1112,6 +1388,29 @@ impl Renderer {
                 depth.create_view(&Default::default()),
             )
         });
+        if self.options.shadows && with_color {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("shadow pass"),
+                color_attachments: &[],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &self.shadow_map,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            self.record(
+                &mut pass,
+                &self.shadow_pipeline,
+                &self.shadow_frame_group,
+                objects,
+            );
+        }
         if let Some(context) = context {
             let (color, depth) = multisampled
                 .as_ref()

@@ -297,6 +297,11 @@ pub struct RenderSpec {
     pub antialias: u32,
     /// Mip chains for model textures, sampled trilinearly and anisotropically.
     pub mipmaps: bool,
+    /// Shadows of the directional light, cast by the objects on each other and on the
+    /// `[environment]`. Left out of the serialised scene while off, so that scenes with the
+    /// other options keep their manifest bytes.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub shadows: bool,
 }
 
 impl Default for RenderSpec {
@@ -304,6 +309,7 @@ impl Default for RenderSpec {
         Self {
             antialias: 1,
             mipmaps: false,
+            shadows: false,
         }
     }
 }
