@@ -581,6 +581,28 @@ impl Strokes {
         }
     }
 
+    /// A circle of radius `r` around `c`, its outline `stroke_px` wide (square roots only, so
+    /// the same bytes on every machine).
+    fn ring(&mut self, c: [f64; 2], r: f64, stroke_px: f64) {
+        let half = stroke_px / 2.0;
+        let reach = r + half + 1.0;
+        let x_lo = ((c[0] - reach).floor() as i64).max(self.clip.x0);
+        let x_hi = ((c[0] + reach).ceil() as i64).min(self.clip.x1 - 1);
+        let y_lo = ((c[1] - reach).floor() as i64).max(self.clip.y0);
+        let y_hi = ((c[1] + reach).ceil() as i64).min(self.clip.y1 - 1);
+        for y in y_lo..=y_hi {
+            for x in x_lo..=x_hi {
+                let (dx, dy) = (x as f64 + 0.5 - c[0], y as f64 + 0.5 - c[1]);
+                let distance = ((dx * dx + dy * dy).sqrt() - r).abs();
+                let a = (half + 0.5 - distance).clamp(0.0, 1.0) as f32;
+                if a > 0.0 {
+                    let i = ((y - self.clip.y0) * self.width + (x - self.clip.x0)) as usize;
+                    self.coverage[i] = self.coverage[i].max(a);
+                }
+            }
+        }
+    }
+
     /// A hollow marker centred on `c`.
     fn marker(&mut self, c: [f64; 2], marker: Marker, r: f64) {
         let w = MARKER_WIDTH_PX;
@@ -591,16 +613,7 @@ impl Strokes {
             }
         };
         match marker {
-            Marker::Circle => {
-                let steps = 24;
-                let ring: Vec<[f64; 2]> = (0..steps)
-                    .map(|k| {
-                        let a = std::f64::consts::TAU * k as f64 / steps as f64;
-                        [r * a.cos(), r * a.sin()]
-                    })
-                    .collect();
-                closed(self, &ring);
-            }
+            Marker::Circle => self.ring(c, r, w),
             Marker::Square => {
                 let s = 0.85 * r;
                 closed(self, &[[-s, -s], [s, -s], [s, s], [-s, s]]);
