@@ -30,6 +30,8 @@ pub enum Stream {
     SensorNoise = 0x534e_5352,
     /// The draw key of a run ([`draw_key`]).
     DrawKey = 0x4452_4157,
+    /// A sample's camera response (`[sensor]`): exposure, white balance, vignetting, JPEG.
+    Sensor = 0x5345_4e53,
 }
 
 /// SplitMix64's finaliser: a bijective 64-bit mix with full avalanche.

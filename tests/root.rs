@@ -22,6 +22,7 @@ mod ransac;
 mod render;
 mod scale;
 mod scene;
+mod sensor;
 mod shaders;
 mod simulate;
 mod solve_cli;

@@ -92,6 +92,18 @@ pub struct RandomisationRecord {
     /// Standard deviation of the additive Gaussian noise, a fraction of the 8-bit full scale.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise_sigma: Option<f64>,
+    /// Exposure change in stops (`[sensor]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exposure_ev: Option<f64>,
+    /// White-balance gains on linear R, G, B (mean 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub white_balance: Option<[f64; 3]>,
+    /// Fraction of light lost in the image corners.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vignetting: Option<f64>,
+    /// Quality of the JPEG round trip the stored RGB went through.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jpeg_quality: Option<u8>,
 }
 
 /// One image and the objects in it.

@@ -8,7 +8,7 @@ use std::f64::consts::TAU;
 use image::RgbImage;
 use rand::RngExt as _;
 
-use crate::scene::SensorNoise;
+use crate::scene::{SensorEffects, SensorNoise};
 use crate::seed::rng_from_seed;
 
 /// The blur kernel reaches this many standard deviations either side of its centre.
@@ -183,6 +183,56 @@ fn blur_pass(
             }
         }
     }
+}
+
+/// The camera response of `[sensor]` on an sRGB8 image, in linear light: exposure (`2^ev`),
+/// white balance (per-channel gains) and vignetting (`1 - v (r / r_corner)^2`, `r` from the
+/// image centre to the pixel centre). The JPEG round trip is [`jpeg_round_trip`], applied last.
+pub fn apply_camera_response(rgb: &mut [u8], width: u32, height: u32, effects: &SensorEffects) {
+    if effects.exposure_ev.is_none()
+        && effects.white_balance.is_none()
+        && effects.vignetting.is_none()
+    {
+        return;
+    }
+    let decode = crate::render::srgb_decode_table();
+    let exposure = effects.exposure_ev.map_or(1.0, |ev| 2f64.powf(ev));
+    let gains = effects
+        .white_balance
+        .unwrap_or([1.0; 3])
+        .map(|g| g * exposure);
+    let vignetting = effects.vignetting.unwrap_or(0.0);
+    let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
+    let corner_sq = cx * cx + cy * cy;
+    for (i, pixel) in rgb.chunks_exact_mut(3).enumerate() {
+        let (col, row) = ((i as u32 % width) as f64, (i as u32 / width) as f64);
+        let (dx, dy) = (col + 0.5 - cx, row + 0.5 - cy);
+        let falloff = 1.0 - vignetting * (dx * dx + dy * dy) / corner_sq;
+        for (c, value) in pixel.iter_mut().enumerate() {
+            let linear = f64::from(decode[usize::from(*value)]) * gains[c] * falloff;
+            *value = crate::render::srgb_encode(linear as f32);
+        }
+    }
+}
+
+/// The image after JPEG compression at `quality` (1-100, 4:2:0 chroma subsampling as the
+/// `image` crate's baseline encoder writes it) and decoding again: the blocking and ringing of
+/// a photo that went through a phone's or a website's JPEG.
+pub fn jpeg_round_trip(
+    rgb: &[u8],
+    width: u32,
+    height: u32,
+    quality: u8,
+) -> Result<Vec<u8>, image::ImageError> {
+    let mut bytes = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality).encode(
+        rgb,
+        width,
+        height,
+        image::ExtendedColorType::Rgb8,
+    )?;
+    let decoded = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)?;
+    Ok(decoded.to_rgb8().into_raw())
 }
 
 #[cfg(test)]

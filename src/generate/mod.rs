@@ -966,11 +966,17 @@ fn assemble_and_sink<S: SampleSink>(
         }
         _ => job.view.background.render(width, height),
     };
+    let sensor = config.scene.sensor().sample(job.seed);
+    record.exposure_ev = sensor.exposure_ev;
+    record.white_balance = sensor.white_balance;
+    record.vignetting = sensor.vignetting;
+    record.jpeg_quality = sensor.jpeg_quality;
     let randomisation = SampleRandomisation {
         blur_sigma_px: drawn.blur_sigma_px,
         noise: drawn.noise,
-        record: drawn.changes_rgb().then_some(record),
+        record: (drawn.changes_rgb() || sensor.any()).then_some(record),
         albedo_scales: &drawn.albedo_scales,
+        sensor,
     };
     let assembled = assemble_sample(
         &SampleInput {

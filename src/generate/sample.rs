@@ -12,11 +12,11 @@ use crate::dataset::exr::{self, LfEncoding};
 use crate::dataset::{
     DatasetError, ImageAnnotation, ModelRef, ObjectAnnotation, RandomisationRecord, png,
 };
-use crate::generate::effects::blur_and_noise;
+use crate::generate::effects::{apply_camera_response, blur_and_noise, jpeg_round_trip};
 use crate::geometry::{Box2, box_corners, project_box_corners, vector19};
 use crate::mesh::Mesh;
 use crate::render::RenderedFrame;
-use crate::scene::SensorNoise;
+use crate::scene::{SensorEffects, SensorNoise};
 
 pub use crate::dataset::annotation::OCCLUDED_BELOW_VISIB_FRACT;
 pub use crate::geometry::visible_box;
@@ -100,6 +100,9 @@ pub struct SampleRandomisation<'a> {
     pub record: Option<RandomisationRecord>,
     /// Per object (instance-id order): the albedo factors it was rendered with, if jittered.
     pub albedo_scales: &'a [Option<[f64; 3]>],
+    /// The camera response (`[sensor]`): exposure, white balance and vignetting before the
+    /// blur, the JPEG round trip after the noise.
+    pub sensor: SensorEffects,
 }
 
 /// Depth per pixel, exact from the location field and the pose of the pixel's object:
@@ -146,6 +149,14 @@ pub enum SampleError {
     /// Encoding failed.
     #[error(transparent)]
     Encode(#[from] DatasetError),
+    /// The JPEG round trip of `[sensor]` failed.
+    #[error("sample {image_id}: JPEG round trip: {detail}")]
+    Jpeg {
+        /// The sample.
+        image_id: u64,
+        /// The codec's message.
+        detail: String,
+    },
 }
 
 /// Builds the annotation record of a sample.
@@ -279,6 +290,7 @@ pub fn assemble_sample(
     let frame = input.frame;
     let (w, h) = (frame.width, frame.height);
     let mut rgb = composite_rgb(frame, input.background_rgb);
+    apply_camera_response(&mut rgb, w, h, &randomisation.sensor);
     blur_and_noise(
         &mut rgb,
         w,
@@ -286,6 +298,12 @@ pub fn assemble_sample(
         randomisation.blur_sigma_px,
         randomisation.noise,
     );
+    if let Some(quality) = randomisation.sensor.jpeg_quality {
+        rgb = jpeg_round_trip(&rgb, w, h, quality).map_err(|e| SampleError::Jpeg {
+            image_id: input.image_id,
+            detail: e.to_string(),
+        })?;
+    }
     let depth_m = depth_from_location_field(frame, input.objects);
     Ok(AssembledSample {
         annotation,

@@ -40,12 +40,12 @@ pub use error::SceneError;
 pub use load::PRESET_NAMES;
 pub use randomisation::{
     PhotoCrop, RANDOMISATION_DRAWS_PER_OBJECT, RANDOMISATION_DRAWS_PER_SAMPLE,
-    SampledRandomisation, SensorNoise,
+    SampledRandomisation, SensorEffects, SensorNoise,
 };
 pub use sample::{
     DRAWS_PER_VIEW, Light, SampledView, centred_rotation, pose_through_pixel, view_direction,
 };
 pub use spec::{
     BackgroundSpec, CameraSpec, CategoryMix, EnvironmentKind, EnvironmentSpec, ImageSpec,
-    LightingSpec, ObjectsSpec, PoseSpec, RandomisationSpec, RenderSpec, SceneSpec,
+    LightingSpec, ObjectsSpec, PoseSpec, RandomisationSpec, RenderSpec, SceneSpec, SensorSpec,
 };

@@ -42,6 +42,52 @@ pub struct SensorNoise {
     pub seed: u64,
 }
 
+/// What one sample draws from `[sensor]`; `None` fields are off.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SensorEffects {
+    /// Factor on linear light, `2^ev`, with its `ev`.
+    pub exposure_ev: Option<f64>,
+    /// Per-channel gains on linear light (mean 1).
+    pub white_balance: Option<[f64; 3]>,
+    /// Fraction of light lost in the corners.
+    pub vignetting: Option<f64>,
+    /// JPEG quality of the round trip.
+    pub jpeg_quality: Option<u8>,
+}
+
+impl SensorEffects {
+    /// Whether any effect is on.
+    pub fn any(&self) -> bool {
+        self.exposure_ev.is_some()
+            || self.white_balance.is_some()
+            || self.vignetting.is_some()
+            || self.jpeg_quality.is_some()
+    }
+}
+
+impl crate::scene::spec::SensorSpec {
+    /// Draws one sample's camera response from its own stream, keyed by the sample's seed: 7
+    /// values, always, in the order exposure, three white-balance gains, vignetting, the JPEG
+    /// coin, the JPEG quality. Keys at their defaults give effects that are off.
+    pub fn sample(&self, sample_seed: u64) -> SensorEffects {
+        let mut rng = crate::seed::rng_from_seed(derive_seed(sample_seed, Stream::Sensor, &[]));
+        let ev = self.exposure_ev.sample(&mut rng);
+        let gains: [f64; 3] =
+            std::array::from_fn(|_| 1.0 + self.white_balance_jitter * (2.0 * unit(&mut rng) - 1.0));
+        let vignetting = self.vignetting.sample(&mut rng);
+        let jpeg_u = unit(&mut rng);
+        let quality = self.jpeg_quality.sample(&mut rng).round().clamp(1.0, 100.0) as u8;
+        let mean = gains.iter().sum::<f64>() / 3.0;
+        let is_off = |i: &crate::scene::Interval| i.min == 0.0 && i.max == 0.0;
+        SensorEffects {
+            exposure_ev: (!is_off(&self.exposure_ev)).then_some(ev),
+            white_balance: (self.white_balance_jitter > 0.0).then(|| gains.map(|g| g / mean)),
+            vignetting: (!is_off(&self.vignetting)).then_some(vignetting),
+            jpeg_quality: (jpeg_u < self.jpeg_probability).then_some(quality),
+        }
+    }
+}
+
 /// Everything one sample draws from `[randomisation]`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SampledRandomisation {

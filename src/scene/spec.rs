@@ -37,6 +37,10 @@ pub struct SceneSpec {
     /// like `randomisation`.
     #[serde(skip_serializing_if = "EnvironmentSpec::is_default")]
     pub(super) environment: EnvironmentSpec,
+    /// Left out of the serialised scene while every key is at its default (no effect), like
+    /// `randomisation`.
+    #[serde(skip_serializing_if = "SensorSpec::is_default")]
+    pub(super) sensor: SensorSpec,
 }
 
 /// `[image]`: the size of the rendered images.
@@ -383,7 +387,51 @@ impl EnvironmentSpec {
     }
 }
 
+/// `[sensor]`: how the camera turns the rendered light into the stored image, drawn per sample
+/// from a stream of its own (`synth::seed::Stream::Sensor`), so that it leaves every other draw
+/// alone. Every effect is off by default.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorSpec {
+    /// Exposure change in stops: linear light is multiplied by `2^ev`, `ev` uniform in it.
+    pub exposure_ev: Interval,
+    /// White balance error: each channel's gain is `1 + j U(-1, 1)`, the three divided by their
+    /// mean.
+    pub white_balance_jitter: f64,
+    /// Vignetting: the fraction of light lost in the image's corners, drawn uniformly; the
+    /// falloff is `1 - v (r / r_corner)^2` in linear light.
+    pub vignetting: Interval,
+    /// Share of samples stored after a JPEG round trip (compressed and decoded again).
+    pub jpeg_probability: f64,
+    /// JPEG quality of that round trip, uniform (rounded to an integer).
+    pub jpeg_quality: Interval,
+}
+
+impl Default for SensorSpec {
+    fn default() -> Self {
+        Self {
+            exposure_ev: Interval::new(0.0, 0.0),
+            white_balance_jitter: 0.0,
+            vignetting: Interval::new(0.0, 0.0),
+            jpeg_probability: 0.0,
+            jpeg_quality: Interval::new(70.0, 95.0),
+        }
+    }
+}
+
+impl SensorSpec {
+    /// Whether every key holds its default.
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
 impl SceneSpec {
+    /// `[sensor]`.
+    pub fn sensor(&self) -> &SensorSpec {
+        &self.sensor
+    }
+
     /// `[environment]`.
     pub fn environment(&self) -> &EnvironmentSpec {
         &self.environment

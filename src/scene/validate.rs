@@ -60,6 +60,14 @@ pub const MAX_BLUR_SIGMA_PX: f64 = 10.0;
 pub const ENVIRONMENT_MARGIN_M: Interval = Interval::new(crate::scene::MIN_MARGIN_M, 50.0);
 /// Allowed `environment.wall_height_m` bounds, metres.
 pub const WALL_HEIGHT_M: Interval = Interval::new(2.0, 20.0);
+/// Allowed `sensor.exposure_ev` bounds, stops.
+pub const EXPOSURE_EV: Interval = Interval::new(-4.0, 4.0);
+/// Allowed `sensor.white_balance_jitter`.
+pub const WHITE_BALANCE_JITTER: Interval = Interval::new(0.0, 0.5);
+/// Allowed `sensor.vignetting` bounds.
+pub const VIGNETTING: Interval = Interval::new(0.0, 0.9);
+/// Allowed `sensor.jpeg_quality` bounds.
+pub const JPEG_QUALITY: Interval = Interval::new(1.0, 100.0);
 /// Allowed `environment.yaw_deg` bounds.
 pub const YAW_DEG: Interval = Interval::new(-180.0, 180.0);
 
@@ -227,6 +235,21 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
         environment.door_probability,
         PROBABILITY,
     )?;
+
+    let sensor = spec.sensor();
+    check.interval("sensor.exposure_ev", sensor.exposure_ev, EXPOSURE_EV)?;
+    check.value(
+        "sensor.white_balance_jitter",
+        sensor.white_balance_jitter,
+        WHITE_BALANCE_JITTER,
+    )?;
+    check.interval("sensor.vignetting", sensor.vignetting, VIGNETTING)?;
+    check.value(
+        "sensor.jpeg_probability",
+        sensor.jpeg_probability,
+        PROBABILITY,
+    )?;
+    check.interval("sensor.jpeg_quality", sensor.jpeg_quality, JPEG_QUALITY)?;
 
     let antialias = spec.render().antialias;
     if !RenderSpec::ANTIALIAS.contains(&antialias) {
