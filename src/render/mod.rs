@@ -19,7 +19,7 @@ pub use mipmaps::{srgb_decode_table, srgb_encode};
 pub use options::RenderOptions;
 pub use renderer::{
     CONTEXT_NEAR_M, ContextInstance, FrameSpec, Lighting, ModelHandle, ObjectInstance,
-    RenderTimings, RenderedFrame, Renderer, clip_from_camera, device_bytes,
+    RenderTimings, RenderedFrame, Renderer, SHADOW_MAP_PX, clip_from_camera, device_bytes,
 };
 
 use crate::mesh::MeshError;

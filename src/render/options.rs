@@ -12,7 +12,7 @@ pub struct RenderOptions {
     /// it trilinearly, with anisotropic filtering where the adapter has it.
     pub mipmaps: bool,
     /// Shadows of the directional light: the objects cast them on each other and on the scene
-    /// context, through a shadow map ([`super::renderer::SHADOW_MAP_PX`] texels square, filtered
+    /// context, through a shadow map ([`super::SHADOW_MAP_PX`] texels square, filtered
     /// over 3 x 3 comparisons).
     pub shadows: bool,
 }
