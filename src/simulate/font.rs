@@ -8,7 +8,7 @@
 
 use std::sync::OnceLock;
 
-use ab_glyph::{Font as _, FontRef, PxScale, ScaleFont as _, point};
+use ab_glyph::{Font, FontRef, GlyphId, PxScale, ScaleFont, point};
 
 /// The embedded typeface, DejaVu Sans 2.37, unmodified.
 const FONT_TTF: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
@@ -54,20 +54,31 @@ impl TextMask {
     }
 }
 
-/// The advance width in pixels of `text` at `size_px` (kerning included).
-pub fn text_width(text: &str, size_px: f32) -> f32 {
-    let scaled = font().as_scaled(PxScale::from(size_px));
-    let mut width = 0.0;
+/// Each glyph of `text` with the pen position it is drawn at, the pen starting at `start` and
+/// moving by kerning and advance, and the pen position after the last glyph.
+fn lay_out<F: Font>(
+    scaled: &impl ScaleFont<F>,
+    text: &str,
+    start: f32,
+) -> (Vec<(GlyphId, f32)>, f32) {
+    let mut pen = start;
     let mut previous = None;
+    let mut glyphs = Vec::with_capacity(text.len());
     for c in text.chars() {
         let id = scaled.glyph_id(c);
         if let Some(p) = previous {
-            width += scaled.kern(p, id);
+            pen += scaled.kern(p, id);
         }
-        width += scaled.h_advance(id);
+        glyphs.push((id, pen));
+        pen += scaled.h_advance(id);
         previous = Some(id);
     }
-    width
+    (glyphs, pen)
+}
+
+/// The advance width in pixels of `text` at `size_px` (kerning included).
+pub fn text_width(text: &str, size_px: f32) -> f32 {
+    lay_out(&font().as_scaled(PxScale::from(size_px)), text, 0.0).1
 }
 
 /// The height in pixels of one line at `size_px`: ascent to descent, rounded up.
@@ -91,16 +102,8 @@ pub fn render(text: &str, size_px: f32) -> TextMask {
     let mut coverage = vec![0.0f32; width as usize * height as usize];
     let baseline = scaled.ascent();
     // One pixel of room on the left for glyphs that overhang their origin.
-    let mut pen = 1.0f32;
-    let mut previous = None;
-    for c in text.chars() {
-        let id = scaled.glyph_id(c);
-        if let Some(p) = previous {
-            pen += scaled.kern(p, id);
-        }
+    for (id, pen) in lay_out(&scaled, text, 1.0).0 {
         let glyph = id.with_scale_and_position(scale, point(pen, baseline));
-        pen += scaled.h_advance(id);
-        previous = Some(id);
         let Some(outlined) = font.outline_glyph(glyph) else {
             continue;
         };
