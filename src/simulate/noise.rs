@@ -91,20 +91,35 @@ pub struct ViewpointNoise {
     pub rotation_sigma_deg: f64,
 }
 
-/// `[perspective]`: how strongly the predicted correspondences are foreshortened. They are the
-/// ones the object would give seen through the focal length `f_c = f_gt * exp(log_sigma * z)`
-/// from the distance that keeps its apparent size (`t * f_c / f_gt`, a dolly zoom): the
-/// network cannot tell perspective apart any better than it can tell the focal length. `z`
-/// has correlation `focal_correlation` with the focal prediction's draw. Box corners are
+/// `[perspective]`: how the predicted correspondences are foreshortened. A network predicts
+/// the focal length and the correspondences from the same image features, so it sees the
+/// object through one believed camera: the correspondences are the ones the object would give
+/// seen through the focal length `f_c` from the distance that keeps its apparent size
+/// (`t * f_c / f_gt`, a dolly zoom), with
+///
+/// `ln(f_c / f_gt) = focal_coupling * ln(f_pred / f_gt) + log_sigma * z`,
+///
+/// `z ~ N(0, 1)` the object's own draw. `focal_coupling = 1` foreshortens them exactly as the
+/// predicted focal length says (the joint refinement then has no perspective cue that
+/// contradicts the prediction); 0 makes their perspective independent of it. Box corners are
 /// projected through that camera; location-field points keep their 3D point and move to
 /// where that camera sees it.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PerspectiveNoise {
-    /// Standard deviation of `ln(f_c / f_gt)`.
+    /// Standard deviation of the object's own part of `ln(f_c / f_gt)`.
     pub log_sigma: f64,
-    /// Correlation in `[0, 1]` of `ln(f_c / f_gt)` with the focal prediction's error.
-    pub focal_correlation: f64,
+    /// The share in `[0, 1]` of the focal prediction's log error that the correspondences'
+    /// perspective carries.
+    pub focal_coupling: f64,
+}
+
+impl PerspectiveNoise {
+    /// `ln(f_c / f_gt)` for the focal prediction's log error `focal_log_error` and the
+    /// object's own standard normal `own`.
+    pub fn log_ratio(&self, focal_log_error: f64, own: f64) -> f64 {
+        self.focal_coupling * focal_log_error + self.log_sigma * own
+    }
 }
 
 /// `[box_corners]`: noise on the 8 projected box corners (the BB method's 16 values). Each
@@ -135,12 +150,16 @@ pub struct DimsNoise {
 /// sampled on a `grid x grid` lattice inside the predicted 2D box (the paper's 28 x 28 mask
 /// head); the predicted mask is the true one eroded by `erosion_cells` (thin parts vanish); each
 /// 3D point then gets a smooth, spatially correlated error (a Gaussian random field over the
-/// grid), an independent error, and, in a corrupted region, one large shared offset.
+/// grid), an independent error, and, in a corrupted region, one large shared offset; finally
+/// every point is scaled about the object's centre by one factor (the object's size misjudged,
+/// which moves the distance and nothing else).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LocationFieldNoise {
     /// Side of the sampling grid (28 in the paper).
     pub grid: usize,
+    /// Standard deviation of `ln` of the factor that scales every predicted point.
+    pub scale_log_sigma: f64,
     /// Standard deviation of each coordinate of the smooth error, relative to `|dims|`.
     pub smooth_sigma_rel: f64,
     /// Correlation length of the smooth error in grid cells (the Gaussian kernel's sigma).
@@ -161,6 +180,7 @@ impl Default for LocationFieldNoise {
     fn default() -> Self {
         Self {
             grid: LOCATION_FIELD_GRID,
+            scale_log_sigma: 0.0,
             smooth_sigma_rel: 0.0,
             smooth_length_cells: 0.0,
             point_sigma_rel: 0.0,
@@ -291,7 +311,7 @@ impl NoisePreset {
             value,
             reason,
         };
-        let non_negative: [(&'static str, f64); 11] = [
+        let non_negative: [(&'static str, f64); 12] = [
             ("focal.log_sigma", self.focal.log_sigma),
             ("perspective.log_sigma", self.perspective.log_sigma),
             (
@@ -300,6 +320,10 @@ impl NoisePreset {
             ),
             ("box_corners.sigma_rel", self.box_corners.sigma_rel),
             ("dims.log_sigma", self.dims.log_sigma),
+            (
+                "location_field.scale_log_sigma",
+                self.location_field.scale_log_sigma,
+            ),
             (
                 "location_field.smooth_sigma_rel",
                 self.location_field.smooth_sigma_rel,
@@ -332,8 +356,8 @@ impl NoisePreset {
         }
         let unit: [(&'static str, f64); 8] = [
             (
-                "perspective.focal_correlation",
-                self.perspective.focal_correlation,
+                "perspective.focal_coupling",
+                self.perspective.focal_coupling,
             ),
             ("outliers.flip_probability", self.outliers.flip_probability),
             ("box_corners.correlation", self.box_corners.correlation),
@@ -365,22 +389,26 @@ impl NoisePreset {
         Ok(())
     }
 
-    /// The preset with every correspondence error (viewpoint, perspective, box corners, dimensions,
-    /// location-field errors and corrupted-region offsets) multiplied by `factor`;
-    /// probabilities, erosion, the focal length and detection are unchanged.
+    /// The preset with every correspondence error (viewpoint, the perspective's own part, box
+    /// corners, dimensions, location-field scale and errors, corrupted-region offsets) multiplied by
+    /// `factor`; probabilities, erosion, the focal length, the perspective's coupling to it and
+    /// detection are unchanged.
     pub fn with_correspondence_scale(&self, factor: f64) -> Self {
         let mut p = self.clone();
         p.viewpoint.rotation_sigma_deg *= factor;
         p.perspective.log_sigma *= factor;
         p.box_corners.sigma_rel *= factor;
         p.dims.log_sigma *= factor;
+        p.location_field.scale_log_sigma *= factor;
         p.location_field.smooth_sigma_rel *= factor;
         p.location_field.point_sigma_rel *= factor;
         p.location_field.corrupted_sigma_rel *= factor;
         p
     }
 
-    /// The preset with the focal spread `log_sigma` replaced (the bias is kept).
+    /// The preset with the focal spread `log_sigma` replaced (the bias is kept). The
+    /// correspondences' perspective follows the new focal error by `perspective.focal_coupling`,
+    /// as a network's would.
     pub fn with_focal_sigma(&self, log_sigma: f64) -> Self {
         let mut p = self.clone();
         p.focal.log_sigma = log_sigma;

@@ -112,6 +112,9 @@ pub struct NoiseDraws {
     pub bb_outlier_pick: [f64; 8],
     /// Uniforms per corner: where an outlier lands.
     pub bb_outlier_value: [f64; 16],
+    /// Standard normal of the location field's scale error (drawn last, so that the draws
+    /// before it are those of earlier versions).
+    pub lf_scale: f64,
 }
 
 /// A uniform in (0, 1), never 0 or 1: 53 random bits, centred in their interval.
@@ -153,6 +156,7 @@ impl NoiseDraws {
         let lf_outlier_value = (0..3 * cells).map(|_| open_unit(r)).collect();
         let bb_outlier_pick = std::array::from_fn(|_| open_unit(r));
         let bb_outlier_value = std::array::from_fn(|_| open_unit(r));
+        let lf_scale = standard_normal(r);
         Self {
             focal,
             viewpoint,
@@ -171,6 +175,7 @@ impl NoiseDraws {
             lf_outlier_value,
             bb_outlier_pick,
             bb_outlier_value,
+            lf_scale,
         }
     }
 }
@@ -249,8 +254,7 @@ pub fn simulate_object(
     draws: &NoiseDraws,
     request: Stage1Request,
 ) -> Stage1Prediction {
-    let f_px = truth.intrinsics.f_px
-        * (preset.focal.log_bias + preset.focal.log_sigma * draws.focal).exp();
+    let f_px = truth.intrinsics.f_px * focal_log_error(preset, draws).exp();
     let detected = draws.miss >= preset.detection.miss_probability;
     let flipped = draws.flip < preset.outliers.flip_probability;
     let bbox = jittered_box(
@@ -288,6 +292,11 @@ pub fn simulate_object(
     }
 }
 
+/// `ln(f_pred / f_gt)` of the image's focal prediction.
+fn focal_log_error(preset: &NoisePreset, draws: &NoiseDraws) -> f64 {
+    preset.focal.log_bias + preset.focal.log_sigma * draws.focal
+}
+
 /// The dolly-zoom camera the correspondences are foreshortened by; `None` without perspective
 /// error.
 fn perspective_camera(
@@ -296,12 +305,11 @@ fn perspective_camera(
     draws: &NoiseDraws,
 ) -> Option<(Intrinsics, Pose)> {
     let p = &preset.perspective;
-    if p.log_sigma <= 0.0 {
+    let log_ratio = p.log_ratio(focal_log_error(preset, draws), draws.perspective);
+    if log_ratio == 0.0 {
         return None;
     }
-    let rho = p.focal_correlation;
-    let z = rho * draws.focal + (1.0 - rho * rho).sqrt() * draws.perspective;
-    let ratio = (p.log_sigma * z).exp();
+    let ratio = log_ratio.exp();
     Some((
         Intrinsics {
             f_px: truth.intrinsics.f_px * ratio,
@@ -554,6 +562,7 @@ fn simulate_location_field(
     let corrupted_offset =
         Vector3::from(draws.corrupted_offset) * noise.corrupted_sigma_rel * diagonal_m;
     let half = truth.dims / 2.0;
+    let scale = (noise.scale_log_sigma * draws.lf_scale).exp();
     let mut out = SimulatedCorrespondences::default();
     for s in kept {
         let c = s.cell;
@@ -569,7 +578,7 @@ fn simulate_location_field(
                 error += corrupted_offset;
             }
         }
-        let mut predicted = turn.inverse() * s.point + error;
+        let mut predicted = scale * (turn.inverse() * s.point + error);
         if flipped {
             predicted = Vector3::new(-predicted.x, predicted.y, -predicted.z);
         }
