@@ -474,3 +474,124 @@ fn noise_free_multi_object_groups_are_exact_both_ways() {
         assert_eq!((s.acc_r_pi6, s.acc_p_01), (1.0, 1.0));
     }
 }
+
+/// Objects per category of the calibration test: the first images of the calibration datasets
+/// of docs/simulate.md (`--size 256x256 --seed 1`), so the test is a subset of that run.
+const CALIBRATION_TEST_IMAGES: &str = "25";
+
+/// The calibration test's margins: those of the calibration report widened for 100 objects
+/// instead of 800 (the binomial standard error of an accuracy near 85% is 3.6 points there, a
+/// median's about 10%).
+const TEST_ACCURACY_MARGIN_POINTS: f64 = 10.0;
+const TEST_MEDIAN_MARGIN_REL: f64 = 0.25;
+const TEST_FIGURE6_MARGIN_POINTS: f64 = 12.0;
+
+/// The comparisons of the calibration report (docs/simulate.md, "The pix3d preset") that hold
+/// on the full calibration run, as `(experiment, method, quantity)`; the test asserts them
+/// within its margins.
+const CALIBRATED: &[(&str, &str, &str)] = &[
+    ("Table 1", "LF", "mean Acc_D0.5"),
+    ("Table 1", "LF", "mean MedErr_R"),
+    ("Table 1", "LF", "mean Acc_R(pi/6)"),
+    ("Table 1", "LF", "mean MedErr_f x10"),
+    ("Table 1", "LF", "mean MedErr_P x100"),
+    ("Table 1", "LF", "mean Acc_P0.1"),
+    ("Table 1", "BB", "mean Acc_D0.5"),
+    ("Table 1", "BB", "mean MedErr_R"),
+    ("Table 1", "BB", "mean Acc_R(pi/6)"),
+    ("Table 1", "BB", "mean MedErr_f x10"),
+    ("Table 1", "BB", "mean MedErr_P x100"),
+    ("Table 1", "BB", "mean Acc_P0.1"),
+    ("Table 3", "LF", "RANSAC Acc_P0.1"),
+    ("Table 3", "LF", "Cauchy Acc_P0.1"),
+    ("Table 3", "LF", "Cauchy - standard Acc_P0.1"),
+    ("Table 3", "BB", "Cauchy Acc_P0.1"),
+    ("Table 3", "BB", "Cauchy - standard Acc_P0.1"),
+    ("Table 4", "LF", "initial MedErr_f x10"),
+    ("Table 4", "BB", "initial MedErr_f x10"),
+    ("Table 4", "LF", "refined MedErr_f x10"),
+    ("Table 4", "BB", "refined MedErr_f x10"),
+];
+
+#[test]
+fn calibration_report_reproduces_the_paper_within_its_margins() {
+    use synth::simulate::AblationOptions;
+    use synth::simulate::calibration::{Margin, comparisons, figure6_ordering};
+    let dir = TempDir::new("calibration");
+    let roots: Vec<PathBuf> = ["bed", "chair", "sofa", "table"]
+        .iter()
+        .map(|category| {
+            let out = dir.path().join(category);
+            let output = synth(&[
+                "generate",
+                "--category",
+                category,
+                "--n",
+                CALIBRATION_TEST_IMAGES,
+                "--size",
+                "256x256",
+                "--seed",
+                "1",
+                "--out",
+                out.to_str().expect("utf-8"),
+                "--quiet",
+            ]);
+            assert!(output.status.success(), "generate: {}", stderr(&output));
+            out
+        })
+        .collect();
+    let dataset = SimDataset::load_many(&roots).expect("datasets load");
+    let preset = NoisePreset::resolve("pix3d").expect("preset");
+    let options = AblationOptions {
+        focal_sigmas: Vec::new(),
+        noise_scales: Vec::new(),
+        multi_groups: 0,
+        ..AblationOptions::default()
+    };
+    let report =
+        synth::simulate::run_focal_ablation(&dataset, &preset, &options).expect("ablation runs");
+    let rows = comparisons(&report);
+    assert!(
+        rows.iter().all(|c| !c.stage2.is_empty()),
+        "every row names its Stage 2"
+    );
+    for &(experiment, method, quantity) in CALIBRATED {
+        let c = rows
+            .iter()
+            .find(|c| {
+                c.experiment == experiment && c.method.name() == method && c.quantity == quantity
+            })
+            .unwrap_or_else(|| panic!("no comparison {experiment} {method} {quantity}"));
+        let margin = match c.margin {
+            Margin::Absolute(_) if experiment == "Figure 6" => TEST_FIGURE6_MARGIN_POINTS,
+            Margin::Absolute(_) => TEST_ACCURACY_MARGIN_POINTS,
+            Margin::Relative(_) => TEST_MEDIAN_MARGIN_REL * c.paper.abs(),
+            Margin::Improves { .. } => unreachable!("changes are not listed"),
+        };
+        assert!(
+            c.difference().abs() <= margin,
+            "{experiment} {method} {quantity} ({}): simulated {:.2}, paper {:.2}, margin {margin:.2}",
+            c.stage2,
+            c.simulated,
+            c.paper
+        );
+    }
+    for method in Method::ALL {
+        // The finding the report states: the converged joint refinement ends where the
+        // correspondences say, whatever it started from, so Figure 6's ordering needs f held.
+        let e = report
+            .joint_endpoints
+            .iter()
+            .find(|e| e.method == method)
+            .expect("endpoints");
+        assert!(
+            e.same_end * 20 >= e.solved * 19 && e.solved > 80,
+            "{}: {} of {} joint refinements end at the same solution",
+            method.name(),
+            e.same_end,
+            e.solved
+        );
+        assert_eq!(figure6_ordering(&report, method, true), Some(false));
+        assert_eq!(figure6_ordering(&report, method, false), Some(true));
+    }
+}

@@ -73,6 +73,8 @@ impl Default for AblationOptions {
 pub struct MethodTable {
     /// The method.
     pub method: Method,
+    /// The Stage 2 that produced it, in words.
+    pub stage2: String,
     /// Per category and mean.
     pub table: Table,
     /// Objects not detected.
@@ -92,6 +94,8 @@ pub struct Curve {
     pub focal_init: FocalInit,
     /// Whether the refinement also refined the focal length (else it held the initial one).
     pub refine_focal: bool,
+    /// The Stage 2 that produced it, in words.
+    pub stage2: String,
     /// `[threshold, Acc_Rt]` over all objects.
     pub points: Vec<[f64; 2]>,
     /// The median of `e_Rt`.
@@ -107,6 +111,8 @@ pub struct SummaryRow {
     pub method: Method,
     /// What the row is (`standard`, `initial`, ...).
     pub label: String,
+    /// The Stage 2 that produced it, in words.
+    pub stage2: String,
     /// The mean over categories.
     pub summary: Summary,
 }
@@ -118,6 +124,8 @@ pub struct SweepRow {
     pub method: Method,
     /// Whether the refinement also refined the focal length (else it held the initial one).
     pub refine_focal: bool,
+    /// The Stage 2 that produced it, in words.
+    pub stage2: String,
     /// The swept value (`log_sigma`, or the noise factor).
     pub level: f64,
     /// Median relative error of the initial focal length at this level.
@@ -125,6 +133,22 @@ pub struct SweepRow {
     /// The mean over categories.
     pub summary: Summary,
 }
+
+/// Whether the joint R, t, f refinement forgets where it started: per method, the objects
+/// solved from all three initial focal lengths of Figure 6 and how many of them end at the same
+/// solution from all three (focal and pose errors equal within [`SAME_END_TOLERANCE`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct JointEndpoints {
+    /// The method.
+    pub method: Method,
+    /// Objects solved from the ground-truth, predicted and constant focal length.
+    pub solved: usize,
+    /// Of those, the objects whose three refinements end at the same solution.
+    pub same_end: usize,
+}
+
+/// Relative difference below which two refinements of one object count as the same solution.
+pub const SAME_END_TOLERANCE: f64 = 1e-6;
 
 /// Everything `synth ablate focal` measured.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -147,6 +171,8 @@ pub struct AblationReport {
     pub main: Vec<MethodTable>,
     /// The `Acc_Rt` curves of each method and initial focal length.
     pub curves: Vec<Curve>,
+    /// Where the joint refinements from the three initial focal lengths end.
+    pub joint_endpoints: Vec<JointEndpoints>,
     /// PnP strategies (Table 3).
     pub pnp: Vec<SummaryRow>,
     /// Initial against refined (Table 4).
@@ -271,8 +297,42 @@ fn mean_row(v: &VariantResult, method: Method, label: &str) -> Option<SummaryRow
     v.mean_summary().map(|summary| SummaryRow {
         method,
         label: label.to_owned(),
+        stage2: v.variant.settings.stage2_label(),
         summary,
     })
+}
+
+/// Whether two errors are equal within [`SAME_END_TOLERANCE`] (relative, or absolute near 0).
+fn same_value(a: f64, b: f64) -> bool {
+    (a - b).abs() <= SAME_END_TOLERANCE * a.abs().max(b.abs()).max(1.0)
+}
+
+/// Counts the objects whose joint refinements from the three initial focal lengths end at
+/// the same solution (`runs` in the order GT, predicted, constant, objects in the same order).
+fn joint_endpoints(method: Method, runs: [&VariantResult; 3]) -> JointEndpoints {
+    let (mut solved, mut same_end) = (0, 0);
+    for ((a, b), c) in runs[0]
+        .objects
+        .iter()
+        .zip(&runs[1].objects)
+        .zip(&runs[2].objects)
+    {
+        if a.failure.is_some() || b.failure.is_some() || c.failure.is_some() {
+            continue;
+        }
+        solved += 1;
+        let same = |x: &super::experiment::ObjectOutcome| {
+            same_value(x.errors.focal, a.errors.focal) && same_value(x.errors.pose, a.errors.pose)
+        };
+        if same(b) && same(c) {
+            same_end += 1;
+        }
+    }
+    JointEndpoints {
+        method,
+        solved,
+        same_end,
+    }
 }
 
 /// Runs every experiment of the focal ablation.
@@ -316,6 +376,7 @@ pub fn run_focal_ablation(
         model_fallbacks: dataset.model_fallbacks.keys().cloned().collect(),
         main: Vec::new(),
         curves: Vec::new(),
+        joint_endpoints: Vec::new(),
         pnp: Vec::new(),
         initial_refined: Vec::new(),
         multi: None,
@@ -335,6 +396,7 @@ pub fn run_focal_ablation(
         let predicted = find(&result, &label(method, "init/Predicted")).ok_or_else(missing)?;
         report.main.push(MethodTable {
             method,
+            stage2: predicted.variant.settings.stage2_label(),
             table: predicted.table(),
             missed: predicted.missed(),
             unsolved: predicted.unsolved(),
@@ -354,11 +416,23 @@ pub fn run_focal_ablation(
                     method,
                     focal_init,
                     refine_focal,
+                    stage2: v.variant.settings.stage2_label(),
                     points: v.acc_rt_curve(&thresholds),
                     med_err_rt: crate::metrics::median(&pose).unwrap_or(f64::NAN),
                     med_err_f: crate::metrics::median(&focal).unwrap_or(f64::NAN),
                 });
             }
+        }
+        let joint_runs = [
+            FocalInit::GroundTruth,
+            FocalInit::Predicted,
+            FocalInit::Constant,
+        ]
+        .map(|focal_init| find(&result, &label(method, &format!("init/{focal_init:?}"))));
+        if let [Some(gt), Some(pred), Some(constant)] = joint_runs {
+            report
+                .joint_endpoints
+                .push(joint_endpoints(method, [gt, pred, constant]));
         }
         for (role, name) in [
             ("init/Predicted", "standard"),
@@ -380,6 +454,7 @@ pub fn run_focal_ablation(
                     report.focal_sweep.push(SweepRow {
                         method,
                         refine_focal,
+                        stage2: v.variant.settings.stage2_label(),
                         level,
                         median_initial_focal_error: v.median_initial_focal_error(),
                         summary,
@@ -394,6 +469,7 @@ pub fn run_focal_ablation(
                 report.noise_sweep.push(SweepRow {
                     method,
                     refine_focal: true,
+                    stage2: v.variant.settings.stage2_label(),
                     level,
                     median_initial_focal_error: v.median_initial_focal_error(),
                     summary,

@@ -115,6 +115,26 @@ impl SolveSettings {
             refine_focal: true,
         }
     }
+
+    /// What this Stage 2 does, in words, for reports: the initial solution and what the
+    /// refinement refines, e.g. `EPnP at f pred + joint R, t, f refinement (squared)`.
+    pub fn stage2_label(&self) -> String {
+        let start = if self.ransac {
+            format!("RANSAC (EPnP at {})", self.focal_init.label())
+        } else {
+            format!("EPnP at {}", self.focal_init.label())
+        };
+        if !self.refine {
+            return format!("{start}, no refinement");
+        }
+        let refined = if self.refine_focal {
+            "joint R, t, f refinement"
+        } else {
+            "R, t refinement, f held"
+        };
+        let on = if self.ransac { " on the inliers" } else { "" };
+        format!("{start} + {refined}{on} ({})", self.loss_name)
+    }
 }
 
 /// One line of an experiment: a noise preset (by index into the plan's presets) and Stage 2.

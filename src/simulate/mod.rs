@@ -7,13 +7,15 @@
 //! to one object), `data.rs` (the dataset as the simulator reads it), `experiment.rs` (variants
 //! and the parallel runner), `multi.rs` (several objects under one camera), `ablation.rs` (the
 //! experiment set of `synth ablate focal`), `paper.rs` (the paper's published numbers),
-//! `report.rs` (Markdown and CSV), `plot.rs` (PNG line plots), `font.rs` (text in synth's PNGs:
-//! an embedded DejaVu Sans), `ambiguity.rs` (the dolly-zoom series). This module knows no file formats
+//! `calibration.rs` (the simulated numbers beside the paper's, with margins), `report.rs`
+//! (Markdown and CSV), `plot.rs` (PNG line plots), `font.rs` (text in synth's PNGs: an
+//! embedded DejaVu Sans), `ambiguity.rs` (the dolly-zoom series). This module knows no file formats
 //! beyond reading the dataset and no GPU details beyond the renderer's API; the CLI writes the
 //! files.
 
 pub mod ablation;
 pub mod ambiguity;
+pub mod calibration;
 pub mod data;
 pub mod experiment;
 pub mod font;

@@ -5,7 +5,8 @@
 use std::fmt::Write as _;
 
 use super::SimulateError;
-use super::ablation::{AblationReport, SummaryRow, SweepRow};
+use super::ablation::{AblationReport, SAME_END_TOLERANCE, SummaryRow, SweepRow};
+use super::calibration::{self, Comparison, Margin};
 use super::experiment::{FocalInit, Method};
 use super::paper::{self, PaperRow};
 use super::plot::{
@@ -116,6 +117,114 @@ fn interpolate(curve: &[[f64; 2]], x: f64) -> f64 {
     f64::NAN
 }
 
+/// The paper's Stage 2 (Sec. 3.2), for the rows that show its numbers.
+const PAPER_STAGE2: &str = "EPnP at f pred + joint R, t, f refinement";
+
+/// The Stage 2 of the paper's Table 4 initial rows.
+const PAPER_INITIAL_STAGE2: &str = "EPnP at f pred, no refinement";
+
+/// The Stage 2 of a multi-object row, by its mode.
+fn multi_stage2(mode: &str) -> &'static str {
+    if mode == "joint" {
+        "EPnP per object at the image's f pred + one joint refinement of f and every R, t \
+         (1 + 6N, squared)"
+    } else {
+        "EPnP at the image's f pred + joint R, t, f refinement per object (squared)"
+    }
+}
+
+/// A comparison's margin, in words.
+fn margin_cell(c: &Comparison) -> String {
+    match c.margin {
+        Margin::Absolute(m) => format!("±{m}"),
+        Margin::Relative(m) => format!("±{:.0}%", 100.0 * m),
+        Margin::Improves { lower_is_better } => {
+            (if lower_is_better { "< 0" } else { "> 0" }).to_owned()
+        }
+    }
+}
+
+/// The calibration section: every number compared with the paper's, with the Stage 2 that
+/// produced it, then the findings.
+fn calibration_section(w: &mut String, report: &AblationReport) {
+    let rows = calibration::comparisons(report);
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(w, "## Calibration against the paper\n");
+    let _ = writeln!(
+        w,
+        "Each simulated number beside the paper's, in the paper's printed units, with the Stage 2 \
+         that produced it (the paper's own numbers come from its Stage 2: EPnP at the predicted \
+         focal length, then the joint R, t, f refinement; its Table 4 initial rows from EPnP \
+         alone). Margins: accuracies ±{} points, median errors ±{:.0}% of the paper's value, \
+         Figure 6 ±{} points, differences between PnP strategies ±{}; a change from initial to \
+         refined must improve the metric (`< 0` for an error, `> 0` for an accuracy), as the \
+         paper's all do.\n",
+        calibration::ACCURACY_MARGIN_POINTS,
+        100.0 * calibration::MEDIAN_MARGIN_REL,
+        calibration::FIGURE6_MARGIN_POINTS,
+        calibration::STRATEGY_MARGIN
+    );
+    let _ = writeln!(
+        w,
+        "| Experiment | Method | Quantity | Stage 2 | simulated | paper | difference | margin | holds |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---:|---:|---:|---|---|");
+    for c in &rows {
+        let _ = writeln!(
+            w,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            c.experiment,
+            c.method.name(),
+            c.quantity,
+            c.stage2,
+            num(c.simulated, 2),
+            num(c.paper, 2),
+            num(c.difference(), 2),
+            margin_cell(c),
+            if c.holds() { "yes" } else { "no" }
+        );
+    }
+    let held = rows.iter().filter(|c| c.holds()).count();
+    let _ = writeln!(w, "\n{held} of {} comparisons hold.\n", rows.len());
+    for method in Method::ALL {
+        let ordering = |refine_focal| {
+            calibration::figure6_ordering(report, method, refine_focal)
+                .map(|holds| if holds { "holds" } else { "does not hold" })
+        };
+        if let (Some(joint), Some(held_f)) = (ordering(true), ordering(false)) {
+            let _ = writeln!(
+                w,
+                "- {}: Figure 6's ordering (f GT > f pred > f constant at Acc_Rt({})) {joint} \
+                 under the joint R, t, f refinement (the paper's Stage 2) and {held_f} with f held \
+                 at its initial value.",
+                method.name(),
+                calibration::FIGURE6_THRESHOLD
+            );
+        }
+        if let Some(e) = report.joint_endpoints.iter().find(|e| e.method == method) {
+            let verdict = if e.solved > 0 && e.same_end * 20 >= e.solved * 19 {
+                ": the joint refinement converges to the minimum that the correspondences alone \
+                 set, whatever focal length it started from, so its three Figure 6 curves \
+                 coincide"
+            } else {
+                ""
+            };
+            let _ = writeln!(
+                w,
+                "- {}: of {} objects solved from all three initial focal lengths, {} end at the \
+                 same solution under the joint refinement (focal and pose errors equal within \
+                 {SAME_END_TOLERANCE:e}){verdict}.",
+                method.name(),
+                e.solved,
+                e.same_end
+            );
+        }
+    }
+    let _ = writeln!(w);
+}
+
 /// The Markdown report; `files` are the names of the data files and plots written beside it.
 pub fn markdown(report: &AblationReport, files: &[String]) -> String {
     let mut out = String::new();
@@ -156,17 +265,15 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
         );
     }
 
+    calibration_section(w, report);
+
     let _ = writeln!(
         w,
         "## Simulated results beside the paper's Pix3D numbers (Table 1)\n"
     );
-    let _ = writeln!(
-        w,
-        "Stage 2 as the paper's: EPnP at the predicted focal length, then the joint squared-loss \
-         refinement of R, t and f.\n"
-    );
     for m in &report.main {
         let _ = writeln!(w, "### {}\n", m.method.name());
+        let _ = writeln!(w, "Stage 2: {}.\n", m.stage2);
         let _ = writeln!(w, "| Class | Source | N | {METRIC_HEADER} |");
         let _ = writeln!(w, "|---|---|---:|{}", "---:|".repeat(8));
         let paper_rows = paper::table1(m.method);
@@ -219,7 +326,7 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
             .collect();
         let _ = writeln!(
             w,
-            "| Initial f | Refinement | MedErr_Rt x10 | MedErr_f x10 | {} |",
+            "| Initial f | Stage 2 | MedErr_Rt x10 | MedErr_f x10 | {} |",
             header.join(" | ")
         );
         let _ = writeln!(w, "|---|---|---:|---:|{}", "---:|".repeat(header.len()));
@@ -233,7 +340,7 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
                     w,
                     "| {} | {} | {} | {} | {} |",
                     focal_init.label(),
-                    refinement_label(c.refine_focal),
+                    c.stage2,
                     num(c.med_err_rt * PAPER_SCALE_MED_ERR_RT, 2),
                     num(c.med_err_f * PAPER_SCALE_MED_ERR_F, 2),
                     cells.join(" | ")
@@ -245,8 +352,9 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
                 .collect();
             let _ = writeln!(
                 w,
-                "| {} | paper | | | {} |",
+                "| {} | paper (its Stage 2: {}) | | | {} |",
                 focal_init.label(),
+                PAPER_STAGE2,
                 cells.join(" | ")
             );
         }
@@ -273,18 +381,19 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
     );
     let _ = writeln!(
         w,
-        "| Method | PnP | MedErr_P x100 | Acc_P0.1 | paper MedErr_P x100 | paper Acc_P0.1 |"
+        "| Method | PnP | Stage 2 | MedErr_P x100 | Acc_P0.1 | paper MedErr_P x100 | paper Acc_P0.1 |"
     );
-    let _ = writeln!(w, "|---|---|---:|---:|---:|---:|");
+    let _ = writeln!(w, "|---|---|---|---:|---:|---:|---:|");
     for r in &report.pnp {
         let paper = paper::table3(r.method)
             .into_iter()
             .find(|(name, _, _)| *name == r.label);
         let _ = writeln!(
             w,
-            "| {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} |",
             r.method.name(),
             r.label,
+            r.stage2,
             num(r.summary.med_err_p * PAPER_SCALE_MED_ERR_P, 2),
             percent(r.summary.acc_p_01),
             paper.map_or_else(|| "-".to_owned(), |p| format!("{:.2}", p.1)),
@@ -294,22 +403,28 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
     let _ = writeln!(w);
 
     let _ = writeln!(w, "## Initial against refined (Table 4)\n");
-    let _ = writeln!(w, "| Method | Stage | Source | {METRIC_HEADER} |");
-    let _ = writeln!(w, "|---|---|---|{}", "---:|".repeat(8));
+    let _ = writeln!(w, "| Method | Stage | Source | Stage 2 | {METRIC_HEADER} |");
+    let _ = writeln!(w, "|---|---|---|---|{}", "---:|".repeat(8));
     for r in &report.initial_refined {
         let _ = writeln!(
             w,
-            "| {} | {} | simulated | {} |",
+            "| {} | {} | simulated | {} | {} |",
             r.method.name(),
             r.label,
+            r.stage2,
             summary_cells(&r.summary)
         );
         if let Some(p) = paper::table4(r.method).iter().find(|p| p.class == r.label) {
             let _ = writeln!(
                 w,
-                "| {} | {} | paper | {} |",
+                "| {} | {} | paper | {} | {} |",
                 r.method.name(),
                 r.label,
+                if r.label == "initial" {
+                    PAPER_INITIAL_STAGE2
+                } else {
+                    PAPER_STAGE2
+                },
                 paper_cells(p)
             );
         }
@@ -329,14 +444,15 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
                  parameters.\n",
                 multi.groups, multi.objects
             );
-            let _ = writeln!(w, "| Method | Refinement | N | {METRIC_HEADER} |");
-            let _ = writeln!(w, "|---|---|---:|{}", "---:|".repeat(8));
+            let _ = writeln!(w, "| Method | Refinement | Stage 2 | N | {METRIC_HEADER} |");
+            let _ = writeln!(w, "|---|---|---|---:|{}", "---:|".repeat(8));
             for r in &multi.rows {
                 let _ = writeln!(
                     w,
-                    "| {} | {} | {} | {} |",
+                    "| {} | {} | {} | {} | {} |",
                     r.method.name(),
                     r.mode,
+                    multi_stage2(r.mode),
                     r.summary.count,
                     summary_cells(&r.summary)
                 );
@@ -396,7 +512,7 @@ fn sweep_section(
     let _ = writeln!(w, "{explanation}\n");
     let _ = writeln!(
         w,
-        "| Method | Refinement | {level_name} | initial MedErr_f x10 | {METRIC_HEADER} |"
+        "| Method | Stage 2 | {level_name} | initial MedErr_f x10 | {METRIC_HEADER} |"
     );
     let _ = writeln!(w, "|---|---|---:|---:|{}", "---:|".repeat(8));
     for r in rows {
@@ -404,7 +520,7 @@ fn sweep_section(
             w,
             "| {} | {} | {} | {} | {} |",
             r.method.name(),
-            refinement_label(r.refine_focal),
+            r.stage2,
             num(r.level, 3),
             num(r.median_initial_focal_error * PAPER_SCALE_MED_ERR_F, 2),
             summary_cells(&r.summary)
