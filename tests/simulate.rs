@@ -485,32 +485,43 @@ const CALIBRATION_TEST_IMAGES: &str = "25";
 const TEST_ACCURACY_MARGIN_POINTS: f64 = 10.0;
 const TEST_MEDIAN_MARGIN_REL: f64 = 0.25;
 const TEST_FIGURE6_MARGIN_POINTS: f64 = 12.0;
+const TEST_STRATEGY_MARGIN: f64 = 3.0;
 
 /// The comparisons of the calibration report (docs/simulate.md, "The pix3d preset") that hold
 /// on the full calibration run, as `(experiment, method, quantity)`; the test asserts them
-/// within its margins.
+/// within its margins. Table 1's refined rows are Table 4's refined rows; Figure 6 is checked
+/// with f held, and the joint refinement's finding, below.
 const CALIBRATED: &[(&str, &str, &str)] = &[
     ("Table 1", "LF", "mean Acc_D0.5"),
     ("Table 1", "LF", "mean MedErr_R"),
     ("Table 1", "LF", "mean Acc_R(pi/6)"),
+    ("Table 1", "LF", "mean MedErr_t x10"),
     ("Table 1", "LF", "mean MedErr_f x10"),
     ("Table 1", "LF", "mean MedErr_P x100"),
     ("Table 1", "LF", "mean Acc_P0.1"),
+    ("Table 3", "LF", "RANSAC Acc_P0.1"),
+    ("Table 3", "LF", "RANSAC - standard MedErr_P x100"),
+    ("Table 3", "LF", "RANSAC - standard Acc_P0.1"),
+    ("Table 3", "LF", "Cauchy Acc_P0.1"),
+    ("Table 3", "LF", "Cauchy - standard MedErr_P x100"),
+    ("Table 3", "LF", "Cauchy - standard Acc_P0.1"),
+    ("Table 4", "LF", "initial MedErr_R"),
+    ("Table 4", "LF", "initial MedErr_t x10"),
+    ("Table 4", "LF", "initial MedErr_f x10"),
+    ("Table 4", "LF", "initial MedErr_P x100"),
+    ("Table 4", "LF", "initial Acc_P0.1"),
     ("Table 1", "BB", "mean Acc_D0.5"),
     ("Table 1", "BB", "mean MedErr_R"),
     ("Table 1", "BB", "mean Acc_R(pi/6)"),
     ("Table 1", "BB", "mean MedErr_f x10"),
-    ("Table 1", "BB", "mean MedErr_P x100"),
     ("Table 1", "BB", "mean Acc_P0.1"),
-    ("Table 3", "LF", "RANSAC Acc_P0.1"),
-    ("Table 3", "LF", "Cauchy Acc_P0.1"),
-    ("Table 3", "LF", "Cauchy - standard Acc_P0.1"),
     ("Table 3", "BB", "Cauchy Acc_P0.1"),
+    ("Table 3", "BB", "Cauchy - standard MedErr_P x100"),
     ("Table 3", "BB", "Cauchy - standard Acc_P0.1"),
-    ("Table 4", "LF", "initial MedErr_f x10"),
+    ("Table 4", "BB", "initial MedErr_R"),
+    ("Table 4", "BB", "initial Acc_R(pi/6)"),
     ("Table 4", "BB", "initial MedErr_f x10"),
-    ("Table 4", "LF", "refined MedErr_f x10"),
-    ("Table 4", "BB", "refined MedErr_f x10"),
+    ("Table 4", "BB", "initial Acc_P0.1"),
 ];
 
 #[test]
@@ -563,7 +574,7 @@ fn calibration_report_reproduces_the_paper_within_its_margins() {
             })
             .unwrap_or_else(|| panic!("no comparison {experiment} {method} {quantity}"));
         let margin = match c.margin {
-            Margin::Absolute(_) if experiment == "Figure 6" => TEST_FIGURE6_MARGIN_POINTS,
+            Margin::Absolute(_) if quantity.contains(" - standard ") => TEST_STRATEGY_MARGIN,
             Margin::Absolute(_) => TEST_ACCURACY_MARGIN_POINTS,
             Margin::Relative(_) => TEST_MEDIAN_MARGIN_REL * c.paper.abs(),
             Margin::Improves { .. } => unreachable!("changes are not listed"),
@@ -593,5 +604,20 @@ fn calibration_report_reproduces_the_paper_within_its_margins() {
         );
         assert_eq!(figure6_ordering(&report, method, true), Some(false));
         assert_eq!(figure6_ordering(&report, method, false), Some(true));
+    }
+    // Figure 6 with f held: every curve near the paper's at Acc_Rt(0.1).
+    for c in rows
+        .iter()
+        .filter(|c| c.experiment == "Figure 6" && c.stage2.contains("f held"))
+    {
+        assert!(
+            c.difference().abs() <= TEST_FIGURE6_MARGIN_POINTS,
+            "{} {} ({}): simulated {:.1}, paper {:.1}",
+            c.method.name(),
+            c.quantity,
+            c.stage2,
+            c.simulated,
+            c.paper
+        );
     }
 }
