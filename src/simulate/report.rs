@@ -156,8 +156,8 @@ fn calibration_section(w: &mut String, report: &AblationReport) {
         w,
         "Each simulated number beside the paper's, in the paper's printed units, with the Stage 2 \
          that produced it (the paper's own numbers come from its Stage 2: EPnP at the predicted \
-         focal length, then the joint R, t, f refinement; its Table 4 initial rows from EPnP \
-         alone). Margins: accuracies ±{} points, median errors ±{:.0}% of the paper's value, \
+         focal length, in Figure 6 at the curve's initial one, then the joint R, t, f \
+         refinement; its Table 4 initial rows from EPnP alone). Margins: accuracies ±{} points, median errors ±{:.0}% of the paper's value, \
          Figure 6 ±{} points, differences between PnP strategies ±{}; a change from initial to \
          refined must improve the metric (`< 0` for an error, `> 0` for an accuracy), as the \
          paper's all do.\n",
@@ -352,9 +352,9 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
                 .collect();
             let _ = writeln!(
                 w,
-                "| {} | paper (its Stage 2: {}) | | | {} |",
+                "| {} | paper (EPnP at {} + joint R, t, f refinement) | | | {} |",
                 focal_init.label(),
-                PAPER_STAGE2,
+                focal_init.label(),
                 cells.join(" | ")
             );
         }
@@ -376,8 +376,9 @@ pub fn markdown(report: &AblationReport, files: &[String]) -> String {
     let _ = writeln!(w, "## PnP strategies (Table 3)\n");
     let _ = writeln!(
         w,
-        "Standard: squared loss; RANSAC: EPnP hypotheses (8 px threshold), refinement on the \
-         inliers; Cauchy: the loss `ln(1 + r^2)` (scale 1 px).\n"
+        "Standard: squared loss; RANSAC: as `synth solve --ransac` (docs/solver.md), then the \
+         joint refinement on the inliers; Cauchy: the loss `ln(1 + r^2)` (scale 1 px). The \
+         Stage 2 column says which produced each row.\n"
     );
     let _ = writeln!(
         w,
