@@ -183,7 +183,16 @@ fn errors_of(member: &Member<'_>, pose: Pose, f_px: f64) -> ObjectErrors {
         &pred,
         Some(&member.pred_box),
     )
-    .unwrap_or_else(|_| failed_errors())
+    .unwrap_or_else(|_| unsolved_errors(member))
+}
+
+/// The errors of a detected member Stage 2 could not solve: the detection stands, so
+/// `Acc_D0.5` scores its box; every pose error is infinite.
+fn unsolved_errors(member: &Member<'_>) -> ObjectErrors {
+    ObjectErrors {
+        iou: Some(member.truth.gt_box.iou(&member.pred_box)),
+        ..failed_errors()
+    }
 }
 
 /// A member's EPnP pose and its correspondences in front of the camera under it.
@@ -218,7 +227,7 @@ fn run_group(
         };
         per_object.push(
             solve_correspondences(&m.correspondences, &initial, &standard, ransac_seed)
-                .map_or_else(|_| failed_errors(), |s| errors_of(m, s.pose(), s.f_px)),
+                .map_or_else(|_| unsolved_errors(m), |s| errors_of(m, s.pose(), s.f_px)),
         );
         starts.push(
             solve_correspondences(&m.correspondences, &initial, &epnp_only, ransac_seed)
@@ -256,7 +265,8 @@ fn run_group(
                 joint.push(errors_of(m, result.poses[next], result.f_px));
                 next += 1;
             }
-            _ => joint.push(failed_errors()),
+            (Some(m), _, _) => joint.push(unsolved_errors(m)),
+            (None, _, _) => joint.push(failed_errors()),
         }
     }
     (per_object, joint)
