@@ -620,7 +620,8 @@ fn floor_material(d: &[f64; ENVIRONMENT_DRAWS], seed: u64) -> (&'static str, Rgb
 }
 
 /// Wooden planks along the texture's v axis: `planks` columns, each with one staggered joint,
-/// a tint of its own and grain; seamless.
+/// a tint of its own and grain. The planks and joints wrap at the texture's edges; the grain's
+/// noise does not, so a floor of repeats shows a faint seam in the grain every repeat.
 fn planks_texture(seed: u64, tint: f64, planks: u32) -> RgbaImage {
     let base = hsv_to_linear(
         22.0 + 16.0 * tint,
@@ -749,9 +750,8 @@ fn hash01(seed: u64, a: u64, b: u64) -> f64 {
     (mix(seed ^ mix(a ^ mix(b))) >> 11) as f64 / (1u64 << 53) as f64
 }
 
-/// Smooth value noise in [0, 1) on a unit lattice, periodic with period 8 lattice cells in
-/// both directions when the coordinates span a texture (callers keep `TEXTURE_PX / cell` a
-/// divisor of 8 or accept a faint seam).
+/// Smooth value noise in [0, 1) on a unit lattice (smoothstep-interpolated hashes of the
+/// lattice points). Not periodic: textures that repeat show a faint seam where it does not wrap.
 fn value_noise(seed: u64, x: f64, y: f64) -> f64 {
     let (x0, y0) = (x.floor(), y.floor());
     let (fx, fy) = (x - x0, y - y0);
