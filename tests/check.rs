@@ -376,6 +376,12 @@ fn the_clean_dataset_has_no_structure_problem_and_quick_passes_it() {
     assert!(report.get("problems").is_none(), "{report:#}");
     let output = synth(&["check", root.to_str().expect("utf-8"), "--quick", "--quiet"]);
     assert!(output.status.success(), "{}", stderr(&output));
+    // The measures --quick skips read "skipped", never an infinite deviation.
+    let output = synth(&["check", root.to_str().expect("utf-8"), "--quick"]);
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(!text.contains("inf"), "{text}");
+    assert_eq!(text.matches("skipped  (").count(), 7, "{text}");
+    assert!(text.contains("lf_outside_box_m"), "{text}");
     // --quick still reads every file: a deleted RGB fails it.
     fs::remove_file(root.join("rgb/000002.png")).expect("remove");
     let output = synth(&["check", root.to_str().expect("utf-8"), "--quick"]);

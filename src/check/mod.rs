@@ -369,6 +369,17 @@ pub fn check_dataset(root: &Path, options: &CheckOptions) -> Result<DatasetRepor
     })
 }
 
+/// The measures of the per-pixel sample checks, which `--quick` skips.
+const PER_PIXEL_MEASURES: [&str; 7] = [
+    "lf_reprojection_px",
+    "depth_rel",
+    "corner_px",
+    "corner_3d_m",
+    "vector19",
+    "rotation_orthonormality",
+    "intrinsics",
+];
+
 /// The largest value of each measure (NaN-free: a missing measure counts as infinite).
 fn maxima(reports: &[SampleReport]) -> Vec<(String, f64)> {
     let files = |f: fn(&SampleCheck) -> f64| {
@@ -806,7 +817,11 @@ pub fn summary_text(report: &DatasetReport) -> String {
             .get(name)
             .and_then(serde_json::Value::as_f64)
             .unwrap_or(f64::NAN);
-        let _ = writeln!(out, "  {name:<26} {value:>10.3e}  ({tol:.0e})");
+        if report.quick && PER_PIXEL_MEASURES.contains(&name.as_str()) {
+            let _ = writeln!(out, "  {name:<26} {:>10}  ({tol:.0e})", "skipped");
+        } else {
+            let _ = writeln!(out, "  {name:<26} {value:>10.3e}  ({tol:.0e})");
+        }
     }
     let _ = writeln!(out, "worst samples:");
     for r in &report.worst {
