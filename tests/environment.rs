@@ -335,6 +335,39 @@ fn the_environment_is_left_out_of_the_manifest_at_its_default() {
     }
 }
 
+/// `model` at `pose` over `floor` (its context, at the same pose), rendered once with
+/// `shadows` on or off.
+fn render_on_floor(
+    model: &Mesh,
+    floor: &Mesh,
+    intrinsics: Intrinsics,
+    pose: Pose,
+    lighting: Lighting,
+    shadows: bool,
+) -> synth::render::RenderedFrame {
+    let options = synth::render::RenderOptions {
+        shadows,
+        ..Default::default()
+    };
+    let mut renderer = Renderer::with_options(BackendChoice::Auto, options).expect("renderer");
+    let object = renderer.upload(model).expect("upload");
+    let context = renderer.upload_context(floor).expect("floor");
+    let instances = [ObjectInstance::new(object, pose, 1)];
+    renderer
+        .render_in(
+            &FrameSpec {
+                intrinsics,
+                lighting,
+                objects: &instances,
+            },
+            Some(&ContextInstance {
+                model: context,
+                camera_from_context: pose,
+            }),
+        )
+        .expect("render")
+}
+
 #[test]
 fn objects_cast_shadows_on_the_floor_when_shadows_are_on() {
     // A chair on a red floor, lit from straight above: with shadows on, the floor right below
@@ -366,27 +399,7 @@ fn objects_cast_shadows_on_the_floor_when_shadows_are_on() {
     // Below the seat's centre, and 1.5 m to the side.
     let (under, beside) = (floor_pixel(0.0, 0.0), floor_pixel(1.5, 0.0));
     let red_at = |shadows: bool| {
-        let options = synth::render::RenderOptions {
-            shadows,
-            ..Default::default()
-        };
-        let mut renderer = Renderer::with_options(BackendChoice::Auto, options).expect("renderer");
-        let object = renderer.upload(&model).expect("upload");
-        let context = renderer.upload_context(&floor).expect("floor");
-        let instances = [ObjectInstance::new(object, pose, 1)];
-        let frame = renderer
-            .render_in(
-                &FrameSpec {
-                    intrinsics,
-                    lighting,
-                    objects: &instances,
-                },
-                Some(&ContextInstance {
-                    model: context,
-                    camera_from_context: pose,
-                }),
-            )
-            .expect("render");
+        let frame = render_on_floor(&model, &floor, intrinsics, pose, lighting, shadows);
         let red = |(col, row): (u32, u32)| {
             let i = (row * intrinsics.width + col) as usize;
             assert_eq!(frame.instance_ids[i], 0, "({col}, {row}) shows the floor");
@@ -432,27 +445,7 @@ fn shadows_fall_away_from_the_light_and_only_with_shadows_on() {
         Point2::new(intrinsics.cx, intrinsics.cy),
     );
     let render = |shadows: bool, lighting: Lighting| {
-        let options = synth::render::RenderOptions {
-            shadows,
-            ..Default::default()
-        };
-        let mut renderer = Renderer::with_options(BackendChoice::Auto, options).expect("renderer");
-        let object = renderer.upload(&model).expect("upload");
-        let context = renderer.upload_context(&floor).expect("floor");
-        let instances = [ObjectInstance::new(object, pose, 1)];
-        renderer
-            .render_in(
-                &FrameSpec {
-                    intrinsics,
-                    lighting,
-                    objects: &instances,
-                },
-                Some(&ContextInstance {
-                    model: context,
-                    camera_from_context: pose,
-                }),
-            )
-            .expect("render")
+        render_on_floor(&model, &floor, intrinsics, pose, lighting, shadows)
     };
     for (elevation_deg, azimuth_deg) in [(60.0f64, 0.0f64), (45.0, 90.0), (35.0, 200.0)] {
         let (e, a) = (elevation_deg.to_radians(), azimuth_deg.to_radians());

@@ -264,11 +264,18 @@ fn interrupt_after(out: &Path, done: usize) {
         .map(|l| format!("{l}\n"))
         .collect();
     std::fs::write(out.join("annotations.jsonl"), kept).expect("write");
+    edit_manifest(out, |manifest| {
+        manifest["complete"] = false.into();
+        manifest["models"] = serde_json::Value::Array(Vec::new());
+    });
+}
+
+/// Rewrites `out`'s manifest after `edit`.
+fn edit_manifest(out: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
     let path = out.join("manifest.json");
     let mut manifest: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");
-    manifest["complete"] = false.into();
-    manifest["models"] = serde_json::Value::Array(Vec::new());
+        serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
+    edit(&mut manifest);
     std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
 }
 
@@ -531,12 +538,10 @@ fn a_format_1_dataset_is_not_resumed_with_other_samples() {
     let out = dir.path().join("out");
     generate_into(&out, &[]);
     interrupt_after(&out, 4);
-    let path = out.join("manifest.json");
-    let mut manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
-    manifest["format_version"] = 1.into();
-    manifest.as_object_mut().expect("object").remove("draw_key");
-    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
+    edit_manifest(&out, |manifest| {
+        manifest["format_version"] = 1.into();
+        manifest.as_object_mut().expect("object").remove("draw_key");
+    });
     let before = tree(&out);
     let output = synth(&resume_args(&out));
     let err = stderr(&output);
@@ -553,11 +558,9 @@ fn a_changed_draw_key_is_not_resumed() {
     let out = dir.path().join("out");
     generate_into(&out, &[]);
     interrupt_after(&out, 4);
-    let path = out.join("manifest.json");
-    let mut manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
-    manifest["draw_key"] = "0123456789abcdef".into();
-    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
+    edit_manifest(&out, |manifest| {
+        manifest["draw_key"] = "0123456789abcdef".into();
+    });
     let before = tree(&out);
     let output = synth(&resume_args(&out));
     let err = stderr(&output);

@@ -62,6 +62,8 @@ fn sensor_effects_change_the_rgb_image_only_and_by_their_amounts() {
         }
         let before = read_annotations(&plain).expect("annotations");
         let after = read_annotations(&out).expect("annotations");
+        // Channels whose ratio was measurable (not too dark, not clipped): at least one.
+        let mut measured = 0;
         for (p, q) in before.iter().zip(&after) {
             assert_eq!(p.objects, q.objects, "{name}: the draws moved");
             let record = q.randomisation.as_ref().expect("recorded");
@@ -78,6 +80,7 @@ fn sensor_effects_change_the_rgb_image_only_and_by_their_amounts() {
                         let ratio = lin(corner_b[c]) / lin(corner_a[c]).max(1e-6);
                         if lin(corner_a[c]) > 0.02 && lin(corner_b[c]) < 0.95 {
                             assert!((ratio - 2.0).abs() < 0.1, "one stop doubles light: {ratio}");
+                            measured += 1;
                         }
                     }
                 }
@@ -91,6 +94,7 @@ fn sensor_effects_change_the_rgb_image_only_and_by_their_amounts() {
                         if lin(corner_a[c]) > 0.05 {
                             let ratio = lin(corner_b[c]) / lin(corner_a[c]);
                             assert!((ratio - (1.0 - 0.5 * r2)).abs() < 0.05, "{ratio}");
+                            measured += 1;
                         }
                     }
                 }
@@ -105,6 +109,12 @@ fn sensor_effects_change_the_rgb_image_only_and_by_their_amounts() {
                     );
                 }
             }
+        }
+        if matches!(name, "exposure" | "vignetting") {
+            assert!(
+                measured > 0,
+                "{name}: no background channel could be measured"
+            );
         }
     }
 }
