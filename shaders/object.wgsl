@@ -55,7 +55,9 @@ struct Object {
     albedo_scale: vec4<f32>,
     // 1-based instance id written to the id target.
     instance_id: u32,
-    _pad0: u32,
+    // 1: the id target's r holds the triangle index (a visibility buffer for cameras with lens
+    // distortion, see docs/cameras.md) instead of the X bits; 0: XYZ as above.
+    triangle_ids: u32,
     _pad1: u32,
     _pad2: u32,
 };
@@ -86,6 +88,8 @@ struct VertexOutput {
     @location(4) @interpolate(flat) corner_b: vec3<f32>,
     @location(5) @interpolate(flat) corner_c: vec3<f32>,
     @location(6) point_in_camera: vec3<f32>,
+    // The index of the triangle in its model's vertex buffer (three vertices per triangle).
+    @location(7) @interpolate(flat) triangle: u32,
 };
 
 @vertex
@@ -96,6 +100,7 @@ fn vs_main(
     @location(3) corner_a: vec3<f32>,
     @location(4) corner_b: vec3<f32>,
     @location(5) corner_c: vec3<f32>,
+    @builtin(vertex_index) vertex_index: u32,
 ) -> VertexOutput {
     var out: VertexOutput;
     let point_in_camera = object.camera_from_object * vec4<f32>(position_in_object, 1.0);
@@ -107,6 +112,7 @@ fn vs_main(
     out.corner_b = corner_b;
     out.corner_c = corner_c;
     out.point_in_camera = point_in_camera.xyz;
+    out.triangle = vertex_index / 3u;
     return out;
 }
 
@@ -171,6 +177,9 @@ fn shade(in: VertexOutput, front_facing: bool) -> vec4<f32> {
 
 // The object-frame point seen at the pixel centre, as bits, and the instance id.
 fn location(in: VertexOutput) -> vec4<u32> {
+    if (object.triangle_ids != 0u) {
+        return vec4<u32>(in.triangle, 0u, 0u, object.instance_id);
+    }
     return vec4<u32>(
         bitcast<vec3<u32>>(
             point_on_pixel_ray(in.corner_a, in.corner_b, in.corner_c, in.clip_position.xy),

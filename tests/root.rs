@@ -4,6 +4,7 @@ mod util;
 
 mod antialias;
 mod architecture;
+mod cameras;
 mod check;
 mod environment;
 mod export;

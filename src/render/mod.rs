@@ -5,18 +5,21 @@
 //! out as plain buffers ([`RenderedFrame`]). With anti-aliasing on ([`RenderOptions`]) the
 //! colour comes from a second, multisampled pass instead, resolved to one colour per pixel; the
 //! XYZ + id pass stays single-sample. Split by layer: `context` opens the device, `renderer`
-//! owns the pipelines, models and targets, `options` says how the RGB image is rendered,
+//! owns the pipelines, models and targets, `options` says how the RGB image is rendered, `rays` renders
+//! through cameras with lens distortion (per-pixel rays, exact ray casts),
 //! `mipmaps` builds texture mip chains, `shaders` loads the WGSL.
 
 mod context;
 mod mipmaps;
 mod options;
+mod rays;
 mod renderer;
 pub mod shaders;
 
 pub use context::{AdapterSummary, BackendChoice};
 pub use mipmaps::{srgb_decode_table, srgb_encode};
 pub use options::RenderOptions;
+pub use rays::{MAX_PINHOLE_SCALE, PixelRays};
 pub use renderer::{
     CONTEXT_NEAR_M, ContextInstance, FrameSpec, Lighting, ModelHandle, ObjectInstance,
     RenderTimings, RenderedFrame, Renderer, SHADOW_MAP_PX, clip_from_camera, device_bytes,

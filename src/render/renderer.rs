@@ -6,6 +6,7 @@ use bytemuck::{Pod, Zeroable};
 use nalgebra::{Matrix4, Vector3};
 
 use super::context::{AdapterSummary, BackendChoice, GpuContext};
+use super::rays::{CastObject, PixelRays, ReadBackIds, cast_rays, count_hits, resample_color};
 use super::{RenderError, RenderOptions, mipmaps, shaders};
 use crate::camera::{Intrinsics, Pose};
 use crate::mesh::Mesh;
@@ -84,7 +85,9 @@ struct ObjectUniform {
     camera_centre_in_object: [f32; 4],
     albedo_scale: [f32; 4],
     instance_id: u32,
-    pad: [u32; 3],
+    /// 1: the XYZ + id target holds triangle indices (a visibility buffer), 0: XYZ bits.
+    triangle_ids: u32,
+    pad: [u32; 2],
 }
 
 #[repr(C)]
@@ -199,6 +202,9 @@ struct GpuModel {
     /// One bind group per material slot: uniform, texture, sampler.
     materials: Vec<wgpu::BindGroup>,
     radius_m: f64,
+    /// The triangles' corners in vertex-buffer order (object coordinates), for the exact ray
+    /// casts of cameras with lens distortion ([`Renderer::render_rays`]); empty for contexts.
+    corners: std::sync::Arc<[[[f32; 3]; 3]]>,
 }
 
 struct Targets {
@@ -568,7 +574,12 @@ fn frame_uniform(
 }
 
 /// The object uniform of one instance.
-fn object_uniform(pose: &Pose, albedo_scale: [f32; 3], instance_id: u32) -> ObjectUniform {
+fn object_uniform(
+    pose: &Pose,
+    albedo_scale: [f32; 3],
+    instance_id: u32,
+    triangle_ids: bool,
+) -> ObjectUniform {
     let object_from_camera = pose.rotation.inverse();
     let centre = -(object_from_camera * pose.translation);
     let m = object_from_camera.matrix();
@@ -580,7 +591,8 @@ fn object_uniform(pose: &Pose, albedo_scale: [f32; 3], instance_id: u32) -> Obje
         camera_centre_in_object: [centre.x as f32, centre.y as f32, centre.z as f32, 0.0],
         albedo_scale: [albedo_scale[0], albedo_scale[1], albedo_scale[2], 0.0],
         instance_id,
-        pad: [0; 3],
+        triangle_ids: u32::from(triangle_ids),
+        pad: [0; 2],
     }
 }
 
@@ -945,6 +957,7 @@ impl Renderer {
             });
         }
         let mut vertices = Vec::with_capacity(order.len() * 3);
+        let mut triangle_corners = Vec::with_capacity(if context { 0 } else { order.len() });
         let mut draws: Vec<(u32, u32, u32)> = Vec::new();
         for &t in &order {
             let material = mesh.triangle_materials[t];
@@ -955,6 +968,9 @@ impl Renderer {
             }
             let triangle = mesh.triangles[t];
             let corners = triangle.map(|v| mesh.positions[v as usize]);
+            if !context {
+                triangle_corners.push(corners);
+            }
             vertices.extend(triangle.map(|v| {
                 let v = v as usize;
                 GpuVertex {
@@ -1056,6 +1072,7 @@ impl Renderer {
             draws,
             materials,
             radius_m,
+            corners: triangle_corners.into(),
         }));
         Ok(ModelHandle(self.models.len() - 1))
     }
@@ -1244,6 +1261,90 @@ impl Renderer {
         spec: &FrameSpec<'_>,
         context: Option<&ContextInstance>,
     ) -> Result<RenderedFrame, RenderError> {
+        self.render_pinhole(spec, context, false)
+    }
+
+    /// Renders a frame through a camera with lens distortion or any other linear or nonlinear
+    /// pixel-to-ray map: `rays` gives, for every output pixel centre, the ray it sees. The
+    /// location field, instance ids and pixel counts are exact ray casts in `f64` against the
+    /// triangles a wider pinhole visibility buffer names around each ray; the colour is the
+    /// pinhole colour image resampled bilinearly at the rays (docs/cameras.md). `spec`'s
+    /// intrinsics are not used.
+    pub fn render_rays(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        context: Option<&ContextInstance>,
+        rays: &PixelRays,
+    ) -> Result<RenderedFrame, RenderError> {
+        let max = self.gpu.device.limits().max_texture_dimension_2d;
+        let pinhole = rays.pinhole(max);
+        let wide = FrameSpec {
+            intrinsics: pinhole,
+            ..spec.clone()
+        };
+        let started = std::time::Instant::now();
+        let visible = self.render_pinhole(&wide, context, true)?;
+        let mut timings = visible.timings;
+        let corners: Vec<std::sync::Arc<[[[f32; 3]; 3]]>> = spec
+            .objects
+            .iter()
+            .map(|o| {
+                self.models
+                    .get(o.model.0)
+                    .and_then(Option::as_ref)
+                    .map_or_else(|| std::sync::Arc::from(Vec::new()), |m| m.corners.clone())
+            })
+            .collect();
+        let objects: Vec<CastObject<'_>> = spec
+            .objects
+            .iter()
+            .zip(&corners)
+            .map(|(o, corners)| CastObject::new(corners, &o.camera_from_object, o.instance_id))
+            .collect();
+        let visible_ids = ReadBackIds {
+            width: visible.width,
+            points_in_object: &visible.points_in_object,
+            instance_ids: &visible.instance_ids,
+        };
+        let cast = cast_rays(rays, &pinhole, &visible_ids, &objects);
+        let color_srgb = resample_color(rays, &pinhole, &visible.color_srgb);
+        let px_count_all = if spec.objects.len() == 1 {
+            vec![cast.instance_ids.iter().filter(|&&id| id != 0).count() as u64]
+        } else {
+            let mut counts = Vec::with_capacity(spec.objects.len());
+            for (k, object) in spec.objects.iter().enumerate() {
+                self.draw(&[(k, object.model)], false, None)?;
+                let ((_, points, ids), readback) = self.read_back(false)?;
+                timings.readback += readback;
+                let alone = ReadBackIds {
+                    width: pinhole.width,
+                    points_in_object: &points,
+                    instance_ids: &ids,
+                };
+                counts.push(count_hits(rays, &pinhole, &alone, &objects[k]));
+            }
+            counts
+        };
+        timings.render = started.elapsed() - timings.readback;
+        Ok(RenderedFrame {
+            width: rays.width,
+            height: rays.height,
+            color_srgb,
+            points_in_object: cast.points_in_object,
+            instance_ids: cast.instance_ids,
+            px_count_all,
+            timings,
+        })
+    }
+
+    /// [`Renderer::render_in`], with the XYZ + id target holding triangle indices when
+    /// `triangle_ids` (then the per-object pixel counts are left to the caller).
+    fn render_pinhole(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        context: Option<&ContextInstance>,
+        triangle_ids: bool,
+    ) -> Result<RenderedFrame, RenderError> {
         let handles = spec
             .objects
             .iter()
@@ -1286,7 +1387,7 @@ impl Renderer {
             .map(|o| (o.camera_from_object, o.albedo_scale, o.instance_id))
             .chain(context.map(|c| (c.camera_from_context, ObjectInstance::UNIT_ALBEDO, 0)));
         for (k, (pose, albedo_scale, instance_id)) in poses.enumerate() {
-            let uniform = object_uniform(&pose, albedo_scale, instance_id);
+            let uniform = object_uniform(&pose, albedo_scale, instance_id, triangle_ids);
             let start = k * UNIFORM_STRIDE as usize;
             object_bytes[start..start + std::mem::size_of::<ObjectUniform>()]
                 .copy_from_slice(bytemuck::bytes_of(&uniform));
@@ -1310,7 +1411,9 @@ impl Renderer {
             readback,
         };
 
-        let px_count_all = if spec.objects.len() == 1 {
+        let px_count_all = if triangle_ids {
+            Vec::new()
+        } else if spec.objects.len() == 1 {
             vec![instance_ids.iter().filter(|&&id| id != 0).count() as u64]
         } else {
             let mut counts = Vec::with_capacity(spec.objects.len());
