@@ -10,7 +10,7 @@
 //! | module | layer | what it owns |
 //! |---|---|---|
 //! | [`message`] | 0 | errors as one line, each reason once; quotes of user input capped |
-//! | [`camera`] | 1 | the pinhole camera: intrinsics, the object-to-camera pose, projection |
+//! | [`camera`] | 1 | the camera: pinhole intrinsics, the full model (fx, fy, principal point, skew, lens distortion and its exact inverse), the object-to-camera pose, projection |
 //! | [`category`] | 1 | the object categories synth knows by name |
 //! | [`seed`] | 1 | seed derivation: how every random stream is keyed |
 //! | [`geometry`] | 2 | the 3D box and its corner order, rotations, 2D boxes |
@@ -51,5 +51,5 @@ pub mod simulate;
 pub mod solver;
 pub mod verify;
 
-pub use camera::{Intrinsics, Pose};
+pub use camera::{CameraModel, Distortion, Intrinsics, Pose};
 pub use category::Category;

@@ -1,0 +1,699 @@
+//! Lens distortion in OpenCV's conventions, in normalised coordinates (`x = X / Z`, `y = Y / Z`).
+//!
+//! Two models: OpenCV's standard model (`cv2.projectPoints`: radial `k1, k2, k3`, tangential
+//! `p1, p2`, optionally the rational denominator `k4, k5, k6`) and its fisheye model
+//! (`cv2.fisheye`: `theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)` with
+//! `theta = atan(r)`). [`Distortion::distort`] maps an undistorted normalised point to a distorted
+//! one, [`Distortion::undistort`] inverts it exactly (a radial 1D solve for the start, then
+//! Newton's method with the analytic Jacobian), and [`Distortion::monotonic_radius`] is the
+//! radius up to which the radial part is monotonic: beyond it the model folds over (two rays
+//! meet at one pixel) and has no inverse.
+
+use nalgebra::{Matrix2, Vector2};
+use serde::{Deserialize, Serialize};
+
+use super::CameraError;
+
+/// The residual, in normalised coordinates, below which [`Distortion::undistort`] accepts its
+/// solution (the round trip `distort(undistort(p))` is within it of `p`).
+pub const UNDISTORT_TOLERANCE: f64 = 1e-12;
+
+/// The largest undistorted normalised radius (`tan` of 89.4 degrees) searched for a fold-over
+/// of the standard model; the valid range of a model that has not folded by then ends there.
+pub const MAX_SEARCHED_RADIUS: f64 = 100.0;
+
+/// Newton steps [`Distortion::undistort`] takes at most.
+const MAX_NEWTON_STEPS: usize = 60;
+
+/// Grid points of the scan for the first fold-over (geometric in `r^2` for the standard model,
+/// linear in `theta` for the fisheye model); each sign change is then bisected to the last bit.
+const FOLD_SCAN_POINTS: usize = 4096;
+
+/// The smallest `r^2` of the geometric scan of the standard model.
+const FOLD_SCAN_MIN_R2: f64 = 1e-10;
+
+/// Below this normalised radius the fisheye mapping is the identity to within `r^2 / 3`, i.e.
+/// to machine precision.
+const FISHEYE_TINY_RADIUS: f64 = 1e-9;
+
+/// A lens distortion model and its coefficients.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[non_exhaustive]
+pub enum Distortion {
+    /// No distortion: the pinhole camera.
+    #[default]
+    None,
+    /// OpenCV's standard model (`cv2.projectPoints`, `cv2.undistortPoints`).
+    Standard {
+        /// Radial, `r^2`.
+        k1: f64,
+        /// Radial, `r^4`.
+        k2: f64,
+        /// Tangential, first.
+        p1: f64,
+        /// Tangential, second.
+        p2: f64,
+        /// Radial, `r^6`.
+        k3: f64,
+        /// The rational model's denominator `1 + k4 r^2 + k5 r^4 + k6 r^6`, `None` without it
+        /// (the same as zeros, but written as 5 coefficients).
+        rational: Option<[f64; 3]>,
+    },
+    /// OpenCV's fisheye model (`cv2.fisheye`), in `theta = atan(r)`.
+    Fisheye {
+        /// `theta^3` term.
+        k1: f64,
+        /// `theta^5` term.
+        k2: f64,
+        /// `theta^7` term.
+        k3: f64,
+        /// `theta^9` term.
+        k4: f64,
+    },
+}
+
+/// Where the distortion stops being invertible: the radius range of [`Distortion`]'s domain.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ValidRange {
+    /// The undistorted normalised radius (`tan` of the ray's angle to the axis) up to which the
+    /// radial mapping is increasing; infinite when it never folds.
+    pub undistorted_radius: f64,
+    /// The distorted normalised radius it maps to: distorted points farther from the principal
+    /// point have no ray.
+    pub distorted_radius: f64,
+}
+
+impl Distortion {
+    /// The standard model with radial `k1, k2, k3` and tangential `p1, p2` (OpenCV's 5
+    /// coefficients).
+    pub fn standard(k1: f64, k2: f64, p1: f64, p2: f64, k3: f64) -> Self {
+        Self::Standard {
+            k1,
+            k2,
+            p1,
+            p2,
+            k3,
+            rational: None,
+        }
+    }
+
+    /// The rational standard model (OpenCV's 8 coefficients `k1, k2, p1, p2, k3, k4, k5, k6`).
+    pub fn rational(coefficients: [f64; 8]) -> Self {
+        let [k1, k2, p1, p2, k3, k4, k5, k6] = coefficients;
+        Self::Standard {
+            k1,
+            k2,
+            p1,
+            p2,
+            k3,
+            rational: Some([k4, k5, k6]),
+        }
+    }
+
+    /// The fisheye model with `k1..k4`.
+    pub fn fisheye(k1: f64, k2: f64, k3: f64, k4: f64) -> Self {
+        Self::Fisheye { k1, k2, k3, k4 }
+    }
+
+    /// The model's name as written in files: `none`, `standard` or `fisheye`.
+    pub fn model_name(&self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Standard { .. } => "standard",
+            Self::Fisheye { .. } => "fisheye",
+        }
+    }
+
+    /// The coefficients in OpenCV's order: none; `k1, k2, p1, p2, k3` (and `k4, k5, k6` for
+    /// the rational model); `k1, k2, k3, k4` for the fisheye model.
+    pub fn coefficients(&self) -> Vec<f64> {
+        match *self {
+            Self::None => Vec::new(),
+            Self::Standard {
+                k1,
+                k2,
+                p1,
+                p2,
+                k3,
+                rational,
+            } => {
+                let mut c = vec![k1, k2, p1, p2, k3];
+                if let Some(r) = rational {
+                    c.extend_from_slice(&r);
+                }
+                c
+            }
+            Self::Fisheye { k1, k2, k3, k4 } => vec![k1, k2, k3, k4],
+        }
+    }
+
+    /// The model named `model` with `coefficients` in OpenCV's order. The standard model takes
+    /// 4 (`k3 = 0`), 5 or 8 coefficients, the fisheye model 4, `none` none. Coefficients must be
+    /// finite.
+    pub fn from_coefficients(model: &str, coefficients: &[f64]) -> Result<Self, CameraError> {
+        let count_error = |expected: &'static str| CameraError::CoefficientCount {
+            model: model.to_owned(),
+            expected,
+            actual: coefficients.len(),
+        };
+        if let Some(index) = coefficients.iter().position(|c| !c.is_finite()) {
+            return Err(CameraError::NonFinite {
+                name: "distortion coefficient",
+                index,
+                value: coefficients[index],
+            });
+        }
+        let c = coefficients;
+        match model {
+            "none" if c.is_empty() => Ok(Self::None),
+            "none" => Err(count_error("0")),
+            "standard" => match c.len() {
+                4 => Ok(Self::standard(c[0], c[1], c[2], c[3], 0.0)),
+                5 => Ok(Self::standard(c[0], c[1], c[2], c[3], c[4])),
+                8 => Ok(Self::rational([
+                    c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7],
+                ])),
+                _ => Err(count_error("4, 5 or 8")),
+            },
+            "fisheye" if c.len() == 4 => Ok(Self::fisheye(c[0], c[1], c[2], c[3])),
+            "fisheye" => Err(count_error("4")),
+            _ => Err(CameraError::UnknownModel {
+                model: model.to_owned(),
+            }),
+        }
+    }
+
+    /// Whether this is the pinhole camera (no distortion at all).
+    pub fn is_none(&self) -> bool {
+        matches!(self, Self::None)
+    }
+
+    /// Whether every coefficient is finite.
+    pub fn is_finite(&self) -> bool {
+        self.coefficients().iter().all(|c| c.is_finite())
+    }
+
+    /// The distorted normalised point of the undistorted normalised point `(x, y) = (X/Z, Y/Z)`.
+    pub fn distort(&self, point: Vector2<f64>) -> Vector2<f64> {
+        self.distort_with_jacobian(point).0
+    }
+
+    /// The distorted point and the Jacobian `d distorted / d undistorted` (2 x 2).
+    pub fn distort_with_jacobian(&self, point: Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
+        let (x, y) = (point.x, point.y);
+        match *self {
+            Self::None => (point, Matrix2::identity()),
+            Self::Standard {
+                k1,
+                k2,
+                p1,
+                p2,
+                k3,
+                rational,
+            } => {
+                let [k4, k5, k6] = rational.unwrap_or([0.0; 3]);
+                let s = x * x + y * y;
+                let n = 1.0 + s * (k1 + s * (k2 + s * k3));
+                let dn = k1 + s * (2.0 * k2 + s * 3.0 * k3);
+                let d = 1.0 + s * (k4 + s * (k5 + s * k6));
+                let dd = k4 + s * (2.0 * k5 + s * 3.0 * k6);
+                let c = n / d;
+                let dc = (dn * d - n * dd) / (d * d);
+                let distorted = Vector2::new(
+                    x * c + 2.0 * p1 * x * y + p2 * (s + 2.0 * x * x),
+                    y * c + p1 * (s + 2.0 * y * y) + 2.0 * p2 * x * y,
+                );
+                let cross = 2.0 * x * y * dc + 2.0 * p1 * x + 2.0 * p2 * y;
+                let jacobian = Matrix2::new(
+                    c + 2.0 * x * x * dc + 2.0 * p1 * y + 6.0 * p2 * x,
+                    cross,
+                    cross,
+                    c + 2.0 * y * y * dc + 6.0 * p1 * y + 2.0 * p2 * x,
+                );
+                (distorted, jacobian)
+            }
+            Self::Fisheye { .. } => {
+                let r = x.hypot(y);
+                if r < FISHEYE_TINY_RADIUS {
+                    return (point, Matrix2::identity());
+                }
+                let theta = r.atan();
+                let (theta_d, d_theta_d) = self.fisheye_theta_d(theta);
+                let h = theta_d / r;
+                // d h / d r, with d theta / d r = 1 / (1 + r^2).
+                let dh = (d_theta_d / (1.0 + r * r) - h) / r;
+                let g = dh / r;
+                let jacobian = Matrix2::new(h + g * x * x, g * x * y, g * x * y, h + g * y * y);
+                (point * h, jacobian)
+            }
+        }
+    }
+
+    /// The derivative of each distorted coordinate with respect to `k1` at an undistorted
+    /// normalised point (zero without distortion).
+    pub fn d_distorted_d_k1(&self, point: Vector2<f64>) -> Vector2<f64> {
+        match *self {
+            Self::None => Vector2::zeros(),
+            Self::Standard { rational, .. } => {
+                let [k4, k5, k6] = rational.unwrap_or([0.0; 3]);
+                let s = point.norm_squared();
+                let d = 1.0 + s * (k4 + s * (k5 + s * k6));
+                point * (s / d)
+            }
+            Self::Fisheye { .. } => {
+                let r = point.norm();
+                if r < FISHEYE_TINY_RADIUS {
+                    return Vector2::zeros();
+                }
+                let theta = r.atan();
+                point * (theta * theta * theta / r)
+            }
+        }
+    }
+
+    /// The same model with `k1` replaced (no change without distortion).
+    pub fn with_k1(&self, k1: f64) -> Self {
+        match *self {
+            Self::None => Self::None,
+            Self::Standard {
+                k2,
+                p1,
+                p2,
+                k3,
+                rational,
+                ..
+            } => Self::Standard {
+                k1,
+                k2,
+                p1,
+                p2,
+                k3,
+                rational,
+            },
+            Self::Fisheye { k2, k3, k4, .. } => Self::Fisheye { k1, k2, k3, k4 },
+        }
+    }
+
+    /// `k1` (zero without distortion).
+    pub fn k1(&self) -> f64 {
+        match *self {
+            Self::None => 0.0,
+            Self::Standard { k1, .. } | Self::Fisheye { k1, .. } => k1,
+        }
+    }
+
+    /// `theta_d(theta)` of the fisheye model and its derivative.
+    fn fisheye_theta_d(&self, theta: f64) -> (f64, f64) {
+        let Self::Fisheye { k1, k2, k3, k4 } = *self else {
+            return (theta, 1.0);
+        };
+        let t2 = theta * theta;
+        let poly = 1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)));
+        let d_poly = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)));
+        (theta * poly, d_poly)
+    }
+
+    /// The standard model's radial mapping `g(r) = r * N(r^2) / D(r^2)`, its derivative and
+    /// the denominator `D`.
+    fn standard_radial(&self, r: f64) -> (f64, f64, f64) {
+        let Self::Standard {
+            k1,
+            k2,
+            k3,
+            rational,
+            ..
+        } = *self
+        else {
+            return (r, 1.0, 1.0);
+        };
+        let [k4, k5, k6] = rational.unwrap_or([0.0; 3]);
+        let s = r * r;
+        let n = 1.0 + s * (k1 + s * (k2 + s * k3));
+        let dn = k1 + s * (2.0 * k2 + s * 3.0 * k3);
+        let d = 1.0 + s * (k4 + s * (k5 + s * k6));
+        let dd = k4 + s * (2.0 * k5 + s * 3.0 * k6);
+        let c = n / d;
+        let dc = (dn * d - n * dd) / (d * d);
+        (r * c, c + 2.0 * s * dc, d)
+    }
+
+    /// The radial mapping from the undistorted to the distorted normalised radius, and its
+    /// derivative (for the fisheye model, of `r = tan(theta)`).
+    fn radial(&self, r: f64) -> (f64, f64) {
+        match self {
+            Self::None => (r, 1.0),
+            Self::Standard { .. } => {
+                let (g, dg, _) = self.standard_radial(r);
+                (g, dg)
+            }
+            Self::Fisheye { .. } => {
+                let theta = r.atan();
+                let (theta_d, d_theta_d) = self.fisheye_theta_d(theta);
+                (theta_d, d_theta_d / (1.0 + r * r))
+            }
+        }
+    }
+
+    /// The radius range in which the radial part is increasing (so the model has an inverse):
+    /// the first zero of its derivative (or of the rational denominator), found on a fine scan
+    /// and bisected to the last bit. The standard model is searched up to
+    /// [`MAX_SEARCHED_RADIUS`], the fisheye model up to `theta = 90` degrees.
+    pub fn monotonic_radius(&self) -> ValidRange {
+        match self {
+            Self::None => ValidRange {
+                undistorted_radius: f64::INFINITY,
+                distorted_radius: f64::INFINITY,
+            },
+            Self::Standard { .. } => {
+                let bad = |r: f64| {
+                    let (_, dg, d) = self.standard_radial(r);
+                    !(dg > 0.0 && d > 0.0)
+                };
+                let max_r2 = MAX_SEARCHED_RADIUS * MAX_SEARCHED_RADIUS;
+                let ratio = (max_r2 / FOLD_SCAN_MIN_R2).powf(1.0 / FOLD_SCAN_POINTS as f64);
+                let mut previous = 0.0;
+                let mut s = FOLD_SCAN_MIN_R2;
+                let mut fold = None;
+                for _ in 0..=FOLD_SCAN_POINTS {
+                    let r = s.min(max_r2).sqrt();
+                    if bad(r) {
+                        fold = Some(bisect_first(previous, r, bad));
+                        break;
+                    }
+                    previous = r;
+                    s *= ratio;
+                }
+                let undistorted_radius = fold.unwrap_or(MAX_SEARCHED_RADIUS);
+                ValidRange {
+                    undistorted_radius,
+                    distorted_radius: self.standard_radial(undistorted_radius).0,
+                }
+            }
+            Self::Fisheye { .. } => {
+                let bad = |theta: f64| self.fisheye_theta_d(theta).1 <= 0.0;
+                let max_theta = std::f64::consts::FRAC_PI_2;
+                let mut previous = 0.0;
+                let mut fold = None;
+                for i in 1..=FOLD_SCAN_POINTS {
+                    let theta = max_theta * i as f64 / FOLD_SCAN_POINTS as f64;
+                    if bad(theta) {
+                        fold = Some(bisect_first(previous, theta, bad));
+                        break;
+                    }
+                    previous = theta;
+                }
+                let theta = fold.unwrap_or(max_theta);
+                ValidRange {
+                    undistorted_radius: if fold.is_some() {
+                        theta.tan()
+                    } else {
+                        f64::INFINITY
+                    },
+                    distorted_radius: self.fisheye_theta_d(theta).0,
+                }
+            }
+        }
+    }
+
+    /// The undistorted normalised point whose distortion is `distorted`, to within
+    /// [`UNDISTORT_TOLERANCE`]; `range` is [`Self::monotonic_radius`] (passed in, since it is
+    /// computed once per camera). Errors when the point lies beyond the valid range or Newton's
+    /// method does not converge (tangential terms can fold a valid radius over).
+    pub fn undistort(
+        &self,
+        distorted: Vector2<f64>,
+        range: &ValidRange,
+    ) -> Result<Vector2<f64>, CameraError> {
+        if self.is_none() {
+            return Ok(distorted);
+        }
+        let rho = distorted.norm();
+        if rho == 0.0 && !matches!(self, Self::Standard { p1, p2, .. } if *p1 != 0.0 || *p2 != 0.0)
+        {
+            return Ok(distorted);
+        }
+        // Start: invert the radial part along the distorted point's direction (exact for the
+        // fisheye model and for the standard model without tangential terms).
+        let start = if rho > 0.0 {
+            if rho >= range.distorted_radius {
+                return Err(CameraError::BeyondValidRange {
+                    radius: rho,
+                    valid_radius: range.distorted_radius,
+                });
+            }
+            let r = self.invert_radial(rho, range)?;
+            distorted * (r / rho)
+        } else {
+            distorted
+        };
+        if let Self::Fisheye { .. } = self {
+            return Ok(start);
+        }
+        let mut point = start;
+        let mut residual = self.distort(point) - distorted;
+        for _ in 0..MAX_NEWTON_STEPS {
+            if residual.norm() <= f64::EPSILON * rho.max(1.0) {
+                break;
+            }
+            let (_, jacobian) = self.distort_with_jacobian(point);
+            let Some(step) = jacobian.lu().solve(&residual) else {
+                break;
+            };
+            // Backtrack when the full step does not lower the residual.
+            let mut scale = 1.0;
+            let mut accepted = false;
+            for _ in 0..30 {
+                let trial = point - step * scale;
+                let trial_residual = self.distort(trial) - distorted;
+                if trial_residual.norm() < residual.norm() {
+                    point = trial;
+                    residual = trial_residual;
+                    accepted = true;
+                    break;
+                }
+                scale *= 0.5;
+            }
+            if !accepted {
+                break;
+            }
+        }
+        let error = residual.norm();
+        if error.is_finite()
+            && error <= UNDISTORT_TOLERANCE
+            && point.norm() < range.undistorted_radius
+        {
+            Ok(point)
+        } else {
+            Err(CameraError::NotConverged {
+                x: distorted.x,
+                y: distorted.y,
+                residual: error,
+            })
+        }
+    }
+
+    /// The undistorted radius `r < range.undistorted_radius` with `radial(r) = rho`, by Newton
+    /// steps kept inside a shrinking bracket (bisection where a step leaves it).
+    fn invert_radial(&self, rho: f64, range: &ValidRange) -> Result<f64, CameraError> {
+        let mut low = 0.0;
+        let mut high = if range.undistorted_radius.is_finite() {
+            range.undistorted_radius
+        } else {
+            // Monotonic without end: find a bracket by doubling.
+            let mut high = rho.max(1.0);
+            while self.radial(high).0 < rho {
+                high *= 2.0;
+                if !high.is_finite() {
+                    return Err(CameraError::BeyondValidRange {
+                        radius: rho,
+                        valid_radius: range.distorted_radius,
+                    });
+                }
+            }
+            high
+        };
+        let mut r = rho.min(0.5 * (low + high));
+        for _ in 0..200 {
+            let (g, dg) = self.radial(r);
+            let f = g - rho;
+            if f == 0.0 {
+                return Ok(r);
+            }
+            if f < 0.0 {
+                low = r;
+            } else {
+                high = r;
+            }
+            let newton = r - f / dg;
+            let next = if dg > 0.0 && newton > low && newton < high {
+                newton
+            } else {
+                0.5 * (low + high)
+            };
+            if (next - r).abs() <= f64::EPSILON * r.max(f64::MIN_POSITIVE) || high - low == 0.0 {
+                return Ok(next);
+            }
+            r = next;
+        }
+        Ok(r)
+    }
+}
+
+/// The first point of `(good, bad]` where `bad` holds, to the last bit (`bad(good)` is false,
+/// `bad(bad_at)` true).
+fn bisect_first(mut good: f64, mut bad_at: f64, bad: impl Fn(f64) -> bool) -> f64 {
+    for _ in 0..200 {
+        let middle = 0.5 * (good + bad_at);
+        if middle <= good || middle >= bad_at {
+            break;
+        }
+        if bad(middle) {
+            bad_at = middle;
+        } else {
+            good = middle;
+        }
+    }
+    good
+}
+
+/// The form files store: `{"model": "standard", "coefficients": [k1, k2, p1, p2, k3]}`.
+#[derive(Serialize, Deserialize)]
+struct DistortionRecord {
+    model: String,
+    coefficients: Vec<f64>,
+}
+
+impl Serialize for Distortion {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        DistortionRecord {
+            model: self.model_name().to_owned(),
+            coefficients: self.coefficients(),
+        }
+        .serialize(serializer)
+    }
+}
+
+impl<'de> Deserialize<'de> for Distortion {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let record = DistortionRecord::deserialize(deserializer)?;
+        Self::from_coefficients(&record.model, &record.coefficients)
+            .map_err(serde::de::Error::custom)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Strong models of each family, with the largest normalised radius each is tested to.
+    fn strong_models() -> Vec<(&'static str, Distortion)> {
+        vec![
+            (
+                "barrel",
+                Distortion::standard(-0.35, 0.12, 1e-3, -2e-3, -0.02),
+            ),
+            (
+                "pincushion",
+                Distortion::standard(0.3, 0.1, -1e-3, 1e-3, 0.05),
+            ),
+            (
+                "rational",
+                Distortion::rational([2.5, 0.8, 5e-4, -5e-4, 0.02, 2.8, 1.5, 0.1]),
+            ),
+            ("fisheye", Distortion::fisheye(-0.05, 0.01, -0.003, 0.0005)),
+        ]
+    }
+
+    #[test]
+    fn round_trips_to_1e_9_over_the_valid_domain() {
+        for (name, model) in strong_models() {
+            let range = model.monotonic_radius();
+            // Points up to 90% of the valid distorted radius (or of radius 3).
+            let limit = range.distorted_radius.min(3.0) * 0.9;
+            let mut worst = 0.0_f64;
+            for i in 0..60 {
+                for j in 0..36 {
+                    let rho = limit * (f64::from(i) + 0.5) / 60.0;
+                    let angle = std::f64::consts::TAU * f64::from(j) / 36.0;
+                    let distorted = Vector2::new(rho * angle.cos(), rho * angle.sin());
+                    let undistorted = model
+                        .undistort(distorted, &range)
+                        .unwrap_or_else(|e| panic!("{name}: {e} at {distorted:?}"));
+                    let back = model.distort(undistorted);
+                    worst = worst.max((back - distorted).norm());
+                    // And the other way: distort then undistort.
+                    let again = model.undistort(back, &range).expect("undistorts");
+                    assert!(
+                        (again - undistorted).norm() <= 1e-9 * undistorted.norm().max(1.0),
+                        "{name}: {again:?} vs {undistorted:?}"
+                    );
+                }
+            }
+            assert!(worst <= 1e-9, "{name}: worst round trip {worst:e}");
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let h = 1e-6;
+        for (name, model) in strong_models() {
+            for p in [Vector2::new(0.3, -0.2), Vector2::new(-0.6, 0.45)] {
+                let (_, j) = model.distort_with_jacobian(p);
+                for axis in 0..2 {
+                    let mut e = Vector2::zeros();
+                    e[axis] = h;
+                    let numeric = (model.distort(p + e) - model.distort(p - e)) / (2.0 * h);
+                    let analytic = j.column(axis);
+                    assert!(
+                        (numeric - analytic).norm() < 1e-7,
+                        "{name} axis {axis}: {numeric:?} vs {analytic:?}"
+                    );
+                }
+                let dk = model.d_distorted_d_k1(p);
+                let k1 = model.k1();
+                let numeric = (model.with_k1(k1 + h).distort(p) - model.with_k1(k1 - h).distort(p))
+                    / (2.0 * h);
+                assert!(
+                    (numeric - dk).norm() < 1e-7,
+                    "{name} k1: {numeric:?} vs {dk:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_fold_over_radius_of_pure_k1_is_analytic() {
+        // g(r) = r (1 + k1 r^2) turns at r = 1 / sqrt(-3 k1), where g = (2/3) r.
+        let k1 = -0.4;
+        let range = Distortion::standard(k1, 0.0, 0.0, 0.0, 0.0).monotonic_radius();
+        let expected = 1.0 / (-3.0 * k1).sqrt();
+        assert!((range.undistorted_radius - expected).abs() < 1e-12);
+        assert!((range.distorted_radius - 2.0 / 3.0 * expected).abs() < 1e-12);
+        // Beyond it the inverse is refused with the valid radius.
+        let model = Distortion::standard(k1, 0.0, 0.0, 0.0, 0.0);
+        let err = model
+            .undistort(Vector2::new(range.distorted_radius * 1.01, 0.0), &range)
+            .expect_err("beyond the fold");
+        assert!(
+            matches!(err, CameraError::BeyondValidRange { valid_radius, .. }
+            if (valid_radius - range.distorted_radius).abs() < 1e-15)
+        );
+        // Pincushion never folds (within the searched radius).
+        let pin = Distortion::standard(0.3, 0.1, 0.0, 0.0, 0.0).monotonic_radius();
+        assert_eq!(pin.undistorted_radius, MAX_SEARCHED_RADIUS);
+    }
+
+    #[test]
+    fn coefficients_round_trip_through_files() {
+        for (_, model) in strong_models() {
+            let json = serde_json::to_string(&model).expect("serialises");
+            let back: Distortion = serde_json::from_str(&json).expect("parses");
+            assert_eq!(back, model);
+        }
+        let err = Distortion::from_coefficients("standard", &[0.1, 0.2, 0.3])
+            .expect_err("three coefficients");
+        assert!(err.to_string().contains("4, 5 or 8"), "{err}");
+        assert!(Distortion::from_coefficients("kannala", &[]).is_err());
+        assert!(Distortion::from_coefficients("fisheye", &[0.0, f64::NAN, 0.0, 0.0]).is_err());
+    }
+}
