@@ -28,4 +28,5 @@ mod shaders;
 mod simulate;
 mod solve_cli;
 mod solver;
+mod webdataset;
 mod writers;

@@ -1,5 +1,5 @@
 //! Flag types more than one subcommand takes, defined once: the refinement's loss and robust
-//! form, RANSAC's threshold, the model-library policies (bad models, scale source), the axis
+//! form, RANSAC's threshold, `synth generate`'s output format, the model-library policies (bad models, scale source), the axis
 //! and image-size parsers, the worker thread count and `-q/--quiet`; and the one way commands
 //! write their results to stdout.
 
@@ -10,6 +10,15 @@ use anyhow::Context as _;
 
 use crate::mesh::normalise::Axis;
 use crate::solver::{DEFAULT_RANSAC_THRESHOLD_FRACTION, Loss, RansacThreshold, RobustForm};
+
+/// How `synth generate` stores the samples (`--format`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OutputFormatArg {
+    /// The directory layout: rgb/, lf/, mask/, depth/ and annotations.jsonl.
+    Directory,
+    /// webdataset .tar shards (samples-000000.tar, ...) of --shard-size samples each.
+    Webdataset,
+}
 
 /// The loss of the refinement.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

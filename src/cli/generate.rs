@@ -10,15 +10,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context as _, anyhow, bail};
 
 use crate::category::Category;
-use crate::cli::args::{OnBadModelArg, ScaleFromArg, parse_size};
+use crate::cli::args::{OnBadModelArg, OutputFormatArg, ScaleFromArg, parse_size};
 use crate::dataset::exr::ExrCompression;
 use crate::dataset::files::check_new_dataset;
 use crate::dataset::manifest::{BackgroundsRecord, LibraryRecord, Manifest};
+use crate::dataset::webdataset::{DEFAULT_SHARD_SIZE, MAX_SHARD_SIZE, shard_count};
 use crate::dataset::{DatasetError, MANIFEST_FILE, read_manifest};
 use crate::generate::{
     BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES, DEFAULT_MODEL_CACHE_BYTES, GenerateConfig,
-    GenerateError, GenerateSummary, LibrarySpec, ModelSource, ModelWeights, RunLibrary, Shard,
-    generate,
+    GenerateError, GenerateSummary, LibrarySpec, ModelSource, ModelWeights, OutputFormat,
+    RunLibrary, Shard, generate,
 };
 use crate::mesh::library::{OnBadModel, ScaleFrom};
 use crate::mesh::normalise::AxisConvention;
@@ -141,6 +142,50 @@ pub struct GenerateArgs {
     /// are now, if they moved.
     #[arg(long, value_name = "DIR")]
     pub backgrounds: Option<PathBuf>,
+    /// How the samples are stored: directory (rgb/, lf/, mask/, depth/ and annotations.jsonl)
+    /// or webdataset (.tar shards samples-000000.tar, ... of --shard-size samples each, beside
+    /// manifest.json and models/, that webdataset.WebDataset reads; see docs/webdataset.md)
+    /// [default: directory].
+    #[arg(long, value_enum)]
+    pub format: Option<OutputFormatArg>,
+    /// Samples per .tar shard with --format webdataset, 1 to 1000000 (the last shard of a run
+    /// may hold fewer); with --shard K/N each process renders whole .tar shards [default: 1000].
+    #[arg(long, value_name = "N", allow_hyphen_values = true)]
+    pub shard_size: Option<String>,
+}
+
+/// The output format `--format` and `--shard-size` ask for.
+fn output_format(
+    format: Option<OutputFormatArg>,
+    shard_size: &Option<String>,
+) -> anyhow::Result<OutputFormat> {
+    match (format, shard_size) {
+        (Some(OutputFormatArg::Webdataset), size) => {
+            let shard_size = match size.as_deref() {
+                None => DEFAULT_SHARD_SIZE,
+                Some(text) => match text.trim().parse::<u64>() {
+                    Ok(k) if (1..=MAX_SHARD_SIZE).contains(&k) => k,
+                    _ => bail!(
+                        "--shard-size {text}: must be a positive integer, at most \
+                         {MAX_SHARD_SIZE} samples per .tar shard"
+                    ),
+                },
+            };
+            Ok(OutputFormat::Webdataset { shard_size })
+        }
+        (_, Some(text)) => {
+            bail!("--shard-size {text}: .tar shards are written only with --format webdataset")
+        }
+        (_, None) => Ok(OutputFormat::Directory),
+    }
+}
+
+/// The format as `--format` and `--shard-size` spell it (`webdataset, 1000 per shard`).
+fn format_words(format: OutputFormat) -> String {
+    match format {
+        OutputFormat::Directory => "directory".to_owned(),
+        OutputFormat::Webdataset { shard_size } => format!("webdataset --shard-size {shard_size}"),
+    }
 }
 
 /// Parses a positive count such as `--n`'s.
@@ -433,14 +478,28 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
         (None, true) => Some(shard_from_env(args.shards)?),
         (None, false) => None,
     };
-    if let Some(shard) = shard
-        && shard.range(n).is_empty()
-    {
-        bail!(
-            "shard {}/{}: a run of {n} samples leaves this shard empty; use at most {n} shards",
-            shard.index,
-            shard.count
-        );
+    let format = output_format(args.format, &args.shard_size)?;
+    if let Some(shard) = shard {
+        match format {
+            OutputFormat::Directory if shard.range(n).is_empty() => bail!(
+                "shard {}/{}: a run of {n} samples leaves this shard empty; use at most {n} shards",
+                shard.index,
+                shard.count
+            ),
+            OutputFormat::Webdataset { shard_size }
+                if shard.range(shard_count(n, shard_size)).is_empty() =>
+            {
+                let tars = shard_count(n, shard_size);
+                bail!(
+                    "shard {}/{}: a run of {n} samples in {tars} .tar shards of {shard_size} \
+                     leaves this shard empty (each process renders whole .tar shards); use at \
+                     most {tars} shards or a smaller --shard-size",
+                    shard.index,
+                    shard.count
+                )
+            }
+            _ => {}
+        }
     }
     let scene = resolve_scene(args)?;
     let spec = library_spec(args, scene.objects().category)?;
@@ -477,6 +536,7 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
     config.lf_crop = args.lf_crop;
     config.encoder_threads = args.threads;
     config.shard = shard;
+    config.format = format;
     config.overwrite = args.overwrite;
     config.model_cache_bytes = args.model_cache_mb * 1024 * 1024;
     Ok(Plan {
@@ -695,6 +755,21 @@ fn resume_differences(args: &GenerateArgs, manifest: &Manifest) -> anyhow::Resul
     }
     if args.lf_crop {
         differ("--lf-crop", manifest.lf_crop.to_string(), true.to_string());
+    }
+    if args.format.is_some() || args.shard_size.is_some() {
+        let recorded = manifest
+            .webdataset
+            .as_ref()
+            .map_or(OutputFormat::Directory, |w| OutputFormat::Webdataset {
+                shard_size: w.shard_size,
+            });
+        // --shard-size alone keeps the run's format.
+        let format = args.format.or(match recorded {
+            OutputFormat::Webdataset { .. } => Some(OutputFormatArg::Webdataset),
+            OutputFormat::Directory => None,
+        });
+        let given = output_format(format, &args.shard_size)?;
+        differ("--format", format_words(recorded), format_words(given));
     }
     let shard = match (&args.shard, args.shard_from_env) {
         (Some(text), _) => Some(parse_shard(text)?),

@@ -2,7 +2,7 @@
 //! a half-written one, and removing exactly those (`--overwrite`) and nothing else.
 //!
 //! A dataset root holds what [`crate::dataset`] lists (the sample folders, `annotations.jsonl`,
-//! `manifest.json`), synth's temporary files (`*.partial`) and lock file, and what `synth
+//! `manifest.json`; for a webdataset run its `samples-*.tar` shards), synth's temporary files (`*.partial`) and lock file, and what `synth
 //! export` and `synth preview` write into it ([`crate::dataset::outputs::is_synth_output`]).
 //! [`synth_files`] recognises these by the manifest and the layout and refuses the directory
 //! when it holds anything else, at any depth.
@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use super::lock::LOCK_FILE;
 use super::manifest::Manifest;
 use super::outputs::is_synth_output;
+use super::webdataset::shard_index_of;
 use super::{
     ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, SAMPLE_DIRS, read_manifest,
 };
@@ -128,6 +129,9 @@ struct Known {
     model_stems: BTreeSet<String>,
     /// Whether an unfinished run of procedural models may have written `CATEGORY-NNNN.*`.
     procedural_models: bool,
+    /// Indices of the webdataset `.tar` shards the root may hold (empty for the directory
+    /// layout).
+    tars: Range<u64>,
 }
 
 impl Known {
@@ -141,6 +145,7 @@ impl Known {
             listed_models: BTreeSet::new(),
             model_stems: BTreeSet::new(),
             procedural_models: false,
+            tars: 0..0,
         }
     }
 
@@ -164,9 +169,14 @@ impl Known {
             (Some(library), true) => library.models.iter().map(|m| m.id.clone()).collect(),
             _ => BTreeSet::new(),
         };
+        let tars = manifest.webdataset.as_ref().map_or(0..0, |w| {
+            let size = w.shard_size.max(1);
+            samples.start / size..samples.end.div_ceil(size)
+        });
         Self {
             root: root.to_owned(),
             manifest: true,
+            tars,
             samples,
             annotated: annotated_files(root),
             listed_models,
@@ -178,8 +188,10 @@ impl Known {
     fn is_file(&self, rel: &str) -> bool {
         let rel = rel.strip_suffix(TEMP_SUFFIX).unwrap_or(rel);
         let Some((top, rest)) = rel.split_once('/') else {
-            let dataset_file =
-                rel == MANIFEST_FILE || rel == ANNOTATIONS_FILE || self.is_export_output(rel);
+            let dataset_file = rel == MANIFEST_FILE
+                || rel == ANNOTATIONS_FILE
+                || self.is_export_output(rel)
+                || shard_index_of(rel).is_some_and(|t| self.tars.contains(&t));
             return (self.manifest && dataset_file)
                 || rel == LOCK_FILE
                 || rel

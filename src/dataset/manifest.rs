@@ -252,6 +252,33 @@ pub struct Manifest {
     /// The background photos the run drew from (`--backgrounds`); absent without them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub backgrounds: Option<BackgroundsRecord>,
+    /// Where the samples are when they are not in the directory layout: the `.tar` shards of
+    /// `synth generate --format webdataset`; absent for the directory layout.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub webdataset: Option<WebdatasetInfo>,
+}
+
+/// The `.tar` shards of a webdataset run (see [`crate::dataset::webdataset`]).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WebdatasetInfo {
+    /// Samples per shard (the last one of the run may hold fewer).
+    pub shard_size: u64,
+    /// The shard files of this dataset, in order; empty until the run is complete.
+    #[serde(default)]
+    pub shards: Vec<TarShardInfo>,
+}
+
+/// One `.tar` shard of a webdataset run.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TarShardInfo {
+    /// The file, relative to the dataset root (`samples-000000.tar`).
+    pub file: String,
+    /// Its first sample.
+    pub first: u64,
+    /// One past its last sample.
+    pub end: u64,
+    /// Its size in bytes.
+    pub bytes: u64,
 }
 
 #[cfg(test)]

@@ -2,7 +2,8 @@
 //!
 //! Shards of a run hold contiguous blocks of its samples (`synth generate --shard K/N`). The
 //! merge copies (or hard-links) every sample file, concatenates the annotation lines in shard
-//! order and unites the models. The manifest of the whole run is written first marked
+//! order and unites the models; shards of a webdataset run (`--format webdataset`) hold whole
+//! `.tar` shards, which the merge copies (or links) as they are. The manifest of the whole run is written first marked
 //! unfinished (`complete: false`) and last as it is, so an interrupted merge is recognisable,
 //! and a rerun with `overwrite` replaces it. The merge holds the output's lock throughout.
 
@@ -13,7 +14,8 @@ use std::path::{Path, PathBuf};
 
 use super::files::{OverwriteError, check_new_dataset, prepare_new_dataset, write_atomic};
 use super::lock::{LockError, OutputLock};
-use super::manifest::{Manifest, ModelInfo};
+use super::manifest::{Manifest, ModelInfo, WebdatasetInfo};
+use super::webdataset::shard_file_name;
 use super::{ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, SAMPLE_DIRS};
 
 /// Why shards cannot be merged.
@@ -126,11 +128,14 @@ pub fn merged_manifest(shards: &[PathBuf]) -> Result<Manifest, MergeError> {
             && m.library.as_ref().map(|l| &l.fingerprint)
                 == first.library.as_ref().map(|l| &l.fingerprint)
             && m.backgrounds.as_ref().map(|b| &b.fingerprint)
-                == first.backgrounds.as_ref().map(|b| &b.fingerprint);
+                == first.backgrounds.as_ref().map(|b| &b.fingerprint)
+            && m.webdataset.as_ref().map(|w| w.shard_size)
+                == first.webdataset.as_ref().map(|w| w.shard_size);
         if !same_run {
             return Err(MergeError::Mismatch(format!(
                 "{} is shard {index} of another run (seed, n, scene, compression, synth \
-                 version, shard count, model library and background photos must agree)",
+                 version, shard count, model library, background photos and format must \
+                 agree)",
                 root.display()
             )));
         }
@@ -156,10 +161,21 @@ pub fn merged_manifest(shards: &[PathBuf]) -> Result<Manifest, MergeError> {
         )));
     }
     adapters.sort();
+    let webdataset = first.webdataset.as_ref().map(|w| WebdatasetInfo {
+        shard_size: w.shard_size,
+        shards: by_index
+            .values()
+            .flat_map(|(_, m)| m.webdataset.iter().flat_map(|w| w.shards.iter().cloned()))
+            .collect(),
+    });
+    if let Some(webdataset) = &webdataset {
+        check_tar_shards(webdataset, first.n)?;
+    }
     Ok(Manifest {
         shard: None,
         adapter: adapters.join(" | "),
         models: models.into_values().collect(),
+        webdataset,
         ..first
     })
 }
@@ -204,6 +220,9 @@ pub fn merge_shards(
         })?,
     )?;
     for dir in SAMPLE_DIRS {
+        if manifest.webdataset.is_some() && dir != MODELS_DIR {
+            continue;
+        }
         let path = out.join(dir);
         fs::create_dir_all(&path).map_err(io(&path))?;
     }
@@ -214,6 +233,11 @@ pub fn merge_shards(
     }
     ordered.sort();
 
+    if manifest.webdataset.is_some() {
+        let bytes = merge_tar_shards(out, &ordered, how)?;
+        write_atomic(&out.join(MANIFEST_FILE), &manifest_bytes(&manifest)?)?;
+        return Ok(bytes);
+    }
     let annotations_path = out.join(ANNOTATIONS_FILE);
     let mut annotations = std::io::BufWriter::new(
         fs::File::create(&annotations_path).map_err(io(&annotations_path))?,
@@ -248,21 +272,7 @@ pub fn merge_shards(
                 .map_err(io(&annotations_path))?;
             next_id += 1;
         }
-        let models = root.join("models");
-        let mut entries: Vec<PathBuf> = fs::read_dir(&models)
-            .map_err(io(&models))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .collect();
-        entries.sort();
-        for from in entries {
-            let Some(name) = from.file_name() else {
-                continue;
-            };
-            let to = out.join("models").join(name);
-            if !to.exists() {
-                bytes += transfer_file(&from, &to, how)?;
-            }
-        }
+        bytes += unite_models(out, root, how)?;
     }
     annotations.flush().map_err(io(&annotations_path))?;
     if next_id != manifest.n {
@@ -272,5 +282,86 @@ pub fn merge_shards(
         )));
     }
     write_atomic(&out.join(MANIFEST_FILE), &manifest_bytes(&manifest)?)?;
+    Ok(bytes)
+}
+
+/// Where a dataset's models are.
+const MODELS_DIR: &str = "models";
+
+/// Copies (or links) the model files of the shard `root` that `out` lacks.
+fn unite_models(out: &Path, root: &Path, how: Transfer) -> Result<u64, DatasetError> {
+    let models = root.join(MODELS_DIR);
+    let mut entries: Vec<PathBuf> = fs::read_dir(&models)
+        .map_err(io(&models))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    entries.sort();
+    let mut bytes = 0;
+    for from in entries {
+        let Some(name) = from.file_name() else {
+            continue;
+        };
+        let to = out.join(MODELS_DIR).join(name);
+        if !to.exists() {
+            bytes += transfer_file(&from, &to, how)?;
+        }
+    }
+    Ok(bytes)
+}
+
+/// Checks that the `.tar` shards of a merged webdataset run cover its `n` samples in order,
+/// each under its layout name.
+fn check_tar_shards(webdataset: &WebdatasetInfo, n: u64) -> Result<(), MergeError> {
+    let mut next = 0u64;
+    for shard in &webdataset.shards {
+        let expected = shard_file_name(next / webdataset.shard_size.max(1));
+        if shard.first != next || shard.end <= shard.first || shard.file != expected {
+            return Err(MergeError::Mismatch(format!(
+                "{} holds samples {}..{} where {expected} with sample {next} was expected next",
+                shard.file, shard.first, shard.end
+            )));
+        }
+        next = shard.end;
+    }
+    if next != n {
+        return Err(MergeError::Mismatch(format!(
+            "the .tar shards hold {next} samples, the run has {n}"
+        )));
+    }
+    Ok(())
+}
+
+/// Merges the `.tar` shards of webdataset shard datasets (`ordered` by shard index): checks
+/// that every file is the size its shard's manifest records, then copies (or links) the
+/// files and the models.
+fn merge_tar_shards(
+    out: &Path,
+    ordered: &[(u64, &PathBuf)],
+    how: Transfer,
+) -> Result<u64, MergeError> {
+    let mut bytes = 0u64;
+    for (_, root) in ordered {
+        let manifest = read_manifest(root)?;
+        for shard in manifest.webdataset.iter().flat_map(|w| &w.shards) {
+            let from =
+                super::resolve_inside(root, &shard.file).map_err(|e| MergeError::BadShard {
+                    path: root.join(MANIFEST_FILE),
+                    problem: e.to_string(),
+                })?;
+            let size = fs::metadata(&from).map_err(io(&from))?.len();
+            if size != shard.bytes {
+                return Err(MergeError::BadShard {
+                    path: from,
+                    problem: format!(
+                        "is {size} bytes, the shard's manifest records {}",
+                        shard.bytes
+                    ),
+                });
+            }
+            let to = out.join(&shard.file);
+            bytes += transfer_file(&from, &to, how)?;
+        }
+        bytes += unite_models(out, root, how)?;
+    }
     Ok(bytes)
 }

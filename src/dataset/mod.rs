@@ -21,6 +21,8 @@ pub mod outputs;
 pub mod paths;
 pub mod png;
 pub mod reader;
+pub mod tar;
+pub mod webdataset;
 
 use std::fs;
 use std::io::{BufRead as _, BufReader};

@@ -385,6 +385,14 @@ pub fn validate_manifest(root: &Path, manifest: &Manifest) -> Result<f64, Datase
         path: root.join(MANIFEST_FILE),
         problem,
     };
+    if manifest.webdataset.is_some() {
+        return Err(invalid(
+            "a webdataset run (its samples are in samples-*.tar shards, see \
+             docs/webdataset.md); synth reads back the directory layout only: generate the \
+             run without --format webdataset to check, export or preview it"
+                .to_owned(),
+        ));
+    }
     if manifest.format_version > MANIFEST_FORMAT_VERSION {
         return Err(invalid(format!(
             "format_version {} is newer than the {MANIFEST_FORMAT_VERSION} this synth reads",

@@ -44,8 +44,10 @@ use crate::dataset::exr::{ExrCompression, LfPrecision};
 use crate::dataset::files::OverwriteError;
 use crate::dataset::lock::{LockError, OutputLock};
 use crate::dataset::manifest::{
-    Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo, ShardInfo,
+    Conventions, MANIFEST_FORMAT_VERSION, Manifest, ModelInfo, ShardInfo, TarShardInfo,
+    WebdatasetInfo,
 };
+use crate::dataset::webdataset;
 use crate::dataset::{
     ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef, RandomisationRecord,
 };
@@ -61,7 +63,9 @@ use sample::{
     assemble_sample,
 };
 mod sink;
+mod webdataset_sink;
 pub use sink::{DiskReceipt, DiskSink, Resumed, RunEnd, RunStart, Sample, SampleSink};
+pub use webdataset_sink::{WebdatasetReceipt, WebdatasetSink};
 
 /// Directories a dataset root holds.
 pub use crate::dataset::SAMPLE_DIRS as DATASET_DIRS;
@@ -116,6 +120,21 @@ impl Shard {
     }
 }
 
+/// How a run stores its samples.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum OutputFormat {
+    /// The directory layout: `rgb/`, `lf/`, `mask/`, `depth/` and `annotations.jsonl`
+    /// ([`DiskSink`]).
+    #[default]
+    Directory,
+    /// `.tar` shards of `shard_size` samples each, for `webdataset.WebDataset`
+    /// ([`WebdatasetSink`], [`crate::dataset::webdataset`]).
+    Webdataset {
+        /// Samples per `.tar` shard.
+        shard_size: u64,
+    },
+}
+
 /// A validated `generate` run.
 #[derive(Clone, Debug)]
 pub struct GenerateConfig {
@@ -152,6 +171,8 @@ pub struct GenerateConfig {
     /// The background photos (`--backgrounds`), if any; `[randomisation]` says how often
     /// samples show them.
     pub backgrounds: Option<Arc<BackgroundPhotos>>,
+    /// How [`generate`] stores the samples.
+    pub format: OutputFormat,
 }
 
 impl GenerateConfig {
@@ -159,7 +180,7 @@ impl GenerateConfig {
     /// at its default: the first backend that works ([`BackendChoice::Auto`]), RLE-compressed
     /// f32 location fields stored whole, one encoder thread per core, the whole run (no shard),
     /// `out_dir` absent or empty (no resume, no overwrite), [`DEFAULT_MODEL_CACHE_BYTES`] of
-    /// cached models, procedural models and no background photos.
+    /// cached models, procedural models and no background photos, in the directory layout.
     pub fn new(scene: SceneSpec, n: u64, seed: u64, out_dir: impl Into<PathBuf>) -> Self {
         Self {
             scene,
@@ -177,6 +198,7 @@ impl GenerateConfig {
             model_cache_bytes: DEFAULT_MODEL_CACHE_BYTES,
             models: ModelSource::Procedural,
             backgrounds: None,
+            format: OutputFormat::Directory,
         }
     }
 
@@ -218,6 +240,12 @@ impl GenerateConfig {
                 count: s.count,
             }),
             resume: true,
+            format: manifest
+                .webdataset
+                .as_ref()
+                .map_or(OutputFormat::Directory, |w| OutputFormat::Webdataset {
+                    shard_size: w.shard_size,
+                }),
             ..Self::new(scene, manifest.n, manifest.seed, out_dir)
         })
     }
@@ -253,9 +281,20 @@ impl GenerateConfig {
         crate::seed::draw_key(&words)
     }
 
-    /// The sample indices this configuration renders.
+    /// The sample indices this configuration renders: the whole run, or the shard's block.
+    /// In the webdataset format a shard's block is whole `.tar` shards (`--shard K/N` takes
+    /// block K of N of the run's `.tar` shards), so that the processes of a split write the
+    /// `.tar` files one run writes.
     pub fn range(&self) -> Range<u64> {
-        self.shard.map_or(0..self.n, |s| s.range(self.n))
+        match (self.shard, self.format) {
+            (None, _) => 0..self.n,
+            (Some(shard), OutputFormat::Directory) => shard.range(self.n),
+            (Some(shard), OutputFormat::Webdataset { shard_size }) => {
+                let tars = shard.range(webdataset::shard_count(self.n, shard_size));
+                let start = webdataset::shard_samples(tars.start, self.n, shard_size).start;
+                start..webdataset::shard_samples(tars.end, self.n, shard_size).start
+            }
+        }
     }
 }
 
@@ -448,6 +487,7 @@ fn manifest_of(
     adapter: &str,
     models: Vec<ModelInfo>,
     complete: bool,
+    shards: Vec<TarShardInfo>,
 ) -> Result<Manifest, DatasetError> {
     Ok(Manifest {
         generator: "synth".into(),
@@ -460,8 +500,8 @@ fn manifest_of(
         shard: config.shard.map(|s| ShardInfo {
             index: s.index,
             count: s.count,
-            first: s.range(config.n).start,
-            end: s.range(config.n).end,
+            first: config.range().start,
+            end: config.range().end,
         }),
         adapter: adapter.to_owned(),
         exr_compression: config.exr_compression,
@@ -475,11 +515,15 @@ fn manifest_of(
         models,
         library: config.models.record(),
         backgrounds: config.backgrounds.as_ref().map(|b| b.record().clone()),
+        webdataset: match config.format {
+            OutputFormat::Directory => None,
+            OutputFormat::Webdataset { shard_size } => Some(WebdatasetInfo { shard_size, shards }),
+        },
     })
 }
 
 /// Renders and writes the samples of `config.range()` as a dataset in `config.out_dir` (the
-/// [`DiskSink`]); `progress` is called with the number of samples of the range that are done.
+/// [`DiskSink`], or the [`WebdatasetSink`] for [`OutputFormat::Webdataset`]); `progress` is called with the number of samples of the range that are done.
 /// When `cancel` becomes true, the run stops after the samples in flight and leaves a dataset
 /// that `resume` continues.
 pub fn generate(
@@ -489,8 +533,16 @@ pub fn generate(
 ) -> Result<GenerateSummary, GenerateError> {
     let start = Instant::now();
     let cpu_at_start = process_cpu_time();
-    let mut sink = DiskSink::open(config)?;
-    run(config, &mut sink, progress, cancel, start, cpu_at_start)
+    match config.format {
+        OutputFormat::Directory => {
+            let mut sink = DiskSink::open(config)?;
+            run(config, &mut sink, progress, cancel, start, cpu_at_start)
+        }
+        OutputFormat::Webdataset { .. } => {
+            let mut sink = WebdatasetSink::open(config)?;
+            run(config, &mut sink, progress, cancel, start, cpu_at_start)
+        }
+    }
 }
 
 /// Renders the samples of `config.range()` into `sink` (see [`SampleSink`] for the order of

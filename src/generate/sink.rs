@@ -248,7 +248,7 @@ impl SampleSink for DiskSink<'_> {
             write_atomic(
                 &config.out_dir.join(MANIFEST_FILE),
                 &json_bytes(
-                    &manifest_of(config, &self.adapter, Vec::new(), false)?,
+                    &manifest_of(config, &self.adapter, Vec::new(), false, Vec::new())?,
                     "manifest",
                 )?,
             )?;
@@ -315,7 +315,13 @@ impl SampleSink for DiskSink<'_> {
             return Ok(0);
         }
         let bytes = json_bytes(
-            &manifest_of(self.config, &self.adapter, end.models.to_vec(), true)?,
+            &manifest_of(
+                self.config,
+                &self.adapter,
+                end.models.to_vec(),
+                true,
+                Vec::new(),
+            )?,
             "manifest",
         )?;
         write_atomic(&self.config.out_dir.join(MANIFEST_FILE), &bytes)?;
