@@ -4,7 +4,8 @@
 //! `rgb/{i:06}.png`, `lf/{i:06}.exr`, `mask/{i:06}.png`, `depth/{i:06}.exr`,
 //! `annotations.jsonl` (one [`ImageAnnotation`] per line, in `image_id` order) and
 //! `manifest.json`. What exports and previews add to a root, and how synth tells it from a
-//! user's files, is [`outputs`]; how they write it is [`atomic`].
+//! user's files, is [`outputs`]; how they write it is [`atomic`]. A webdataset run keeps the
+//! same files and lines in `.tar` shards instead ([`webdataset`], in the [`tar`] format).
 //!
 //! [`Dataset`] is the one reader: every consumer (export, simulate, check, preview) opens a
 //! dataset through it, so the manifest is validated, every path stays inside the root and

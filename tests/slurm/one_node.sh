@@ -160,7 +160,14 @@ run_array() {
       if [ "$done_now" -ge 1 ]; then
         scontrol requeue "${jobid}_2" || fail "$name: scontrol requeue ${jobid}_2 failed"
         requeued=1
-        log "$name: requeued task 2 with $done_now of its samples written"
+        log "$name: requeued task 2 while it ran, its shard begun ($progress: $done_now)"
+        # Slurm holds a requeued job back for two minutes; let it start as soon as it is
+        # pending again.
+        for _ in $(seq 300); do
+          [ "$(job_state "$jobid" 2)" = PENDING ] && break
+          sleep 0.1
+        done
+        scontrol update JobId="${jobid}_2" StartTime=now >/dev/null 2>&1 || true
       fi
     fi
     state=$(job_state "$jobid" 2)
@@ -189,11 +196,11 @@ run_array() {
   log "$name: merged shards are byte-identical to a single run ($(find "$root-merged" -type f | wc -l) files)"
 }
 
-# Samples a directory-layout shard has committed: its annotation lines.
-lines_done() { [ -f "$1/annotations.jsonl" ] && wc -l <"$1/annotations.jsonl" || echo 0; }
-# Samples of a webdataset shard in flight: its finished .tar files and the open one.
-tars_done() { find "$1" -maxdepth 1 -name 'samples-*.tar*' 2>/dev/null | wc -l; }
+# How far a directory-layout shard is: its annotation lines.
+annotation_lines() { [ -f "$1/annotations.jsonl" ] && wc -l <"$1/annotations.jsonl" || echo 0; }
+# How far a webdataset shard is: its finished .tar files and the open one.
+tar_files() { find "$1" -maxdepth 1 -name 'samples-*.tar*' 2>/dev/null | wc -l; }
 
-run_array directory "" lines_done
-run_array webdataset "--format webdataset --shard-size 2" tars_done
+run_array directory "" annotation_lines
+run_array webdataset "--format webdataset --shard-size 2" tar_files
 log "1 passed, 0 failed"
