@@ -242,6 +242,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
             .collect(),
         library: None,
         backgrounds: None,
+        webdataset: None,
     };
     std::fs::write(
         root.join("manifest.json"),
