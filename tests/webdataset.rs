@@ -143,12 +143,9 @@ fn members_are_the_directory_layouts_files_and_lines() {
 
     // The dataset reader says what the folder is rather than failing on missing files.
     let output = synth(&["check", wds.to_str().expect("utf-8")]);
-    assert_ne!(output.status.code(), Some(0));
-    assert!(
-        stderr(&output).contains("webdataset"),
-        "{}",
-        stderr(&output)
-    );
+    assert_eq!(output.status.code(), Some(1));
+    let report = String::from_utf8_lossy(&output.stdout);
+    assert!(report.contains("a webdataset run"), "{report}");
 }
 
 #[test]
@@ -226,7 +223,8 @@ fn process_shards_write_the_single_runs_tar_files_and_merge_into_it() {
     let empty = dir.path().join("empty");
     let mut args = vec!["generate", "--out", empty.to_str().expect("utf-8")];
     args.extend_from_slice(&RUN);
-    args.extend(["--shard", "4/5"]);
+    // 4 .tar shards over 5 processes: process 0's block [0 * 4 / 5, 1 * 4 / 5) is empty.
+    args.extend(["--shard", "0/5"]);
     let output = synth(&args);
     assert_eq!(output.status.code(), Some(2));
     assert!(
