@@ -91,7 +91,7 @@ fn members_are_the_directory_layouts_files_and_lines() {
     for t in 0..4 {
         let members = tar_members(&wds.join(format!("samples-{t:06}.tar")));
         let per_sample = 5;
-        assert_eq!(members.len() % per_sample, 0);
+        assert!(members.len().is_multiple_of(per_sample));
         for sample in members.chunks(per_sample) {
             let key = format!("{image_id:06}");
             let expected = [
@@ -292,7 +292,7 @@ fn killed_runs_resume_at_the_first_incomplete_shard_into_the_same_bytes() {
     crate::util::copy_tree(&full, &out);
     let shard = out.join("samples-000001.tar");
     let bytes = std::fs::read(&shard).expect("tar");
-    std::fs::write(&shard, &bytes[..bytes.len() - 700]).expect("cut");
+    std::fs::write(shard, &bytes[..bytes.len() - 700]).expect("cut");
     std::fs::write(out.join("samples-000002.tar.partial"), b"torn").expect("partial");
     edit_manifest(&out, |m| {
         m["complete"] = false.into();

@@ -164,7 +164,7 @@ impl<'a> WebdatasetSink<'a> {
             self.config.out_dir.clone(),
             self.config.out_dir.join("models"),
         ] {
-            let Ok(entries) = fs::read_dir(&dir) else {
+            let Ok(entries) = fs::read_dir(dir) else {
                 continue;
             };
             for entry in entries.flatten() {
