@@ -144,7 +144,7 @@ fn red_floor(side_m: f32, floor_y: f32) -> Mesh {
         materials: vec![Material {
             name: "red".into(),
             base_color: [1.0, 0.0, 0.0],
-            base_color_texture: None,
+            ..Default::default()
         }],
     }
 }

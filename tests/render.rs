@@ -13,7 +13,7 @@ pub fn cuboid(dims: [f32; 3]) -> Mesh {
         materials: vec![Material {
             name: "box".into(),
             base_color: [0.8, 0.3, 0.2],
-            base_color_texture: None,
+            ..Default::default()
         }],
         ..Default::default()
     };
@@ -143,7 +143,7 @@ fn sphere(r: f32, rings: u32, segments: u32) -> Mesh {
         materials: vec![Material {
             name: "sphere".into(),
             base_color: [0.5, 0.6, 0.7],
-            base_color_texture: None,
+            ..Default::default()
         }],
         ..Default::default()
     };
@@ -325,6 +325,7 @@ fn textured_pixels_show_the_texel_they_sample() {
                 name: "checker.png".into(),
                 image: std::sync::Arc::new(texture),
             }),
+            ..Default::default()
         }],
     };
     let intrinsics = Intrinsics::centred(170.0, 128, 128);

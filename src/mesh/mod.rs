@@ -29,10 +29,17 @@ pub struct Texture {
     pub image: Arc<image::RgbaImage>,
 }
 
-/// A surface material: a name, a diffuse colour and an optional colour texture.
+/// A surface material: glTF 2.0's metallic-roughness model.
 ///
 /// The surface colour is `base_color` times the texel (decoded from sRGB to linear) where a
-/// texture is attached, glTF's `baseColorFactor` times `baseColorTexture` rule.
+/// texture is attached, glTF's `baseColorFactor` times `baseColorTexture` rule; `metallic` and
+/// `roughness` are likewise multiplied by the blue and green channels of
+/// `metallic_roughness_texture`. The three non-colour textures hold linear data in their 8-bit
+/// channels (no sRGB decoding), as glTF stores them. `[render] shading = "lambert"` uses only
+/// the base colour and its texture; `"pbr"` uses everything (docs/realism.md).
+///
+/// [`Material::default`] is a white, fully rough dielectric with no textures, so constructors
+/// name what they set and end with `..Default::default()`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {
     /// Material name (the part it colours, for procedural models).
@@ -41,6 +48,98 @@ pub struct Material {
     pub base_color: [f32; 3],
     /// Colour texture, sampled by the mesh's `uvs` (u to the right, v down the image).
     pub base_color_texture: Option<Texture>,
+    /// Metalness in [0, 1]: 0 a dielectric (specular F0 = 0.04), 1 a metal (F0 = base colour).
+    pub metallic: f32,
+    /// Perceptual roughness in [0, 1]; the GGX alpha is its square.
+    pub roughness: f32,
+    /// glTF's `metallicRoughnessTexture`: green scales `roughness`, blue scales `metallic`.
+    pub metallic_roughness_texture: Option<Texture>,
+    /// Tangent-space normal map (glTF's `normalTexture`: RGB = (x, y, z) * 0.5 + 0.5, +y up the
+    /// texture, i.e. towards decreasing v). Tangents are derived per triangle from the UVs.
+    pub normal_texture: Option<Texture>,
+    /// glTF's `normalTexture.scale`: multiplies the map's x and y before renormalising.
+    pub normal_scale: f32,
+    /// Ambient occlusion map (glTF's `occlusionTexture`, red channel).
+    pub occlusion_texture: Option<Texture>,
+    /// glTF's `occlusionTexture.strength`: `1 + strength * (texel - 1)` scales indirect light.
+    pub occlusion_strength: f32,
+    /// The procedural surface of a built-in model's part (wood grain, fabric weave, ...), or
+    /// `None` for materials read from files and plain colours.
+    pub procedural: Option<ProceduralSurface>,
+}
+
+impl Default for Material {
+    fn default() -> Self {
+        Self {
+            name: String::new(),
+            base_color: [1.0; 3],
+            base_color_texture: None,
+            metallic: 0.0,
+            roughness: 1.0,
+            metallic_roughness_texture: None,
+            normal_texture: None,
+            normal_scale: 1.0,
+            occlusion_texture: None,
+            occlusion_strength: 1.0,
+            procedural: None,
+        }
+    }
+}
+
+/// The material classes of the procedural model families.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum MaterialClass {
+    /// Wood: growth rings and grain along the part's longest axis, dielectric, mid roughness.
+    Wood,
+    /// Woven fabric: a fine two-thread weave, dielectric, very rough.
+    Fabric,
+    /// Leather: a cellular pebbling, dielectric, fairly rough.
+    Leather,
+    /// Brushed metal: streaks along one axis, metallic, low to mid roughness.
+    Metal,
+    /// Moulded plastic: a faint speckle, dielectric, low to mid roughness.
+    Plastic,
+}
+
+impl MaterialClass {
+    /// Every class, in the order of their shader codes.
+    pub const ALL: [MaterialClass; 5] = [
+        MaterialClass::Wood,
+        MaterialClass::Fabric,
+        MaterialClass::Leather,
+        MaterialClass::Metal,
+        MaterialClass::Plastic,
+    ];
+
+    /// The class's lower-case name, as docs and exports write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            MaterialClass::Wood => "wood",
+            MaterialClass::Fabric => "fabric",
+            MaterialClass::Leather => "leather",
+            MaterialClass::Metal => "metal",
+            MaterialClass::Plastic => "plastic",
+        }
+    }
+}
+
+/// A procedural surface: the class and the parameters its pattern was drawn with.
+///
+/// The pattern is evaluated in the shader from the object-frame position, so it needs no UVs
+/// and never touches geometry: location fields, masks and depth do not see it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProceduralSurface {
+    /// Which pattern.
+    pub class: MaterialClass,
+    /// The pattern's feature size in metres (ring spacing, weave period, pebble size, ...).
+    pub scale_m: f32,
+    /// Pattern strength in [0, 1]: how far the texture moves colour and roughness.
+    pub strength: f32,
+    /// The pattern's direction in the object frame (wood grain, metal brushing), unit.
+    pub axis: [f32; 3],
+    /// Seed of the pattern's noise (drawn from the model's seed), so two chairs differ.
+    pub seed: u32,
 }
 
 /// An indexed triangle mesh with per-vertex normals and per-triangle materials.
@@ -267,7 +366,7 @@ mod tests {
             materials: vec![Material {
                 name: "m".into(),
                 base_color: [1.0; 3],
-                base_color_texture: None,
+                ..Default::default()
             }],
         }
     }

@@ -675,7 +675,7 @@ mod tests {
             materials: vec![Material {
                 name: "m".into(),
                 base_color: [0.5; 3],
-                base_color_texture: None,
+                ..Default::default()
             }],
         }
     }

@@ -577,7 +577,7 @@ impl ModelBuilder {
         self.mesh.materials.push(Material {
             name: name.to_owned(),
             base_color: base_color.map(|c| c.clamp(0.0, 1.0)),
-            base_color_texture: None,
+            ..Default::default()
         });
         MaterialId(self.mesh.materials.len() as u32 - 1)
     }

@@ -289,6 +289,7 @@ impl MeshBuilder {
                 name: format!("environment/{name}"),
                 image: Arc::new(image),
             }),
+            ..Default::default()
         });
         (self.mesh.materials.len() - 1) as u32
     }

@@ -1,5 +1,6 @@
 //! Building synth's mesh from a checked and validated glTF document: the default scene's
-//! nodes with their transforms, the triangle primitives, materials and base colour textures.
+//! nodes with their transforms, the triangle primitives, and the metallic-roughness materials
+//! with their textures (base colour, metallic-roughness, normal, occlusion).
 
 use std::collections::{BTreeSet, HashMap};
 use std::path::Path;
@@ -34,6 +35,20 @@ pub(super) struct Builder<'a> {
     pub(super) warnings: Vec<String>,
 }
 
+/// `value` clamped to [0, 1], or `fallback` where it is not finite.
+fn unit_factor(value: f32, fallback: f32) -> f32 {
+    if value.is_finite() {
+        value.clamp(0.0, 1.0)
+    } else {
+        fallback
+    }
+}
+
+/// `value`, or `fallback` where it is not finite.
+fn finite_or(value: f32, fallback: f32) -> f32 {
+    if value.is_finite() { value } else { fallback }
+}
+
 impl Builder<'_> {
     fn material(&mut self, material: ::gltf::Material<'_>) -> u32 {
         let key = material.index();
@@ -63,11 +78,30 @@ impl Builder<'_> {
         let texture = pbr
             .base_color_texture()
             .and_then(|info| self.texture(info.texture().source().index()));
-        self.mesh.materials.push(Material {
+        let mut out = Material {
             name,
             base_color,
             base_color_texture: texture,
-        });
+            ..Default::default()
+        };
+        // glTF's default material (no `material` on the primitive) would be a white metal;
+        // synth draws such primitives as a plain rough dielectric (docs/realism.md).
+        if key.is_some() {
+            out.metallic = unit_factor(pbr.metallic_factor(), 1.0);
+            out.roughness = unit_factor(pbr.roughness_factor(), 1.0);
+            out.metallic_roughness_texture = pbr
+                .metallic_roughness_texture()
+                .and_then(|info| self.texture(info.texture().source().index()));
+            if let Some(normal) = material.normal_texture() {
+                out.normal_texture = self.texture(normal.texture().source().index());
+                out.normal_scale = finite_or(normal.scale(), 1.0);
+            }
+            if let Some(occlusion) = material.occlusion_texture() {
+                out.occlusion_texture = self.texture(occlusion.texture().source().index());
+                out.occlusion_strength = unit_factor(occlusion.strength(), 1.0);
+            }
+        }
+        self.mesh.materials.push(out);
         let index = self.mesh.materials.len() as u32 - 1;
         self.materials.insert(key, index);
         index

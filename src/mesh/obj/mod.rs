@@ -1,6 +1,8 @@
 //! Wavefront OBJ with an MTL material library: reading real models ([`read_obj`], in `read`)
-//! and writing meshes ([`write_obj`], in `write`), one direction per file.
+//! and writing meshes ([`write_obj`], in `write`), one direction per file; `pbr` maps MTL's
+//! statements onto the metallic-roughness material.
 
+pub mod pbr;
 mod read;
 mod write;
 

@@ -12,6 +12,8 @@ use crate::mesh::import::{ImportedMesh, LoadError, ModelFormat, panic_message};
 use crate::mesh::texture::{TextureCache, resolve_texture_path};
 use crate::mesh::{Material, Mesh};
 
+use super::pbr;
+
 /// Diffuse colour of materials an OBJ does not define (no MTL, a broken MTL, an unknown
 /// `usemtl` name, or a `Kd` of 0 0 0 beside a texture that is missing), linear RGB.
 pub const FALLBACK_BASE_COLOR: [f32; 3] = [0.5, 0.5, 0.5];
@@ -400,7 +402,7 @@ pub fn read_obj(path: &Path, root: Option<&Path>) -> Result<ImportedMesh, LoadEr
                     0.0
                 }
             }),
-            base_color_texture: None,
+            ..Default::default()
         };
         if let Some(reference) = m.diffuse_texture.as_deref().map(map_file_name) {
             match textures.load(&dir, reference) {
@@ -420,6 +422,45 @@ pub fn read_obj(path: &Path, root: Option<&Path>) -> Result<ImportedMesh, LoadEr
                 }
             }
         }
+        pbr::apply_phong(&mut material, m.specular, m.shininess);
+        // The other maps: a missing or broken file is a warning naming it, as for `map_Kd`,
+        // and the material goes without that map.
+        let mut load_map = |statement: &str| -> Option<crate::mesh::Texture> {
+            let reference = map_file_name(statement);
+            match textures.load(&dir, reference) {
+                Ok(texture) => {
+                    textures_found.insert(texture.name.clone());
+                    Some(texture)
+                }
+                Err(e) => {
+                    if !textures_missing.contains(reference) {
+                        warnings.push(format!("material {}: {e}", m.name));
+                    }
+                    textures_missing.insert(reference.to_owned());
+                    None
+                }
+            }
+        };
+        if let Some(statement) = m.unknown_param.get("norm") {
+            material.normal_texture = load_map(statement);
+        } else if let Some(statement) = m.normal_texture.as_deref() {
+            material.normal_texture = load_map(statement)
+                .map(|t| pbr::bump_to_normal_texture(t, pbr::bump_multiplier(statement)));
+        }
+        let roughness_map = m.unknown_param.get("map_Pr").and_then(|s| load_map(s));
+        let metallic_map = m.unknown_param.get("map_Pm").and_then(|s| load_map(s));
+        if let Some(roughness) = pbr::unit_parameter(m.unknown_param.get("Pr")) {
+            material.roughness = roughness;
+        } else if roughness_map.is_some() {
+            material.roughness = 1.0;
+        }
+        if let Some(metallic) = pbr::unit_parameter(m.unknown_param.get("Pm")) {
+            material.metallic = metallic;
+        } else if metallic_map.is_some() {
+            material.metallic = 1.0;
+        }
+        material.metallic_roughness_texture =
+            pbr::metallic_roughness_texture(roughness_map.as_ref(), metallic_map.as_ref());
         mesh.materials.push(material);
     }
 
@@ -459,7 +500,7 @@ pub fn read_obj(path: &Path, root: Option<&Path>) -> Result<ImportedMesh, LoadEr
                 mesh.materials.push(Material {
                     name: FALLBACK_MATERIAL_NAME.to_owned(),
                     base_color: FALLBACK_BASE_COLOR,
-                    base_color_texture: None,
+                    ..Default::default()
                 });
                 mesh.materials.len() as u32 - 1
             }),
