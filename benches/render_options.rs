@@ -12,7 +12,9 @@ use std::time::Duration;
 use nalgebra::{Rotation3, Vector3};
 use synth::camera::{Intrinsics, Pose};
 use synth::category::Category;
-use synth::render::{BackendChoice, FrameSpec, Lighting, ObjectInstance, RenderOptions, Renderer};
+use synth::render::{
+    BackendChoice, FrameSpec, Lighting, ObjectInstance, RenderOptions, Renderer, Shading,
+};
 
 struct Config {
     name: &'static str,
@@ -27,6 +29,7 @@ const CONFIGS: [Config; 5] = [
             antialias_samples: 1,
             mipmaps: false,
             shadows: false,
+            shading: Shading::Lambert,
         },
         side_px: 512,
     },
@@ -36,6 +39,7 @@ const CONFIGS: [Config; 5] = [
             antialias_samples: 4,
             mipmaps: false,
             shadows: false,
+            shading: Shading::Lambert,
         },
         side_px: 512,
     },
@@ -45,6 +49,7 @@ const CONFIGS: [Config; 5] = [
             antialias_samples: 1,
             mipmaps: true,
             shadows: false,
+            shading: Shading::Lambert,
         },
         side_px: 512,
     },
@@ -54,6 +59,7 @@ const CONFIGS: [Config; 5] = [
             antialias_samples: 4,
             mipmaps: true,
             shadows: false,
+            shading: Shading::Lambert,
         },
         side_px: 512,
     },
@@ -63,6 +69,7 @@ const CONFIGS: [Config; 5] = [
             antialias_samples: 1,
             mipmaps: false,
             shadows: false,
+            shading: Shading::Lambert,
         },
         side_px: 1024,
     },

@@ -1,7 +1,9 @@
 // Object pass: shaded colour, object-frame XYZ and instance id per pixel.
 //
-// Target 0 (Rgba8UnormSrgb): Lambert + ambient in linear RGB on the material's colour (its base
-// colour times its sRGB texture, sampled by UV); the target encodes sRGB.
+// Target 0 (Rgba8UnormSrgb): the shaded colour in linear RGB, the target encodes sRGB. Lambert
+// shading: Lambert + ambient on the material's colour (its base colour times its sRGB texture,
+// sampled by UV). PBR shading: `shade_pbr`, the metallic-roughness BRDF of brdf.wgsl on the
+// surface material.wgsl reads.
 // Target 1 (Rgba32Uint): bitcast<u32> of the object-frame XYZ (metres) of the surface point whose
 // projection is the pixel centre, in r, g, b, and the instance id in a. Float targets are not
 // renderable on GL, so floats travel as their bits.
@@ -62,21 +64,12 @@ struct Object {
     _pad2: u32,
 };
 
-struct Material {
-    // Diffuse colour, linear RGB (w unused); multiplies the texel.
-    base_color: vec4<f32>,
-};
-
 @group(0) @binding(0) var<uniform> frame: Frame;
 // Depth of the objects seen along the light (1 x 1 and unused while shadows are off).
 @group(0) @binding(1) var shadow_map: texture_depth_2d;
 @group(0) @binding(2) var shadow_sampler: sampler_comparison;
 @group(1) @binding(0) var<uniform> object: Object;
-@group(2) @binding(0) var<uniform> material: Material;
-// The material's colour texture (sRGB texels, decoded to linear by sampling); 1x1 white when it
-// has none.
-@group(2) @binding(1) var base_color_texture: texture_2d<f32>;
-@group(2) @binding(2) var base_color_sampler: sampler;
+// Group 2, the material, is declared in material.wgsl.
 
 struct VertexOutput {
     @builtin(position) clip_position: vec4<f32>,
@@ -90,6 +83,9 @@ struct VertexOutput {
     @location(6) point_in_camera: vec3<f32>,
     // The index of the triangle in its model's vertex buffer (three vertices per triangle).
     @location(7) @interpolate(flat) triangle: u32,
+    // The triangle's tangent (direction of increasing u) in camera coordinates; w is the
+    // bitangent's handedness (material.wgsl).
+    @location(8) @interpolate(flat) tangent_in_camera: vec4<f32>,
 };
 
 @vertex
@@ -101,6 +97,7 @@ fn vs_main(
     @location(4) corner_b: vec3<f32>,
     @location(5) corner_c: vec3<f32>,
     @builtin(vertex_index) vertex_index: u32,
+    @location(6) tangent_in_object: vec4<f32>,
 ) -> VertexOutput {
     var out: VertexOutput;
     let point_in_camera = object.camera_from_object * vec4<f32>(position_in_object, 1.0);
@@ -113,6 +110,10 @@ fn vs_main(
     out.corner_c = corner_c;
     out.point_in_camera = point_in_camera.xyz;
     out.triangle = vertex_index / 3u;
+    out.tangent_in_camera = vec4<f32>(
+        (object.camera_from_object * vec4<f32>(tangent_in_object.xyz, 0.0)).xyz,
+        tangent_in_object.w,
+    );
     return out;
 }
 
@@ -160,12 +161,16 @@ struct FragmentOutput {
     @location(1) xyz_and_id: vec4<u32>,
 };
 
-// Lambert + ambient on the material's colour, linear RGB, alpha 1.
+// The shaded colour, linear RGB, alpha 1: `shade_pbr` under PBR shading, else Lambert + ambient
+// on the material's colour.
 fn shade(in: VertexOutput, front_facing: bool) -> vec4<f32> {
     // Two-sided lighting: real CAD files wind their faces either way.
     var normal = normalize(in.normal_in_camera);
     if (!front_facing) {
         normal = -normal;
+    }
+    if (shading_is_pbr()) {
+        return shade_pbr(in, normal);
     }
     let lambert = max(dot(normal, frame.light_direction_in_camera.xyz), 0.0)
         * light_reaching(in.point_in_camera, normal);
@@ -173,6 +178,23 @@ fn shade(in: VertexOutput, front_facing: bool) -> vec4<f32> {
     let texel = textureSample(base_color_texture, base_color_sampler, in.uv).rgb;
     let albedo = material.base_color.rgb * texel * object.albedo_scale.rgb;
     return vec4<f32>(albedo * shading, 1.0);
+}
+
+// Metallic-roughness shading (brdf.wgsl) of the material's surface (material.wgsl): the
+// directional light through `brdf_punctual`, whose irradiance is pi times `light_radiance`
+// (so that a white Lambertian facing the light renders at `light_radiance`, as Lambert shading
+// does), and the uniform ambient radiance through `brdf_uniform_ambient`, times occlusion.
+fn shade_pbr(in: VertexOutput, normal: vec3<f32>) -> vec4<f32> {
+    let surface = material_surface(in.uv, in.point_in_object, normal, in.tangent_in_camera);
+    let base_colour = surface.base_colour * object.albedo_scale.rgb;
+    // The camera centre is the origin of camera coordinates.
+    let v = normalize(-in.point_in_camera);
+    let l = frame.light_direction_in_camera.xyz;
+    let direct = brdf_punctual(surface.normal, v, l, base_colour, surface.metallic,
+        surface.roughness) * (PI * light_reaching(in.point_in_camera, normal));
+    let ambient = brdf_uniform_ambient(surface.normal, v, base_colour, surface.metallic,
+        surface.roughness) * surface.occlusion;
+    return vec4<f32>(frame.light_radiance.rgb * direct + frame.ambient.rgb * ambient, 1.0);
 }
 
 // The object-frame point seen at the pixel centre, as bits, and the instance id.

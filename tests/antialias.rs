@@ -7,7 +7,7 @@ use synth::camera::{Intrinsics, Pose};
 use synth::mesh::{Material, Mesh, Texture};
 use synth::render::{
     BackendChoice, FrameSpec, Lighting, ObjectInstance, RenderOptions, RenderedFrame, Renderer,
-    srgb_decode_table,
+    Shading, srgb_decode_table,
 };
 
 /// Flat colour: unit ambient, no directional light.
@@ -21,12 +21,14 @@ const ANTIALIAS: RenderOptions = RenderOptions {
     antialias_samples: 4,
     mipmaps: false,
     shadows: false,
+    shading: Shading::Lambert,
 };
 
 const MIPMAPS: RenderOptions = RenderOptions {
     antialias_samples: 1,
     mipmaps: true,
     shadows: false,
+    shading: Shading::Lambert,
 };
 
 /// Renderers with `options` on every CPU backend present.
@@ -72,6 +74,7 @@ fn quad(x: [f32; 2], y: [f32; 2], uv_per_m: f32, texture: Option<image::RgbaImag
                 name: "texture.png".into(),
                 image: std::sync::Arc::new(image),
             }),
+            ..Default::default()
         }],
     }
 }
@@ -200,6 +203,7 @@ fn antialiased_and_mipmapped_frames_are_deterministic() {
         antialias_samples: 4,
         mipmaps: true,
         shadows: false,
+        shading: Shading::Lambert,
     };
     let texture = checker(64, 1);
     let mesh = quad([-1.0, 1.0], [-1.0, 1.0], 8.0, Some(texture));
@@ -329,6 +333,7 @@ fn unsupported_sample_counts_are_refused() {
             antialias_samples: samples,
             mipmaps: false,
             shadows: false,
+            shading: Shading::Lambert,
         };
         let error = Renderer::with_options(BackendChoice::Auto, options)
             .err()

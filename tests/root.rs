@@ -16,6 +16,7 @@ mod loaders;
 mod metrics;
 mod models_cli;
 mod multi_object;
+mod pbr;
 mod procedural;
 mod python_clients;
 mod randomise;

@@ -1,5 +1,6 @@
-//! Every WGSL file in shaders/ parses and validates with naga, and every one of them is the
-//! one the renderer loads (no shader on disk that synth does not use, none used that is absent).
+//! Every shader module (its WGSL files from shaders/ joined) parses and validates with naga,
+//! and every file on disk is one the renderer embeds (no shader on disk that synth does not
+//! use, none used that is absent).
 
 use std::path::Path;
 
@@ -8,17 +9,8 @@ fn every_shader_validates() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
     let mut names = Vec::new();
     let mut failures = Vec::new();
-    for entry in std::fs::read_dir(&dir).expect("shaders/") {
-        let path = entry.expect("entry").path();
-        if path.extension().is_none_or(|e| e != "wgsl") {
-            continue;
-        }
-        let name = path
-            .file_name()
-            .expect("name")
-            .to_string_lossy()
-            .into_owned();
-        let source = std::fs::read_to_string(&path).expect("read shader");
+    for (name, files) in synth::render::shaders::MODULES {
+        let source = synth::render::shaders::module_source(files).expect("known files");
         match naga::front::wgsl::parse_str(&source) {
             Ok(module) => {
                 let mut validator = naga::valid::Validator::new(
@@ -31,6 +23,17 @@ fn every_shader_validates() {
             }
             Err(e) => failures.push(format!("{name}: {}", e.emit_to_string(&source))),
         }
+    }
+    for entry in std::fs::read_dir(&dir).expect("shaders/") {
+        let path = entry.expect("entry").path();
+        if path.extension().is_none_or(|e| e != "wgsl") {
+            continue;
+        }
+        let name = path
+            .file_name()
+            .expect("name")
+            .to_string_lossy()
+            .into_owned();
         names.push(name);
     }
     assert!(

@@ -579,6 +579,10 @@ fn run<S: SampleSink>(
         antialias_samples: render.antialias,
         mipmaps: render.mipmaps,
         shadows: render.shadows,
+        shading: match render.shading {
+            crate::scene::ShadingModel::Lambert => crate::render::Shading::Lambert,
+            crate::scene::ShadingModel::Pbr => crate::render::Shading::Pbr,
+        },
     };
     let mut renderer = Renderer::with_options(config.backend, options)?;
     let adapter = renderer.adapter().to_string();

@@ -5,11 +5,13 @@
 //! part, at real-world size in metres, in the canonical object frame (docs/conventions.md):
 //! origin at the centre of the 3D box, +y up, front towards +z, +x to the viewer's right seen
 //! from the front. A model is a pure function of its category and seed. The families, their
-//! variants and parameter ranges are documented in docs/models.md.
+//! variants and parameter ranges are documented in docs/models.md; `materials` gives their
+//! parts material classes for PBR shading (docs/realism.md).
 
 pub mod bed;
 pub mod car;
 pub mod chair;
+pub mod materials;
 pub mod palette;
 pub mod params;
 pub mod parts;
@@ -56,7 +58,7 @@ pub(crate) struct FamilyOutput {
 /// Builds the model of `category` for `seed`; the same inputs always give the same model.
 pub fn build_model(category: Category, seed: u64) -> ProceduralModel {
     let FamilyOutput {
-        mesh,
+        mut mesh,
         parts,
         variant,
         parameters,
@@ -67,6 +69,7 @@ pub fn build_model(category: Category, seed: u64) -> ProceduralModel {
         Category::Bed => bed::generate(seed),
         Category::Car => car::generate(seed),
     };
+    materials::assign(&mut mesh, seed);
     ProceduralModel {
         category,
         seed,

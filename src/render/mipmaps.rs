@@ -1,4 +1,5 @@
-//! Mip chains of sRGB8 textures, computed on the CPU in linear light.
+//! Mip chains of 8-bit textures, computed on the CPU: colour in linear light, data maps as
+//! stored.
 //!
 //! Each level halves the one above (rounding down, at least 1 texel) with an area-weighted box
 //! filter: every texel of the smaller level is the mean of the source area it covers, so a
@@ -68,18 +69,37 @@ fn reduce(level: &[[f32; 4]], width: u32, height: u32) -> (Vec<[f32; 4]>, u32, u
 /// The levels below `image` (sRGB colour, linear alpha), largest first: `level_count - 1` of
 /// them.
 pub fn chain(image: &image::RgbaImage) -> Vec<image::RgbaImage> {
+    chain_encoded(image, true)
+}
+
+/// The levels below `image` holding linear data in every channel (normal, metallic-roughness
+/// and occlusion maps), filtered as stored.
+pub fn chain_linear(image: &image::RgbaImage) -> Vec<image::RgbaImage> {
+    chain_encoded(image, false)
+}
+
+fn chain_encoded(image: &image::RgbaImage, srgb: bool) -> Vec<image::RgbaImage> {
     let decode = srgb_decode_table();
+    let colour = |v: u8| {
+        if srgb {
+            decode[v as usize]
+        } else {
+            f32::from(v) / 255.0
+        }
+    };
+    let encode = |v: f32| {
+        if srgb {
+            srgb_encode(v)
+        } else {
+            (v.clamp(0.0, 1.0) * 255.0).round() as u8
+        }
+    };
     let (mut width, mut height) = image.dimensions();
     let mut level: Vec<[f32; 4]> = image
         .pixels()
         .map(|p| {
             let [r, g, b, a] = p.0;
-            [
-                decode[r as usize],
-                decode[g as usize],
-                decode[b as usize],
-                f32::from(a) / 255.0,
-            ]
+            [colour(r), colour(g), colour(b), f32::from(a) / 255.0]
         })
         .collect();
     let mut out = Vec::new();
@@ -89,9 +109,9 @@ pub fn chain(image: &image::RgbaImage) -> Vec<image::RgbaImage> {
             .iter()
             .flat_map(|t| {
                 [
-                    srgb_encode(t[0]),
-                    srgb_encode(t[1]),
-                    srgb_encode(t[2]),
+                    encode(t[0]),
+                    encode(t[1]),
+                    encode(t[2]),
                     (t[3].clamp(0.0, 1.0) * 255.0).round() as u8,
                 ]
             })

@@ -7,8 +7,10 @@
 //! XYZ + id pass stays single-sample. Split by layer: `context` opens the device, `renderer`
 //! owns the pipelines, models and targets, `options` says how the RGB image is rendered, `rays` renders
 //! through cameras with lens distortion (per-pixel rays, exact ray casts),
-//! `mipmaps` builds texture mip chains, `shaders` loads the WGSL.
+//! `mipmaps` builds texture mip chains, `shaders` loads the WGSL, `brdf` is the shader's BRDF
+//! on the CPU (the tests' reference).
 
+pub mod brdf;
 mod context;
 mod mipmaps;
 mod options;
@@ -18,7 +20,7 @@ pub mod shaders;
 
 pub use context::{AdapterSummary, BackendChoice};
 pub use mipmaps::{srgb_decode_table, srgb_encode};
-pub use options::RenderOptions;
+pub use options::{RenderOptions, Shading};
 pub use rays::{MAX_PINHOLE_SCALE, PixelRays};
 pub use renderer::{
     CONTEXT_NEAR_M, ContextInstance, FrameSpec, Lighting, ModelHandle, ObjectInstance,

@@ -1,8 +1,22 @@
-//! How the RGB image is rendered: anti-aliasing, texture filtering and shadows. None changes the
-//! location field, the instance mask or depth, which always come from the single-sample pass.
+//! How the RGB image is rendered: shading model, anti-aliasing, texture filtering and shadows.
+//! None changes the location field, the instance mask or depth, which always come from the
+//! single-sample pass.
+
+/// The shading model of the RGB image.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Shading {
+    /// Lambert diffuse on the base colour (and its texture) plus a uniform ambient: synth's
+    /// original look, every other material field ignored.
+    #[default]
+    Lambert,
+    /// glTF's metallic-roughness model (`shaders/brdf.wgsl`): GGX, Smith height-correlated
+    /// visibility, Schlick Fresnel, Lambert diffuse, with normal, metallic-roughness and
+    /// occlusion maps and the procedural families' material patterns.
+    Pbr,
+}
 
 /// Rendering options of a [`Renderer`](super::Renderer). The default renders as synth always
-/// has: one sample per pixel, textures without mipmaps.
+/// has: Lambert shading, one sample per pixel, textures without mipmaps.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct RenderOptions {
     /// Samples per pixel of the RGB image: 1 (no anti-aliasing) or 4 (4x multisampling,
@@ -15,6 +29,8 @@ pub struct RenderOptions {
     /// context, through a shadow map ([`super::SHADOW_MAP_PX`] texels square, filtered
     /// over 3 x 3 comparisons).
     pub shadows: bool,
+    /// The shading model.
+    pub shading: Shading,
 }
 
 impl Default for RenderOptions {
@@ -23,6 +39,7 @@ impl Default for RenderOptions {
             antialias_samples: Self::NO_ANTIALIAS,
             mipmaps: false,
             shadows: false,
+            shading: Shading::Lambert,
         }
     }
 }

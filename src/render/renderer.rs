@@ -6,10 +6,11 @@ use bytemuck::{Pod, Zeroable};
 use nalgebra::{Matrix4, Vector3};
 
 use super::context::{AdapterSummary, BackendChoice, GpuContext};
+use super::options::Shading;
 use super::rays::{CastObject, PixelRays, ReadBackIds, cast_rays, count_hits, resample_color};
 use super::{RenderError, RenderOptions, mipmaps, shaders};
 use crate::camera::{Intrinsics, Pose};
-use crate::mesh::Mesh;
+use crate::mesh::{Material, MaterialClass, Mesh};
 
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
@@ -61,6 +62,8 @@ struct GpuVertex {
     uv: [f32; 2],
     /// The corners of the vertex's triangle, for the location field's ray/triangle hit.
     corners: [[f32; 3]; 3],
+    /// The triangle's tangent (object frame) and bitangent handedness, for normal maps.
+    tangent: [f32; 4],
 }
 
 #[repr(C)]
@@ -94,6 +97,123 @@ struct ObjectUniform {
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct MaterialUniform {
     base_color: [f32; 4],
+    /// Metallic, roughness, normal scale, occlusion strength.
+    pbr: [f32; 4],
+    /// Pattern feature size in metres, pattern strength.
+    pattern: [f32; 4],
+    /// The pattern's unit direction in object coordinates.
+    pattern_axis: [f32; 4],
+    /// Shading (0 Lambert, 1 PBR), maps attached (`MAP_*` bits), class code, pattern seed.
+    flags: [u32; 4],
+}
+
+/// `MaterialUniform::flags` bits of the attached maps (`shaders/material.wgsl`).
+const MAP_METALLIC_ROUGHNESS: u32 = 1;
+const MAP_NORMAL: u32 = 2;
+const MAP_OCCLUSION: u32 = 4;
+
+/// The shader's code of a material class (`CLASS_*` in `shaders/material.wgsl`); 0 is none.
+fn class_code(class: MaterialClass) -> u32 {
+    match class {
+        MaterialClass::Wood => 1,
+        MaterialClass::Fabric => 2,
+        MaterialClass::Leather => 3,
+        MaterialClass::Metal => 4,
+        MaterialClass::Plastic => 5,
+    }
+}
+
+/// The uniform of `material` under `shading`. Lambert shading reads only the base colour.
+fn material_uniform(material: &Material, shading: Shading, textured: bool) -> MaterialUniform {
+    let [r, g, b] = material.base_color;
+    let mut maps = 0;
+    if textured {
+        for (map, bit) in [
+            (&material.metallic_roughness_texture, MAP_METALLIC_ROUGHNESS),
+            (&material.normal_texture, MAP_NORMAL),
+            (&material.occlusion_texture, MAP_OCCLUSION),
+        ] {
+            if map.is_some() {
+                maps |= bit;
+            }
+        }
+    }
+    let (class, pattern, axis, seed) = match &material.procedural {
+        None => (0, [0.0; 4], [0.0, 1.0, 0.0, 0.0], 0),
+        Some(p) => (
+            class_code(p.class),
+            [p.scale_m, p.strength, 0.0, 0.0],
+            [p.axis[0], p.axis[1], p.axis[2], 0.0],
+            p.seed,
+        ),
+    };
+    MaterialUniform {
+        base_color: [r, g, b, 1.0],
+        pbr: [
+            material.metallic,
+            material.roughness,
+            material.normal_scale,
+            material.occlusion_strength,
+        ],
+        pattern,
+        pattern_axis: axis,
+        flags: [
+            match shading {
+                Shading::Lambert => 0,
+                Shading::Pbr => 1,
+            },
+            maps,
+            class,
+            seed,
+        ],
+    }
+}
+
+/// The tangent of triangle `(a, b, c)` with texture coordinates `uv` (glTF's: v down): the
+/// direction of increasing u, and in w the handedness of the bitangent `cross(n, t) * w`, which
+/// points up the texture (decreasing v), as glTF's normal maps expect. A triangle without
+/// usable UVs gets any unit tangent perpendicular to its normal.
+fn triangle_tangent(p: [[f32; 3]; 3], uv: [[f32; 2]; 3]) -> [f32; 4] {
+    let v = |q: [f32; 3]| Vector3::new(f64::from(q[0]), f64::from(q[1]), f64::from(q[2]));
+    let (a, b, c) = (v(p[0]), v(p[1]), v(p[2]));
+    let (e1, e2) = (b - a, c - a);
+    let n = e1.cross(&e2);
+    let (du1, dv1) = (
+        f64::from(uv[1][0] - uv[0][0]),
+        f64::from(uv[1][1] - uv[0][1]),
+    );
+    let (du2, dv2) = (
+        f64::from(uv[2][0] - uv[0][0]),
+        f64::from(uv[2][1] - uv[0][1]),
+    );
+    let det = du1 * dv2 - du2 * dv1;
+    let fallback = || {
+        let helper = if n.x.abs() > 0.9 * n.norm() {
+            Vector3::y()
+        } else {
+            Vector3::x()
+        };
+        let t = n
+            .cross(&helper)
+            .try_normalize(0.0)
+            .unwrap_or_else(Vector3::x);
+        [t.x as f32, t.y as f32, t.z as f32, 1.0]
+    };
+    if det.abs() < 1e-20 || !det.is_finite() {
+        return fallback();
+    }
+    let tangent = (e1 * dv2 - e2 * dv1) / det;
+    let along_v = (e2 * du1 - e1 * du2) / det;
+    let Some(t) = tangent.try_normalize(0.0) else {
+        return fallback();
+    };
+    // The bitangent points up the texture: against increasing v.
+    let w = if n.cross(&t).dot(&-along_v) < 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
+    [t.x as f32, t.y as f32, t.z as f32, w]
 }
 
 /// Lighting of a frame, in camera coordinates and linear RGB.
@@ -243,6 +363,8 @@ pub struct Renderer {
     shadow_map: wgpu::TextureView,
     object_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
+    /// Bound for materials without a linear data map: one white texel.
+    white_data_texture: wgpu::TextureView,
     /// Bound for materials without a texture: one white texel.
     white_texture: wgpu::TextureView,
     sampler: wgpu::Sampler,
@@ -366,11 +488,16 @@ pub fn device_bytes(mesh: &Mesh) -> u64 {
     let uniforms = mesh.materials.len().max(1) * UNIFORM_STRIDE as usize;
     let mut seen: Vec<*const image::RgbaImage> = Vec::new();
     let mut texels = 0u64;
-    for texture in mesh
-        .materials
-        .iter()
-        .filter_map(|m| m.base_color_texture.as_ref())
-    {
+    for texture in mesh.materials.iter().flat_map(|m| {
+        [
+            &m.base_color_texture,
+            &m.metallic_roughness_texture,
+            &m.normal_texture,
+            &m.occlusion_texture,
+        ]
+        .into_iter()
+        .flatten()
+    }) {
         let key = std::sync::Arc::as_ptr(&texture.image);
         if !seen.contains(&key) {
             seen.push(key);
@@ -380,8 +507,19 @@ pub fn device_bytes(mesh: &Mesh) -> u64 {
     (vertices + uniforms) as u64 + texels
 }
 
-/// The material group: colour uniform, colour texture, its sampler.
+/// The material group: uniform, colour texture, the sampler, then the metallic-roughness,
+/// normal and occlusion textures.
 fn material_layout(device: &wgpu::Device, uniform_size: u64) -> wgpu::BindGroupLayout {
+    let texture = |binding| wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable: true },
+            view_dimension: wgpu::TextureViewDimension::D2,
+            multisampled: false,
+        },
+        count: None,
+    };
     device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("material"),
         entries: &[
@@ -411,6 +549,9 @@ fn material_layout(device: &wgpu::Device, uniform_size: u64) -> wgpu::BindGroupL
                 ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
                 count: None,
             },
+            texture(3),
+            texture(4),
+            texture(5),
         ],
     })
 }
@@ -434,12 +575,15 @@ fn fit_texture(
     ))
 }
 
-/// Uploads an sRGB8 image as a sampled texture, with its full mip chain if `mipmaps`.
+/// Uploads an 8-bit RGBA image as a sampled texture, with its full mip chain if `mipmaps`:
+/// colour (`srgb`, decoded to linear by sampling and filtered in linear light) or linear data
+/// (normal, metallic-roughness and occlusion maps, filtered as stored).
 fn upload_texture(
     gpu: &GpuContext,
     image: &image::RgbaImage,
     label: &str,
     mipmaps: bool,
+    srgb: bool,
 ) -> wgpu::TextureView {
     let size = wgpu::Extent3d {
         width: image.width(),
@@ -457,7 +601,11 @@ fn upload_texture(
         mip_level_count: levels,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rgba8UnormSrgb,
+        format: if srgb {
+            wgpu::TextureFormat::Rgba8UnormSrgb
+        } else {
+            wgpu::TextureFormat::Rgba8Unorm
+        },
         usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
         view_formats: &[],
     });
@@ -484,7 +632,12 @@ fn upload_texture(
     };
     write(0, image);
     if mipmaps {
-        for (level, smaller) in (1..).zip(mipmaps::chain(image)) {
+        let chain = if srgb {
+            mipmaps::chain(image)
+        } else {
+            mipmaps::chain_linear(image)
+        };
+        for (level, smaller) in (1..).zip(chain) {
             write(level, &smaller);
         }
     }
@@ -608,7 +761,7 @@ fn object_pipeline(
 ) -> wgpu::RenderPipeline {
     let attributes = wgpu::vertex_attr_array![
         0 => Float32x3, 1 => Float32x3, 2 => Float32x2,
-        3 => Float32x3, 4 => Float32x3, 5 => Float32x3
+        3 => Float32x3, 4 => Float32x3, 5 => Float32x3, 6 => Float32x4
     ];
     let targets: Vec<Option<wgpu::ColorTargetState>> = formats
         .iter()
@@ -760,7 +913,7 @@ impl Renderer {
         let material_layout = material_layout(device, material_size);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("object.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(shaders::OBJECT_WGSL.into()),
+            source: wgpu::ShaderSource::Wgsl(shaders::object_module().into()),
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("object"),
@@ -856,7 +1009,8 @@ impl Renderer {
         let shadow_pipeline = shadow_pipeline(device, &layout, &module);
         let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
         let white = image::RgbaImage::from_pixel(1, 1, image::Rgba([255; 4]));
-        let white_texture = upload_texture(&gpu, &white, "white", false);
+        let white_texture = upload_texture(&gpu, &white, "white", false, true);
+        let white_data_texture = upload_texture(&gpu, &white, "white data", false, false);
         let sampler = base_colour_sampler(device, options, gpu.anisotropic_filtering);
         let context_sampler = base_colour_sampler(device, options, false);
         Ok(Self {
@@ -874,6 +1028,7 @@ impl Renderer {
             object_layout,
             material_layout,
             white_texture,
+            white_data_texture,
             sampler,
             context_sampler,
             object_buffer,
@@ -971,6 +1126,8 @@ impl Renderer {
             if !context {
                 triangle_corners.push(corners);
             }
+            let uvs = triangle.map(|v| mesh.uvs.get(v as usize).copied().unwrap_or_default());
+            let tangent = triangle_tangent(corners, uvs);
             vertices.extend(triangle.map(|v| {
                 let v = v as usize;
                 GpuVertex {
@@ -978,6 +1135,7 @@ impl Renderer {
                     normal: mesh.normals[v],
                     uv: mesh.uvs.get(v).copied().unwrap_or_default(),
                     corners,
+                    tangent,
                 }
             }));
         }
@@ -999,49 +1157,59 @@ impl Renderer {
         );
         drop(vertices);
         let slots = mesh.materials.len().max(1);
+        // Without UVs every texel lookup would read one corner: such a mesh keeps its colours.
+        let textured = !mesh.uvs.is_empty();
         let mut material_bytes = vec![0u8; slots * UNIFORM_STRIDE as usize];
         for (slot, material) in mesh.materials.iter().enumerate() {
-            let [r, g, b] = material.base_color;
-            let uniform = MaterialUniform {
-                base_color: [r, g, b, 1.0],
-            };
+            let uniform = material_uniform(material, self.options.shading, textured);
             let start = slot * UNIFORM_STRIDE as usize;
             material_bytes[start..start + std::mem::size_of::<MaterialUniform>()]
                 .copy_from_slice(bytemuck::bytes_of(&uniform));
         }
         let material_buffer = create("materials", &material_bytes, wgpu::BufferUsages::UNIFORM);
-        // Without UVs every texel lookup would read one corner: such a mesh keeps its colours.
-        let textured = !mesh.uvs.is_empty();
-        let mut views: Vec<(*const image::RgbaImage, wgpu::TextureView)> = Vec::new();
-        let mut materials = Vec::with_capacity(slots);
-        for slot in 0..slots {
-            let texture = mesh
-                .materials
-                .get(slot)
-                .and_then(|m| m.base_color_texture.as_ref())
-                .filter(|_| textured);
-            let view = match texture {
-                None => &self.white_texture,
-                Some(texture) => {
-                    let key = std::sync::Arc::as_ptr(&texture.image);
-                    let k = match views.iter().position(|(k, _)| *k == key) {
-                        Some(k) => k,
-                        None => {
-                            let fitted =
-                                fit_texture(&texture.image, limits.max_texture_dimension_2d);
-                            let view = upload_texture(
-                                &self.gpu,
-                                &fitted,
-                                &texture.name,
-                                self.options.mipmaps,
-                            );
-                            views.push((key, view));
-                            views.len() - 1
-                        }
-                    };
-                    &views[k].1
+        // Each image is uploaded once per encoding (colour or data), however many maps share it.
+        let mut views: Vec<((*const image::RgbaImage, bool), wgpu::TextureView)> = Vec::new();
+        let mut view_index = |texture: Option<&crate::mesh::Texture>, srgb: bool| {
+            let texture = texture.filter(|_| textured)?;
+            let key = (std::sync::Arc::as_ptr(&texture.image), srgb);
+            Some(match views.iter().position(|(k, _)| *k == key) {
+                Some(k) => k,
+                None => {
+                    let fitted = fit_texture(&texture.image, limits.max_texture_dimension_2d);
+                    let view = upload_texture(
+                        &self.gpu,
+                        &fitted,
+                        &texture.name,
+                        self.options.mipmaps,
+                        srgb,
+                    );
+                    views.push((key, view));
+                    views.len() - 1
                 }
-            };
+            })
+        };
+        // Under Lambert shading only the colour texture is read: the data maps stay off the
+        // device.
+        let pbr = self.options.shading == Shading::Pbr;
+        let slot_views: Vec<[Option<usize>; 4]> = (0..slots)
+            .map(|slot| {
+                let m = mesh.materials.get(slot);
+                let data = |f: fn(&Material) -> Option<&crate::mesh::Texture>| {
+                    m.filter(|_| pbr).and_then(f)
+                };
+                [
+                    view_index(m.and_then(|m| m.base_color_texture.as_ref()), true),
+                    view_index(data(|m| m.metallic_roughness_texture.as_ref()), false),
+                    view_index(data(|m| m.normal_texture.as_ref()), false),
+                    view_index(data(|m| m.occlusion_texture.as_ref()), false),
+                ]
+            })
+            .collect();
+        let mut materials = Vec::with_capacity(slots);
+        for indices in &slot_views {
+            let view = indices[0].map_or(&self.white_texture, |k| &views[k].1);
+            let data_view = |i: usize| indices[i].map_or(&self.white_data_texture, |k| &views[k].1);
+            let slot = materials.len();
             materials.push(device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("material"),
                 layout: &self.material_layout,
@@ -1061,6 +1229,18 @@ impl Renderer {
                     wgpu::BindGroupEntry {
                         binding: 2,
                         resource: wgpu::BindingResource::Sampler(sampler),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: wgpu::BindingResource::TextureView(data_view(1)),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: wgpu::BindingResource::TextureView(data_view(2)),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 5,
+                        resource: wgpu::BindingResource::TextureView(data_view(3)),
                     },
                 ],
             }));

@@ -1,7 +1,69 @@
 //! Every WGSL shader synth uses, loaded in this one place from `shaders/`.
+//!
+//! A shader module can be made of several files, concatenated in the order [`MODULES`] lists
+//! them. The object pass is the BRDF (`brdf.wgsl`, pure functions), the material bind group
+//! and surface sampling (`material.wgsl`), then the pass itself (`object.wgsl`). WGSL
+//! declarations are visible across a whole module whatever their order, so each file may use
+//! the others'.
 
-/// The object pass: shaded colour plus object XYZ and instance id (`shaders/object.wgsl`).
+/// The metallic-roughness BRDF functions (`shaders/brdf.wgsl`).
+pub const BRDF_WGSL: &str = include_str!("../../shaders/brdf.wgsl");
+
+/// The material bind group and the surface a fragment reads from it (`shaders/material.wgsl`).
+pub const MATERIAL_WGSL: &str = include_str!("../../shaders/material.wgsl");
+
+/// The object pass's own file: shaded colour plus object XYZ and instance id
+/// (`shaders/object.wgsl`).
 pub const OBJECT_WGSL: &str = include_str!("../../shaders/object.wgsl");
 
-/// All shaders by file name, for validation.
-pub const ALL: &[(&str, &str)] = &[("object.wgsl", OBJECT_WGSL)];
+/// Every file of `shaders/` by file name.
+pub const ALL: &[(&str, &str)] = &[
+    ("brdf.wgsl", BRDF_WGSL),
+    ("material.wgsl", MATERIAL_WGSL),
+    ("object.wgsl", OBJECT_WGSL),
+];
+
+/// Every module by name with its files in concatenation order; each must validate. `brdf`
+/// alone checks that the BRDF file stays free of bindings, so any pass can include it.
+pub const MODULES: &[(&str, &[&str])] = &[
+    ("brdf", &["brdf.wgsl"]),
+    ("object", &["brdf.wgsl", "material.wgsl", "object.wgsl"]),
+];
+
+/// The source of a module made of `files` (names from [`ALL`]), joined in that order; `None`
+/// when a name is not in [`ALL`].
+pub fn module_source(files: &[&str]) -> Option<String> {
+    let texts: Option<Vec<&str>> = files
+        .iter()
+        .map(|name| ALL.iter().find(|(n, _)| n == name).map(|(_, text)| *text))
+        .collect();
+    texts.map(|texts| texts.join("\n"))
+}
+
+/// The object pass's module source.
+pub fn object_module() -> String {
+    let files = MODULES
+        .iter()
+        .find(|(name, _)| *name == "object")
+        .map_or(&[][..], |(_, files)| *files);
+    module_source(files).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_module_names_known_files_and_every_file_is_in_a_module() {
+        for (name, files) in MODULES {
+            assert!(module_source(files).is_some(), "{name}");
+        }
+        for (file, _) in ALL {
+            assert!(
+                MODULES.iter().any(|(_, files)| files.contains(file)),
+                "{file} is in no module"
+            );
+        }
+        assert!(object_module().contains("fn brdf_punctual"));
+    }
+}

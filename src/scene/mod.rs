@@ -48,4 +48,5 @@ pub use sample::{
 pub use spec::{
     BackgroundSpec, CameraSpec, CategoryMix, EnvironmentKind, EnvironmentSpec, ImageSpec,
     LightingSpec, ObjectsSpec, PoseSpec, RandomisationSpec, RenderSpec, SceneSpec, SensorSpec,
+    ShadingModel,
 };

@@ -306,6 +306,30 @@ pub struct RenderSpec {
     /// other options keep their manifest bytes.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub shadows: bool,
+    /// The shading model: `"lambert"` (the default) or `"pbr"`. Left out of the serialised
+    /// scene while Lambert, so that existing scenes keep their manifest bytes.
+    #[serde(skip_serializing_if = "ShadingModel::is_lambert")]
+    pub shading: ShadingModel,
+}
+
+/// `[render] shading`: how surfaces reflect light (docs/realism.md).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShadingModel {
+    /// Lambert diffuse on the base colour plus a uniform ambient: every material field but the
+    /// base colour and its texture ignored.
+    #[default]
+    Lambert,
+    /// glTF's metallic-roughness model with normal, metallic-roughness and occlusion maps and
+    /// the procedural families' material classes.
+    Pbr,
+}
+
+impl ShadingModel {
+    /// Whether this is the default, Lambert.
+    pub fn is_lambert(&self) -> bool {
+        *self == Self::Lambert
+    }
 }
 
 impl Default for RenderSpec {
@@ -314,6 +338,7 @@ impl Default for RenderSpec {
             antialias: 1,
             mipmaps: false,
             shadows: false,
+            shading: ShadingModel::Lambert,
         }
     }
 }

@@ -404,6 +404,30 @@ mod tests {
     }
 
     #[test]
+    fn shading_is_lambert_or_pbr_and_serialised_only_when_pbr() {
+        let error = SceneSpec::from_toml_str("[render]\nshading = \"phong\"\n", "s.toml")
+            .expect_err("unknown model")
+            .to_string();
+        assert!(
+            error.starts_with("s.toml:2:")
+                && error.contains("render.shading")
+                && error.contains("`lambert`")
+                && error.contains("`pbr`")
+                && !error.contains('\n'),
+            "{error}"
+        );
+        let lambert =
+            SceneSpec::from_toml_str("[render]\nshading = \"lambert\"\n", "s.toml").expect("ok");
+        assert_eq!(lambert, SceneSpec::default());
+        assert!(!lambert.to_toml_string().expect("toml").contains("shading"));
+        let pbr = SceneSpec::from_toml_str("[render]\nshading = \"pbr\"\n", "s.toml").expect("ok");
+        assert_eq!(pbr.render().shading, crate::scene::ShadingModel::Pbr);
+        let text = pbr.to_toml_string().expect("toml");
+        assert!(text.contains("shading = \"pbr\""), "{text}");
+        assert_eq!(SceneSpec::from_toml_str(&text, "again").expect("ok"), pbr);
+    }
+
+    #[test]
     fn default_randomisation_is_left_out_of_the_serialised_scene() {
         let plain = SceneSpec::default().to_toml_string().expect("toml");
         assert!(!plain.contains("randomisation"), "{plain}");
