@@ -134,8 +134,8 @@ SHARDS=3
 SIZE=160x120
 
 # job_state JOBID TASK: the state of one array task (PENDING, RUNNING, COMPLETED, ...).
-job_state() { scontrol show job "$1_$2" 2>/dev/null | sed -n 's/.*JobState=\([A-Z_]*\).*/\1/p' | head -n 1; }
-restarts() { scontrol show job "$1_$2" 2>/dev/null | sed -n 's/.*Restarts=\([0-9]*\).*/\1/p' | head -n 1; }
+job_state() { { scontrol show job "$1_$2" 2>/dev/null || true; } | sed -n 's/.*JobState=\([A-Z_]*\).*/\1/p' | head -n 1; }
+restarts() { { scontrol show job "$1_$2" 2>/dev/null || true; } | sed -n 's/.*Restarts=\([0-9]*\).*/\1/p' | head -n 1; }
 
 # run_array NAME EXTRA_ARGS DONE_COUNT: submits the array script (3 tasks, array 1-3 so that
 # SLURM_ARRAY_TASK_MIN matters), requeues task 2 once DONE_COUNT says it has written some of
@@ -199,7 +199,8 @@ run_array() {
 # How far a directory-layout shard is: its annotation lines.
 annotation_lines() { [ -f "$1/annotations.jsonl" ] && wc -l <"$1/annotations.jsonl" || echo 0; }
 # How far a webdataset shard is: its finished .tar files and the open one.
-tar_files() { find "$1" -maxdepth 1 -name 'samples-*.tar*' 2>/dev/null | wc -l; }
+# The task can be running before it has made its shard's folder: that counts as 0.
+tar_files() { [ -d "$1" ] || { echo 0; return; }; find "$1" -maxdepth 1 -name 'samples-*.tar*' | wc -l; }
 
 run_array directory "" annotation_lines
 run_array webdataset "--format webdataset --shard-size 2" tar_files
