@@ -5,7 +5,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context as _;
@@ -19,8 +19,8 @@ use crate::metrics::{
     ACC_RT_CURVE_STEPS, PAPER_SCALE_MED_ERR_F, PAPER_SCALE_MED_ERR_P, PAPER_SCALE_MED_ERR_R,
     PAPER_SCALE_MED_ERR_RT, PAPER_SCALE_MED_ERR_T, Table,
 };
-use crate::predictions::eval::{Missed, ModelPoints, ScoredObject, Unscored, evaluate};
-use crate::predictions::read_predictions;
+use crate::predictions::eval::{Evaluation, Missed, ModelPoints, ScoredObject, Unscored, evaluate};
+use crate::predictions::{PredictionLine, read_predictions};
 
 /// Exit code when some predictions could not be scored (the table is still printed).
 const EXIT_PARTIAL: u8 = 1;
@@ -105,17 +105,75 @@ impl ModelPoints for Models<'_> {
     }
 }
 
-/// Runs `synth eval`.
-pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
-    let dataset = Dataset::open(&args.gt).context("cannot read the ground truth")?;
+/// Predictions scored against a dataset: the evaluation, its table and the models scored with
+/// their 8 box corners (with the reason).
+pub struct Scored {
+    /// Every scored, unscored and missed object.
+    pub evaluation: Evaluation,
+    /// The paper's table.
+    pub table: Table,
+    /// Model ids scored with their box corners, and why.
+    pub fallbacks: BTreeMap<String, String>,
+}
+
+/// Scores prediction lines against the dataset at `gt`, as `synth eval` does.
+pub fn score(gt: &Path, lines: Vec<PredictionLine>) -> anyhow::Result<Scored> {
+    let dataset = Dataset::open(gt).context("cannot read the ground truth")?;
     let mut models = Models {
         dataset: &dataset,
         points: HashMap::new(),
         fallbacks: BTreeMap::new(),
     };
-    let lines = read_predictions(&args.pred)?.collect::<Result<Vec<_>, _>>()?;
     let evaluation = evaluate(dataset.images(), lines, &mut models);
     let table = evaluation.table();
+    Ok(Scored {
+        evaluation,
+        table,
+        fallbacks: models.fallbacks,
+    })
+}
+
+/// The `--json` report of `scored`: `gt` and `predictions` as it names them.
+pub fn report_json(
+    scored: &Scored,
+    gt: &Path,
+    predictions: &str,
+    curve_steps: usize,
+) -> anyhow::Result<String> {
+    let Scored {
+        evaluation,
+        table,
+        fallbacks,
+    } = scored;
+    let report = Report {
+        ground_truth: gt.display().to_string(),
+        predictions: predictions.to_owned(),
+        table,
+        paper_scale_factors: ScaleFactors {
+            med_err_r_deg: PAPER_SCALE_MED_ERR_R,
+            med_err_t: PAPER_SCALE_MED_ERR_T,
+            med_err_rt: PAPER_SCALE_MED_ERR_RT,
+            med_err_f: PAPER_SCALE_MED_ERR_F,
+            med_err_p: PAPER_SCALE_MED_ERR_P,
+        },
+        acc_rt_curves: evaluation.acc_rt_curves(curve_steps),
+        objects: &evaluation.objects,
+        unscored: &evaluation.unscored,
+        missed: &evaluation.missed,
+        model_fallbacks: fallbacks.keys().cloned().collect(),
+    };
+    Ok(serde_json::to_string_pretty(&report).context("cannot encode the JSON report")? + "\n")
+}
+
+/// Runs `synth eval`.
+pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
+    let lines = read_predictions(&args.pred)?.collect::<Result<Vec<_>, _>>()?;
+    let scored = score(&args.gt, lines)?;
+    let Scored {
+        evaluation,
+        table,
+        fallbacks,
+    } = &scored;
     if !args.quiet.quiet {
         print(format_args!(
             "{}scored {} objects; {} predictions not scored; {} ground-truth objects without a \
@@ -143,7 +201,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         );
     }
     if !args.quiet.quiet {
-        for (id, reason) in &models.fallbacks {
+        for (id, reason) in fallbacks {
             eprintln!("synth eval: model {id}: scored with its 8 box corners ({reason})");
         }
     }
@@ -153,26 +211,13 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &args.json {
-        let report = Report {
-            ground_truth: args.gt.display().to_string(),
-            predictions: args.pred.display().to_string(),
-            table: &table,
-            paper_scale_factors: ScaleFactors {
-                med_err_r_deg: PAPER_SCALE_MED_ERR_R,
-                med_err_t: PAPER_SCALE_MED_ERR_T,
-                med_err_rt: PAPER_SCALE_MED_ERR_RT,
-                med_err_f: PAPER_SCALE_MED_ERR_F,
-                med_err_p: PAPER_SCALE_MED_ERR_P,
-            },
-            acc_rt_curves: evaluation.acc_rt_curves(args.curve_steps),
-            objects: &evaluation.objects,
-            unscored: &evaluation.unscored,
-            missed: &evaluation.missed,
-            model_fallbacks: models.fallbacks.keys().cloned().collect(),
-        };
-        let text =
-            serde_json::to_string_pretty(&report).context("cannot encode the JSON report")?;
-        fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+        let text = report_json(
+            &scored,
+            &args.gt,
+            &args.pred.display().to_string(),
+            args.curve_steps,
+        )?;
+        fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(if evaluation.unscored.is_empty() {
         ExitCode::SUCCESS

@@ -546,6 +546,30 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
     })
 }
 
+/// Checks the flags of a new run as `synth generate` does (the scene file read and validated,
+/// the flags parsed), without loading models or photos and without touching `--out`.
+pub fn check(args: &GenerateArgs) -> anyhow::Result<()> {
+    plan(args).map(|_| ())
+}
+
+/// The configuration `synth generate` runs with these flags, its model library and background
+/// photos loaded, for callers that render samples in memory: the same checks and messages,
+/// but `--out` is neither checked nor touched.
+pub fn configure(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
+    let Plan {
+        mut config,
+        library,
+        backgrounds,
+    } = plan(args)?;
+    if let Some(spec) = &library {
+        load_library(&mut config, spec)?;
+    }
+    if let Some(dir) = &backgrounds {
+        load_backgrounds(&mut config, dir)?;
+    }
+    Ok(config)
+}
+
 /// Loads the library `spec` names into `config`; prints one line per bad file skipped.
 pub fn load_library(config: &mut GenerateConfig, spec: &LibrarySpec) -> anyhow::Result<()> {
     let library = RunLibrary::load(spec, config.model_cache_bytes)

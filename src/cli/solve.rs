@@ -65,7 +65,7 @@ pub struct SolveArgs {
 }
 
 /// The solve options the flags ask for.
-fn options(args: &SolveArgs) -> anyhow::Result<SolveOptions> {
+pub fn options(args: &SolveArgs) -> anyhow::Result<SolveOptions> {
     let scale_px = args.loss_scale_px;
     let Some(loss) = args.loss.loss(scale_px, args.robust_form.into()) else {
         bail!("--loss-scale-px must be a positive number of pixels, got {scale_px}");

@@ -15,6 +15,7 @@ mod fingerprint;
 mod model_cache;
 mod model_library;
 mod model_sampler;
+mod on_demand;
 mod process;
 mod resume;
 
@@ -29,6 +30,7 @@ pub use model_sampler::{
     ModelSampler, ModelWeights, WeightLine, WeightsError, draw_model_index, read_weights_file,
 };
 pub mod sample;
+pub use on_demand::SampleGenerator;
 pub use process::{peak_rss_bytes, process_cpu_time};
 
 use rand::RngExt as _;
@@ -565,15 +567,8 @@ pub fn generate_into<S: SampleSink>(
     )
 }
 
-fn run<S: SampleSink>(
-    config: &GenerateConfig,
-    sink: &mut S,
-    progress: &(dyn Fn(u64) + Sync),
-    cancel: &AtomicBool,
-    start: Instant,
-    cpu_at_start: Option<Duration>,
-) -> Result<GenerateSummary, GenerateError> {
-    let range = config.range();
+/// Opens the renderer of a run: `config.backend` with the scene's `[render]` options.
+fn open_renderer(config: &GenerateConfig) -> Result<Renderer, GenerateError> {
     let render = config.scene.render();
     let options = crate::render::RenderOptions {
         antialias_samples: render.antialias,
@@ -584,7 +579,19 @@ fn run<S: SampleSink>(
             crate::scene::ShadingModel::Pbr => crate::render::Shading::Pbr,
         },
     };
-    let mut renderer = Renderer::with_options(config.backend, options)?;
+    Ok(Renderer::with_options(config.backend, options)?)
+}
+
+fn run<S: SampleSink>(
+    config: &GenerateConfig,
+    sink: &mut S,
+    progress: &(dyn Fn(u64) + Sync),
+    cancel: &AtomicBool,
+    start: Instant,
+    cpu_at_start: Option<Duration>,
+) -> Result<GenerateSummary, GenerateError> {
+    let range = config.range();
+    let mut renderer = open_renderer(config)?;
     let adapter = renderer.adapter().to_string();
     let resumed = sink.begin(&RunStart {
         config,
