@@ -1,6 +1,6 @@
-"""The Python loader (python/synth_dataset) yields arrays that agree with the files as other
-readers see them and with the annotations' geometry; its torch Dataset is tested where torch is
-installed (it is too large for CI)."""
+"""The Python loader (synth.dataset in python/, imported here by its former name
+synth_dataset) yields arrays that agree with the files as other readers see them and with the
+annotations' geometry; its torch Dataset is tested where torch is installed (CI installs it)."""
 
 import json
 import os
@@ -14,9 +14,13 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "python"))
-
-import synth_dataset  # noqa: E402
+try:
+    # The installed package (pip install ./python), through its old name.
+    import synth_dataset  # noqa: E402
+except ImportError:
+    # The reader is plain Python: without the package, read it from the source tree.
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "python"))
+    import synth_dataset  # noqa: E402
 
 # The location field reprojected onto pixel centres (px).
 LF_TOLERANCE_PX = 0.01
