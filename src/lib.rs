@@ -23,7 +23,7 @@
 //! | [`dataset`] | 5 | the on-disk dataset: layout, annotations, manifest, the one reader, merge |
 //! | [`predictions`] | 6 | predictions and solutions files, Stage 2 over a file, matching them to the ground truth, the 28 x 28 location-field grid |
 //! | [`generate`] | 7 | rendering samples and handing them to a sample sink |
-//! | [`export`] | 7 | the dataset in the field's formats (COCO, Pix3D, BOP, NOCS), one file each |
+//! | [`export`] | 7 | the dataset in the field's formats (COCO, Pix3D, BOP, NOCS) and a sample's scene as glTF, one file each |
 //! | [`verify`] | 7 | geometric self-checks of a written sample |
 //! | [`simulate`] | 7 | simulated Stage 1, the experiment runner, reports and plots |
 //! | [`check`] | 8 | `synth check`: the whole dataset and every sample verified |

@@ -32,6 +32,8 @@ pub enum Stream {
     DrawKey = 0x4452_4157,
     /// A sample's camera response (`[sensor]`): exposure, white balance, vignetting, JPEG.
     Sensor = 0x5345_4e53,
+    /// A sample's distractors (`[distractors]`): their count, models and placement.
+    Distractors = 0x4453_5452,
 }
 
 /// SplitMix64's finaliser: a bijective 64-bit mix with full avalanche.

@@ -35,7 +35,7 @@ pub struct SampleCheck {
     pub bbox_mismatches: Vec<u32>,
     /// Objects whose `px_count_visib` differs from their mask's pixel count.
     pub count_mismatches: Vec<u32>,
-    /// Mask pixels whose id names no annotated object.
+    /// Mask pixels whose id names no annotated object or distractor.
     pub unknown_mask_px: u64,
 }
 
@@ -105,10 +105,17 @@ pub fn check_loaded(annotation: &ImageAnnotation, files: &SampleFiles) -> Sample
         .max((annotation.f_px - intrinsics.f_px).abs())
         .max((annotation.f_mm - intrinsics.f_mm()).abs());
 
+    // Distractor pixels are checked against the distractor's pose like a target's.
     let poses: Vec<(u32, Pose)> = annotation
         .objects
         .iter()
         .map(|o| (o.instance_id, o.pose()))
+        .chain(
+            annotation
+                .distractors
+                .iter()
+                .map(|d| (d.instance_id, d.pose())),
+        )
         .collect();
     for (i, (&id, p)) in ids.iter().zip(points).enumerate() {
         if id == 0 {
@@ -169,6 +176,24 @@ pub fn check_loaded(annotation: &ImageAnnotation, files: &SampleFiles) -> Sample
         let count = ids.iter().filter(|&&id| id == object.instance_id).count() as u64;
         if count != object.px_count_visib {
             check.count_mismatches.push(object.instance_id);
+        }
+    }
+    for distractor in &annotation.distractors {
+        let r = distractor.pose().rotation.into_inner();
+        let ortho = (r.transpose() * r - Matrix3::identity()).abs().max();
+        check.rotation_orthonormality_max = check
+            .rotation_orthonormality_max
+            .max(ortho)
+            .max((r.determinant() - 1.0).abs());
+        if visible_box(ids, w, distractor.instance_id) != distractor.bbox_visible {
+            check.bbox_mismatches.push(distractor.instance_id);
+        }
+        let count = ids
+            .iter()
+            .filter(|&&id| id == distractor.instance_id)
+            .count() as u64;
+        if count != distractor.px_count_visib {
+            check.count_mismatches.push(distractor.instance_id);
         }
     }
     check

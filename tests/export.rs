@@ -198,6 +198,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
             k: k.k_rows(),
             seed: image_id as u64,
             objects: annotations,
+            distractors: Vec::new(),
             randomisation: None,
             environment: None,
         };

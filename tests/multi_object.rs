@@ -237,6 +237,7 @@ fn a_near_object_occludes_a_far_one() {
             frame: &both,
             background_rgb: &background,
             objects: &objects,
+            distractors: &[],
         },
         &SamplePaths::of(0),
     )

@@ -93,6 +93,7 @@ fn image_annotation(image_id: u64, k: &Intrinsics, objects: &[GtObject]) -> Imag
         k: k.k_rows(),
         seed: image_id,
         objects: objects.iter().map(|o| o.annotation.clone()).collect(),
+        distractors: Vec::new(),
         randomisation: None,
         environment: None,
     }

@@ -576,6 +576,35 @@ pub fn check_one(
 
 fn check_visibility(annotation: &ImageAnnotation, occluded_below: f64, v: &mut Verdict<'_>) {
     let (w, h) = (annotation.width, annotation.height);
+    for d in &annotation.distractors {
+        let id = d.instance_id;
+        if !d.distractor {
+            v.fail(format!("distractor {id}: distractor is false"));
+        }
+        if annotation.objects.iter().any(|o| o.instance_id == id) {
+            v.fail(format!(
+                "distractor {id}: an object has the same instance_id"
+            ));
+        }
+        if d.px_count_visib > d.px_count_all {
+            v.fail(format!(
+                "distractor {id}: px_count_visib {} exceeds px_count_all {}",
+                d.px_count_visib, d.px_count_all
+            ));
+        }
+        let fract = if d.px_count_all > 0 {
+            d.px_count_visib as f64 / d.px_count_all as f64
+        } else {
+            0.0
+        };
+        let deviation = (d.visib_fract - fract).abs();
+        if deviation.is_nan() || deviation > VISIB_FRACT_TOLERANCE {
+            v.fail(format!(
+                "distractor {id}: visib_fract {} is not px_count_visib / px_count_all = {fract}",
+                d.visib_fract
+            ));
+        }
+    }
     for o in &annotation.objects {
         let id = o.instance_id;
         if o.px_count_visib > o.px_count_all {

@@ -15,6 +15,7 @@ pub mod generate;
 pub mod merge;
 pub mod models;
 pub mod preview;
+pub mod scene;
 pub mod simulate;
 pub mod solve;
 
@@ -45,6 +46,8 @@ pub enum Command {
     Export(export::ExportArgs),
     /// Draw a contact sheet of a dataset's samples with their annotations.
     Preview(preview::PreviewArgs),
+    /// Write one sample's scene (camera, models, room, light) as glTF for Blender or a viewer.
+    Scene(scene::SceneArgs),
     /// Verify every sample of a dataset, Stage 2 from its own ground truth included.
     Check(check::CheckArgs),
     /// Simulated Stage 1 (a noise preset), Stage 2 and the paper's metrics table.
@@ -83,6 +86,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Eval(args) => eval::run(args),
         Command::Export(args) => export::run(args),
         Command::Preview(args) => preview::run(args),
+        Command::Scene(args) => scene::run(args),
         Command::Check(args) => check::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Ablate(args) => ablate::run(args),

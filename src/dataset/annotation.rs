@@ -72,6 +72,53 @@ pub struct ObjectAnnotation {
     pub albedo_scale: Option<[f64; 3]>,
 }
 
+/// One distractor in an image (`[distractors]`): clutter rendered into every output like a
+/// target (its own value in the mask, its own object coordinates in the location field, its
+/// depth), but not a target: no box corners, no 19-vector, not in `objects`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DistractorAnnotation {
+    /// Its value in the instance mask: above every target's `instance_id`.
+    pub instance_id: u32,
+    /// Always true: tells a distractor record from a target's where both are mixed.
+    pub distractor: bool,
+    /// `procedural` (another category's procedural model) or `primitive`.
+    pub kind: String,
+    /// The category of a procedural distractor; absent for primitives.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub category: Option<Category>,
+    /// The shape of a primitive (`box`, `cylinder`, `sphere`); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shape: Option<String>,
+    /// The model: `{id, source}`, e.g. `{car-0003, procedural}`, `{box-0012, primitive}`. Not
+    /// written to `models/`: rebuilt from the run seed and the scene (`synth scene export`).
+    pub model: ModelRef,
+    /// Rotation, object to camera, as three rows.
+    #[serde(rename = "R")]
+    pub rotation: [[f64; 3]; 3],
+    /// Translation in metres: its box centre in camera coordinates.
+    pub t: [f64; 3],
+    /// Its 3D box dimensions `(dx, dy, dz)` in metres.
+    pub dims: [f64; 3],
+    /// Whether it was placed between the camera and the targets.
+    pub in_front: bool,
+    /// The visible 2D box from the instance mask; `null` when no pixel is visible.
+    pub bbox_visible: Option<Box2>,
+    /// Pixels of the distractor rendered alone, inside the image.
+    pub px_count_all: u64,
+    /// Pixels of the distractor in the instance mask.
+    pub px_count_visib: u64,
+    /// `px_count_visib / px_count_all`; 0 when `px_count_all` is 0.
+    pub visib_fract: f64,
+}
+
+impl DistractorAnnotation {
+    /// The pose (`camera_from_object`) the record holds; `R` is taken as written.
+    pub fn pose(&self) -> Pose {
+        let m = Matrix3::from_fn(|r, c| self.rotation[r][c]);
+        Pose::new(Rotation3::from_matrix_unchecked(m), Vector3::from(self.t))
+    }
+}
+
 /// What domain randomisation did to an image's RGB (never to its location field, mask or
 /// depth). Each field is absent when its effect was not used.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -134,6 +181,9 @@ pub struct ImageAnnotation {
     pub seed: u64,
     /// The objects in the image, by `instance_id`.
     pub objects: Vec<ObjectAnnotation>,
+    /// The distractors in the image (`[distractors]`), by `instance_id`; absent when none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub distractors: Vec<DistractorAnnotation>,
     /// What domain randomisation changed in the RGB image; absent when nothing.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub randomisation: Option<RandomisationRecord>,

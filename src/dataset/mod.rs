@@ -29,7 +29,9 @@ use std::fs;
 use std::io::{BufRead as _, BufReader};
 use std::path::{Path, PathBuf};
 
-pub use annotation::{ImageAnnotation, ModelRef, ObjectAnnotation, RandomisationRecord};
+pub use annotation::{
+    DistractorAnnotation, ImageAnnotation, ModelRef, ObjectAnnotation, RandomisationRecord,
+};
 pub use paths::{UnsafePath, resolve_inside};
 pub use reader::{
     DEPTH_CHANNEL, Dataset, DatasetModel, InstanceMask, SampleFile, SampleFiles, read_depth_exr,

@@ -430,6 +430,7 @@ pub(crate) mod tests {
             k: [[f_px, 0.0, 10.0], [0.0, f_px, 5.0], [0.0, 0.0, 1.0]],
             seed: 0,
             objects: vec![object],
+            distractors: Vec::new(),
             randomisation: None,
             environment: None,
         };

@@ -20,6 +20,7 @@ pub mod pix3d;
 pub mod ply;
 pub mod raster;
 pub mod rle;
+pub mod scene;
 
 use std::fs;
 use std::path::{Path, PathBuf};

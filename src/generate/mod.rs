@@ -10,6 +10,7 @@
 //! ([`GenerateConfig::draw_key`]).
 
 mod backgrounds;
+pub mod distractors;
 pub mod effects;
 mod fingerprint;
 mod model_cache;
@@ -61,8 +62,8 @@ use crate::scene::layout::{compose, layout_on_ground};
 use crate::scene::{Environment, SampledRandomisation, SampledView, SceneSpec, sky_background};
 use crate::seed::{SynthRng, rng_from_seed, sample_seed};
 use sample::{
-    OCCLUDED_BELOW_VISIB_FRACT, PlacedObject, SampleError, SampleInput, SampleRandomisation,
-    assemble_sample,
+    OCCLUDED_BELOW_VISIB_FRACT, PlacedDistractor, PlacedObject, SampleError, SampleInput,
+    SampleRandomisation, assemble_sample,
 };
 mod sink;
 mod webdataset_sink;
@@ -71,6 +72,8 @@ pub use webdataset_sink::{WebdatasetReceipt, WebdatasetSink};
 
 /// Directories a dataset root holds.
 pub use crate::dataset::SAMPLE_DIRS as DATASET_DIRS;
+/// The distractor models' cache gets this fraction (1 / share) of `model_cache_bytes` on top.
+const DISTRACTOR_CACHE_SHARE: u64 = 4;
 /// How many times a sample redraws its view when a box corner falls behind the camera.
 pub const MAX_VIEW_ATTEMPTS: u32 = 64;
 /// Frames queued between the renderer and the encoders, per encoder thread.
@@ -402,6 +405,7 @@ struct Job {
     view: SampledView,
     frame: crate::render::RenderedFrame,
     objects: Vec<PlacedObject>,
+    distractors: Vec<PlacedDistractor>,
     randomisation: SampledRandomisation,
     environment: Option<Environment>,
 }
@@ -627,6 +631,8 @@ fn run<S: SampleSink>(
         .sampler(config.scene.objects().procedural_models);
 
     let mut pool = model_cache::ModelCache::new(config.model_cache_bytes);
+    let mut distractor_pool =
+        distractors::DistractorCache::new(config.model_cache_bytes / DISTRACTOR_CACHE_SHARE);
     let stop = AtomicBool::new(false);
     let first_error: Mutex<Option<(u64, GenerateError)>> = Mutex::new(None);
     let record_error = |image_id: u64, error: GenerateError| {
@@ -700,7 +706,8 @@ fn run<S: SampleSink>(
             if stop.load(Ordering::SeqCst) || cancel.load(Ordering::SeqCst) {
                 break;
             }
-            match render_sample(config, &mut renderer, &mut pool, image_id, &sampler, sink) {
+            let pools = (&mut pool, &mut distractor_pool);
+            match render_sample(config, &mut renderer, pools, image_id, &sampler, sink) {
                 Ok((job, render, readback)) => {
                     render_time += render;
                     readback_time += readback;
@@ -829,6 +836,21 @@ fn split_model_key(config: &GenerateConfig, key: u64) -> (Category, u64) {
     (category, index)
 }
 
+/// The dataset model id of target model `key` (see [`draw_scene`]): the procedural model's id,
+/// or the library model's; `None` when the library has no such model.
+pub fn target_model_id(config: &GenerateConfig, key: u64) -> Option<String> {
+    match config.models.library() {
+        None => {
+            let (category, index) = split_model_key(config, key);
+            Some(crate::procedural::model_id(category, index))
+        }
+        Some(library) => library
+            .infos()
+            .nth(usize::try_from(key).ok()?)
+            .map(|info| info.id.clone()),
+    }
+}
+
 /// The model key of a procedural model id of one of the scene's `[objects.mix]` categories.
 fn mixed_model_key(config: &GenerateConfig, id: &str) -> Option<u64> {
     if config.models.library().is_some() {
@@ -867,22 +889,57 @@ fn draw_category(config: &GenerateConfig, rng: &mut SynthRng) -> Category {
     weights.last().map_or(objects.category, |&(c, _)| c)
 }
 
-/// Draws sample `image_id`'s objects, their layout and the view, and renders it.
+/// Where a sample's models come from while its scene is drawn: the run's caches (rendering) or
+/// a written dataset (`synth scene export`).
+pub trait SceneModels {
+    /// Target model `key` (see [`model_key`]): its record, category, mesh and box dimensions.
+    fn target(
+        &mut self,
+        key: u64,
+    ) -> Result<(ModelRef, Category, Arc<Mesh>, nalgebra::Vector3<f64>), GenerateError>;
+    /// A distractor's mesh.
+    fn distractor(
+        &mut self,
+        model: crate::procedural::primitive::DistractorModel,
+    ) -> Result<Arc<Mesh>, GenerateError>;
+}
+
+/// Everything sample `image_id` draws before it is rendered: its objects with their poses, the
+/// view, the randomisation, the distractors and the environment.
+#[derive(Clone, Debug)]
+pub struct DrawnScene {
+    /// The sample's seed.
+    pub seed: u64,
+    /// The model keys of its objects, in instance order.
+    pub keys: Vec<u64>,
+    /// The view of the objects' group (`view.pose` is `camera_from_group`).
+    pub view: SampledView,
+    /// The objects (targets), in instance order.
+    pub objects: Vec<PlacedObject>,
+    /// The distractors, in instance order after the objects.
+    pub distractors: Vec<distractors::DrawnDistractor>,
+    /// The randomisation draws.
+    pub randomisation: SampledRandomisation,
+    /// The room or street, if any.
+    pub environment: Option<Environment>,
+}
+
+/// Draws sample `image_id`'s scene, its models from `models`, and nothing else.
 ///
 /// Draw order: the object count (only when `objects.min < objects.max`), per object its
 /// category (only when `[objects.mix]` is set) and its model index, the ground-plane layout (only for two or more objects; see
 /// [`crate::scene::layout`]), then the view of the group's box, then the `[randomisation]`
-/// draws (a fixed number; see [`crate::scene::RandomisationSpec::sample`]). One object is its
-/// own group, so a one-object scene draws exactly the model index, the view and the
-/// randomisation.
-fn render_sample(
+/// draws (a fixed number; see [`crate::scene::RandomisationSpec::sample`]), then the
+/// environment. One object is its own group, so a one-object scene draws exactly the model
+/// index, the view and the randomisation. Distractors draw from a stream of their own
+/// ([`distractors`]), after the view. `photo_count` is the number of background photos.
+pub fn draw_scene(
     config: &GenerateConfig,
-    renderer: &mut Renderer,
-    pool: &mut model_cache::ModelCache,
     image_id: u64,
     sampler: &ModelSampler,
-    sink: &impl SampleSink,
-) -> Result<(Job, Duration, Duration), GenerateError> {
+    photo_count: usize,
+    models: &mut dyn SceneModels,
+) -> Result<DrawnScene, GenerateError> {
     let seed = sample_seed(config.seed, config.draw_key(), image_id);
     let mut rng = rng_from_seed(seed);
     let count = draw_object_count(config, &mut rng);
@@ -892,22 +949,12 @@ fn render_sample(
             model_key(config, category, sampler.draw(&mut rng) as u64)
         })
         .collect();
-    pool.begin_sample();
-    let mut models = Vec::with_capacity(keys.len());
+    let mut drawn = Vec::with_capacity(keys.len());
     let mut all_dims = Vec::with_capacity(keys.len());
     for &key in &keys {
-        let entry = pool.get(config, renderer, key, &|info, mesh| sink.model(info, mesh))?;
-        let model = ModelRef {
-            id: entry.info.id.clone(),
-            source: entry.info.source.clone(),
-        };
-        models.push((
-            model,
-            entry.info.category,
-            Arc::clone(&entry.mesh),
-            entry.handle,
-        ));
-        all_dims.push(nalgebra::Vector3::from(entry.info.dims));
+        let (model, category, mesh, dims) = models.target(key)?;
+        drawn.push((model, category, mesh));
+        all_dims.push(dims);
     }
     let layout = (all_dims.len() > 1).then(|| layout_on_ground(&mut rng, &all_dims));
     // A validated scene has `objects.min >= 1`: there is a first object.
@@ -937,36 +984,183 @@ fn render_sample(
         }
     }
     let (view, poses) = view.ok_or(GenerateError::NoValidView { image_id })?;
-    let photo_count = config.backgrounds.as_ref().map_or(0, |b| b.len());
     let randomisation = config
         .scene
         .randomisation()
-        .sample(&mut rng, photo_count, models.len());
-    let environment = Environment::sample(
+        .sample(&mut rng, photo_count, drawn.len());
+    let targets_in_group: Vec<(crate::camera::Pose, nalgebra::Vector3<f64>)> = match &layout {
+        None => vec![(
+            crate::camera::Pose::new(nalgebra::Rotation3::identity(), nalgebra::Vector3::zeros()),
+            all_dims[0],
+        )],
+        Some(l) => l
+            .group_from_object
+            .iter()
+            .copied()
+            .zip(all_dims.iter().copied())
+            .collect(),
+    };
+    let drawn_distractors = distractors::draw_distractors(
+        config,
+        &mut |model| models.distractor(model),
+        seed,
+        &targets_in_group,
+        &group_dims,
+        &view.pose,
+        drawn.len() as u32 + 1,
+    )?;
+    let distractor_corners: Vec<nalgebra::Vector3<f64>> = drawn_distractors
+        .iter()
+        .flat_map(|d| {
+            crate::geometry::box_corners(&d.placed.dims).map(|c| d.group_from_object.transform(&c))
+        })
+        .collect();
+    let environment = Environment::sample_around(
         config.scene.environment(),
         &mut rng,
         &view.pose,
         &group_dims,
+        &distractor_corners,
     );
-    let mut objects = Vec::with_capacity(models.len());
-    let mut instances = Vec::with_capacity(models.len());
-    for (k, (((model, category, mesh, handle), dims), pose)) in
-        models.into_iter().zip(all_dims).zip(poses).enumerate()
-    {
-        let instance_id = k as u32 + 1;
-        objects.push(PlacedObject {
-            instance_id,
-            category,
-            model,
-            mesh,
-            dims,
-            camera_from_object: pose,
-        });
-        let mut instance = ObjectInstance::new(handle, pose, instance_id);
+    let objects = drawn
+        .into_iter()
+        .zip(all_dims)
+        .zip(poses)
+        .enumerate()
+        .map(
+            |(k, (((model, category, mesh), dims), pose))| PlacedObject {
+                instance_id: k as u32 + 1,
+                category,
+                model,
+                mesh,
+                dims,
+                camera_from_object: pose,
+            },
+        )
+        .collect();
+    Ok(DrawnScene {
+        seed,
+        keys,
+        view,
+        objects,
+        distractors: drawn_distractors,
+        randomisation,
+        environment,
+    })
+}
+
+/// The run's caches as a [`SceneModels`]: models are built or loaded, written through the
+/// sink and uploaded on first use; their device handles are kept for the frame.
+struct CachedModels<'a, S: SampleSink> {
+    config: &'a GenerateConfig,
+    renderer: &'a mut Renderer,
+    pool: &'a mut model_cache::ModelCache,
+    distractor_pool: &'a mut distractors::DistractorCache,
+    sink: &'a S,
+    target_handles: Vec<crate::render::ModelHandle>,
+    distractor_handles: Vec<(
+        crate::procedural::primitive::DistractorModel,
+        crate::render::ModelHandle,
+    )>,
+}
+
+impl<S: SampleSink> SceneModels for CachedModels<'_, S> {
+    fn target(
+        &mut self,
+        key: u64,
+    ) -> Result<(ModelRef, Category, Arc<Mesh>, nalgebra::Vector3<f64>), GenerateError> {
+        let sink = self.sink;
+        let entry = self
+            .pool
+            .get(self.config, self.renderer, key, &|info, mesh| {
+                sink.model(info, mesh)
+            })?;
+        self.target_handles.push(entry.handle);
+        Ok((
+            ModelRef {
+                id: entry.info.id.clone(),
+                source: entry.info.source.clone(),
+            },
+            entry.info.category,
+            Arc::clone(&entry.mesh),
+            nalgebra::Vector3::from(entry.info.dims),
+        ))
+    }
+
+    fn distractor(
+        &mut self,
+        model: crate::procedural::primitive::DistractorModel,
+    ) -> Result<Arc<Mesh>, GenerateError> {
+        let (mesh, handle) = self
+            .distractor_pool
+            .get(self.config, self.renderer, model)?;
+        self.distractor_handles.push((model, handle));
+        Ok(mesh)
+    }
+}
+
+/// Draws sample `image_id`'s scene ([`draw_scene`]) and renders it.
+fn render_sample(
+    config: &GenerateConfig,
+    renderer: &mut Renderer,
+    (pool, distractor_pool): (
+        &mut model_cache::ModelCache,
+        &mut distractors::DistractorCache,
+    ),
+    image_id: u64,
+    sampler: &ModelSampler,
+    sink: &impl SampleSink,
+) -> Result<(Job, Duration, Duration), GenerateError> {
+    pool.begin_sample();
+    distractor_pool.begin_sample();
+    let photo_count = config.backgrounds.as_ref().map_or(0, |b| b.len());
+    let mut models = CachedModels {
+        config,
+        renderer,
+        pool,
+        distractor_pool,
+        sink,
+        target_handles: Vec::new(),
+        distractor_handles: Vec::new(),
+    };
+    let scene = draw_scene(config, image_id, sampler, photo_count, &mut models)?;
+    let CachedModels {
+        renderer,
+        target_handles,
+        distractor_handles,
+        ..
+    } = models;
+    let DrawnScene {
+        seed,
+        view,
+        objects,
+        distractors: drawn_distractors,
+        randomisation,
+        environment,
+        ..
+    } = scene;
+    let mut instances = Vec::with_capacity(objects.len() + drawn_distractors.len());
+    for (k, (object, handle)) in objects.iter().zip(target_handles).enumerate() {
+        let mut instance =
+            ObjectInstance::new(handle, object.camera_from_object, object.instance_id);
         if let Some(scale) = randomisation.albedo_scales[k] {
             instance.albedo_scale = scale.map(|s| s as f32);
         }
         instances.push(instance);
+    }
+    let mut placed_distractors = Vec::with_capacity(drawn_distractors.len());
+    for drawn in drawn_distractors {
+        let handle = distractor_handles
+            .iter()
+            .find(|(m, _)| *m == drawn.model)
+            .map(|&(_, h)| h)
+            .ok_or(GenerateError::EncoderLost)?;
+        instances.push(ObjectInstance::new(
+            handle,
+            drawn.placed.camera_from_object,
+            drawn.placed.instance_id,
+        ));
+        placed_distractors.push(drawn.placed);
     }
     let frame_spec = FrameSpec {
         intrinsics: view.intrinsics,
@@ -994,6 +1188,7 @@ fn render_sample(
             view,
             frame,
             objects,
+            distractors: placed_distractors,
             randomisation,
             environment,
         },
@@ -1049,6 +1244,7 @@ fn assemble_and_sink<S: SampleSink>(
             frame: &job.frame,
             background_rgb: background.as_raw(),
             objects: &job.objects,
+            distractors: &job.distractors,
         },
         &randomisation,
     )?;

@@ -10,7 +10,8 @@ use crate::category::Category;
 use crate::dataset::annotation::is_occluded;
 use crate::dataset::exr::{self, LfEncoding};
 use crate::dataset::{
-    DatasetError, ImageAnnotation, ModelRef, ObjectAnnotation, RandomisationRecord, png,
+    DatasetError, DistractorAnnotation, ImageAnnotation, ModelRef, ObjectAnnotation,
+    RandomisationRecord, png,
 };
 use crate::generate::effects::{apply_camera_response, blur_and_noise, jpeg_round_trip};
 use crate::geometry::{Box2, box_corners, project_box_corners, vector19};
@@ -36,6 +37,27 @@ pub struct PlacedObject {
     pub dims: Vector3<f64>,
     /// Object to camera.
     pub camera_from_object: Pose,
+}
+
+/// One distractor of a sample as it was placed (`[distractors]`).
+#[derive(Clone, Debug)]
+pub struct PlacedDistractor {
+    /// Its value in the instance mask, above every target's.
+    pub instance_id: u32,
+    /// `procedural` or `primitive`.
+    pub kind: &'static str,
+    /// The category of a procedural distractor.
+    pub category: Option<Category>,
+    /// The shape name of a primitive.
+    pub shape: Option<&'static str>,
+    /// Model id and source.
+    pub model: ModelRef,
+    /// The 3D box dimensions in metres.
+    pub dims: Vector3<f64>,
+    /// Object to camera.
+    pub camera_from_object: Pose,
+    /// Whether it was placed between the camera and the targets.
+    pub in_front: bool,
 }
 
 /// Relative paths of a sample's files inside the dataset root.
@@ -86,6 +108,8 @@ pub struct SampleInput<'a> {
     pub background_rgb: &'a [u8],
     /// The objects, in instance-id order.
     pub objects: &'a [PlacedObject],
+    /// The distractors, in instance-id order after the objects; empty without `[distractors]`.
+    pub distractors: &'a [PlacedDistractor],
 }
 
 /// What domain randomisation does to a sample besides its background: blur and noise on the
@@ -105,21 +129,88 @@ pub struct SampleRandomisation<'a> {
     pub sensor: SensorEffects,
 }
 
-/// Depth per pixel, exact from the location field and the pose of the pixel's object:
-/// `(R X + t).z` in f64, stored as f32; 0 on the background.
-pub fn depth_from_location_field(frame: &RenderedFrame, objects: &[PlacedObject]) -> Vec<f32> {
+/// Depth per pixel, exact from the location field and the pose of the pixel's object or
+/// distractor: `(R X + t).z` in f64, stored as f32; 0 on the background (and the environment).
+pub fn depth_from_location_field(
+    frame: &RenderedFrame,
+    objects: &[PlacedObject],
+    distractors: &[PlacedDistractor],
+) -> Vec<f32> {
+    let poses: Vec<(u32, &Pose)> = objects
+        .iter()
+        .map(|o| (o.instance_id, &o.camera_from_object))
+        .chain(
+            distractors
+                .iter()
+                .map(|d| (d.instance_id, &d.camera_from_object)),
+        )
+        .collect();
     frame
         .instance_ids
         .iter()
         .zip(&frame.points_in_object)
         .map(|(&id, p)| {
-            objects
+            poses
                 .iter()
-                .find(|o| o.instance_id == id && id != 0)
-                .map_or(0.0, |o| {
+                .find(|(k, _)| *k == id && id != 0)
+                .map_or(0.0, |(_, pose)| {
                     let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-                    o.camera_from_object.transform(&x).z as f32
+                    pose.transform(&x).z as f32
                 })
+        })
+        .collect()
+}
+
+/// Pixels of `instance_id` in the mask, its count rendered alone (`frame.px_count_all[slot]`,
+/// the mask count where the frame has none) and their ratio (0 when none is rendered).
+fn visibility(frame: &RenderedFrame, slot: usize, instance_id: u32) -> (u64, u64, f64) {
+    let px_count_visib = frame
+        .instance_ids
+        .iter()
+        .filter(|&&id| id == instance_id)
+        .count() as u64;
+    let px_count_all = frame
+        .px_count_all
+        .get(slot)
+        .copied()
+        .unwrap_or(px_count_visib);
+    let visib_fract = if px_count_all > 0 {
+        px_count_visib as f64 / px_count_all as f64
+    } else {
+        0.0
+    };
+    (px_count_visib, px_count_all, visib_fract)
+}
+
+/// The annotation records of a sample's distractors; `first_slot` is the first distractor's
+/// index among the frame's objects (the number of targets).
+pub fn annotate_distractors(
+    frame: &RenderedFrame,
+    distractors: &[PlacedDistractor],
+    first_slot: usize,
+) -> Vec<DistractorAnnotation> {
+    distractors
+        .iter()
+        .enumerate()
+        .map(|(k, d)| {
+            let (px_count_visib, px_count_all, visib_fract) =
+                visibility(frame, first_slot + k, d.instance_id);
+            DistractorAnnotation {
+                instance_id: d.instance_id,
+                distractor: true,
+                kind: d.kind.to_owned(),
+                category: d.category,
+                shape: d.shape.map(str::to_owned),
+                model: d.model.clone(),
+                rotation: d.camera_from_object.rotation_rows(),
+                t: d.camera_from_object.translation.into(),
+                dims: d.dims.into(),
+                in_front: d.in_front,
+                bbox_visible: visible_box(&frame.instance_ids, frame.width, d.instance_id),
+                px_count_all,
+                px_count_visib,
+                visib_fract,
+            }
         })
         .collect()
 }
@@ -170,6 +261,7 @@ pub fn annotate(
         intrinsics,
         frame,
         objects,
+        distractors,
         ..
     } = input;
     let mut annotations = Vec::with_capacity(objects.len());
@@ -182,17 +274,7 @@ pub fn annotate(
                 instance_id: object.instance_id,
             },
         )?;
-        let px_count_visib = frame
-            .instance_ids
-            .iter()
-            .filter(|&&id| id == object.instance_id)
-            .count() as u64;
-        let px_count_all = frame.px_count_all.get(k).copied().unwrap_or(px_count_visib);
-        let visib_fract = if px_count_all > 0 {
-            px_count_visib as f64 / px_count_all as f64
-        } else {
-            0.0
-        };
+        let (px_count_visib, px_count_all, visib_fract) = visibility(frame, k, object.instance_id);
         let bbox_amodal = amodal_box(intrinsics, pose, &object.mesh)
             .or_else(|| Box2::from_points(corners_2d))
             .unwrap_or(Box2::from([0.0; 4]));
@@ -229,6 +311,7 @@ pub fn annotate(
         k: intrinsics.k_rows(),
         seed: *seed,
         objects: annotations,
+        distractors: annotate_distractors(frame, distractors, objects.len()),
         randomisation: None,
         environment: None,
     })
@@ -304,7 +387,7 @@ pub fn assemble_sample(
             detail: e.to_string(),
         })?;
     }
-    let depth_m = depth_from_location_field(frame, input.objects);
+    let depth_m = depth_from_location_field(frame, input.objects, input.distractors);
     Ok(AssembledSample {
         annotation,
         rgb,

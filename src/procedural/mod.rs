@@ -15,6 +15,7 @@ pub mod materials;
 pub mod palette;
 pub mod params;
 pub mod parts;
+pub mod primitive;
 pub mod sofa;
 pub mod table;
 

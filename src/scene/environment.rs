@@ -149,6 +149,19 @@ impl Environment {
         camera_from_group: &Pose,
         group_dims: &Vector3<f64>,
     ) -> Option<Self> {
+        Self::sample_around(spec, rng, camera_from_group, group_dims, &[])
+    }
+
+    /// [`Environment::sample`] for a room that also holds `also_inside` (group-frame points,
+    /// e.g. the footprint corners of `[distractors]`): they join the group's footprint and the
+    /// camera in the box the walls keep their margins from. The draws are the same.
+    pub fn sample_around(
+        spec: &EnvironmentSpec,
+        rng: &mut (impl Rng + ?Sized),
+        camera_from_group: &Pose,
+        group_dims: &Vector3<f64>,
+        also_inside: &[Vector3<f64>],
+    ) -> Option<Self> {
         if spec.kind == EnvironmentKind::None {
             return None;
         }
@@ -174,6 +187,10 @@ impl Environment {
             EnvironmentKind::Room => {
                 let mut points = footprint.clone();
                 points.push(Vector2::new(camera.x, camera.z));
+                points.extend(also_inside.iter().map(|p| {
+                    let q = frame.environment_from_group(p);
+                    Vector2::new(q.x, q.z)
+                }));
                 let room = Bounds::of(&points).grown(margins);
                 build_room(
                     &mut builder,

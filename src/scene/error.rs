@@ -73,6 +73,14 @@ pub enum SceneError {
         /// Where the scene came from.
         origin: String,
     },
+    /// `[distractors]` cannot draw anything, or names a target category.
+    #[error("{origin}: distractors: {detail}")]
+    DistractorCategory {
+        /// Where the scene came from.
+        origin: String,
+        /// What is wrong, and the valid choices.
+        detail: String,
+    },
     /// No built-in preset has this name.
     #[error("unknown scene preset '{name}' (known: {known})")]
     UnknownPreset {

@@ -21,6 +21,19 @@
 //! ground to the tallest object. The group frame is centred on it (+y up, like every object
 //! frame), so [`crate::scene::SceneSpec::sample_view`] can view the group as if its box were one
 //! object, and `camera_from_object = camera_from_group * group_from_object` ([`compose`]).
+//!
+//! # Distractors
+//!
+//! [`place_distractors`] stands unannotated clutter on the same ground plane, each footprint at
+//! least [`FOOTPRINT_GAP_M`] from the targets' and from each other's (so no two 3D boxes
+//! intersect), every box corner at least [`MIN_DISTRACTOR_DEPTH_M`] in front of the camera
+//! (so the camera never stands inside one). A distractor drawn *in front* stands on the
+//! ground between the targets' centre and the point below the camera, at a fraction
+//! [`IN_FRONT_FRACTION`] of the way towards the camera, offset sideways by up to half the
+//! group's larger side, where it may occlude the targets; the others stand anywhere in the
+//! square reaching `spread` beyond the group's box. Each tries [`DISTRACTOR_TRIES`] draws of
+//! (yaw, position, [fraction]); one that never fits is left out, so an image may hold fewer
+//! distractors than drawn.
 
 use std::f64::consts::TAU;
 
@@ -40,6 +53,93 @@ pub const TRIES_PER_AREA: u32 = 32;
 pub const AREA_GROWTH: f64 = 1.25;
 /// How many times the square may widen for one object before it is put beside the others.
 pub const MAX_AREA_GROWTHS: u32 = 8;
+
+/// Tries of one distractor's yaw and position before it is left out.
+pub const DISTRACTOR_TRIES: u32 = 64;
+/// Every box corner of a distractor lies at least this far in front of the camera, metres.
+pub const MIN_DISTRACTOR_DEPTH_M: f64 = 0.1;
+/// Where an in-front distractor stands between the targets' centre (0) and the camera (1).
+pub const IN_FRONT_FRACTION: [f64; 2] = [0.25, 0.7];
+
+/// A distractor to place: its box and where it is to stand.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DistractorRequest {
+    /// Its 3D box dimensions, metres.
+    pub dims: Vector3<f64>,
+    /// Whether it is to stand between the camera and the targets.
+    pub in_front: bool,
+    /// How far beyond the group's box it may stand (ignored in front), metres.
+    pub spread_m: f64,
+}
+
+/// Lays out distractors around targets; see the module documentation. `targets` holds each
+/// target's `group_from_object` (a yaw about +y and a translation, as [`GroupLayout`] and the
+/// one-object identity give) and box dimensions, `group_dims` the targets' group box and
+/// `camera_from_group` the view. Returns per request its `group_from_object`, or `None` when
+/// it did not fit.
+pub fn place_distractors(
+    rng: &mut impl Rng,
+    targets: &[(Pose, Vector3<f64>)],
+    group_dims: &Vector3<f64>,
+    camera_from_group: &Pose,
+    requests: &[DistractorRequest],
+) -> Vec<Option<Pose>> {
+    let mut placed: Vec<Footprint> = targets
+        .iter()
+        .map(|(g, d)| {
+            let m = g.rotation.matrix();
+            let yaw_rad = m[(0, 2)].atan2(m[(0, 0)]);
+            Footprint::new(Vector2::new(g.translation.x, g.translation.z), yaw_rad, d)
+        })
+        .collect();
+    let camera = -(camera_from_group.rotation.inverse() * camera_from_group.translation);
+    let towards_camera = Vector2::new(camera.x, camera.z);
+    let sideways = Vector2::new(-towards_camera.y, towards_camera.x)
+        .try_normalize(1e-12)
+        .unwrap_or_else(|| Vector2::new(1.0, 0.0));
+    let half_group_m = group_dims.x.max(group_dims.z) / 2.0;
+    let floor_y = -group_dims.y / 2.0;
+    let mut out = Vec::with_capacity(requests.len());
+    for request in requests {
+        let mut found = None;
+        for _ in 0..DISTRACTOR_TRIES {
+            let yaw_rad = TAU * unit(rng);
+            let (a, b) = (unit(rng), unit(rng));
+            let centre = if request.in_front {
+                let fraction =
+                    IN_FRONT_FRACTION[0] + (IN_FRONT_FRACTION[1] - IN_FRONT_FRACTION[0]) * a;
+                towards_camera * fraction + sideways * (half_group_m * (2.0 * b - 1.0))
+            } else {
+                let half_m = half_group_m + request.spread_m;
+                Vector2::new(half_m * (2.0 * a - 1.0), half_m * (2.0 * b - 1.0))
+            };
+            let candidate = Footprint::new(centre, yaw_rad, &request.dims);
+            if placed
+                .iter()
+                .any(|p| p.gap_to(&candidate) < FOOTPRINT_GAP_M)
+            {
+                continue;
+            }
+            let group_from_object = Pose::new(
+                Rotation3::from_axis_angle(&Vector3::y_axis(), yaw_rad),
+                Vector3::new(centre.x, floor_y + request.dims.y / 2.0, centre.y),
+            );
+            let camera_from_object = compose(camera_from_group, &group_from_object);
+            let in_view = crate::geometry::box_corners(&request.dims)
+                .iter()
+                .all(|c| camera_from_object.transform(c).z >= MIN_DISTRACTOR_DEPTH_M);
+            if in_view {
+                found = Some((candidate, group_from_object));
+                break;
+            }
+        }
+        out.push(found.map(|(footprint, pose)| {
+            placed.push(footprint);
+            pose
+        }));
+    }
+    out
+}
 
 /// Objects laid out on the ground, and the group's box.
 #[derive(Clone, Debug, PartialEq)]

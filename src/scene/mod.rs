@@ -46,7 +46,7 @@ pub use sample::{
     DRAWS_PER_VIEW, Light, SampledView, centred_rotation, pose_through_pixel, view_direction,
 };
 pub use spec::{
-    BackgroundSpec, CameraSpec, CategoryMix, EnvironmentKind, EnvironmentSpec, ImageSpec,
-    LightingSpec, ObjectsSpec, PoseSpec, RandomisationSpec, RenderSpec, SceneSpec, SensorSpec,
-    ShadingModel,
+    BackgroundSpec, CameraSpec, CategoryMix, DistractorsSpec, EnvironmentKind, EnvironmentSpec,
+    ImageSpec, LightingSpec, ObjectsSpec, PoseSpec, RandomisationSpec, RenderSpec, SceneSpec,
+    SensorSpec, ShadingModel,
 };

@@ -41,6 +41,10 @@ pub struct SceneSpec {
     /// `randomisation`.
     #[serde(skip_serializing_if = "SensorSpec::is_default")]
     pub(super) sensor: SensorSpec,
+    /// Left out of the serialised scene while every key is at its default (no distractors),
+    /// like `randomisation`.
+    #[serde(skip_serializing_if = "DistractorsSpec::is_default")]
+    pub(super) distractors: DistractorsSpec,
 }
 
 /// `[image]`: the size of the rendered images.
@@ -451,7 +455,87 @@ impl SensorSpec {
     }
 }
 
+/// `[distractors]`: unannotated clutter placed around (and in front of) the targets, drawn per
+/// sample from a stream of its own (`synth::seed::Stream::Distractors`), so that it leaves
+/// every other draw alone. None by default (`min = max = 0`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DistractorsSpec {
+    /// The fewest distractors per image.
+    pub min: u32,
+    /// The most distractors per image; each sample draws its count uniformly from `min..=max`.
+    pub max: u32,
+    /// Relative weight of procedural models of `categories`.
+    pub procedural: f64,
+    /// Relative weight of primitives (box, cylinder, sphere).
+    pub primitives: f64,
+    /// The categories procedural distractors are drawn from; empty (the default): every
+    /// category the targets are not drawn from. A target category is refused.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub categories: Vec<Category>,
+    /// Longest side of a primitive, metres (each primitive of the pool draws its own).
+    pub primitive_size_m: Interval,
+    /// Probability that a distractor stands between the camera and the targets, so that it
+    /// may occlude them.
+    pub in_front_probability: f64,
+    /// How far beyond the targets' footprints the other distractors may stand, metres.
+    pub spread_m: Interval,
+}
+
+impl Default for DistractorsSpec {
+    fn default() -> Self {
+        Self {
+            min: 0,
+            max: 0,
+            procedural: 1.0,
+            primitives: 1.0,
+            categories: Vec::new(),
+            primitive_size_m: Interval::new(0.15, 0.6),
+            in_front_probability: 0.3,
+            spread_m: Interval::new(0.2, 1.5),
+        }
+    }
+}
+
+impl DistractorsSpec {
+    /// Whether every key holds its default.
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The categories procedural distractors of a scene whose targets are drawn from
+    /// `targets` come from, in [`Category::ALL`] order.
+    pub fn categories_for(&self, targets: &[Category]) -> Vec<Category> {
+        Category::ALL
+            .into_iter()
+            .filter(|c| {
+                if self.categories.is_empty() {
+                    !targets.contains(c)
+                } else {
+                    self.categories.contains(c)
+                }
+            })
+            .collect()
+    }
+}
+
 impl SceneSpec {
+    /// `[distractors]`.
+    pub fn distractors(&self) -> &DistractorsSpec {
+        &self.distractors
+    }
+
+    /// The categories the scene's targets are drawn from (`objects.category` and every
+    /// category of positive weight in `[objects.mix]`).
+    pub fn target_categories(&self) -> Vec<Category> {
+        self.objects
+            .mix
+            .weights(self.objects.category)
+            .into_iter()
+            .map(|(c, _)| c)
+            .collect()
+    }
+
     /// `[sensor]`.
     pub fn sensor(&self) -> &SensorSpec {
         &self.sensor

@@ -68,6 +68,16 @@ pub const WHITE_BALANCE_JITTER: Interval = Interval::new(0.0, 0.5);
 pub const VIGNETTING: Interval = Interval::new(0.0, 0.9);
 /// Allowed `sensor.jpeg_quality` bounds.
 pub const JPEG_QUALITY: Interval = Interval::new(1.0, 100.0);
+/// The most distractors one image may hold (each is rendered once more alone, like a target).
+pub const MAX_DISTRACTORS_PER_IMAGE: u32 = 16;
+/// Allowed distractors per image (`distractors.min`, `distractors.max`).
+pub const DISTRACTORS_PER_IMAGE: Interval = Interval::new(0.0, MAX_DISTRACTORS_PER_IMAGE as f64);
+/// Allowed distractor source weights (`distractors.procedural`, `distractors.primitives`).
+pub const DISTRACTOR_WEIGHT: Interval = Interval::new(0.0, 1.0e6);
+/// Allowed `distractors.primitive_size_m` bounds, metres.
+pub const PRIMITIVE_SIZE_M: Interval = Interval::new(0.02, 3.0);
+/// Allowed `distractors.spread_m` bounds, metres.
+pub const DISTRACTOR_SPREAD_M: Interval = Interval::new(0.0, 20.0);
 /// Allowed `environment.yaw_deg` bounds.
 pub const YAW_DEG: Interval = Interval::new(-180.0, 180.0);
 
@@ -251,6 +261,8 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
     )?;
     check.interval("sensor.jpeg_quality", sensor.jpeg_quality, JPEG_QUALITY)?;
 
+    validate_distractors(spec, &check)?;
+
     let antialias = spec.render().antialias;
     if !RenderSpec::ANTIALIAS.contains(&antialias) {
         return Err(check.outside(
@@ -258,6 +270,69 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
             f64::from(antialias),
             "{1 (off), 4}".to_owned(),
         ));
+    }
+    Ok(())
+}
+
+/// The `[distractors]` keys: counts, weights, sizes, and categories that are not the targets'.
+fn validate_distractors(spec: &SceneSpec, check: &Checker<'_>) -> Result<(), SceneError> {
+    let distractors = spec.distractors();
+    check.bounds(
+        "distractors",
+        f64::from(distractors.min),
+        f64::from(distractors.max),
+        DISTRACTORS_PER_IMAGE,
+    )?;
+    check.value(
+        "distractors.procedural",
+        distractors.procedural,
+        DISTRACTOR_WEIGHT,
+    )?;
+    check.value(
+        "distractors.primitives",
+        distractors.primitives,
+        DISTRACTOR_WEIGHT,
+    )?;
+    check.interval(
+        "distractors.primitive_size_m",
+        distractors.primitive_size_m,
+        PRIMITIVE_SIZE_M,
+    )?;
+    check.value(
+        "distractors.in_front_probability",
+        distractors.in_front_probability,
+        PROBABILITY,
+    )?;
+    check.interval(
+        "distractors.spread_m",
+        distractors.spread_m,
+        DISTRACTOR_SPREAD_M,
+    )?;
+    let targets = spec.target_categories();
+    if let Some(&category) = distractors.categories.iter().find(|c| targets.contains(c)) {
+        return Err(SceneError::DistractorCategory {
+            origin: check.origin.to_owned(),
+            detail: format!(
+                "{} is a target category; distractors must be of other categories",
+                category.name()
+            ),
+        });
+    }
+    if distractors.max > 0 {
+        if distractors.procedural + distractors.primitives <= 0.0 {
+            return Err(SceneError::DistractorCategory {
+                origin: check.origin.to_owned(),
+                detail: "at least one of procedural, primitives must be above 0".to_owned(),
+            });
+        }
+        if distractors.procedural > 0.0 && distractors.categories_for(&targets).is_empty() {
+            return Err(SceneError::DistractorCategory {
+                origin: check.origin.to_owned(),
+                detail: "procedural > 0 but every category is a target category; set \
+                         procedural = 0"
+                    .to_owned(),
+            });
+        }
     }
     Ok(())
 }
