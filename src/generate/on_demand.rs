@@ -51,6 +51,7 @@ pub struct SampleGenerator {
     config: GenerateConfig,
     renderer: Renderer,
     pool: ModelCache,
+    distractor_pool: super::distractors::DistractorCache,
     sampler: ModelSampler,
     adapter: String,
 }
@@ -64,10 +65,14 @@ impl SampleGenerator {
             .models
             .sampler(config.scene.objects().procedural_models);
         let pool = ModelCache::new(config.model_cache_bytes);
+        let distractor_pool = super::distractors::DistractorCache::new(
+            config.model_cache_bytes / super::DISTRACTOR_CACHE_SHARE,
+        );
         Ok(Self {
             config,
             renderer,
             pool,
+            distractor_pool,
             sampler,
             adapter,
         })
@@ -95,10 +100,12 @@ impl SampleGenerator {
             config,
             renderer,
             pool,
+            distractor_pool,
             sampler,
             ..
         } = self;
-        let (job, _, _) = render_sample(config, renderer, pool, image_id, sampler, sink)?;
+        let pools = (pool, distractor_pool);
+        let (job, _, _) = render_sample(config, renderer, pools, image_id, sampler, sink)?;
         Ok(assemble_and_sink(config, &job, sink)?.receipt)
     }
 }
