@@ -892,7 +892,9 @@ fn draw_category(config: &GenerateConfig, rng: &mut SynthRng) -> Category {
 /// Where a sample's models come from while its scene is drawn: the run's caches (rendering) or
 /// a written dataset (`synth scene export`).
 pub trait SceneModels {
-    /// Target model `key` (see [`model_key`]): its record, category, mesh and box dimensions.
+    /// Target model `key` (the model cache's key: the pool index, with the category's id above
+    /// bit 32 for another `[objects.mix]` category): its record, category, mesh and box
+    /// dimensions.
     fn target(
         &mut self,
         key: u64,

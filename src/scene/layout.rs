@@ -32,7 +32,7 @@
 //! [`IN_FRONT_FRACTION`] of the way towards the camera, offset sideways by up to half the
 //! group's larger side, where it may occlude the targets; the others stand anywhere in the
 //! square reaching `spread` beyond the group's box. Each tries [`DISTRACTOR_TRIES`] draws of
-//! (yaw, position, [fraction]); one that never fits is left out, so an image may hold fewer
+//! (yaw, position, fraction); one that never fits is left out, so an image may hold fewer
 //! distractors than drawn.
 
 use std::f64::consts::TAU;
