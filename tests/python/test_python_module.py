@@ -31,6 +31,13 @@ except ImportError as e:  # pragma: no cover - depends on the environment
                 allow_module_level=True)
 
 
+@pytest.fixture
+def synth_cli(request):
+    """conftest's `synth` fixture (the CLI runner) under a name that leaves `synth`, the module,
+    visible in the tests."""
+    return request.getfixturevalue("synth")
+
+
 def cli_error(synth_cli, *args) -> str:
     """The CLI's one-line error for these arguments (exit code 2 checked)."""
     result = synth_cli(*args, check=False)
@@ -73,9 +80,9 @@ CASES = [
 
 
 @pytest.mark.parametrize("flags,keywords,indices", CASES, ids=["chair", "car", "multi"])
-def test_generator_samples_are_the_cli_files_decoded(synth, tmp_path, flags, keywords, indices):
+def test_generator_samples_are_the_cli_files_decoded(synth_cli, tmp_path, flags, keywords, indices):
     root = tmp_path / "ds"
-    synth("generate", *flags, "--n", "4", "--out", root, "--quiet")
+    synth_cli("generate", *flags, "--n", "4", "--out", root, "--quiet")
     lines = (root / "annotations.jsonl").read_text().splitlines()
     gen = synth_module_generator(keywords)
     for i in indices:
@@ -144,7 +151,7 @@ SOLVE_CASES = [
 
 
 @pytest.mark.parametrize("flags,keywords", SOLVE_CASES, ids=["squared", "ransac", "fixed", "huber"])
-def test_solve_gives_the_clis_solution(synth, tmp_path, flags, keywords):
+def test_solve_gives_the_clis_solution(synth_cli, tmp_path, flags, keywords):
     points_2d, points_3d = correspondences()
     f_px = 540.0
     record = {
@@ -157,7 +164,7 @@ def test_solve_gives_the_clis_solution(synth, tmp_path, flags, keywords):
     pred = tmp_path / "pred.jsonl"
     pred.write_text(json.dumps(record) + "\n")
     out = tmp_path / "solutions.jsonl"
-    synth("solve", "--pred", pred, "--out", out, "--quiet", *flags)
+    synth_cli("solve", "--pred", pred, "--out", out, "--quiet", *flags)
     want = json.loads(out.read_text())["objects"][0]
     got = synth.solve(points_2d, points_3d, f_px=f_px, image_size=(640, 480), **keywords)
     assert got["record"] == want
@@ -173,7 +180,7 @@ def test_solve_gives_the_clis_solution(synth, tmp_path, flags, keywords):
         assert abs(got["f_px"] - 600.0) < 18.0, got["f_px"]
 
 
-def test_solve_takes_a_19_vector_like_the_cli(synth, tmp_path):
+def test_solve_takes_a_19_vector_like_the_cli(synth_cli, tmp_path):
     dims = np.array([0.5, 0.9, 0.6])
     signs = np.array([[1 if k & 1 else -1, 1 if k & 2 else -1, 1 if k & 4 else -1] for k in range(8)])
     corners = signs * dims / 2
@@ -186,7 +193,7 @@ def test_solve_takes_a_19_vector_like_the_cli(synth, tmp_path):
     pred = tmp_path / "pred.jsonl"
     pred.write_text(json.dumps(record) + "\n")
     out = tmp_path / "solutions.jsonl"
-    synth("solve", "--pred", pred, "--out", out, "--quiet")
+    synth_cli("solve", "--pred", pred, "--out", out, "--quiet")
     want = json.loads(out.read_text())["objects"][0]
     got = synth.solve(vector19=vector19, f_mm=40.0, image_size=(512, 512))
     assert got["record"] == want
@@ -194,9 +201,9 @@ def test_solve_takes_a_19_vector_like_the_cli(synth, tmp_path):
     assert abs(got["f_px"] - 800.0) < 1e-6
 
 
-def test_eval_gives_the_clis_report(synth, tmp_path):
+def test_eval_gives_the_clis_report(synth_cli, tmp_path):
     root = tmp_path / "ds"
-    synth("generate", "--category", "sofa", "--n", "3", "--size", "64x48", "--out", root, "--quiet")
+    synth_cli("generate", "--category", "sofa", "--n", "3", "--size", "64x48", "--out", root, "--quiet")
     records = []
     for line in (root / "annotations.jsonl").read_text().splitlines():
         a = json.loads(line)
@@ -213,7 +220,7 @@ def test_eval_gives_the_clis_report(synth, tmp_path):
     pred = tmp_path / "pred.jsonl"
     pred.write_text("".join(json.dumps(r) + "\n" for r in records))
     report = tmp_path / "report.json"
-    result = synth("eval", "--gt", root, "--pred", pred, "--json", report, "--quiet")
+    result = synth_cli("eval", "--gt", root, "--pred", pred, "--json", report, "--quiet")
     assert result.returncode == 0
     want = json.loads(report.read_text())
     assert synth.eval(root, pred) == want
@@ -225,29 +232,29 @@ def test_eval_gives_the_clis_report(synth, tmp_path):
         assert abs(o["errors"]["e_r_deg"] - 2.0) < 1e-6, o
 
 
-def test_bad_input_raises_the_clis_messages(synth, tmp_path):
+def test_bad_input_raises_the_clis_messages(synth_cli, tmp_path):
     out = tmp_path / "never"
     with pytest.raises(ValueError) as e:
         synth.Generator(category="chiar")
-    assert str(e.value) == cli_error(synth, "generate", "--category", "chiar", "--out", out)
+    assert str(e.value) == cli_error(synth_cli, "generate", "--category", "chiar", "--out", out)
     with pytest.raises(FileNotFoundError) as e:
         synth.Generator(scene=tmp_path / "missing.toml")
-    assert str(e.value) == cli_error(synth, "generate", "--scene", tmp_path / "missing.toml",
+    assert str(e.value) == cli_error(synth_cli, "generate", "--scene", tmp_path / "missing.toml",
                                      "--out", out)
     with pytest.raises(ValueError) as e:
         synth.Generator(size=(0, 0))
-    assert str(e.value) == cli_error(synth, "generate", "--size", "0x0", "--out", out)
+    assert str(e.value) == cli_error(synth_cli, "generate", "--size", "0x0", "--out", out)
     with pytest.raises(ValueError) as e:
         synth.Generator(seed=-3)
-    assert str(e.value) == cli_error(synth, "generate", "--seed", "-3", "--out", out)
+    assert str(e.value) == cli_error(synth_cli, "generate", "--seed", "-3", "--out", out)
     with pytest.raises(ValueError) as e:
         synth.Generator(backend="foo")
-    assert str(e.value) == cli_error(synth, "generate", "--backend", "foo", "--out", out)
+    assert str(e.value) == cli_error(synth_cli, "generate", "--backend", "foo", "--out", out)
     bad_scene = tmp_path / "bad.toml"
     bad_scene.write_text('[camera]\nfocal_mm = { distribution = "log-uniform", min = 50.0, max = 10.0 }\n')
     with pytest.raises(ValueError) as e:
         synth.Generator(scene=bad_scene)
-    assert str(e.value) == cli_error(synth, "generate", "--scene", bad_scene, "--out", out)
+    assert str(e.value) == cli_error(synth_cli, "generate", "--scene", bad_scene, "--out", out)
     assert not out.exists()
     with pytest.raises(ValueError, match="must pair up"):
         synth.solve(np.zeros((5, 2)), np.zeros((4, 3)), f_px=500, image_size=(64, 64))
@@ -259,7 +266,7 @@ def test_bad_input_raises_the_clis_messages(synth, tmp_path):
         synth.solve(np.zeros((6, 2)), np.zeros((6, 3)), f_px=float("nan"), image_size=(64, 64))
     with pytest.raises(ValueError) as e:
         synth.eval(tmp_path / "nodata", [])
-    assert str(e.value) == cli_error(synth, "eval", "--gt", tmp_path / "nodata",
+    assert str(e.value) == cli_error(synth_cli, "eval", "--gt", tmp_path / "nodata",
                                      "--pred", bad_scene)
     with pytest.raises(FileNotFoundError):
         synth.eval(tmp_path / "nodata", tmp_path / "missing.jsonl")
