@@ -298,17 +298,19 @@ def solve(
     if principal_point is not None:
         record["cx"], record["cy"] = (float(v) for v in principal_point)
     record["objects"] = [obj]
-    argv = ["--loss", loss, "--seed", str(seed)]
+    # Values go as `--flag=value`, so that a negative one reaches the CLI's own range check
+    # instead of reading as a flag.
+    argv = ["--loss", loss, f"--seed={seed}"]
     if loss_scale_px is not None:
-        argv += ["--loss-scale-px", repr(float(loss_scale_px))]
+        argv.append(f"--loss-scale-px={float(loss_scale_px)!r}")
     if robust_form is not None:
         argv += ["--robust-form", robust_form]
     if ransac:
         argv.append("--ransac")
     if ransac_threshold is not None:
-        argv += ["--ransac-threshold", repr(float(ransac_threshold))]
+        argv.append(f"--ransac-threshold={float(ransac_threshold)!r}")
     if ransac_threshold_px is not None:
-        argv += ["--ransac-threshold-px", repr(float(ransac_threshold_px))]
+        argv.append(f"--ransac-threshold-px={float(ransac_threshold_px)!r}")
     if fixed_focal:
         argv.append("--fixed-focal")
     if no_refine:

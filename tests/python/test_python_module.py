@@ -175,8 +175,10 @@ def test_solve_gives_the_clis_solution(synth_cli, tmp_path, flags, keywords):
     assert got["R"].shape == (3, 3) and got["t"].shape == (3,)
     if keywords.get("fixed_focal"):
         assert got["f_px"] == f_px
-    else:
-        # The focal length is recovered from the 540 px guess to within 3% of 600 px.
+    elif keywords.get("loss") or keywords.get("ransac"):
+        # A robust loss or RANSAC recovers the focal length from the 540 px guess to within 3%
+        # of 600 px despite the three gross outliers; the squared loss is pulled off by them
+        # (472 px), and is checked above only against the CLI.
         assert abs(got["f_px"] - 600.0) < 18.0, got["f_px"]
 
 
@@ -229,7 +231,7 @@ def test_eval_gives_the_clis_report(synth_cli, tmp_path):
     assert {**from_list, "predictions": want["predictions"]} == want
     assert len(want["objects"]) == 3
     for o in want["objects"]:
-        assert abs(o["errors"]["e_r_deg"] - 2.0) < 1e-6, o
+        assert abs(o["errors"]["rotation_rad"] - np.radians(2.0)) < 1e-9, o
 
 
 def test_bad_input_raises_the_clis_messages(synth_cli, tmp_path):
