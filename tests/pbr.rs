@@ -13,7 +13,7 @@ use synth::render::{
     Shading, srgb_decode_table,
 };
 
-use crate::util::{TempDir, generate, tree};
+use crate::util::{TempDir, generate, tree, uv_sphere};
 
 fn renderers(shading: Shading) -> Vec<(BackendChoice, Renderer)> {
     let options = RenderOptions {
@@ -29,43 +29,6 @@ fn renderers(shading: Shading) -> Vec<(BackendChoice, Renderer)> {
     }
     assert!(!out.is_empty(), "no CPU backend available");
     out
-}
-
-/// A UV sphere of radius `r` (outward winding, analytic normals) in one material.
-fn sphere(r: f32, rings: u32, segments: u32, material: Material) -> Mesh {
-    let mut mesh = Mesh {
-        materials: vec![material],
-        ..Default::default()
-    };
-    for i in 0..=rings {
-        let theta = std::f32::consts::PI * i as f32 / rings as f32;
-        for j in 0..=segments {
-            let phi = std::f32::consts::TAU * j as f32 / segments as f32;
-            let n = [
-                theta.sin() * phi.cos(),
-                theta.cos(),
-                theta.sin() * phi.sin(),
-            ];
-            mesh.positions.push(n.map(|c| c * r));
-            mesh.normals.push(n);
-        }
-    }
-    let row = segments + 1;
-    for i in 0..rings {
-        for j in 0..segments {
-            let (a, b, c, d) = (
-                i * row + j,
-                i * row + j + 1,
-                (i + 1) * row + j,
-                (i + 1) * row + j + 1,
-            );
-            for t in [[a, b, c], [b, d, c]] {
-                mesh.triangles.push(t);
-                mesh.triangle_materials.push(0);
-            }
-        }
-    }
-    mesh
 }
 
 const SPHERE_DISTANCE_M: f64 = 3.0;
@@ -152,7 +115,7 @@ fn a_lit_sphere_matches_the_cpu_brdf() {
             };
             let frame = render_sphere(
                 &mut renderer,
-                &sphere(0.5, 256, 256, material.clone()),
+                &uv_sphere(0.5, 256, 256, material.clone()),
                 lighting,
             );
             let mut compared = 0;
@@ -197,7 +160,7 @@ fn fresnel_brightens_grazing_dielectrics_and_whitens_grazing_metals() {
     };
     for (choice, mut renderer) in renderers(Shading::Pbr) {
         let measure = |renderer: &mut Renderer, material: Material| {
-            let frame = render_sphere(renderer, &sphere(0.5, 128, 128, material), lighting);
+            let frame = render_sphere(renderer, &uv_sphere(0.5, 128, 128, material), lighting);
             let mut centre = (Vector3::zeros(), 0);
             let mut rim = (Vector3::zeros(), 0);
             for (n, v, rgb) in sphere_pixels(&frame) {

@@ -1,6 +1,7 @@
 //! Renderer round trips on every CPU backend present: the location field reprojects onto pixel
 //! centres and the mask covers exactly the rendered object.
 
+use crate::util::uv_sphere;
 use nalgebra::{Rotation3, Vector3};
 use synth::camera::{Intrinsics, Pose};
 use synth::mesh::{Material, Mesh};
@@ -139,43 +140,16 @@ fn location_field_reprojects_onto_pixel_centres() {
 
 /// A UV sphere of radius `r` with `rings x segments` quads (2 triangles each), outward winding.
 fn sphere(r: f32, rings: u32, segments: u32) -> Mesh {
-    let mut mesh = Mesh {
-        materials: vec![Material {
+    uv_sphere(
+        r,
+        rings,
+        segments,
+        Material {
             name: "sphere".into(),
             base_color: [0.5, 0.6, 0.7],
             ..Default::default()
-        }],
-        ..Default::default()
-    };
-    for i in 0..=rings {
-        let theta = std::f32::consts::PI * i as f32 / rings as f32;
-        for j in 0..=segments {
-            let phi = std::f32::consts::TAU * j as f32 / segments as f32;
-            let n = [
-                theta.sin() * phi.cos(),
-                theta.cos(),
-                theta.sin() * phi.sin(),
-            ];
-            mesh.positions.push(n.map(|c| c * r));
-            mesh.normals.push(n);
-        }
-    }
-    let row = segments + 1;
-    for i in 0..rings {
-        for j in 0..segments {
-            let (a, b, c, d) = (
-                i * row + j,
-                i * row + j + 1,
-                (i + 1) * row + j,
-                (i + 1) * row + j + 1,
-            );
-            for t in [[a, b, c], [b, d, c]] {
-                mesh.triangles.push(t);
-                mesh.triangle_materials.push(0);
-            }
-        }
-    }
-    mesh
+        },
+    )
 }
 
 #[test]

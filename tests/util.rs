@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::atomic::{AtomicU64, Ordering};
+use synth::mesh::{Material, Mesh};
 
 /// A directory removed when dropped.
 pub struct TempDir(PathBuf);
@@ -212,4 +213,42 @@ pub fn png_bomb(width: u32, height: u32, bit_depth: u8, color_type: u8) -> Vec<u
     chunk(b"IDAT", &[0x78, 0x9C, 0x03, 0x00]);
     chunk(b"IEND", &[]);
     bytes
+}
+
+/// A UV sphere of radius `r` with `rings x segments` quads (2 triangles each, outward winding,
+/// analytic normals) in one material.
+pub fn uv_sphere(r: f32, rings: u32, segments: u32, material: Material) -> Mesh {
+    let mut mesh = Mesh {
+        materials: vec![material],
+        ..Default::default()
+    };
+    for i in 0..=rings {
+        let theta = std::f32::consts::PI * i as f32 / rings as f32;
+        for j in 0..=segments {
+            let phi = std::f32::consts::TAU * j as f32 / segments as f32;
+            let n = [
+                theta.sin() * phi.cos(),
+                theta.cos(),
+                theta.sin() * phi.sin(),
+            ];
+            mesh.positions.push(n.map(|c| c * r));
+            mesh.normals.push(n);
+        }
+    }
+    let row = segments + 1;
+    for i in 0..rings {
+        for j in 0..segments {
+            let (a, b, c, d) = (
+                i * row + j,
+                i * row + j + 1,
+                (i + 1) * row + j,
+                (i + 1) * row + j + 1,
+            );
+            for t in [[a, b, c], [b, d, c]] {
+                mesh.triangles.push(t);
+                mesh.triangle_materials.push(0);
+            }
+        }
+    }
+    mesh
 }
