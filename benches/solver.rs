@@ -1,6 +1,7 @@
 //! Stage 2 speed: EPnP, EPnP + joint refinement (BB: 8 box corners; LF: 784 points), RANSAC
-//! variants and the multi-object refinement, one thread, 1 px noise, initial focal length 10%
-//! off. Run with `cargo bench --bench solver`.
+//! variants, the multi-object refinement and Stage 2 through full cameras (the same views
+//! through a distorted lens with the principal point moved and non-square pixels), one thread,
+//! 1 px noise, initial focal length 10% off. Run with `cargo bench --bench solver`.
 //!
 //! Times are the benchmark thread's CPU time (Linux `/proc/thread-self/schedstat`, nanoseconds
 //! on a core), so that a machine shared with other builds does not inflate them; where that file
@@ -16,9 +17,11 @@ use rand::RngExt as _;
 use rand::SeedableRng as _;
 use rand_chacha::ChaCha8Rng;
 
-use synth::camera::{Intrinsics, Pose};
+use synth::camera::{CameraModel, CameraParams, Distortion, Intrinsics, Pose};
 use synth::geometry::box_corners;
-use synth::solver::{self, Loss, ObjectCorrespondences, RansacParams, RefineParams, Stage2Params};
+use synth::solver::{
+    self, CameraRefinement, Loss, ObjectCorrespondences, RansacParams, RefineParams, Stage2Params,
+};
 
 /// Location-field correspondences: the paper's 28 x 28 grid, filled.
 const DENSE_POINTS: usize = 784;
@@ -338,9 +341,95 @@ fn bench_multi(c: &mut Criterion<ThreadTime>) {
     g.finish();
 }
 
+/// The views of [`case`] observed through `distortion` (with the principal point 10% off the
+/// centre and `fy = 1.1 fx`), and that camera with the initial focal length.
+fn camera_case(dense: bool, distortion: Distortion, seed: u64) -> (Case, CameraModel) {
+    let ideal = case(dense, 0.0, seed);
+    let truth = CameraModel::new(CameraParams {
+        fx: 960.0,
+        fy: 1056.0,
+        cx: 384.0,
+        cy: 192.0,
+        skew: 0.0,
+        width: 640,
+        height: 480,
+        distortion,
+    })
+    .expect("a valid camera");
+    let pinhole = Intrinsics::centred(960.0, 640, 480);
+    // Move each observed point from the pinhole image to the distorted one, noise included.
+    let points_2d = ideal
+        .points_2d
+        .iter()
+        .map(|p| {
+            let ray = pinhole.ray(p.x, p.y);
+            truth.project(&ray).expect("projects")
+        })
+        .collect();
+    let start = truth.with_f_px(960.0 * INITIAL_FOCAL_FACTOR);
+    (Case { points_2d, ..ideal }, start)
+}
+
+fn bench_camera(c: &mut Criterion<ThreadTime>) {
+    let mut g = group(c, "stage2_camera");
+    let none = CameraRefinement::default();
+    let k1 = CameraRefinement {
+        k1: true,
+        principal_point: false,
+    };
+    for (name, dense, distortion, refinement) in [
+        ("ideal/8", false, Distortion::None, none),
+        ("ideal/784", true, Distortion::None, none),
+        (
+            "standard/8",
+            false,
+            Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
+            none,
+        ),
+        (
+            "standard/784",
+            true,
+            Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
+            none,
+        ),
+        (
+            "fisheye/784",
+            true,
+            Distortion::fisheye(0.05, -0.01, 0.002, 0.0),
+            none,
+        ),
+        (
+            "standard_k1/784",
+            true,
+            Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
+            k1,
+        ),
+    ] {
+        let (case, start) = if distortion.is_none() {
+            let ideal = case(dense, 0.0, 2);
+            let start = CameraModel::ideal(&ideal.start);
+            (ideal, start)
+        } else {
+            camera_case(dense, distortion, 2)
+        };
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                solver::solve_with_camera(
+                    black_box(&case.points_3d),
+                    black_box(&case.points_2d),
+                    &start,
+                    &Stage2Params::default(),
+                    &refinement,
+                )
+            })
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().with_measurement(ThreadTime::new());
-    targets = bench_epnp, bench_stage2, bench_ransac, bench_multi
+    targets = bench_epnp, bench_stage2, bench_ransac, bench_multi, bench_camera
 }
 criterion_main!(benches);

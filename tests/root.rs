@@ -4,6 +4,7 @@ mod util;
 
 mod antialias;
 mod architecture;
+mod camera_solver;
 mod cameras;
 mod check;
 mod distractors;

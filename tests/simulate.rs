@@ -624,3 +624,76 @@ fn calibration_report_reproduces_the_paper_within_its_margins() {
         );
     }
 }
+
+/// `synth ablate camera` writes its report, CSV and plots, repeats its bytes for a seed and
+/// refuses impossible arguments with exit status 2.
+#[test]
+fn camera_ablation_cli_writes_a_deterministic_report() {
+    let dir = TempDir::new("ablate-camera");
+    let run = |out: &Path, seed: &str| {
+        let output = synth(&[
+            "ablate",
+            "camera",
+            "--out",
+            out.to_str().expect("utf-8"),
+            "--seed",
+            seed,
+            "--objects",
+            "4",
+            "--points",
+            "40",
+            "--quiet",
+        ]);
+        assert!(
+            output.status.success(),
+            "ablate camera: {}",
+            stderr(&output)
+        );
+        tree(out)
+    };
+    let (a, b, c) = (
+        run(&dir.path().join("a"), "2"),
+        run(&dir.path().join("b"), "2"),
+        run(&dir.path().join("c"), "3"),
+    );
+    let names: Vec<&str> = a.iter().map(|(n, _)| n.as_str()).collect();
+    for expected in [
+        "report.md",
+        "report.json",
+        "camera.csv",
+        "camera_k1_f.png",
+        "camera_aspect_p.png",
+        "camera_principal_point_rt.png",
+    ] {
+        assert!(
+            names.contains(&expected),
+            "{expected} missing from {names:?}"
+        );
+    }
+    assert_eq!(a, b, "same seed: same bytes");
+    assert_ne!(a, c, "another seed draws other objects");
+    let report: serde_json::Value =
+        serde_json::from_slice(&a.iter().find(|(n, _)| n == "report.json").expect("json").1)
+            .expect("report.json parses");
+    assert!(report.is_object(), "report.json is an object: {report}");
+    for bad in [["--points", "3"], ["--objects", "0"], ["--noise-px", "-1"]] {
+        let output = synth(&[
+            "ablate",
+            "camera",
+            "--out",
+            dir.path().join("bad").to_str().expect("utf-8"),
+            bad[0],
+            bad[1],
+        ]);
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{bad:?}: {}",
+            stderr(&output)
+        );
+        assert!(
+            !dir.path().join("bad").join("report.md").exists(),
+            "{bad:?} wrote a report"
+        );
+    }
+}

@@ -116,6 +116,29 @@ pub struct RansacArgs {
     pub threshold: RansacThresholdArgs,
 }
 
+/// What Stage 2 refines beside the pose and focal length (`synth solve`).
+#[derive(Clone, Copy, Debug, Default, clap::Args)]
+pub struct CameraRefineArgs {
+    /// Also refine the first radial distortion coefficient k1 (from the predicted camera's,
+    /// or from 0 on the standard model when it has no distortion).
+    #[arg(long)]
+    pub refine_k1: bool,
+    /// Also refine the principal point (cx, cy). Ill-conditioned from one object: a shift of
+    /// the principal point is nearly a small rotation (docs/solver.md).
+    #[arg(long)]
+    pub refine_principal_point: bool,
+}
+
+impl CameraRefineArgs {
+    /// The refinement these flags ask for.
+    pub fn refinement(&self) -> crate::solver::CameraRefinement {
+        crate::solver::CameraRefinement {
+            k1: self.refine_k1,
+            principal_point: self.refine_principal_point,
+        }
+    }
+}
+
 /// Where the models' real-world scale comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ScaleFromArg {

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use anyhow::bail;
 
-use super::args::{LossArg, QuietArg, RansacArgs, RobustFormArg};
+use super::args::{CameraRefineArgs, LossArg, QuietArg, RansacArgs, RobustFormArg};
 use crate::predictions::{SolveEvent, SolveOptions, SolveSummary, solve_file};
 use crate::solver::{DEFAULT_LOSS_SCALE_PX, RansacParams, RefineParams, Stage2Params};
 
@@ -59,6 +59,9 @@ pub struct SolveArgs {
     /// Iteration cap of the refinement.
     #[arg(long, default_value_t = DEFAULT_MAX_ITERATIONS)]
     pub max_iterations: usize,
+    /// `--refine-k1`, `--refine-principal-point`.
+    #[command(flatten)]
+    pub camera: CameraRefineArgs,
     /// `-q/--quiet`.
     #[command(flatten)]
     pub quiet: QuietArg,
@@ -92,6 +95,7 @@ pub fn options(args: &SolveArgs) -> anyhow::Result<SolveOptions> {
             .parent()
             .map(Path::to_path_buf)
             .unwrap_or_default(),
+        camera_refinement: args.camera.refinement(),
     })
 }
 

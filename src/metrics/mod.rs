@@ -22,7 +22,7 @@ pub use summary::{
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::{CameraModel, Intrinsics, Pose};
 use crate::geometry::Box2;
 
 /// `Acc_D0.5`: a detection counts when the IoU with the ground-truth box exceeds this.
@@ -74,6 +74,16 @@ pub struct ProjectionParams {
     pub pose: Pose,
     /// Focal length and principal point (image size for `d_img`).
     pub intrinsics: Intrinsics,
+}
+
+/// A pose and the full camera it is seen through (principal point, aspect ratio, skew and lens
+/// distortion): what `Proj_{R,t,f}` needs for a camera that is not a pinhole.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraProjection {
+    /// `camera_from_object`.
+    pub pose: Pose,
+    /// The camera.
+    pub camera: CameraModel,
 }
 
 /// The paper's per-object errors.
@@ -178,6 +188,56 @@ pub fn projection_error(
         sum += (p_gt - p_pred).norm();
     }
     Ok(sum / model_points.len() as f64 / d_bbox)
+}
+
+/// `e_P` through full cameras: as [`projection_error`], with each side's points projected
+/// through its own camera, distortion included. Infinite when a model point does not project
+/// through the predicted camera (behind it, or beyond its distortion's valid radius).
+pub fn camera_projection_error(
+    model_points: &[Vector3<f64>],
+    gt: &CameraProjection,
+    pred: &CameraProjection,
+    gt_box: &Box2,
+) -> Result<f64, MetricsError> {
+    if model_points.is_empty() {
+        return Err(MetricsError::EmptyModel);
+    }
+    let d_bbox = box_diagonal(gt_box)?;
+    let mut sum = 0.0;
+    for (index, x) in model_points.iter().enumerate() {
+        let Some(p_gt) = gt.camera.project(&gt.pose.transform(x)) else {
+            return Err(MetricsError::BehindGroundTruthCamera { index });
+        };
+        let Some(p_pred) = pred.camera.project(&pred.pose.transform(x)) else {
+            return Ok(f64::INFINITY);
+        };
+        sum += (p_gt - p_pred).norm();
+    }
+    Ok(sum / model_points.len() as f64 / d_bbox)
+}
+
+/// All of the paper's errors of one object seen through full cameras: [`object_errors`] with
+/// `e_P` from [`camera_projection_error`]. `e_f` compares `fx` (the focal length of a camera
+/// with `fx != fy`, docs/conventions.md).
+pub fn object_errors_with_cameras(
+    model_points: &[Vector3<f64>],
+    gt: &CameraProjection,
+    gt_box: &Box2,
+    pred: &CameraProjection,
+    pred_box: Option<&Box2>,
+) -> Result<ObjectErrors, MetricsError> {
+    let pinhole = |p: &CameraProjection| ProjectionParams {
+        pose: p.pose,
+        intrinsics: p.camera.undistorted_intrinsics(),
+    };
+    let (gt_pinhole, pred_pinhole) = (pinhole(gt), pinhole(pred));
+    if gt.camera.is_ideal() && pred.camera.is_ideal() {
+        return object_errors(model_points, &gt_pinhole, gt_box, &pred_pinhole, pred_box);
+    }
+    let projection = camera_projection_error(model_points, gt, pred, gt_box)?;
+    let mut errors = object_errors(model_points, &gt_pinhole, gt_box, &pred_pinhole, pred_box)?;
+    errors.projection = projection;
+    Ok(errors)
 }
 
 /// `x > 0`, false for NaN.

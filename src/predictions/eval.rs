@@ -13,12 +13,13 @@ use serde::Serialize;
 
 use super::read::PredictionLine;
 use super::schema::{ImagePrediction, ObjectPrediction, PredictionError};
-use crate::camera::Intrinsics;
+use crate::camera::{CameraModel, CameraParams};
 use crate::category::Category;
 use crate::dataset::{ImageAnnotation, ObjectAnnotation};
 use crate::geometry::Box2;
 use crate::metrics::{
-    ObjectErrors, ProjectionParams, Table, acc_rt_curve, curve_thresholds, object_errors,
+    CameraProjection, ObjectErrors, Table, acc_rt_curve, curve_thresholds,
+    object_errors_with_cameras,
 };
 
 /// The model points an object is scored with (`e_Rt`, `e_P`).
@@ -114,10 +115,10 @@ impl Evaluation {
 }
 
 /// The ground-truth projection parameters and 2D box of an object.
-fn ground_truth(image: &ImageAnnotation, object: &ObjectAnnotation) -> (ProjectionParams, Box2) {
-    let projection = ProjectionParams {
+fn ground_truth(image: &ImageAnnotation, object: &ObjectAnnotation) -> (CameraProjection, Box2) {
+    let projection = CameraProjection {
         pose: object.pose(),
-        intrinsics: image.intrinsics(),
+        camera: CameraModel::ideal(&image.intrinsics()),
     };
     (
         projection,
@@ -146,7 +147,7 @@ fn score_object(
     gt_image: &ImageAnnotation,
     gt_object: &ObjectAnnotation,
     object: &ObjectPrediction,
-    image_intrinsics: &Result<Intrinsics, PredictionError>,
+    image_camera: &Result<CameraModel, PredictionError>,
     models: &mut impl ModelPoints,
 ) -> Result<ObjectErrors, String> {
     let pose = object
@@ -155,8 +156,8 @@ fn score_object(
         .ok_or_else(|| no_pose_reason(object).0)?
         .to_pose()
         .map_err(|e| e.to_string())?;
-    let intrinsics = match (image_intrinsics, object.f_px) {
-        (Ok(k), Some(f_px)) if f_px.is_finite() && f_px > 0.0 => Intrinsics { f_px, ..*k },
+    let mut camera = match (image_camera, object.f_px) {
+        (Ok(k), Some(f_px)) if f_px.is_finite() && f_px > 0.0 => k.with_f_px(f_px),
         (Ok(_), Some(f_px)) => {
             return Err(format!(
                 "object f_px = {f_px} is not a positive focal length"
@@ -165,10 +166,20 @@ fn score_object(
         (Ok(k), None) => *k,
         (Err(e), _) => return Err(e.to_string()),
     };
+    if object.principal_point.is_some() || object.distortion.is_some() {
+        let mut params: CameraParams = *camera.params();
+        if let Some([cx, cy]) = object.principal_point {
+            (params.cx, params.cy) = (cx, cy);
+        }
+        if let Some(distortion) = object.distortion {
+            params.distortion = distortion;
+        }
+        camera = CameraModel::new(params).map_err(|e| format!("object camera: {e}"))?;
+    }
     let pred_box = object.checked_bbox().map_err(|e| e.to_string())?;
     let (gt, gt_box) = ground_truth(gt_image, gt_object);
-    let pred = ProjectionParams { pose, intrinsics };
-    object_errors(
+    let pred = CameraProjection { pose, camera };
+    object_errors_with_cameras(
         models.points(gt_image.image_id, gt_object),
         &gt,
         &gt_box,
@@ -220,7 +231,7 @@ pub fn evaluate(
             fail(None, format!("image {image_id} is not in the ground truth"));
             continue;
         };
-        let image_intrinsics = prediction.intrinsics();
+        let image_camera = prediction.camera();
         for object in &prediction.objects {
             let id = Some(object.instance_id);
             let Some(gt_object) = gt_image
@@ -244,7 +255,7 @@ pub fn evaluate(
             if object.pose.is_none() && no_pose_reason(object).1 {
                 out.unsolved += 1;
             }
-            match score_object(gt_image, gt_object, object, &image_intrinsics, models) {
+            match score_object(gt_image, gt_object, object, &image_camera, models) {
                 Ok(errors) => out.objects.push(ScoredObject {
                     image_id,
                     instance_id: object.instance_id,

@@ -4,7 +4,9 @@
 //! in `grid.rs`, the files are read in `read.rs`.
 //!
 //! Per image: `image_id`, `width`, `height`, the predicted focal length (`f_px`, or `f_mm` on the
-//! 32 mm sensor), optionally the principal point (`cx`, `cy`, default the image centre). Per
+//! 32 mm sensor), optionally the principal point (`cx`, `cy`, default the image centre) and the
+//! rest of a full camera (`fy` or `aspect`, `skew`, `distortion`; default square pixels, no
+//! skew, no distortion). Per
 //! object: `instance_id`, a 2D `bbox`, and one source of correspondences (`vector19`, `points`
 //! or `location_field`) and/or a final `pose`. Solutions add `pose`, `f_px` and `solver` to each
 //! object.
@@ -12,7 +14,9 @@
 use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::camera::{Intrinsics, Pose, f_mm_to_px};
+use crate::camera::{
+    CameraError, CameraModel, CameraParams, Distortion, Intrinsics, Pose, f_mm_to_px,
+};
 use crate::category::Category;
 use crate::geometry::{Box2, box_corners};
 
@@ -45,6 +49,20 @@ pub struct ImagePrediction {
     /// Principal point y in pixels; default `height / 2`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cy: Option<f64>,
+    /// Focal length along y in pixels (the focal length `f_px` is `fx`); default `f_px`, or
+    /// `aspect * f_px`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fy: Option<f64>,
+    /// Aspect ratio `fy / fx`; default 1. Give `fy` or `aspect`, not both.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aspect: Option<f64>,
+    /// `K[0][1]` in pixels; default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub skew: Option<f64>,
+    /// Lens distortion `{"model": "none" | "standard" | "fisheye", "coefficients": [...]}` in
+    /// OpenCV's order; default none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<Distortion>,
     /// The detected objects.
     #[serde(default)]
     pub objects: Vec<ObjectPrediction>,
@@ -81,6 +99,13 @@ pub struct ObjectPrediction {
     /// `synth solve`: the refined focal length).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub f_px: Option<f64>,
+    /// The object's principal point `[cx, cy]` in pixels when `synth solve` refined it
+    /// (`--refine-principal-point`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub principal_point: Option<[f64; 2]>,
+    /// The object's lens distortion when `synth solve` refined `k1` (`--refine-k1`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<Distortion>,
     /// What `synth solve` did.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub solver: Option<SolverReport>,
@@ -209,6 +234,12 @@ impl SolverReport {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum PredictionError {
+    /// Both `fy` and `aspect` are given.
+    #[error("give fy or aspect, not both")]
+    FyAndAspect,
+    /// The camera is invalid (its distortion folds over inside the image, ...).
+    #[error("camera: {0}")]
+    Camera(CameraError),
     /// Neither `f_px` nor `f_mm` is given.
     #[error("no focal length: give f_px or f_mm")]
     NoFocalLength,
@@ -360,6 +391,44 @@ impl ImagePrediction {
             }
         }
         Ok(k)
+    }
+
+    /// The predicted camera: [`Self::intrinsics`] with `fy` (or `aspect`), `skew` and
+    /// `distortion`; the ideal camera when none of them is given.
+    pub fn camera(&self) -> Result<CameraModel, PredictionError> {
+        let k = self.intrinsics()?;
+        if self.fy.is_none()
+            && self.aspect.is_none()
+            && self.skew.is_none()
+            && self.distortion.is_none_or(|d| d.is_none())
+        {
+            return Ok(CameraModel::ideal(&k));
+        }
+        let fy = match (self.fy, self.aspect) {
+            (Some(_), Some(_)) => return Err(PredictionError::FyAndAspect),
+            (Some(fy), None) => fy,
+            (None, Some(aspect)) => {
+                if !(aspect.is_finite() && aspect > 0.0) {
+                    return Err(PredictionError::InvalidFocalLength {
+                        field: "aspect",
+                        value: aspect,
+                    });
+                }
+                aspect * k.f_px
+            }
+            (None, None) => k.f_px,
+        };
+        CameraModel::new(CameraParams {
+            fx: k.f_px,
+            fy,
+            cx: k.cx,
+            cy: k.cy,
+            skew: self.skew.unwrap_or(0.0),
+            width: k.width,
+            height: k.height,
+            distortion: self.distortion.unwrap_or_default(),
+        })
+        .map_err(PredictionError::Camera)
     }
 }
 
@@ -553,6 +622,10 @@ mod tests {
             f_mm: Some(40.0),
             cx: None,
             cy: None,
+            fy: None,
+            aspect: None,
+            skew: None,
+            distortion: None,
             objects: vec![],
         };
         assert!(matches!(

@@ -19,10 +19,11 @@ use super::schema::{
     CorrespondenceSource, Correspondences, ImagePrediction, LocationFieldRef, ObjectPrediction,
     PosePrediction, PredictionError, SolveStatus, SolverReport,
 };
-use crate::camera::Intrinsics;
+use crate::camera::CameraModel;
 use crate::message;
 use crate::solver::{
-    Loss, ObjectCorrespondences, RefineStatus, RobustForm, SolverError, Stage2Params, Stage2Result,
+    CameraRefinement, CameraStage2Result, Loss, ObjectCorrespondences, RefineStatus, RobustForm,
+    SolverError, Stage2Params, Stage2Result,
 };
 
 /// How to solve a predictions file.
@@ -35,6 +36,8 @@ pub struct SolveOptions {
     pub joint: bool,
     /// The folder that relative location-field paths are relative to (the predictions file's).
     pub base_dir: PathBuf,
+    /// What is refined beside the pose and focal length: `k1`, the principal point.
+    pub camera_refinement: CameraRefinement,
 }
 
 impl SolveOptions {
@@ -237,19 +240,35 @@ pub fn solve_image(
 ) {
     summary.images += 1;
     summary.objects += image.objects.len();
-    let intrinsics = image.intrinsics();
+    let camera = image.camera();
     let mut fields = FieldCache::new();
     // Per object: its correspondences and initial solution, if it has one.
     let mut solved: Vec<Option<(Correspondences, Stage2Result)>> = Vec::new();
     for index in 0..image.objects.len() {
-        let outcome = solve_object(image, index, &intrinsics, options, &mut fields);
+        let outcome = solve_object(image, index, &camera, options, &mut fields);
         let object = &mut image.objects[index];
         match outcome {
-            Ok(Some((c, result))) => {
-                let k = intrinsics.as_ref().map(|k| k.f_px).unwrap_or_default();
+            Ok(Some((c, solution))) => {
+                let k = camera.as_ref().map(|k| k.f_px()).unwrap_or_default();
+                let CameraStage2Result {
+                    stage2: result,
+                    camera: refined_camera,
+                    camera_refinement,
+                } = solution;
                 object.pose = Some(PosePrediction::from_pose(&result.pose()));
                 object.f_px = Some(result.f_px);
-                object.solver = Some(report(options, &result, c.points_3d.len(), k));
+                write_refined_camera(object, &refined_camera, options);
+                let mut solver_report = report(options, &result, c.points_3d.len(), k);
+                if let Some(r) = &camera_refinement {
+                    solver_report.iterations =
+                        Some(solver_report.iterations.unwrap_or_default() + r.iterations);
+                    solver_report.final_cost = Some(r.final_cost);
+                    if !r.status.is_converged() {
+                        solver_report.status = SolveStatus::NotConverged;
+                        solver_report.stop = Some(r.status.name().to_owned());
+                    }
+                }
+                object.solver = Some(solver_report);
                 solved.push(Some((c, result)));
             }
             Ok(None) => {
@@ -265,7 +284,7 @@ pub fn solve_image(
         }
     }
     if options.joint
-        && let Ok(k) = &intrinsics
+        && let Ok(k) = &camera
     {
         refine_jointly(image, k, options, &solved);
     }
@@ -350,6 +369,20 @@ fn location_field_mask_value(
     }
 }
 
+/// The refined principal point and distortion of an object, written when they were refined.
+fn write_refined_camera(
+    object: &mut ObjectPrediction,
+    camera: &CameraModel,
+    options: &SolveOptions,
+) {
+    if options.camera_refinement.principal_point {
+        object.principal_point = Some([camera.cx(), camera.cy()]);
+    }
+    if options.camera_refinement.k1 {
+        object.distortion = Some(*camera.distortion());
+    }
+}
+
 /// The report of a solved object.
 fn report(
     options: &SolveOptions,
@@ -384,10 +417,10 @@ fn report(
 fn solve_object(
     image: &ImagePrediction,
     index: usize,
-    intrinsics: &Result<Intrinsics, PredictionError>,
+    camera: &Result<CameraModel, PredictionError>,
     options: &SolveOptions,
     fields: &mut FieldCache,
-) -> Result<Option<(Correspondences, Stage2Result)>, ObjectSolveError> {
+) -> Result<Option<(Correspondences, CameraStage2Result)>, ObjectSolveError> {
     let object = &image.objects[index];
     object.checked_bbox()?;
     let Some(c) = correspondences(object, image, options, fields)? else {
@@ -396,8 +429,14 @@ fn solve_object(
             None => Err(PredictionError::NothingToSolve.into()),
         };
     };
-    let k = intrinsics.as_ref().map_err(Clone::clone)?;
-    let result = crate::solver::solve(&c.points_3d, &c.points_2d, k, &options.stage2)?;
+    let camera = camera.as_ref().map_err(Clone::clone)?;
+    let result = crate::solver::solve_with_camera(
+        &c.points_3d,
+        &c.points_2d,
+        camera,
+        &options.stage2,
+        &options.camera_refinement,
+    )?;
     Ok(Some((c, result)))
 }
 
@@ -408,7 +447,7 @@ type JointMember<'a> = (usize, Vec<Vector3<f64>>, Vec<Point2<f64>>, &'a Stage2Re
 /// `joint`: the objects with an initial pose refined together with one focal length.
 fn refine_jointly(
     image: &mut ImagePrediction,
-    intrinsics: &Intrinsics,
+    camera: &CameraModel,
     options: &SolveOptions,
     solved: &[Option<(Correspondences, Stage2Result)>],
 ) {
@@ -439,12 +478,18 @@ fn refine_jointly(
             initial: r.initial_pose,
         })
         .collect();
-    match crate::solver::refine_multi(&objects, intrinsics, &options.stage2.refine) {
+    match crate::solver::refine_multi_with_camera(
+        &objects,
+        camera,
+        &options.stage2.refine,
+        &options.camera_refinement,
+    ) {
         Ok(joint) => {
             for (m, (index, _, _, _)) in members.iter().enumerate() {
                 let object = &mut image.objects[*index];
                 object.pose = Some(PosePrediction::from_pose(&joint.poses[m]));
-                object.f_px = Some(joint.f_px);
+                object.f_px = Some(joint.camera.f_px());
+                write_refined_camera(object, &joint.camera, options);
                 if let Some(report) = object.solver.as_mut() {
                     report.status = if joint.status.is_converged() {
                         SolveStatus::Solved

@@ -7,7 +7,8 @@
 //! to one object), `data.rs` (the dataset as the simulator reads it), `experiment.rs` (variants
 //! and the parallel runner), `multi.rs` (several objects under one camera), `ablation.rs` (the
 //! experiment set of `synth ablate focal`), `paper.rs` (the paper's published numbers),
-//! `calibration.rs` (the simulated numbers beside the paper's, with margins), `report.rs`
+//! `calibration.rs` (the simulated numbers beside the paper's, with margins), `camera_ablation.rs` (the
+//! camera ablation of `synth ablate camera`, on simulated correspondences), `report.rs`
 //! (Markdown and CSV), `plot.rs` (PNG line plots), `font.rs` (text in synth's PNGs: an
 //! embedded DejaVu Sans), `ambiguity.rs` (the dolly-zoom series). This module knows no file formats
 //! beyond reading the dataset and no GPU details beyond the renderer's API; the CLI writes the
@@ -16,6 +17,7 @@
 pub mod ablation;
 pub mod ambiguity;
 pub mod calibration;
+pub mod camera_ablation;
 pub mod data;
 pub mod experiment;
 pub mod font;

@@ -9,11 +9,17 @@
 //! focal length, and a fallback to the all-points solution), and [`refine_multi`] shares one focal length
 //! between several objects of an image (1 + 6N parameters). [`solve`] chains the steps.
 //!
+//! [`solve_with_camera`] and [`refine_multi_with_camera`] run the same pipeline through a full
+//! camera (aspect ratio, skew, principal point and lens distortion given; `k1` and the
+//! principal point optionally refined): the points are undistorted into the square-pixel
+//! pinhole camera, solved there, and refined again in the observed pixels (`camera.rs`).
+//!
 //! Split by step: `epnp.rs` (general EPnP), `planar.rs` (the homography branch for planar and
 //! near-planar point sets), `loss.rs`, `refine.rs` (the LM core, single and multi-object),
 //! `p3p.rs` (Grunert's P3P, for 4 and 5 points), `ransac.rs` and `stage2.rs` (the chained
 //! pipeline, and the choice between RANSAC's consensus and the all-points solution). The predictions files that feed it are `crate::predictions`'s business.
 
+mod camera;
 mod epnp;
 mod loss;
 mod p3p;
@@ -22,6 +28,10 @@ mod ransac;
 mod refine;
 mod stage2;
 
+pub use camera::{
+    CameraRefineResult, CameraRefinement, CameraStage2Result, refine_camera,
+    refine_multi_with_camera, solve_with_camera, undistort_points,
+};
 pub use epnp::{EpnpBranch, EpnpSolution, NEAR_PLANAR_THICKNESS, PLANAR_THICKNESS, epnp};
 pub use loss::{DEFAULT_LOSS_SCALE_PX, Loss, RobustForm};
 pub use ransac::{
@@ -119,6 +129,15 @@ pub enum SolverError {
         required: usize,
         /// Inliers of the best hypothesis.
         best: usize,
+    },
+    /// An observed pixel has no ray through the given camera (it lies beyond the distortion's
+    /// valid range).
+    #[error("2D point {index}: {source}")]
+    Undistort {
+        /// Its index.
+        index: usize,
+        /// Why it has no ray.
+        source: crate::camera::CameraError,
     },
     /// Multi-object refinement was given no objects.
     #[error("no objects to refine")]
