@@ -9,9 +9,11 @@
 //! `cargo bench --bench generate`; env `SYNTH_BENCH_NS` (default `1000,10000`),
 //! `SYNTH_BENCH_RUNS` (default 1; the median run is reported), `SYNTH_BENCH_BACKENDS`
 //! (default `vulkan,gl`), `SYNTH_BENCH_RENDER` (default `plain`; `aa` = `[render] antialias =
-//! 4`, `mip` = `mipmaps = true`, `aa+mip` both: several are run interleaved, run by run, so
-//! that they are paired under the same load). Each run is a child process, so that its peak
-//! RSS is its own.
+//! 4`, `mip` = `mipmaps = true`, `aa+mip` both; `phone` adds the camera of
+//! `scenes/phone.toml` (standard distortion), `fisheye` the one of
+//! `scenes/action-camera.toml`, `crop` the one of `scenes/crop.toml`, e.g. `plain,phone,fisheye`
+//! for docs/cameras.md: several are run interleaved, run by run, so that they are paired under
+//! the same load). Each run is a child process, so that its peak RSS is its own.
 
 use std::process::Command;
 use std::sync::atomic::AtomicBool;
@@ -21,6 +23,13 @@ use synth::render::BackendChoice;
 use synth::scene::SceneSpec;
 
 const CHILD_ENV: &str = "SYNTH_BENCH_CHILD";
+
+/// The `[camera]` of `scenes/phone.toml`.
+const PHONE_CAMERA: &str = "[camera]\nfocal_mm = { distribution = \"log-uniform\", min = 20.0, max = 30.0 }\nprincipal_offset = [-0.02, 0.02]\n[camera.distortion]\nmodel = \"standard\"\nk1 = [-0.12, 0.0]\nk2 = [0.0, 0.05]\np1 = [-0.002, 0.002]\np2 = [-0.002, 0.002]\n";
+/// The `[camera]` of `scenes/action-camera.toml`.
+const FISHEYE_CAMERA: &str = "[camera]\nfocal_mm = { distribution = \"log-uniform\", min = 20.0, max = 24.0 }\n[camera.distortion]\nmodel = \"fisheye\"\nk1 = [-0.02, 0.06]\nk2 = [-0.01, 0.01]\n";
+/// The `[camera]` of `scenes/crop.toml`.
+const CROP_CAMERA: &str = "[camera.crop]\nframe_scale = [1.0, 2.0]\n";
 
 fn list(name: &str, default: &str) -> Vec<String> {
     std::env::var(name)
@@ -38,9 +47,17 @@ fn child(spec: &str) {
     let n: u64 = parts.next().and_then(|v| v.parse().ok()).expect("n");
     let seed: u64 = parts.next().and_then(|v| v.parse().ok()).unwrap_or(0);
     let render = parts.next().unwrap_or("plain");
-    // The chair preset is the default scene: only `[render]` differs.
+    // The chair preset is the default scene: only `[render]` and `[camera]` differ.
+    let camera = [
+        ("phone", PHONE_CAMERA),
+        ("fisheye", FISHEYE_CAMERA),
+        ("crop", CROP_CAMERA),
+    ]
+    .iter()
+    .find(|(name, _)| render.contains(name))
+    .map_or("", |(_, camera)| camera);
     let toml = format!(
-        "[render]\nantialias = {}\nmipmaps = {}\n",
+        "[render]\nantialias = {}\nmipmaps = {}\n{camera}",
         if render.contains("aa") { 4 } else { 1 },
         render.contains("mip")
     );

@@ -34,6 +34,9 @@ pub enum Stream {
     Sensor = 0x5345_4e53,
     /// A sample's distractors (`[distractors]`): their count, models and placement.
     Distractors = 0x4453_5452,
+    /// A sample's camera beyond the focal length (`[camera]`: aspect, principal point, skew,
+    /// distortion, crop).
+    Camera = 0x4341_4d52,
 }
 
 /// SplitMix64's finaliser: a bijective 64-bit mix with full avalanche.

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::camera::Pose;
+use crate::camera::{CameraModel, Pose};
 use crate::dataset::{self, DatasetError, ImageAnnotation};
 use crate::geometry::{Box2, box_corners, vector19, visible_box};
 
@@ -92,18 +92,26 @@ pub fn check_loaded(annotation: &ImageAnnotation, files: &SampleFiles) -> Sample
         points,
         depth: depth_y,
     } = files;
-    let intrinsics = annotation.intrinsics();
     let mut check = SampleCheck {
         image_id: annotation.image_id,
         ..Default::default()
     };
-    let k_expected = intrinsics.k_rows();
-    check.intrinsics_max = (0..3)
-        .flat_map(|r| (0..3).map(move |c| (r, c)))
-        .map(|(r, c)| (annotation.k[r][c] - k_expected[r][c]).abs())
-        .fold(0.0, f64::max)
-        .max((annotation.f_px - intrinsics.f_px).abs())
-        .max((annotation.f_mm - intrinsics.f_mm()).abs());
+    // The full camera of `K` and the distortion; one without an inverse fails the intrinsics
+    // check, and the rest is measured with the ideal camera of `f_px` and `K`'s centre.
+    let camera = annotation.camera();
+    check.intrinsics_max = match &camera {
+        Err(_) => f64::INFINITY,
+        Ok(camera) => {
+            let k_expected = camera.k_rows();
+            (0..3)
+                .flat_map(|r| (0..3).map(move |c| (r, c)))
+                .map(|(r, c)| (annotation.k[r][c] - k_expected[r][c]).abs())
+                .fold(0.0, f64::max)
+                .max((annotation.f_px - camera.f_px()).abs())
+                .max((annotation.f_mm - camera.f_mm()).abs())
+        }
+    };
+    let camera = camera.unwrap_or_else(|_| CameraModel::ideal(&annotation.intrinsics()));
 
     // Distractor pixels are checked against the distractor's pose like a target's.
     let poses: Vec<(u32, Pose)> = annotation
@@ -129,7 +137,7 @@ pub fn check_loaded(annotation: &ImageAnnotation, files: &SampleFiles) -> Sample
         let (col, row) = ((i as u32 % w) as f64 + 0.5, (i as u32 / w) as f64 + 0.5);
         let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
         let in_camera = pose.transform(&x);
-        let err = intrinsics
+        let err = camera
             .project(&in_camera)
             .map_or(f64::INFINITY, |uv| (uv.x - col).hypot(uv.y - row));
         check.lf_reprojection_max_px = check.lf_reprojection_max_px.max(err);
@@ -153,7 +161,7 @@ pub fn check_loaded(annotation: &ImageAnnotation, files: &SampleFiles) -> Sample
         for (k, corner) in box_corners(&dims).iter().enumerate() {
             let annotated = Vector3::from(object.box_corners_3d[k]);
             check.corner_3d_max_m = check.corner_3d_max_m.max((annotated - corner).norm());
-            let err = intrinsics
+            let err = camera
                 .project(&pose.transform(&annotated))
                 .map_or(f64::INFINITY, |uv| {
                     (uv.x - object.box_corners_2d[k][0]).hypot(uv.y - object.box_corners_2d[k][1])

@@ -167,3 +167,212 @@ fn pinhole_rays_reproduce_the_pinhole_render() {
     }
     assert!(max_m < 1e-4, "location fields differ by {max_m} m");
 }
+
+/// Every foreground location-field point of every sample of `root` projects through the
+/// annotated camera onto its pixel centre; returns the largest distance (px) and the count.
+fn dataset_reprojection(root: &std::path::Path) -> (f64, usize) {
+    let dataset = synth::dataset::Dataset::open(root).expect("open");
+    let (mut max_px, mut count) = (0.0f64, 0usize);
+    for image in dataset.images() {
+        let camera = image.camera().expect("a valid camera");
+        let mask = dataset.mask(image).expect("mask");
+        let field = dataset.location_field(image).expect("lf");
+        let w = image.width as usize;
+        for (k, (&id, p)) in mask.ids.iter().zip(&field).enumerate() {
+            if id == 0 {
+                continue;
+            }
+            let object = image
+                .objects
+                .iter()
+                .find(|o| o.instance_id == id)
+                .expect("object");
+            let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            let uv = camera
+                .project(&object.pose().transform(&x))
+                .expect("projects");
+            let (col, row) = ((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
+            max_px = max_px.max((uv.x - col).hypot(uv.y - row));
+            count += 1;
+        }
+        for object in &image.objects {
+            let pose = object.pose();
+            for (corner, annotated) in object.box_corners_3d.iter().zip(&object.box_corners_2d) {
+                let uv = camera
+                    .project(&pose.transform(&Vector3::from(*corner)))
+                    .expect("corner projects");
+                assert!(
+                    (uv.x - annotated[0]).abs() < 1e-9 && (uv.y - annotated[1]).abs() < 1e-9,
+                    "corner {annotated:?} against {uv:?}"
+                );
+            }
+        }
+    }
+    (max_px, count)
+}
+
+#[test]
+fn camera_presets_generate_exact_samples_that_synth_check_passes() {
+    for (preset, distortion) in [
+        ("phone", Some("standard")),
+        ("crop", None),
+        ("action-camera", Some("fisheye")),
+    ] {
+        let dir = crate::util::TempDir::new(&format!("camera-{preset}"));
+        let out = dir.path().join("data");
+        let scene = format!("{}/scenes/{preset}.toml", env!("CARGO_MANIFEST_DIR"));
+        crate::util::generate(&out, &["--scene", &scene, "--n", "3", "--size", "160x120"]);
+        let (max_px, count) = dataset_reprojection(&out);
+        eprintln!("{preset}: {count} foreground px, max reprojection {max_px:.2e} px");
+        assert!(count > 500, "{preset}: only {count} foreground pixels");
+        assert!(
+            max_px < 0.01,
+            "{preset}: location field reprojects {max_px} px off"
+        );
+        let lines = std::fs::read_to_string(out.join("annotations.jsonl")).expect("annotations");
+        let first: serde_json::Value =
+            serde_json::from_str(lines.lines().next().expect("a line")).expect("json");
+        assert_eq!(
+            first["distortion"]["model"].as_str(),
+            distortion,
+            "{preset}: {}",
+            first["distortion"]
+        );
+        let output = crate::util::synth(&["check", out.to_str().expect("utf-8")]);
+        assert!(
+            output.status.success(),
+            "{preset}: synth check failed: {}{}",
+            String::from_utf8_lossy(&output.stdout),
+            crate::util::stderr(&output)
+        );
+        exports_carry_the_camera(preset, &out, &first);
+    }
+}
+
+/// COCO's annotations, Pix3D's entries and BOP's `scene_camera.json` hold the annotation's full `K`
+/// and its distortion.
+fn exports_carry_the_camera(preset: &str, root: &std::path::Path, first: &serde_json::Value) {
+    let read_json = |path: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(&path).expect("export written")).expect("json")
+    };
+    let export =
+        |format: &str| crate::util::synth(&["export", format, root.to_str().expect("utf-8")]);
+    for format in ["coco", "bop"] {
+        let output = export(format);
+        assert!(
+            output.status.success(),
+            "{preset}: export {format}: {}",
+            crate::util::stderr(&output)
+        );
+    }
+    let coco = read_json(root.join("coco.json"));
+    let annotation = &coco["annotations"][0];
+    assert_eq!(annotation["K"], first["K"], "{preset}: COCO K");
+    assert_eq!(
+        annotation["distortion"], first["distortion"],
+        "{preset}: COCO distortion"
+    );
+    // Pix3D has no principal point: an image whose principal point is off the centre is refused
+    // with a message naming it; otherwise the extra keys carry the camera.
+    let output = export("pix3d");
+    let any_off_centre = std::fs::read_to_string(root.join("annotations.jsonl"))
+        .expect("annotations")
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("json"))
+        .any(|r| {
+            let k = |i: usize, j: usize| r["K"][i][j].as_f64().expect("K");
+            let (w, h) = (
+                r["width"].as_f64().expect("w"),
+                r["height"].as_f64().expect("h"),
+            );
+            k(0, 2) != w / 2.0 || k(1, 2) != h / 2.0
+        });
+    if any_off_centre {
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{preset}: Pix3D accepted an offset"
+        );
+        assert!(
+            crate::util::stderr(&output).contains("principal point"),
+            "{preset}: {}",
+            crate::util::stderr(&output)
+        );
+    } else {
+        assert!(
+            output.status.success(),
+            "{preset}: {}",
+            crate::util::stderr(&output)
+        );
+        let entry = &read_json(root.join("pix3d.json"))[0];
+        assert_eq!(entry["K"], first["K"], "{preset}: Pix3D K");
+        assert_eq!(
+            entry["distortion"], first["distortion"],
+            "{preset}: Pix3D distortion"
+        );
+    }
+    let scene_camera = read_json(root.join("bop/train/000000/scene_camera.json"));
+    let camera = scene_camera
+        .as_object()
+        .and_then(|m| m.values().next())
+        .expect("a camera");
+    let k: Vec<f64> = first["K"]
+        .as_array()
+        .expect("K rows")
+        .iter()
+        .flat_map(|row| row.as_array().expect("a row").iter())
+        .map(|v| v.as_f64().expect("a number"))
+        .collect();
+    let cam_k: Vec<f64> = camera["cam_K"]
+        .as_array()
+        .expect("cam_K")
+        .iter()
+        .map(|v| v.as_f64().expect("a number"))
+        .collect();
+    assert_eq!(cam_k, k, "{preset}: BOP cam_K");
+    assert_eq!(
+        camera["distortion"], first["distortion"],
+        "{preset}: BOP distortion"
+    );
+}
+
+#[test]
+fn folding_lenses_and_bad_camera_keys_are_refused_naming_the_key() {
+    let dir = crate::util::TempDir::new("camera-bad-keys");
+    for (body, needle) in [
+        (
+            "[camera.distortion]\nmodel = \"standard\"\nk1 = [-0.9, 0.0]\n",
+            "camera.distortion.k1 is valid in",
+        ),
+        (
+            "[camera]\naspect = [0.0, 1.0]\n",
+            "camera.aspect[0] = 0 is outside the allowed range [0.5, 2]",
+        ),
+        (
+            "[camera.distortion]\nmodel = \"fisheye\"\np1 = [0.0, 0.01]\n",
+            "camera.distortion.p1 = 0.01 is outside the allowed range [0, 0]: the fisheye model",
+        ),
+        (
+            "[camera]\nprincipal_offset = [-0.5, 0.5]\n[camera.crop]\nframe_scale = [1.0, 2.0]\n",
+            "camera.principal_offset = 0.5 is outside",
+        ),
+    ] {
+        let scene = dir.path().join("bad.toml");
+        std::fs::write(&scene, body).expect("write scene");
+        let out = dir.path().join("out");
+        let output = crate::util::synth(&[
+            "generate",
+            "--scene",
+            scene.to_str().expect("utf-8"),
+            "--n",
+            "1",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ]);
+        let err = crate::util::stderr(&output);
+        assert_eq!(output.status.code(), Some(2), "{body}: {err}");
+        assert!(err.contains(needle), "{body}: {err}");
+        assert!(err.contains("bad.toml"), "{err}");
+        assert!(!out.exists(), "{body}: wrote {}", out.display());
+    }
+}

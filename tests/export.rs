@@ -196,6 +196,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
             f_px: *f_px,
             f_mm: k.f_mm(),
             k: k.k_rows(),
+            distortion: None,
             seed: image_id as u64,
             objects: annotations,
             distractors: Vec::new(),

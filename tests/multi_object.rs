@@ -233,7 +233,7 @@ fn a_near_object_occludes_a_far_one() {
         &SampleInput {
             image_id: 0,
             seed: 0,
-            intrinsics: k,
+            camera: synth::camera::CameraModel::ideal(&k),
             frame: &both,
             background_rgb: &background,
             objects: &objects,

@@ -91,6 +91,7 @@ fn image_annotation(image_id: u64, k: &Intrinsics, objects: &[GtObject]) -> Imag
         f_px: k.f_px,
         f_mm: k.f_mm(),
         k: k.k_rows(),
+        distortion: None,
         seed: image_id,
         objects: objects.iter().map(|o| o.annotation.clone()).collect(),
         distractors: Vec::new(),

@@ -27,8 +27,10 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "Camera",
     "Sample",
     "SynthDataset",
+    "camera",
     "read_annotations",
     "read_exr_channels",
     "read_location_field",
@@ -42,6 +44,27 @@ Sample = namedtuple("Sample", ["image", "location_field", "mask", "annotation"])
 Sample.__doc__ = """One sample: ``image`` (H, W, 3) uint8 RGB; ``location_field`` (H, W, 3)
 float32 object XYZ in metres (0 on background); ``mask`` (H, W) instance ids (0 = background);
 ``annotation`` the image's record from ``annotations.jsonl`` (a dict)."""
+
+Camera = namedtuple("Camera", ["K", "model", "dist_coeffs"])
+Camera.__doc__ = """An image's camera in OpenCV's form: ``K`` (3, 3) float64 ``[[fx, skew, cx],
+[0, fy, cy], [0, 0, 1]]``; ``model`` ``"pinhole"`` (no distortion), ``"standard"`` (for
+``cv2.projectPoints`` / ``cv2.undistortPoints``: ``dist_coeffs`` ``(k1, k2, p1, p2, k3)`` or the
+rational 8) or ``"fisheye"`` (for ``cv2.fisheye``: ``dist_coeffs`` ``(k1, k2, k3, k4)``);
+``dist_coeffs`` float64, empty for a pinhole. docs/cameras.md has the conventions."""
+
+
+def camera(record: dict) -> Camera:
+    """The camera of an image record (a line of ``annotations.jsonl``)."""
+    K = np.asarray(record["K"], dtype=np.float64)
+    if K.shape != (3, 3):
+        raise ValueError(f"image {record.get('image_id')}: K is not 3x3: {record['K']}")
+    distortion = record.get("distortion")
+    if distortion is None or distortion["model"] == "none":
+        return Camera(K, "pinhole", np.zeros(0))
+    model = distortion["model"]
+    if model not in ("standard", "fisheye"):
+        raise ValueError(f"image {record.get('image_id')}: unknown distortion model {model!r}")
+    return Camera(K, model, np.asarray(distortion["coefficients"], dtype=np.float64))
 
 
 def read_annotations(root) -> list[dict]:
@@ -150,6 +173,10 @@ class SynthDataset:
     def __iter__(self):
         for i in range(len(self)):
             yield self[i]
+
+    def camera(self, index: int) -> Camera:
+        """The camera of sample ``index`` (:func:`camera`)."""
+        return camera(self.annotations[index])
 
     def depth(self, index: int) -> np.ndarray:
         """The depth map of sample ``index``: (H, W) float32 camera z in metres."""

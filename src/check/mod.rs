@@ -28,7 +28,7 @@ use nalgebra::{Point2, Vector3};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::camera::Intrinsics;
+use crate::camera::{CameraModel, Intrinsics};
 use crate::dataset::annotation::is_occluded;
 use crate::dataset::exr::LfPrecision;
 use crate::dataset::{DatasetError, ImageAnnotation, read_sample_files};
@@ -454,6 +454,20 @@ impl Verdict<'_> {
     }
 }
 
+/// The correspondences with their 2D points in `camera`'s square-pixel undistorted image
+/// ([`CameraModel::to_square_undistorted`]); a point without an inverse is left out.
+fn undistorted(
+    camera: &CameraModel,
+    points_3d: &[Vector3<f64>],
+    points_2d: &[Point2<f64>],
+) -> (Vec<Vector3<f64>>, Vec<Point2<f64>>) {
+    points_3d
+        .iter()
+        .zip(points_2d)
+        .filter_map(|(p, q)| camera.to_square_undistorted(q).ok().map(|q| (*p, q)))
+        .unzip()
+}
+
 /// Stage 2 from correspondences, scored against the annotation.
 fn recover(
     points_3d: &[Vector3<f64>],
@@ -681,7 +695,12 @@ fn stage2_checks(
     loaded: Option<&SampleFiles>,
     v: &mut Verdict<'_>,
 ) -> Vec<ObjectCheck> {
-    let k = annotation.intrinsics();
+    // Stage 2 runs on the square-pixel pinhole image of the full camera: every 2D point is
+    // moved there by the exact inverse (the identity for the ideal camera).
+    let camera = annotation
+        .camera()
+        .unwrap_or_else(|_| CameraModel::ideal(&annotation.intrinsics()));
+    let k = camera.undistorted_intrinsics();
     let (w, h) = (annotation.width as usize, annotation.height as usize);
     let field = loaded.map(|f| {
         let mask: Vec<u16> = f
@@ -714,7 +733,8 @@ fn stage2_checks(
                     mask,
                 };
                 let c = sample_location_field(&view, &bbox, id, LOCATION_FIELD_GRID);
-                recover(&c.points_3d, &c.points_2d, &k, &pose)
+                let (points_3d, points_2d) = undistorted(&camera, &c.points_3d, &c.points_2d);
+                recover(&points_3d, &points_2d, &k, &pose)
             }
             (_, None, _) => Stage2Recovery::failed(
                 0,
@@ -730,6 +750,7 @@ fn stage2_checks(
             .iter()
             .map(|c| Point2::new(c[0], c[1]))
             .collect();
+        let (corners_3d, corners_2d) = undistorted(&camera, &corners_3d, &corners_2d);
         let bb = recover(&corners_3d, &corners_2d, &k, &pose);
         let id = o.instance_id;
         let half = Vector3::from(o.dims) / 2.0;

@@ -164,7 +164,12 @@ fn export(args: SceneExportArgs) -> anyhow::Result<ExitCode> {
                 .map(|d| (d.placed.instance_id, d.placed.camera_from_object)),
         );
     let (recorded, drawn): (Vec<_>, Vec<_>) = (recorded.collect(), drawn.collect());
-    let matches = recorded.len() == drawn.len()
+    let k_recorded = image.k.iter().flatten();
+    let k_drawn = scene.camera.k_rows();
+    let matches = k_recorded
+        .zip(k_drawn.iter().flatten())
+        .all(|(a, b)| (a - b).abs() <= REPLAY_TOLERANCE * a.abs().max(1.0))
+        && recorded.len() == drawn.len()
         && recorded.iter().zip(&drawn).all(|((a, p), (b, q))| {
             a == b
                 && (p.rotation.matrix() - q.rotation.matrix()).amax() <= REPLAY_TOLERANCE
@@ -220,7 +225,7 @@ fn export(args: SceneExportArgs) -> anyhow::Result<ExitCode> {
     }
     let light = &scene.view.light;
     let description = SceneDescription {
-        intrinsics: image.intrinsics(),
+        camera: scene.camera,
         nodes,
         light: SceneLight {
             towards_light_in_camera: light.direction_in_camera,

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::{CameraError, CameraModel, CameraParams, Distortion, Intrinsics, Pose};
 use crate::category::Category;
 use crate::geometry::Box2;
 
@@ -174,9 +174,13 @@ pub struct ImageAnnotation {
     pub f_px: f64,
     /// Focal length in millimetres on the 32 mm sensor.
     pub f_mm: f64,
-    /// Calibration matrix as three rows.
+    /// Calibration matrix as three rows: `[[fx, skew, cx], [0, fy, cy], [0, 0, 1]]`.
     #[serde(rename = "K")]
     pub k: [[f64; 3]; 3],
+    /// The lens distortion `{model, coefficients}` in OpenCV's conventions (docs/cameras.md);
+    /// absent for a camera without distortion.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<Distortion>,
     /// The seed the sample's RNG was seeded with (derived from the run seed and `image_id`).
     pub seed: u64,
     /// The objects in the image, by `instance_id`.
@@ -201,6 +205,21 @@ impl ObjectAnnotation {
 }
 
 impl ImageAnnotation {
+    /// The full camera the record holds: `fx`, `fy`, `cx`, `cy` and skew from `K`, and the
+    /// distortion. Errors when it has no inverse over the image.
+    pub fn camera(&self) -> Result<CameraModel, CameraError> {
+        CameraModel::new(CameraParams {
+            fx: self.k[0][0],
+            fy: self.k[1][1],
+            cx: self.k[0][2],
+            cy: self.k[1][2],
+            skew: self.k[0][1],
+            width: self.width,
+            height: self.height,
+            distortion: self.distortion.unwrap_or_default(),
+        })
+    }
+
     /// The intrinsics the record holds: the focal length from `f_px`, the principal point from
     /// `K` (synth writes `K[0][0] = K[1][1] = f_px`; `synth check` verifies they agree).
     pub fn intrinsics(&self) -> Intrinsics {

@@ -59,6 +59,10 @@ pub struct SceneCamera {
     pub cam_K: [f64; 9],
     /// `depth_png * depth_scale` = mm.
     pub depth_scale: f64,
+    /// synth's extra key: the lens distortion `{model, coefficients}` (OpenCV conventions),
+    /// which BOP's format has no field for; absent without distortion.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<crate::camera::Distortion>,
 }
 
 /// `scene_gt.json` entry.
@@ -339,14 +343,15 @@ pub fn export(
                     k[0][0], k[0][1], k[0][2], k[1][0], k[1][1], k[1][2], k[2][0], k[2][1], k[2][2],
                 ],
                 depth_scale,
+                distortion: image.distortion,
             },
         );
         camera.get_or_insert(CameraFile {
             cx: intrinsics.cx,
             cy: intrinsics.cy,
             depth_scale,
-            fx: intrinsics.f_px,
-            fy: intrinsics.f_px,
+            fx: k[0][0],
+            fy: k[1][1],
             height: h,
             width: w,
         });

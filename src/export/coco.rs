@@ -135,9 +135,12 @@ pub struct CocoAnnotation {
     pub num_keypoints: u32,
     /// Focal length in pixels.
     pub f_px: f64,
-    /// Calibration matrix, rows.
+    /// Calibration matrix, rows (`[[fx, skew, cx], [0, fy, cy], [0, 0, 1]]`).
     #[serde(rename = "K")]
     pub k: [[f64; 3]; 3],
+    /// The lens distortion, as in the annotations; absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<crate::camera::Distortion>,
     /// Rotation object to camera, rows.
     #[serde(rename = "R")]
     pub rotation: [[f64; 3]; 3],
@@ -278,6 +281,7 @@ pub fn annotation(
         num_keypoints,
         f_px: image.f_px,
         k: image.k,
+        distortion: image.distortion,
         rotation: object.rotation,
         t: object.t,
         dims: object.dims,
@@ -428,6 +432,7 @@ pub(crate) mod tests {
             f_px,
             f_mm: f_px * 32.0 / f64::from(width),
             k: [[f_px, 0.0, 10.0], [0.0, f_px, 5.0], [0.0, 0.0, 1.0]],
+            distortion: None,
             seed: 0,
             objects: vec![object],
             distractors: Vec::new(),

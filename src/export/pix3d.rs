@@ -108,6 +108,26 @@ pub struct Pix3dEntry {
     pub slightly_occluded: bool,
     /// `[x_min, y_min, x_max, y_max]` of the visible mask, pixel edges.
     pub bbox: [f64; 4],
+    /// synth's extra key for a camera Pix3D's keys cannot hold (`fx != fy`, skew, a principal
+    /// point off the image centre or a lens distortion): the full `K` of the annotations,
+    /// `[[fx, skew, cx], [0, fy, cy], [0, 0, 1]]` in OpenCV's pixel frame. Absent for the
+    /// ideal camera, which `focal_length` alone describes.
+    #[serde(rename = "K", skip_serializing_if = "Option::is_none")]
+    pub k: Option<[[f64; 3]; 3]>,
+    /// synth's extra key: the lens distortion of the annotations; absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<crate::camera::Distortion>,
+}
+
+/// Whether `image`'s camera is the one `focal_length` describes: square pixels, no skew, the
+/// principal point at the image centre and no distortion.
+fn is_centred_pinhole(image: &ImageAnnotation) -> bool {
+    let k = &image.k;
+    image.distortion.is_none_or(|d| d.is_none())
+        && k[0][0] == k[1][1]
+        && k[0][1] == 0.0
+        && k[0][2] == f64::from(image.width) / 2.0
+        && k[1][2] == f64::from(image.height) / 2.0
 }
 
 /// Mesh R-CNN's COCO-style file (`load_pix3d_json`).
@@ -224,6 +244,8 @@ pub fn entry(
         slightly_occluded: !object.occluded
             && object.visib_fract < SLIGHTLY_OCCLUDED_BELOW_VISIB_FRACT,
         bbox,
+        k: (!is_centred_pinhole(image)).then_some(image.k),
+        distortion: image.distortion.filter(|d| !d.is_none()),
     }
 }
 

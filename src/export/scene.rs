@@ -6,17 +6,19 @@
 //! Frames. The glTF world is the sample's camera in glTF's camera axes: synth's camera looks
 //! down +z with +y down (OpenCV), glTF's down -z with +y up, so a camera point maps to the
 //! world by `C = diag(1, -1, -1)` and the camera node sits at the origin unrotated. An object's
-//! node matrix is `C [R | t]`. glTF's perspective camera has no principal point: `yfov =
-//! 2 atan(H / (2 f))` and `aspectRatio = W / H` give the focal length exactly, and the node's
-//! camera `extras` hold `K`, `cx`, `cy`, `width`, `height` and the principal point's offset
-//! from the image centre in pixels (`shift_px`; Blender's lens shift is `shift_px / max(W, H)`).
+//! node matrix is `C [R | t]`. glTF's perspective camera has no principal point, skew or
+//! distortion: `yfov = 2 atan(H / (2 fy))` and `aspectRatio = (W / fx) / (H / fy)` give the focal
+//! lengths exactly (`W / H` for square pixels), and the node's camera `extras` hold `K` in full,
+//! `f_px` (`fx`), `fy`, `skew`, `cx`, `cy`, `width`, `height`, the principal point's offset from
+//! the image centre in pixels (`shift_px`; Blender's lens shift is `shift_px / max(W, H)`) and,
+//! for a lens with distortion, `distortion` (`{model, coefficients}`, docs/cameras.md).
 //! Every node's `extras` repeat its pose (`R`, `t`, f64, synth's camera axes) beside the f32
 //! matrix glTF stores.
 
 use nalgebra::{Matrix3, Matrix4, Rotation3, Vector3};
 use serde_json::{Value, json};
 
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::{CameraModel, Pose};
 use crate::mesh::Mesh;
 
 /// glTF component type FLOAT.
@@ -57,8 +59,8 @@ pub struct SceneLight {
 /// A sample's scene, ready to write.
 #[derive(Clone, Debug)]
 pub struct SceneDescription<'a> {
-    /// The camera.
-    pub intrinsics: Intrinsics,
+    /// The camera: `fx`, `fy`, principal point, skew and distortion.
+    pub camera: CameraModel,
     /// Targets, distractors and the environment.
     pub nodes: Vec<SceneNode<'a>>,
     /// The light.
@@ -105,10 +107,15 @@ pub fn node_matrix(camera_from_object: &Pose) -> Matrix4<f64> {
     m
 }
 
-/// The glTF perspective camera of `intrinsics`: `(yfov, aspectRatio)`.
-pub fn perspective_of(intrinsics: &Intrinsics) -> (f64, f64) {
-    let (w, h) = (f64::from(intrinsics.width), f64::from(intrinsics.height));
-    (2.0 * (h / (2.0 * intrinsics.f_px)).atan(), w / h)
+/// The glTF perspective camera of `camera`: `(yfov, aspectRatio)`, the vertical field of view
+/// from `fy` and the ratio of the horizontal to the vertical half-angle tangents,
+/// `(W / fx) / (H / fy)` (`W / H` for square pixels).
+pub fn perspective_of(camera: &CameraModel) -> (f64, f64) {
+    let (w, h) = (f64::from(camera.width()), f64::from(camera.height()));
+    (
+        2.0 * (h / (2.0 * camera.fy())).atan(),
+        (w / camera.fx()) / (h / camera.fy()),
+    )
 }
 
 /// Binary chunk builder: appends aligned data and records buffer views and accessors.
@@ -155,17 +162,22 @@ pub fn scene_glb_bytes(scene: &SceneDescription<'_>) -> Result<Vec<u8>, SceneGlb
     let mut textures = Vec::new();
     let mut images = Vec::new();
     let mut nodes = Vec::new();
-    let (yfov, aspect) = perspective_of(&scene.intrinsics);
-    let k = &scene.intrinsics;
+    let (yfov, aspect) = perspective_of(&scene.camera);
+    let k = &scene.camera;
+    let (width, height) = (k.width(), k.height());
+    let mut camera_extras = json!({
+        "K": k.k_rows(), "f_px": k.fx(), "fy": k.fy(), "skew": k.skew(), "cx": k.cx(), "cy": k.cy(),
+        "width": width, "height": height,
+        "shift_px": [k.cx() - f64::from(width) / 2.0, k.cy() - f64::from(height) / 2.0],
+        "axes": "glTF camera: +x right, +y up, looks down -z; synth (OpenCV) camera = diag(1, -1, -1) * this",
+    });
+    if !k.distortion().is_none() {
+        camera_extras["distortion"] = json!(k.distortion());
+    }
     nodes.push(json!({
         "name": "camera",
         "camera": 0,
-        "extras": {
-            "K": k.k_rows(), "f_px": k.f_px, "cx": k.cx, "cy": k.cy,
-            "width": k.width, "height": k.height,
-            "shift_px": [k.cx - f64::from(k.width) / 2.0, k.cy - f64::from(k.height) / 2.0],
-            "axes": "glTF camera: +x right, +y up, looks down -z; synth (OpenCV) camera = diag(1, -1, -1) * this",
-        },
+        "extras": camera_extras,
     }));
     let c = gltf_from_camera();
     let l = c * scene.light.towards_light_in_camera;

@@ -20,6 +20,7 @@ mod on_demand;
 mod process;
 mod resume;
 
+use crate::camera::{CameraError, CameraModel};
 use crate::category::Category;
 pub use backgrounds::{
     BACKGROUND_EXTENSIONS, BackgroundError, BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES,
@@ -54,13 +55,17 @@ use crate::dataset::webdataset;
 use crate::dataset::{
     ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef, RandomisationRecord,
 };
+use crate::geometry::project_box_corners_through;
 use crate::mesh::Mesh;
 use crate::render::{
-    BackendChoice, ContextInstance, FrameSpec, Lighting, ObjectInstance, RenderError, Renderer,
+    BackendChoice, ContextInstance, FrameSpec, Lighting, ObjectInstance, PixelRays, RenderError,
+    Renderer,
 };
 use crate::scene::layout::{compose, layout_on_ground};
-use crate::scene::{Environment, SampledRandomisation, SampledView, SceneSpec, sky_background};
-use crate::seed::{SynthRng, rng_from_seed, sample_seed};
+use crate::scene::{
+    CameraSpec, Environment, SampledRandomisation, SampledView, SceneSpec, sky_background,
+};
+use crate::seed::{Stream, SynthRng, derive_seed, rng_from_seed, sample_seed};
 use sample::{
     OCCLUDED_BELOW_VISIB_FRACT, PlacedDistractor, PlacedObject, SampleError, SampleInput,
     SampleRandomisation, assemble_sample,
@@ -359,6 +364,15 @@ pub enum GenerateError {
         /// The sample.
         image_id: u64,
     },
+    /// A drawn camera has no inverse over the image (the scene check keeps the radial models
+    /// valid; tangential terms can still fold a camera over).
+    #[error("sample {image_id}: the drawn camera is invalid: {source}")]
+    Camera {
+        /// The sample.
+        image_id: u64,
+        /// What is wrong with it.
+        source: CameraError,
+    },
     /// Procedural models cannot be generated for this scene.
     #[error("procedural model {id}: {detail}")]
     Model {
@@ -403,6 +417,8 @@ struct Job {
     image_id: u64,
     seed: u64,
     view: SampledView,
+    /// The image's camera: the view's ideal camera unless `[camera]` draws more.
+    camera: CameraModel,
     frame: crate::render::RenderedFrame,
     objects: Vec<PlacedObject>,
     distractors: Vec<PlacedDistractor>,
@@ -414,6 +430,15 @@ struct Job {
 struct Done<R> {
     image_id: u64,
     receipt: R,
+}
+
+/// The ray through every pixel centre of `camera`'s image, by its exact inverse; a pixel
+/// without one (beyond the valid radius, which the scene check rules out) gets a NaN ray,
+/// which hits nothing.
+fn pixel_rays(camera: &CameraModel) -> PixelRays {
+    PixelRays::from_fn(camera.width(), camera.height(), |u, v| {
+        camera.undistort(u, v).map_or([f64::NAN; 2], |p| [p.x, p.y])
+    })
 }
 
 fn lighting_of(view: &SampledView) -> Lighting {
@@ -916,6 +941,8 @@ pub struct DrawnScene {
     pub keys: Vec<u64>,
     /// The view of the objects' group (`view.pose` is `camera_from_group`).
     pub view: SampledView,
+    /// The full camera (`[camera]`): the view's pinhole for an ideal scene.
+    pub camera: CameraModel,
     /// The objects (targets), in instance order.
     pub objects: Vec<PlacedObject>,
     /// The distractors, in instance order after the objects.
@@ -971,9 +998,35 @@ pub fn draw_scene(
                 .collect(),
         }
     };
+    let camera_spec = config.scene.camera();
+    let image = *config.scene.image();
+    let mut camera_rng = rng_from_seed(derive_seed(
+        config.seed,
+        Stream::Camera,
+        &[config.draw_key(), image_id],
+    ));
+    let frame_scale = camera_spec.sample_frame_scale(&mut camera_rng);
+    let (frame_w, frame_h) = CameraSpec::frame_size(image.width, image.height, frame_scale);
+    let camera_of = |view: &SampledView| -> Result<CameraModel, GenerateError> {
+        if camera_spec.is_ideal() {
+            return Ok(CameraModel::ideal(&view.intrinsics));
+        }
+        // Every attempt draws the same camera values: the stream restarts after the scale.
+        camera_spec
+            .sample_camera(
+                &mut camera_rng.clone(),
+                &view.intrinsics,
+                &view.pose.translation,
+                image.width,
+                image.height,
+            )
+            .map_err(|source| GenerateError::Camera { image_id, source })
+    };
     let mut view = None;
     for _ in 0..MAX_VIEW_ATTEMPTS {
-        let candidate = config.scene.sample_view(&mut rng, group_dims);
+        let candidate = config
+            .scene
+            .sample_view_in(&mut rng, group_dims, frame_w, frame_h);
         let poses = poses_of(&candidate);
         if poses
             .iter()
@@ -981,11 +1034,18 @@ pub fn draw_scene(
             .all(|(pose, dims)| corners_in_front(pose, dims))
             && Environment::camera_allowed(config.scene.environment(), &candidate.pose, &group_dims)
         {
-            view = Some((candidate, poses));
-            break;
+            let camera = camera_of(&candidate)?;
+            if poses
+                .iter()
+                .zip(&all_dims)
+                .all(|(pose, dims)| project_box_corners_through(&camera, pose, dims).is_some())
+            {
+                view = Some((candidate, poses, camera));
+                break;
+            }
         }
     }
-    let (view, poses) = view.ok_or(GenerateError::NoValidView { image_id })?;
+    let (view, poses, camera) = view.ok_or(GenerateError::NoValidView { image_id })?;
     let randomisation = config
         .scene
         .randomisation()
@@ -1044,6 +1104,7 @@ pub fn draw_scene(
         seed,
         keys,
         view,
+        camera,
         objects,
         distractors: drawn_distractors,
         randomisation,
@@ -1135,6 +1196,7 @@ fn render_sample(
     let DrawnScene {
         seed,
         view,
+        camera,
         objects,
         distractors: drawn_distractors,
         randomisation,
@@ -1165,29 +1227,36 @@ fn render_sample(
         placed_distractors.push(drawn.placed);
     }
     let frame_spec = FrameSpec {
-        intrinsics: view.intrinsics,
+        intrinsics: camera.pinhole().unwrap_or(view.intrinsics),
         lighting: lighting_of(&view),
         objects: &instances,
     };
-    let frame = match &environment {
-        None => renderer.render(&frame_spec)?,
-        Some(environment) => {
-            let model = renderer.upload_context(&environment.mesh)?;
-            let context = ContextInstance {
-                model,
-                camera_from_context: view.pose,
-            };
-            let frame = renderer.render_in(&frame_spec, Some(&context));
-            renderer.remove(model);
-            frame?
-        }
+    // Cameras a pinhole rasteriser places exactly (the ideal one, or one with a moved
+    // principal point) render as always; the others through their per-pixel rays.
+    let rays = camera.pinhole().is_none().then(|| pixel_rays(&camera));
+    let context_model = match &environment {
+        None => None,
+        Some(environment) => Some(renderer.upload_context(&environment.mesh)?),
     };
+    let context = context_model.map(|model| ContextInstance {
+        model,
+        camera_from_context: view.pose,
+    });
+    let frame = match &rays {
+        None => renderer.render_in(&frame_spec, context.as_ref()),
+        Some(rays) => renderer.render_rays(&frame_spec, context.as_ref(), rays),
+    };
+    if let Some(model) = context_model {
+        renderer.remove(model);
+    }
+    let frame = frame?;
     let (render, readback) = (frame.timings.render, frame.timings.readback);
     Ok((
         Job {
             image_id,
             seed,
             view,
+            camera,
             frame,
             objects,
             distractors: placed_distractors,
@@ -1215,7 +1284,9 @@ fn assemble_and_sink<S: SampleSink>(
     let sky = job.environment.as_ref().and_then(|e| e.sky.as_ref());
     let background = match (sky, &drawn.photo, &config.backgrounds) {
         // An environment's sky replaces the background, photos included.
-        (Some(sky), _, _) => sky_background(sky, &job.view.intrinsics, &job.view.pose),
+        (Some(sky), _, _) => {
+            sky_background(sky, &job.camera.undistorted_intrinsics(), &job.view.pose)
+        }
         (None, Some(crop), Some(photos)) => {
             let max_zoom = config.scene.randomisation().background_zoom.max;
             let (image, crop_px) = photos.render(crop, width, height, max_zoom)?;
@@ -1242,7 +1313,7 @@ fn assemble_and_sink<S: SampleSink>(
         &SampleInput {
             image_id: job.image_id,
             seed: job.seed,
-            intrinsics: job.view.intrinsics,
+            camera: job.camera,
             frame: &job.frame,
             background_rgb: background.as_raw(),
             objects: &job.objects,

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use nalgebra::Vector3;
 
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::{CameraModel, Pose};
 use crate::category::Category;
 use crate::dataset::annotation::is_occluded;
 use crate::dataset::exr::{self, LfEncoding};
@@ -14,7 +14,7 @@ use crate::dataset::{
     RandomisationRecord, png,
 };
 use crate::generate::effects::{apply_camera_response, blur_and_noise, jpeg_round_trip};
-use crate::geometry::{Box2, box_corners, project_box_corners, vector19};
+use crate::geometry::{Box2, box_corners, project_box_corners_through, vector19};
 use crate::mesh::Mesh;
 use crate::render::RenderedFrame;
 use crate::scene::{SensorEffects, SensorNoise};
@@ -101,7 +101,7 @@ pub struct SampleInput<'a> {
     /// The sample's RNG seed.
     pub seed: u64,
     /// The camera.
-    pub intrinsics: Intrinsics,
+    pub camera: CameraModel,
     /// The rendered frame.
     pub frame: &'a RenderedFrame,
     /// The background image, sRGB8 RGB, `width * height * 3` bytes.
@@ -215,13 +215,12 @@ pub fn annotate_distractors(
         .collect()
 }
 
-/// The amodal box: the extent of the projected mesh vertices in front of the camera.
-pub fn amodal_box(intrinsics: &Intrinsics, pose: &Pose, mesh: &Mesh) -> Option<Box2> {
+/// The amodal box: the extent of the projected mesh vertices in front of the camera (and
+/// inside its lens's valid field).
+pub fn amodal_box(camera: &CameraModel, pose: &Pose, mesh: &Mesh) -> Option<Box2> {
     Box2::from_points(mesh.positions.iter().filter_map(|p| {
         let x = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        intrinsics
-            .project(&pose.transform(&x))
-            .map(|uv| [uv.x, uv.y])
+        camera.project(&pose.transform(&x)).map(|uv| [uv.x, uv.y])
     }))
 }
 
@@ -229,8 +228,12 @@ pub fn amodal_box(intrinsics: &Intrinsics, pose: &Pose, mesh: &Mesh) -> Option<B
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SampleError {
-    /// A box corner lies behind the camera, so the 19-vector is undefined.
-    #[error("sample {image_id}: a 3D box corner of object {instance_id} is behind the camera")]
+    /// A box corner lies behind the camera (or beyond its lens's valid field), so the
+    /// 19-vector is undefined.
+    #[error(
+        "sample {image_id}: a 3D box corner of object {instance_id} is behind the camera or \
+         outside its lens's field"
+    )]
     CornerBehindCamera {
         /// The sample.
         image_id: u64,
@@ -258,7 +261,7 @@ pub fn annotate(
     let SampleInput {
         image_id,
         seed,
-        intrinsics,
+        camera,
         frame,
         objects,
         distractors,
@@ -268,14 +271,14 @@ pub fn annotate(
     for (k, object) in objects.iter().enumerate() {
         let pose = &object.camera_from_object;
         let corners_3d = box_corners(&object.dims);
-        let corners_2d = project_box_corners(intrinsics, pose, &object.dims).ok_or(
+        let corners_2d = project_box_corners_through(camera, pose, &object.dims).ok_or(
             SampleError::CornerBehindCamera {
                 image_id: *image_id,
                 instance_id: object.instance_id,
             },
         )?;
         let (px_count_visib, px_count_all, visib_fract) = visibility(frame, k, object.instance_id);
-        let bbox_amodal = amodal_box(intrinsics, pose, &object.mesh)
+        let bbox_amodal = amodal_box(camera, pose, &object.mesh)
             .or_else(|| Box2::from_points(corners_2d))
             .unwrap_or(Box2::from([0.0; 4]));
         annotations.push(ObjectAnnotation {
@@ -293,7 +296,7 @@ pub fn annotate(
             px_count_all,
             px_count_visib,
             visib_fract,
-            truncated: !bbox_amodal.is_inside_image(intrinsics.width, intrinsics.height),
+            truncated: !bbox_amodal.is_inside_image(camera.width(), camera.height()),
             occluded: is_occluded(visib_fract, OCCLUDED_BELOW_VISIB_FRACT),
             albedo_scale: None,
         });
@@ -304,11 +307,12 @@ pub fn annotate(
         lf: paths.lf.clone(),
         mask: paths.mask.clone(),
         depth: paths.depth.clone(),
-        width: intrinsics.width,
-        height: intrinsics.height,
-        f_px: intrinsics.f_px,
-        f_mm: intrinsics.f_mm(),
-        k: intrinsics.k_rows(),
+        width: camera.width(),
+        height: camera.height(),
+        f_px: camera.f_px(),
+        f_mm: camera.f_mm(),
+        k: camera.k_rows(),
+        distortion: Some(*camera.distortion()).filter(|d| !d.is_none()),
         seed: *seed,
         objects: annotations,
         distractors: annotate_distractors(frame, distractors, objects.len()),

@@ -7,7 +7,7 @@ pub use box2::Box2;
 
 use nalgebra::Vector3;
 
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::{CameraModel, Intrinsics, Pose};
 
 /// The 8 corners of the object's 3D box `[-d/2, +d/2]^3` in the documented order: corner `k` is
 /// `(sx*dx/2, sy*dy/2, sz*dz/2)` with `sx = +1 if k & 1 else -1`, `sy = +1 if k & 2 else -1`,
@@ -49,6 +49,22 @@ pub fn project_box_corners(
     let mut out = [[0.0; 2]; 8];
     for (o, c) in out.iter_mut().zip(&corners) {
         let p = intrinsics.project(&camera_from_object.transform(c))?;
+        *o = [p.x, p.y];
+    }
+    Some(out)
+}
+
+/// [`project_box_corners`] through a full camera (aspect, skew, principal point, lens
+/// distortion); `None` when a corner is behind the camera or beyond the lens's valid field.
+pub fn project_box_corners_through(
+    camera: &CameraModel,
+    camera_from_object: &Pose,
+    dims: &Vector3<f64>,
+) -> Option<[[f64; 2]; 8]> {
+    let corners = box_corners(dims);
+    let mut out = [[0.0; 2]; 8];
+    for (o, c) in out.iter_mut().zip(&corners) {
+        let p = camera.project(&camera_from_object.transform(c))?;
         *o = [p.x, p.y];
     }
     Some(out)

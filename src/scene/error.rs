@@ -67,6 +67,17 @@ pub enum SceneError {
         /// The second (maximum) entry.
         max: f64,
     },
+    /// A camera the scene can draw has no inverse over the image (its distortion folds over,
+    /// or its principal point leaves the allowed range).
+    #[error("{origin}: camera: the camera at {at} is invalid: {problem}")]
+    CameraFoldsOver {
+        /// Where the scene came from.
+        origin: String,
+        /// The drawn values of the failing camera.
+        at: String,
+        /// What is wrong, and the valid range of a coefficient where there is one.
+        problem: String,
+    },
     /// Every background weight is zero, so no background kind can be drawn.
     #[error("{origin}: background: at least one of solid, gradient, noise must be above 0")]
     NoBackground {

@@ -12,13 +12,17 @@
 //! `distribution` (intervals and focal distributions), `sample` (the per-sample draws and the
 //! pose construction), `layout` (several objects on one ground plane), `background` (CPU
 //! backgrounds), `randomisation` (the per-sample domain-randomisation draws), `environment`
-//! (the room or street around the objects: its draws, its mesh and the sky), `error`.
+//! (the room or street around the objects: its draws, its mesh and the sky), `lens` (the
+//! per-image camera beyond the focal length: aspect, principal point, skew, distortion, crop),
+//! `error`.
 
 mod background;
 mod distribution;
 mod environment;
 mod error;
 pub mod layout;
+
+mod lens;
 mod load;
 mod randomisation;
 mod sample;
@@ -37,6 +41,8 @@ pub use environment::{
     MIN_MARGIN_M, Sky, sky_background,
 };
 pub use error::SceneError;
+
+pub use lens::CAMERA_DRAWS;
 pub use load::PRESET_NAMES;
 pub use randomisation::{
     PhotoCrop, RANDOMISATION_DRAWS_PER_OBJECT, RANDOMISATION_DRAWS_PER_SAMPLE,
@@ -46,7 +52,7 @@ pub use sample::{
     DRAWS_PER_VIEW, Light, SampledView, centred_rotation, pose_through_pixel, view_direction,
 };
 pub use spec::{
-    BackgroundSpec, CameraSpec, CategoryMix, DistractorsSpec, EnvironmentKind, EnvironmentSpec,
-    ImageSpec, LightingSpec, ObjectsSpec, PoseSpec, RandomisationSpec, RenderSpec, SceneSpec,
-    SensorSpec, ShadingModel,
+    BackgroundSpec, CameraSpec, CategoryMix, CropSpec, DistortionModelName, DistortionSpec,
+    DistractorsSpec, EnvironmentKind, EnvironmentSpec, ImageSpec, LightingSpec, ObjectsSpec,
+    PoseSpec, RandomisationSpec, RenderSpec, SceneSpec, SensorSpec, ShadingModel,
 };

@@ -90,6 +90,19 @@ impl SceneSpec {
     /// documented in `docs/scene.md`.
     pub fn sample_view(&self, rng: &mut impl Rng, box_dims: Vector3<f64>) -> SampledView {
         let image = *self.image();
+        self.sample_view_in(rng, box_dims, image.width, image.height)
+    }
+
+    /// [`SceneSpec::sample_view`] in a frame of `width` x `height` pixels instead of the
+    /// scene's image size: the virtual frame of `[camera.crop]` (the same draws).
+    pub fn sample_view_in(
+        &self,
+        rng: &mut impl Rng,
+        box_dims: Vector3<f64>,
+        width: u32,
+        height: u32,
+    ) -> SampledView {
+        let image = crate::scene::spec::ImageSpec { width, height };
         let pose_spec = self.pose();
 
         let f_mm = self.camera().focal_mm.sample_mm(rng);

@@ -148,12 +148,185 @@ impl Default for ObjectsSpec {
     }
 }
 
-/// `[camera]`: the intrinsics distribution.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// `[camera]`: the intrinsics distribution. Every key but `focal_mm` defaults to the ideal
+/// camera (square pixels, centred principal point, no skew, no distortion, no crop) and is
+/// left out of the serialised scene while at its default, so that ideal scenes keep their
+/// manifest bytes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CameraSpec {
-    /// Focal length in millimetres on the 32 mm sensor: `f_px = f_mm * width / 32`.
+    /// Focal length in millimetres on the 32 mm sensor: `f_px = f_mm * width / 32` (`fx`; the
+    /// width is the virtual frame's when `crop` is set).
     pub focal_mm: FocalDistribution,
+    /// The aspect ratio `fy / fx`, drawn uniformly; `[1, 1]`: square pixels.
+    #[serde(skip_serializing_if = "is_unit")]
+    pub aspect: Interval,
+    /// The principal point's offset from the frame centre, as a fraction of the frame width
+    /// (x) and height (y), drawn uniformly per axis; `[0, 0]`: centred.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub principal_offset: Interval,
+    /// The skew `K[0][1] / fx`, drawn uniformly; `[0, 0]`: none.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub skew: Interval,
+    /// `[camera.distortion]`: the lens distortion model and its coefficient ranges.
+    #[serde(skip_serializing_if = "DistortionSpec::is_none")]
+    pub distortion: DistortionSpec,
+    /// `[camera.crop]`: images as random crops of a larger virtual frame.
+    #[serde(skip_serializing_if = "CropSpec::is_none")]
+    pub crop: CropSpec,
+}
+
+impl Default for CameraSpec {
+    fn default() -> Self {
+        Self {
+            focal_mm: FocalDistribution::default(),
+            aspect: Interval::new(1.0, 1.0),
+            principal_offset: Interval::new(0.0, 0.0),
+            skew: Interval::new(0.0, 0.0),
+            distortion: DistortionSpec::default(),
+            crop: CropSpec::default(),
+        }
+    }
+}
+
+impl CameraSpec {
+    /// Whether every sample gets the ideal camera of today's datasets: square pixels, centred
+    /// principal point, no skew, no distortion, no crop.
+    pub fn is_ideal(&self) -> bool {
+        is_unit(&self.aspect)
+            && is_zero(&self.principal_offset)
+            && is_zero(&self.skew)
+            && self.distortion.is_none()
+            && self.crop.is_none()
+    }
+}
+
+fn is_unit(interval: &Interval) -> bool {
+    interval.min == 1.0 && interval.max == 1.0
+}
+
+fn is_zero(interval: &Interval) -> bool {
+    interval.min == 0.0 && interval.max == 0.0
+}
+
+/// A lens distortion model as scene files name it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DistortionModelName {
+    /// No distortion.
+    #[default]
+    None,
+    /// OpenCV's standard model: `k1, k2, p1, p2, k3`.
+    Standard,
+    /// OpenCV's rational model: the standard model and `k4, k5, k6` in the denominator.
+    Rational,
+    /// OpenCV's fisheye model (`cv2.fisheye`): `k1..k4` in the ray angle.
+    Fisheye,
+}
+
+/// `[camera.distortion]`: a model and one uniform range per coefficient, each drawn
+/// independently per image (`[0, 0]`, the default, for a coefficient the scene leaves out).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DistortionSpec {
+    /// The model.
+    pub model: DistortionModelName,
+    /// Radial `k1` (standard, rational, fisheye).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub k1: Interval,
+    /// Radial `k2` (standard, rational, fisheye).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub k2: Interval,
+    /// Tangential `p1` (standard, rational).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub p1: Interval,
+    /// Tangential `p2` (standard, rational).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub p2: Interval,
+    /// Radial `k3` (standard, rational, fisheye).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub k3: Interval,
+    /// `k4`: the rational denominator's `r^2` term, or the fisheye `theta^9` term.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub k4: Interval,
+    /// The rational denominator's `r^4` term.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub k5: Interval,
+    /// The rational denominator's `r^6` term.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub k6: Interval,
+}
+
+impl Default for DistortionSpec {
+    fn default() -> Self {
+        let zero = Interval::new(0.0, 0.0);
+        Self {
+            model: DistortionModelName::None,
+            k1: zero,
+            k2: zero,
+            p1: zero,
+            p2: zero,
+            k3: zero,
+            k4: zero,
+            k5: zero,
+            k6: zero,
+        }
+    }
+}
+
+impl DistortionSpec {
+    /// Whether the scene has no distortion.
+    pub fn is_none(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Every coefficient key with its range, in OpenCV's order.
+    pub fn coefficients(&self) -> [(&'static str, Interval); 8] {
+        [
+            ("k1", self.k1),
+            ("k2", self.k2),
+            ("p1", self.p1),
+            ("p2", self.p2),
+            ("k3", self.k3),
+            ("k4", self.k4),
+            ("k5", self.k5),
+            ("k6", self.k6),
+        ]
+    }
+
+    /// The keys the model uses (the others must stay `[0, 0]`).
+    pub fn used_keys(&self) -> &'static [&'static str] {
+        match self.model {
+            DistortionModelName::None => &[],
+            DistortionModelName::Standard => &["k1", "k2", "p1", "p2", "k3"],
+            DistortionModelName::Rational => &["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"],
+            DistortionModelName::Fisheye => &["k1", "k2", "k3", "k4"],
+        }
+    }
+}
+
+/// `[camera.crop]`: each image is a random window of a larger virtual frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CropSpec {
+    /// The virtual frame's size over the image's, drawn uniformly (the same on both axes);
+    /// `[1, 1]`: no crop.
+    pub frame_scale: Interval,
+}
+
+impl Default for CropSpec {
+    fn default() -> Self {
+        Self {
+            frame_scale: Interval::new(1.0, 1.0),
+        }
+    }
+}
+
+impl CropSpec {
+    /// Whether images are the whole frame.
+    pub fn is_none(&self) -> bool {
+        is_unit(&self.frame_scale)
+    }
 }
 
 /// `[pose]`: the viewpoint, the object's size and position in the image.

@@ -78,6 +78,22 @@ pub const DISTRACTOR_WEIGHT: Interval = Interval::new(0.0, 1.0e6);
 pub const PRIMITIVE_SIZE_M: Interval = Interval::new(0.02, 3.0);
 /// Allowed `distractors.spread_m` bounds, metres.
 pub const DISTRACTOR_SPREAD_M: Interval = Interval::new(0.0, 20.0);
+/// Allowed `camera.aspect` (`fy / fx`) bounds.
+pub const ASPECT: Interval = Interval::new(0.5, 2.0);
+/// Allowed `camera.principal_offset` bounds, fractions of the frame size.
+pub const PRINCIPAL_OFFSET: Interval = Interval::new(-0.5, 0.5);
+/// Allowed `camera.skew` (`K[0][1] / fx`) bounds.
+pub const SKEW: Interval = Interval::new(-0.5, 0.5);
+/// Allowed radial coefficient bounds (`camera.distortion.k1` .. `k6`).
+pub const RADIAL_COEFFICIENT: Interval = Interval::new(-10.0, 10.0);
+/// Allowed tangential coefficient bounds (`camera.distortion.p1`, `p2`).
+pub const TANGENTIAL_COEFFICIENT: Interval = Interval::new(-0.5, 0.5);
+/// Allowed `camera.crop.frame_scale` bounds.
+pub const FRAME_SCALE: Interval = Interval::new(1.0, 3.0);
+/// The principal point of an image stays within this many image sizes of its centre:
+/// `max |principal_offset| * frame_scale + (frame_scale - 1) / 2` at most this (the camera
+/// model's bound, [`crate::camera::PRINCIPAL_POINT_MARGIN_FRACTION`] beyond each border).
+pub const PRINCIPAL_POINT_REACH: f64 = 0.5 + crate::camera::PRINCIPAL_POINT_MARGIN_FRACTION;
 /// Allowed `environment.yaw_deg` bounds.
 pub const YAW_DEG: Interval = Interval::new(-180.0, 180.0);
 
@@ -127,6 +143,72 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
         FocalDistribution::Constant { value } => {
             check.value("camera.focal_mm.value", value, FOCAL_MM)?;
         }
+    }
+
+    let camera = spec.camera();
+    check.interval("camera.aspect", camera.aspect, ASPECT)?;
+    check.interval(
+        "camera.principal_offset",
+        camera.principal_offset,
+        PRINCIPAL_OFFSET,
+    )?;
+    check.interval("camera.skew", camera.skew, SKEW)?;
+    for (key, range) in camera.distortion.coefficients() {
+        let allowed = if key.starts_with('p') {
+            TANGENTIAL_COEFFICIENT
+        } else {
+            RADIAL_COEFFICIENT
+        };
+        check.interval(&format!("camera.distortion.{key}"), range, allowed)?;
+    }
+    if let Some((key, range)) = camera.distortion.unused_key_set() {
+        let value = if range.min != 0.0 {
+            range.min
+        } else {
+            range.max
+        };
+        return Err(check.outside(
+            &format!("camera.distortion.{key}"),
+            value,
+            format!(
+                "[0, 0]: the {:?} model has only {}",
+                camera.distortion.model,
+                camera.distortion.used_keys().join(", ")
+            )
+            .to_lowercase(),
+        ));
+    }
+    check.interval(
+        "camera.crop.frame_scale",
+        camera.crop.frame_scale,
+        FRAME_SCALE,
+    )?;
+    let scale = camera.crop.frame_scale.max;
+    let offset = camera
+        .principal_offset
+        .min
+        .abs()
+        .max(camera.principal_offset.max.abs());
+    let reach = offset * scale + (scale - 1.0) / 2.0;
+    if reach > PRINCIPAL_POINT_REACH {
+        return Err(check.outside(
+            "camera.principal_offset",
+            offset,
+            format!(
+                "|offset| * frame_scale + (frame_scale - 1) / 2 <= {PRINCIPAL_POINT_REACH} \
+                 (with camera.crop.frame_scale up to {scale}: |offset| <= {:.4})",
+                ((PRINCIPAL_POINT_REACH - (scale - 1.0) / 2.0) / scale).max(0.0)
+            ),
+        ));
+    }
+    if !camera.is_ideal() {
+        super::lens::check_cameras(
+            camera,
+            image.width,
+            image.height,
+            camera.focal_mm.bounds_mm().min,
+            origin,
+        )?;
     }
 
     let pose = spec.pose();
