@@ -25,7 +25,7 @@ use synth::scene::SceneSpec;
 const CHILD_ENV: &str = "SYNTH_BENCH_CHILD";
 
 /// The `[camera]` of `scenes/phone.toml`.
-const PHONE_CAMERA: &str = "[camera]\nfocal_mm = { distribution = \"log-uniform\", min = 20.0, max = 30.0 }\nprincipal_offset = [-0.02, 0.02]\n[camera.distortion]\nmodel = \"standard\"\nk1 = [-0.12, 0.0]\nk2 = [0.0, 0.05]\np1 = [-0.002, 0.002]\np2 = [-0.002, 0.002]\n";
+const PHONE_CAMERA: &str = "[camera]\nfocal_mm = { distribution = \"log-uniform\", min = 22.0, max = 30.0 }\nprincipal_offset = [-0.02, 0.02]\n[camera.distortion]\nmodel = \"standard\"\nk1 = [-0.1, 0.0]\nk2 = [0.0, 0.05]\np1 = [-0.002, 0.002]\np2 = [-0.002, 0.002]\n";
 /// The `[camera]` of `scenes/action-camera.toml`.
 const FISHEYE_CAMERA: &str = "[camera]\nfocal_mm = { distribution = \"log-uniform\", min = 20.0, max = 24.0 }\n[camera.distortion]\nmodel = \"fisheye\"\nk1 = [-0.02, 0.06]\nk2 = [-0.01, 0.01]\n";
 /// The `[camera]` of `scenes/crop.toml`.

@@ -25,6 +25,13 @@ pub const MAX_SEARCHED_RADIUS: f64 = 100.0;
 /// Newton steps [`Distortion::undistort`] takes at most.
 const MAX_NEWTON_STEPS: usize = 60;
 
+/// Newton steps [`Distortion::undistort_near`] takes from its guess before it hands the point
+/// to [`Distortion::undistort`]. From a neighbouring pixel's answer two or three suffice.
+const NEAR_NEWTON_STEPS: usize = 8;
+
+/// The fraction of [`UNDISTORT_TOLERANCE`] at which [`Distortion::undistort_near`] stops.
+const NEAR_ACCEPT: f64 = 0.01;
+
 /// Grid points of the scan for the first fold-over (geometric in `r^2` for the standard model,
 /// linear in `theta` for the fisheye model); each sign change is then bisected to the last bit.
 const FOLD_SCAN_POINTS: usize = 4096;
@@ -492,6 +499,56 @@ impl Distortion {
         }
     }
 
+    /// [`Self::undistort`] started from `guess`, an undistorted point close to the answer (the
+    /// neighbouring pixel's): plain Newton steps with the analytic Jacobian from there, and the
+    /// full solve when they do not reach [`UNDISTORT_TOLERANCE`] inside the valid range within
+    /// a few steps. The answer meets the same tolerance and range as [`Self::undistort`]'s; it
+    /// may differ from it in the last bits.
+    pub fn undistort_near(
+        &self,
+        distorted: Vector2<f64>,
+        guess: Vector2<f64>,
+        range: &ValidRange,
+    ) -> Result<Vector2<f64>, CameraError> {
+        if self.is_none() {
+            return Ok(distorted);
+        }
+        let rho = distorted.norm();
+        if rho >= range.distorted_radius {
+            return Err(CameraError::BeyondValidRange {
+                radius: rho,
+                valid_radius: range.distorted_radius,
+            });
+        }
+        let mut point = guess;
+        for _ in 0..NEAR_NEWTON_STEPS {
+            let (image, jacobian) = self.distort_with_jacobian(point);
+            let residual = image - distorted;
+            let error = residual.norm();
+            // Newton converges quadratically: once this close, the next step would only move
+            // the last bits, so the point stands (a hundredth of the tolerance).
+            if error <= NEAR_ACCEPT * UNDISTORT_TOLERANCE {
+                if point.norm() < range.undistorted_radius {
+                    return Ok(point);
+                }
+                break;
+            }
+            let det = jacobian.m11 * jacobian.m22 - jacobian.m12 * jacobian.m21;
+            if !det.is_finite() || det == 0.0 {
+                break;
+            }
+            point -= Vector2::new(
+                jacobian.m22 * residual.x - jacobian.m12 * residual.y,
+                jacobian.m11 * residual.y - jacobian.m21 * residual.x,
+            ) / det;
+        }
+        let error = (self.distort(point) - distorted).norm();
+        if error <= UNDISTORT_TOLERANCE && point.norm() < range.undistorted_radius {
+            return Ok(point);
+        }
+        self.undistort(distorted, range)
+    }
+
     /// The undistorted radius `r < range.undistorted_radius` with `radial(r) = rho`, by Newton
     /// steps kept inside a shrinking bracket (bisection where a step leaves it).
     fn invert_radial(&self, rho: f64, range: &ValidRange) -> Result<f64, CameraError> {
@@ -630,6 +687,47 @@ mod tests {
                 }
             }
             assert!(worst <= 1e-9, "{name}: worst round trip {worst:e}");
+        }
+    }
+
+    #[test]
+    fn undistort_near_agrees_with_undistort_from_near_and_far_guesses() {
+        for (name, model) in strong_models() {
+            let range = model.monotonic_radius();
+            let limit = range.distorted_radius.min(3.0) * 0.9;
+            // A row of pixels 1/500 apart across the valid domain, each started from its left
+            // neighbour's answer (as `PixelRays::from_fn_along_rows` does), then from far away.
+            let step = 1.0 / 500.0;
+            let mut previous: Option<Vector2<f64>> = None;
+            let mut x = -limit * 0.7;
+            while x < limit * 0.7 {
+                let distorted = Vector2::new(x, 0.3 * limit * 0.7);
+                let exact = model.undistort(distorted, &range).expect("undistorts");
+                for guess in [previous, Some(Vector2::zeros()), Some(exact * 3.0)]
+                    .into_iter()
+                    .flatten()
+                {
+                    let near = model
+                        .undistort_near(distorted, guess, &range)
+                        .unwrap_or_else(|e| panic!("{name}: {e} from {guess:?}"));
+                    assert!(
+                        (near - exact).norm() <= 1e-11 * exact.norm().max(1.0),
+                        "{name}: {near:?} vs {exact:?} from {guess:?}"
+                    );
+                    assert!((model.distort(near) - distorted).norm() <= UNDISTORT_TOLERANCE);
+                }
+                previous = Some(exact);
+                x += step;
+            }
+            // Beyond the valid range it refuses, whatever the guess.
+            if range.distorted_radius.is_finite() {
+                let outside = Vector2::new(range.distorted_radius * 1.01, 0.0);
+                assert!(
+                    model
+                        .undistort_near(outside, Vector2::zeros(), &range)
+                        .is_err()
+                );
+            }
         }
     }
 

@@ -369,6 +369,22 @@ impl CameraModel {
             .undistort(self.pixel_to_distorted(u, v), &self.range)
     }
 
+    /// [`Self::undistort`] started from `guess`, the undistorted point of a nearby pixel
+    /// ([`Distortion::undistort_near`]): the same answer to `1e-12`, in a few Newton steps.
+    pub fn undistort_near(
+        &self,
+        u: f64,
+        v: f64,
+        guess: Vector2<f64>,
+    ) -> Result<Vector2<f64>, CameraError> {
+        if self.is_ideal() {
+            return self.undistort(u, v);
+        }
+        self.params
+            .distortion
+            .undistort_near(self.pixel_to_distorted(u, v), guess, &self.range)
+    }
+
     /// The unit ray, in camera coordinates, through pixel position `(u, v)`. The ideal camera
     /// computes it as [`Intrinsics::ray`] does.
     pub fn ray(&self, u: f64, v: f64) -> Result<Vector3<f64>, CameraError> {

@@ -436,8 +436,12 @@ struct Done<R> {
 /// without one (beyond the valid radius, which the scene check rules out) gets a NaN ray,
 /// which hits nothing.
 fn pixel_rays(camera: &CameraModel) -> PixelRays {
-    PixelRays::from_fn(camera.width(), camera.height(), |u, v| {
-        camera.undistort(u, v).map_or([f64::NAN; 2], |p| [p.x, p.y])
+    PixelRays::from_fn_along_rows(camera.width(), camera.height(), |u, v, previous| {
+        let ray = match previous {
+            Some([x, y]) => camera.undistort_near(u, v, nalgebra::Vector2::new(x, y)),
+            None => camera.undistort(u, v),
+        };
+        ray.map_or([f64::NAN; 2], |p| [p.x, p.y])
     })
 }
 

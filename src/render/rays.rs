@@ -70,6 +70,44 @@ impl PixelRays {
         }
     }
 
+    /// [`Self::from_fn`] with a guess for each pixel's ray handed to `ray_at`, for solvers that
+    /// start from a nearby answer: the left neighbour's ray extrapolated linearly from the two
+    /// before it (the left neighbour's alone at the second pixel, `None` at the start of a row
+    /// and after a pixel without a ray). Rows in parallel, so each row's sequence, and the
+    /// result, does not depend on the thread count.
+    pub fn from_fn_along_rows(
+        width: u32,
+        height: u32,
+        ray_at: impl Fn(f64, f64, Option<[f64; 2]>) -> [f64; 2] + Sync,
+    ) -> Self {
+        let w = width as usize;
+        let mut rays = vec![[0.0; 2]; w * height as usize];
+        rays.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(row, out)| {
+                let v = row as f64 + 0.5;
+                let (mut last, mut before): (Option<[f64; 2]>, Option<[f64; 2]>) = (None, None);
+                for (col, ray) in out.iter_mut().enumerate() {
+                    let guess = match (last, before) {
+                        (Some(a), Some(b)) => Some([2.0 * a[0] - b[0], 2.0 * a[1] - b[1]]),
+                        (Some(a), None) => Some(a),
+                        _ => None,
+                    };
+                    *ray = ray_at(col as f64 + 0.5, v, guess);
+                    before = last;
+                    last = ray.iter().all(|c| c.is_finite()).then_some(*ray);
+                    if last.is_none() {
+                        before = None;
+                    }
+                }
+            });
+        Self {
+            width,
+            height,
+            rays,
+        }
+    }
+
     /// The pinhole camera of the visibility buffer: square pixels no larger (in normalised
     /// coordinates) than the closest two neighbouring rays, a principal point and size that
     /// hold every ray with 2 pixels to spare, each side at most `max_side_px` and

@@ -64,6 +64,14 @@ impl SimDataset {
             if opened.images().iter().all(|i| i.objects.is_empty()) {
                 return Err(SimulateError::EmptyDataset { root: root.clone() });
             }
+            // The simulated Stage 1 projects through a pinhole with a principal point; refuse
+            // the cameras it would get wrong rather than score them against the wrong model.
+            if let Some(image) = opened.images().iter().find(|i| !is_pinhole_record(i)) {
+                return Err(SimulateError::FullCamera {
+                    root: root.clone(),
+                    image_id: image.image_id,
+                });
+            }
             for image in opened.images() {
                 for object in &image.objects {
                     let key = (source, object.model.id.clone());
@@ -164,4 +172,12 @@ pub fn load_field(root: &Path, image: &ImageAnnotation) -> Result<LoadedField, S
     let xyz = read_location_field_exr(&sample_path(root, image, SampleFile::LocationField)?, w, h)?;
     let mask = read_mask_png(&sample_path(root, image, SampleFile::Mask)?, w, h)?;
     Ok(LoadedField::from_read(w, h, xyz, mask))
+}
+
+/// Whether an image's camera is a pinhole with square pixels, no skew and no distortion (its
+/// principal point anywhere): what the simulated Stage 1 models.
+fn is_pinhole_record(image: &ImageAnnotation) -> bool {
+    image.distortion.is_none_or(|d| d.is_none())
+        && image.k[0][0] == image.k[1][1]
+        && image.k[0][1] == 0.0
 }

@@ -51,6 +51,18 @@ pub enum SimulateError {
         /// The dataset root.
         root: PathBuf,
     },
+    /// An image's camera has lens distortion, non-square pixels or skew.
+    #[error(
+        "{root}: image {image_id} has a full camera (lens distortion, fy != fx or skew), which \
+         the simulated Stage 1 does not model; `synth solve` and `synth eval` take such cameras \
+         (docs/predictions.md) and `synth ablate camera` measures what they cost"
+    )]
+    FullCamera {
+        /// The dataset root.
+        root: PathBuf,
+        /// The first such image.
+        image_id: u64,
+    },
     /// A file's size disagrees with the annotation.
     #[error("{path}: is {actual_width}x{actual_height}, the annotation says {width}x{height}")]
     SizeMismatch {
