@@ -488,11 +488,13 @@ mod tests {
 
     #[test]
     fn assuming_the_ideal_camera_costs_and_refining_recovers() {
+        // Noise-free correspondences: what an assumption costs is then its bias alone (with
+        // pixel noise the medians of a few objects are dominated by the noise).
         let report = run_camera_ablation(&CameraAblationOptions {
             seed: 3,
             objects: 7,
             points: 60,
-            noise_px: 0.5,
+            noise_px: 0.0,
         })
         .expect("runs");
         let row = |sweep: &str, level: f64, assumption: &str| {
@@ -509,22 +511,34 @@ mod tests {
             row("k1", 0.0, "given").med_err_f
         );
         // Strong barrel distortion ignored costs more than 1% in focal length; refining k1
-        // brings it back near the given camera's.
+        // recovers the given camera's exact solution.
         let ignored = row("k1", -0.3, "ideal");
         let refined = row("k1", -0.3, "refined");
         let given = row("k1", -0.3, "given");
         assert!(ignored.med_err_f > 0.01, "{ignored:?}");
         assert!(
-            refined.med_err_f < 0.5 * ignored.med_err_f,
+            given.med_err_f < 1e-6 && given.med_err_p < 1e-6,
+            "{given:?}"
+        );
+        assert!(
+            refined.med_err_f < 1e-6 && refined.med_err_p < 1e-6,
             "{refined:?} vs {ignored:?}"
         );
+        // Assuming square pixels at aspect 1.25 costs reprojection accuracy and focal length.
+        let square = row("aspect", 1.25, "ideal");
         assert!(
-            given.med_err_p < ignored.med_err_p,
-            "{given:?} vs {ignored:?}"
+            square.med_err_p > 0.01 && square.med_err_f > 0.05,
+            "{square:?}"
         );
-        // Assuming square pixels at aspect 1.25 costs reprojection accuracy.
+        assert!(row("aspect", 1.25, "given").med_err_p < 1e-6);
+        // A principal point 20% off assumed centred costs; refining it from a centred start
+        // brings e_P back below a tenth of that.
+        let centred = row("principal_point", 0.2, "ideal");
+        let moved = row("principal_point", 0.2, "refined");
+        assert!(centred.med_err_p > 1e-3, "{centred:?}");
         assert!(
-            row("aspect", 1.25, "ideal").med_err_p > 3.0 * row("aspect", 1.25, "given").med_err_p
+            moved.med_err_p < 0.1 * centred.med_err_p,
+            "{moved:?} vs {centred:?}"
         );
         assert!(camera_csv(&report).lines().count() == report.rows.len() + 1);
     }
