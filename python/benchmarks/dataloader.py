@@ -35,14 +35,14 @@ def cli_run(synth_bin, n, size, seed, category):
     return n / elapsed
 
 
-def loader_run(n, size, seed, category, workers, start_method):
+def loader_run(n, size, seed, category, workers, start_method, threads=None):
     """One DataLoader epoch in a fresh interpreter; returns (samples/s, worker peak RSS MiB)."""
     code = f"""
 import resource, time, sys
 start = time.perf_counter()
 import torch
 from synth.torch import SyntheticDataset
-ds = SyntheticDataset({n}, category={category!r}, size={size!r}, seed={seed})
+ds = SyntheticDataset({n}, category={category!r}, size={size!r}, seed={seed}, threads={threads!r})
 loader = torch.utils.data.DataLoader(ds, batch_size=None, num_workers={workers},
                                      multiprocessing_context={start_method!r})
 count = 0
@@ -73,12 +73,14 @@ def main():
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--start-method", default="fork")
     parser.add_argument("--pairs", type=int, default=3)
+    parser.add_argument("--worker-threads", type=int, default=None,
+                        help="each worker's assembling threads (default: its share of the cores)")
     args = parser.parse_args()
     cli_rates, loader_rates, rss = [], [], []
     for pair in range(args.pairs):
         cli_rates.append(cli_run(args.synth, args.n, args.size, args.seed, args.category))
         rate, peak = loader_run(args.n, args.size, args.seed, args.category, args.workers,
-                                args.start_method)
+                                args.start_method, args.worker_threads)
         loader_rates.append(rate)
         rss.append(peak)
         print(f"pair {pair}: cli {cli_rates[-1]:.2f} samples/s, dataloader {rate:.2f} "

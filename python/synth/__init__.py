@@ -75,6 +75,7 @@ def _generate_argv(
     on_bad_model=None,
     model_weights=None,
     model_cache_mb=None,
+    threads=None,
 ) -> list:
     """The ``synth generate`` flags of these settings."""
     argv = []
@@ -100,6 +101,7 @@ def _generate_argv(
     flag("--unit-m", repr(float(unit_m)) if unit_m is not None else None)
     flag("--on-bad-model", on_bad_model)
     flag("--model-weights", os.fspath(model_weights) if model_weights is not None else None)
+    flag("--threads", threads)
     flag("--model-cache-mb", model_cache_mb)
     return argv
 
@@ -118,7 +120,8 @@ class Generator:
     ``"WxH"``), ``objects`` (``n``, ``(min, max)`` or ``"min..max"``), ``models`` (a folder
     of OBJ / glTF files, with ``up``, ``front``, ``scale_from``, ``unit_m``,
     ``on_bad_model``, ``model_weights``), ``backgrounds`` (a folder of photos), ``backend``
-    (auto, vulkan, gl, metal, dx12) and ``model_cache_mb``.
+    (auto, vulkan, gl, metal, dx12), ``model_cache_mb`` and ``threads`` (the assembling
+    threads of a :meth:`stream`, ``--threads``; the bytes do not depend on it).
 
     The settings are checked, and a model library or photo folder loaded, when the generator
     is made; the graphics device is opened by the first :meth:`sample` (a :meth:`stream`
@@ -143,6 +146,7 @@ class Generator:
         on_bad_model: Optional[str] = None,
         model_weights: Optional[_PathLike] = None,
         model_cache_mb: Optional[int] = None,
+        threads: Optional[int] = None,
     ):
         self.settings = dict(
             category=category,
@@ -160,6 +164,7 @@ class Generator:
             on_bad_model=on_bad_model,
             model_weights=model_weights,
             model_cache_mb=model_cache_mb,
+            threads=threads,
         )
         self._inner = _load_native().Generator(_generate_argv(**self.settings))
 

@@ -20,6 +20,8 @@ This module imports PyTorch; ``import synth`` alone does not.
 
 from __future__ import annotations
 
+import os
+
 try:
     import torch
     from torch.utils.data import IterableDataset, get_worker_info
@@ -93,10 +95,29 @@ class SyntheticDataset(IterableDataset):
         start, end = _synth.shard_range(self.n, index, count)
         if start == end:
             return
-        generator = _synth.Generator(**self.settings)
+        generator = _synth.Generator(**_worker_settings(self.settings))
         with generator.stream(self.n, (index, count)) as stream:
             for sample in stream:
                 yield self.transform(sample) if self.transform is not None else sample
+
+
+def _worker_settings(settings: dict) -> dict:
+    """``settings`` for the calling DataLoader worker: unless they name ``threads``, each of
+    ``num_workers`` workers assembles on its share of the cores (at least one thread), so that
+    the workers' pipelines together use the cores once rather than each all of them. The
+    bytes do not depend on it."""
+    if settings.get("threads") is not None:
+        return settings
+    import torch.utils.data
+
+    info = torch.utils.data.get_worker_info()
+    if info is None:
+        return settings
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cores = os.cpu_count() or 1
+    return {**settings, "threads": max(1, cores // info.num_workers)}
 
 
 def collate(batch: list) -> dict:
