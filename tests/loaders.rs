@@ -377,6 +377,19 @@ fn obj_round_trips_procedural_models() {
             write_obj(&original, &path, "round trip").expect("write obj");
             let model = load_model(&path, &file_units()).expect("loads");
             assert_same_soup(&model.mesh, &original, &path.display().to_string());
+            // Metallic and roughness survive the MTL (its `Pm` / `Pr`), to f32 text precision.
+            for (read, written) in model.mesh.materials.iter().zip(&original.materials) {
+                assert!(
+                    (read.metallic - written.metallic).abs() < 1e-6
+                        && (read.roughness - written.roughness).abs() < 1e-6,
+                    "{}: {} / {} read back as {} / {}",
+                    written.name,
+                    written.metallic,
+                    written.roughness,
+                    read.metallic,
+                    read.roughness
+                );
+            }
             assert_eq!(model.report.scale, [1.0; 3]);
             assert_eq!(model.report.degenerate_triangles, 0);
             assert!(

@@ -133,12 +133,15 @@ fn an_exported_scene_reprojects_the_annotated_corners_and_carries_the_models() {
                 for (f, c) in factor.iter().zip(source.base_color) {
                     assert!((f64::from(*f) - f64::from(c)).abs() < COLOUR_TOLERANCE);
                 }
-                assert_eq!(
-                    primitive
-                        .material()
-                        .pbr_metallic_roughness()
-                        .metallic_factor(),
-                    0.0
+                let pbr = primitive.material().pbr_metallic_roughness();
+                assert!(
+                    (pbr.metallic_factor() - source.metallic).abs() < 1e-6
+                        && (pbr.roughness_factor() - source.roughness).abs() < 1e-6,
+                    "{name}: metallic {} roughness {} vs the model's {} {}",
+                    pbr.metallic_factor(),
+                    pbr.roughness_factor(),
+                    source.metallic,
+                    source.roughness
                 );
             }
         }

@@ -27,8 +27,6 @@ const COMPONENT_F32: u32 = 5126;
 const COMPONENT_U32: u32 = 5125;
 /// Primitive mode TRIANGLES.
 const MODE_TRIANGLES: u32 = 4;
-/// Roughness written for synth's diffuse materials (its shading has no specular term).
-const ROUGHNESS: f32 = 1.0;
 /// Near plane of the exported camera, metres (synth's context pass uses 1 cm too).
 const ZNEAR_M: f64 = 0.01;
 
@@ -116,6 +114,26 @@ pub fn perspective_of(camera: &CameraModel) -> (f64, f64) {
         2.0 * (h / (2.0 * camera.fy())).atan(),
         (w / camera.fx()) / (h / camera.fy()),
     )
+}
+
+/// Encodes `texture` as PNG into the binary chunk and returns its glTF texture index.
+fn push_texture(
+    texture: &crate::mesh::Texture,
+    buffers: &mut Buffers,
+    images: &mut Vec<Value>,
+    textures: &mut Vec<Value>,
+) -> Result<usize, SceneGlbError> {
+    let mut png = Vec::new();
+    image::DynamicImage::ImageRgba8((*texture.image).clone())
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| SceneGlbError::Texture {
+            name: texture.name.clone(),
+            detail: e.to_string(),
+        })?;
+    let view = buffers.view(&png);
+    images.push(json!({ "bufferView": view, "mimeType": "image/png", "name": texture.name }));
+    textures.push(json!({ "source": images.len() - 1 }));
+    Ok(textures.len() - 1)
 }
 
 /// Binary chunk builder: appends aligned data and records buffer views and accessors.
@@ -226,25 +244,43 @@ pub fn scene_glb_bytes(scene: &SceneDescription<'_>) -> Result<Vec<u8>, SceneGlb
             let [r, g, b] = material.base_color;
             let mut pbr = json!({
                 "baseColorFactor": [r, g, b, 1.0f32],
-                "metallicFactor": 0.0f32,
-                "roughnessFactor": ROUGHNESS,
+                "metallicFactor": material.metallic,
+                "roughnessFactor": material.roughness,
             });
-            if let (Some(texture), Some(_)) = (&material.base_color_texture, uv) {
-                let mut png = Vec::new();
-                image::DynamicImage::ImageRgba8((*texture.image).clone())
-                    .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-                    .map_err(|e| SceneGlbError::Texture {
-                        name: texture.name.clone(),
-                        detail: e.to_string(),
-                    })?;
-                let view = buffers.view(&png);
-                images.push(
-                    json!({ "bufferView": view, "mimeType": "image/png", "name": texture.name }),
-                );
-                textures.push(json!({ "source": images.len() - 1 }));
-                pbr["baseColorTexture"] = json!({ "index": textures.len() - 1 });
+            let mut entry = json!({ "name": material.name });
+            if uv.is_some() {
+                let mut texture_index = |texture: &crate::mesh::Texture| {
+                    push_texture(texture, &mut buffers, &mut images, &mut textures)
+                };
+                if let Some(texture) = &material.base_color_texture {
+                    pbr["baseColorTexture"] = json!({ "index": texture_index(texture)? });
+                }
+                if let Some(texture) = &material.metallic_roughness_texture {
+                    pbr["metallicRoughnessTexture"] = json!({ "index": texture_index(texture)? });
+                }
+                if let Some(texture) = &material.normal_texture {
+                    entry["normalTexture"] =
+                        json!({ "index": texture_index(texture)?, "scale": material.normal_scale });
+                }
+                if let Some(texture) = &material.occlusion_texture {
+                    entry["occlusionTexture"] = json!({
+                        "index": texture_index(texture)?,
+                        "strength": material.occlusion_strength,
+                    });
+                }
             }
-            materials.push(json!({ "name": material.name, "pbrMetallicRoughness": pbr }));
+            // glTF has no procedural patterns: the class and its parameters go in `extras`.
+            if let Some(surface) = &material.procedural {
+                entry["extras"] = json!({ "synth_procedural": {
+                    "class": surface.class.name(),
+                    "scale_m": surface.scale_m,
+                    "strength": surface.strength,
+                    "axis": surface.axis,
+                    "seed": surface.seed,
+                } });
+            }
+            entry["pbrMetallicRoughness"] = pbr;
+            materials.push(entry);
         }
         let mut primitives = Vec::new();
         for m in 0..mesh.materials.len() {

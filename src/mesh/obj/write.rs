@@ -137,10 +137,21 @@ pub fn obj_text_with_textures(
     let mut mtl = header.clone();
     for (k, (m, name)) in mesh.materials.iter().zip(&names).enumerate() {
         let [r, g, b] = m.base_color;
+        // Metallic and roughness as the PBR extension writes them (`Pm`, `Pr`, which synth's
+        // reader takes as written), and for Phong-era readers `Ks` (the base colour for a
+        // metal, none for a dielectric) with the exponent whose lobe matches the roughness
+        // (`Ns = 2 / roughness^2 - 2`, the inverse of the reader's mapping).
+        let (metallic, roughness) = (m.metallic.clamp(0.0, 1.0), m.roughness.clamp(0.0, 1.0));
+        let [sr, sg, sb] = if metallic >= 0.5 {
+            m.base_color
+        } else {
+            [0.0; 3]
+        };
+        let ns = (2.0 / roughness.max(0.01).powi(2) - 2.0).max(0.0);
         // Writing into a String cannot fail.
         let _ = write!(
             mtl,
-            "\nnewmtl {name}\nKa 0 0 0\nKd {r} {g} {b}\nKs 0 0 0\nNs 10\nd 1\nillum 1\n"
+            "\nnewmtl {name}\nKa 0 0 0\nKd {r} {g} {b}\nKs {sr} {sg} {sb}\nNs {ns}\nd 1\nillum 2\nPm {metallic}\nPr {roughness}\n"
         );
         if textured && let Some(Some(file)) = material_textures.get(k) {
             let _ = writeln!(mtl, "map_Kd {file}");
