@@ -1,44 +1,143 @@
 """Reference comparison: render synth's exported scenes with Blender Cycles and compare.
 
-Not part of synth or its CI. Run with Debian's Blender (3.4):
+Not part of synth or its CI. Needs Debian's Blender (3.4) and, for Blender's Python,
+`apt install python3-numpy python3-pil`. Typical run (docs/realism.md, "Reference comparison"):
 
-    synth generate --scene scenes/indoor.toml --n 12 --size 256x256 --out /tmp/ref/indoor
-    synth generate --scene scenes/street.toml --n 12 --size 256x256 --out /tmp/ref/street
-    blender -b --python tools/reference_render.py -- /tmp/ref/indoor /tmp/ref/street \
-        --out /tmp/ref/out --samples 256
+    synth generate --scene tools/reference/indoor.toml --n 16 --out /tmp/ref/indoor
+    synth generate --scene tools/reference/street.toml --n 8 --out /tmp/ref/street
+    nice -n 10 blender -b -t 1 --python tools/reference_render.py -- \
+        /tmp/ref/indoor /tmp/ref/street --out /tmp/ref/out --samples 128
 
-For every sample it runs `synth scene export`, imports the .glb, sets up the exact camera
-(sensor fit, focal length and lens shift from K), the sun from KHR_lights_punctual, a uniform
-world of the ambient term, Cycles with `--samples` samples and the Standard view transform,
-renders, and reports SSIM (Gaussian window, sigma 1.5, on luma) and PSNR of synth's RGB against
-the render, per sample and as the mean, as a Markdown table. `--sheet` writes side-by-side
-images (synth left, Cycles right).
+For every sample of every dataset it runs `synth scene export`, imports the .glb and sets up
+Cycles to compute what synth's shading models (shaders/object.wgsl, shaders/brdf.wgsl):
+
+- Camera: the exact K from the camera node's extras (focal length in pixels over the sensor's
+  larger side, lens shift for the principal point).
+- Sun: `KHR_lights_punctual`'s directional light, hard-edged (angle 0). synth's irradiance is
+  pi times the light's radiance (a white Lambertian facing it renders at the radiance); a
+  Blender sun of strength S gives irradiance S, so S = pi * radiance.
+- Ambient: synth adds a uniform ambient radiance (the scene's `extras.ambient`) through the
+  BRDF's directional albedo, with nothing occluding it; Cycles gets a uniform world of that
+  radiance. The environment (room, street) neither casts shadows nor occludes light in synth,
+  so here it is visible to camera rays only: the sun and the world reach through walls and
+  ceilings as they do in synth, and no bounce light comes off them. Targets and distractors
+  take part in full: they shadow the sun, occlude the world and light each other, which is
+  what the comparison measures.
+- Materials: the export writes metallic 0 and roughness 1 for every material, and the OBJ
+  models in `models/` carry no material classes, so for procedural models the script finds
+  each part's class (wood, metal, fabric ...) from its base colour as synth does
+  (src/procedural/materials.rs, `finish_of`) and uses the middle of the class's metallic and
+  roughness ranges. synth draws the exact values and the procedural patterns (grain, weave,
+  pebbling, brushing, speckle) from the model's seed; neither is reconstructed.
+- Sky: synth's sky (a street's, or above a room without a ceiling) is a backdrop drawn where
+  no geometry is, not part of the export; the render is made with a transparent film and
+  composited over synth's own image in linear light, so the sky pixels are synth's.
+- Pixels: a 1-pixel box filter (synth averages its 4x MSAA samples in the pixel), no dither,
+  and Blender's Standard view transform (the sRGB curve, clipped), applied here to the linear
+  render after compositing, quantised to 8 bits like synth's PNG.
+
+It reports per sample SSIM (Gaussian window, sigma 1.5, on luma) over the whole image and over
+the pixels Cycles covered (no sky), PSNR over RGB, and the mean signed luma difference
+(synth minus Cycles) on the objects (synth's mask) and on the environment, then the means, as
+a Markdown table. For each sample it writes `NAME-ID-cycles.png` and `NAME-ID-side.png`
+(synth left, Cycles right) into `--out`, and `results.json` with every number.
 """
 
+import argparse
 import json
 import math
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
+from PIL import Image
+
+# Blender 3.4's glTF importer uses `np.bool`, which numpy 1.24 (Debian 12's) removed.
+if "bool" not in vars(np):
+    np.bool = bool
+
+# --- Material classes of synth's procedural families (src/procedural/palette.rs and
+# materials.rs): sRGB swatches and the (metallic, roughness) ranges of their finishes. ---
+
+WOOD, PAINT, FABRIC, LEATHER = (0.0, (0.45, 0.75)), (0.0, (0.35, 0.6)), (0.0, (0.85, 1.0)), \
+    (0.0, (0.4, 0.65))
+METAL, PLASTIC, CAR_PAINT = (1.0, (0.2, 0.45)), (0.0, (0.3, 0.6)), (0.0, (0.15, 0.35))
+GLASS, RUBBER = (0.0, (0.05, 0.12)), (0.0, (0.75, 0.95))
+
+WOODS = [(0.72, 0.53, 0.34), (0.40, 0.26, 0.16), (0.82, 0.68, 0.47), (0.55, 0.30, 0.18),
+         (0.87, 0.76, 0.60), (0.28, 0.19, 0.13), (0.92, 0.91, 0.88), (0.13, 0.13, 0.13)]
+METALS = [(0.78, 0.78, 0.80), (0.60, 0.61, 0.63), (0.10, 0.10, 0.11), (0.72, 0.58, 0.32),
+          (0.90, 0.90, 0.90)]
+FABRICS = [(0.50, 0.50, 0.52), (0.26, 0.26, 0.28), (0.78, 0.70, 0.58), (0.16, 0.21, 0.38),
+           (0.27, 0.42, 0.31), (0.58, 0.16, 0.13), (0.80, 0.60, 0.22), (0.16, 0.45, 0.48),
+           (0.42, 0.25, 0.14), (0.93, 0.90, 0.82), (0.12, 0.11, 0.11), (0.55, 0.45, 0.60)]
+BEDDING = [(0.95, 0.95, 0.94), (0.82, 0.83, 0.85), (0.70, 0.80, 0.90), (0.90, 0.85, 0.75),
+           (0.85, 0.72, 0.74), (0.55, 0.62, 0.55), (0.30, 0.33, 0.42)]
+CAR_PAINTS = [(0.93, 0.93, 0.93), (0.06, 0.06, 0.07), (0.70, 0.71, 0.73), (0.38, 0.39, 0.41),
+              (0.65, 0.06, 0.06), (0.10, 0.25, 0.60), (0.07, 0.11, 0.25), (0.12, 0.32, 0.18),
+              (0.92, 0.75, 0.10), (0.88, 0.40, 0.08), (0.35, 0.24, 0.16)]
 
 
-def ssim(a, b):
-    """Mean SSIM of two float images in [0, 1] (luma), Gaussian window sigma 1.5."""
-    def blur(x):
-        radius = 5
-        k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / 1.5) ** 2)
-        k /= k.sum()
-        x = np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 0, x)
-        return np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 1, x)
+def swatches():
+    out = [(w, WOOD if i < 6 else PAINT) for i, w in enumerate(WOODS)]
+    out += [(m, PAINT if i in (2, 4) else METAL) for i, m in enumerate(METALS)]
+    out += [(f, LEATHER if i in (8, 10) else FABRIC) for i, f in enumerate(FABRICS)]
+    out += [(b, FABRIC) for b in BEDDING] + [(c, CAR_PAINT) for c in CAR_PAINTS]
+    out += [((0.93, 0.93, 0.90), FABRIC), ((0.12, 0.16, 0.20), GLASS),
+            ((0.07, 0.07, 0.07), RUBBER), ((0.62, 0.63, 0.65), METAL),
+            ((0.09, 0.09, 0.10), PLASTIC), ((0.90, 0.92, 0.95), GLASS),
+            ((0.70, 0.05, 0.05), GLASS)]
+    return out
+
+
+def srgb_encode(linear):
+    c = np.clip(linear, 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, 1 / 2.4) - 0.055)
+
+
+def srgb_decode(srgb):
+    return np.where(srgb <= 0.04045, srgb / 12.92, np.power((srgb + 0.055) / 1.055, 2.4))
+
+
+def finish_of(linear_rgb):
+    """(metallic, roughness) of a procedural part's linear base colour: the finish of the
+    swatch it is a jittered copy of (one scale on all sRGB channels), else plastic; the
+    middle of the finish's roughness range."""
+    srgb = np.round(srgb_encode(np.asarray(linear_rgb, dtype=np.float64)) * 255) / 255
+    best = None
+    for swatch, finish in swatches():
+        s = np.asarray(swatch)
+        scale = float(s @ srgb / (s @ s))
+        if abs(scale - 1.0) > 0.065:
+            continue
+        residual = float(((srgb - s * scale) ** 2).sum())
+        if best is None or residual < best[0]:
+            best = (residual, finish)
+    metallic, roughness = best[1] if best and best[0] < 3 * 0.006 ** 2 else PLASTIC
+    return metallic, 0.5 * (roughness[0] + roughness[1])
+
+
+# --- Metrics. ---
+
+def blur(x, sigma=1.5, radius=5):
+    k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    k /= k.sum()
+    x = np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 0, x)
+    return np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 1, x)
+
+
+def ssim_map(a, b):
+    """SSIM per pixel of two float images in [0, 1] (luma), Gaussian window sigma 1.5; the
+    5-pixel border, where the window leaves the image, is cut off."""
     c1, c2 = 0.01 ** 2, 0.03 ** 2
     mu_a, mu_b = blur(a), blur(b)
     va = blur(a * a) - mu_a ** 2
     vb = blur(b * b) - mu_b ** 2
     cov = blur(a * b) - mu_a * mu_b
     s = ((2 * mu_a * mu_b + c1) * (2 * cov + c2)) / ((mu_a ** 2 + mu_b ** 2 + c1) * (va + vb + c2))
-    return float(s[5:-5, 5:-5].mean())
+    return s[5:-5, 5:-5]
 
 
 def psnr(a, b):
@@ -50,23 +149,50 @@ def luma(rgb):
     return rgb[..., 0] * 0.299 + rgb[..., 1] * 0.587 + rgb[..., 2] * 0.114
 
 
-def render(glb, out_png, samples):
+# --- Rendering. ---
+
+def glb_document(path):
+    with open(path, "rb") as f:
+        data = f.read()
+    length = int.from_bytes(data[12:16], "little")
+    return json.loads(data[20:20 + length])
+
+
+def set_principled(material, metallic, roughness):
+    for node in material.node_tree.nodes if material.use_nodes else []:
+        if node.type == "BSDF_PRINCIPLED":
+            node.inputs["Metallic"].default_value = metallic
+            node.inputs["Roughness"].default_value = roughness
+
+
+def render(glb, out_exr, samples, bounces):
+    """Renders `glb` with Cycles to a linear, premultiplied RGBA EXR."""
     import bpy
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=glb)
-    with open(glb, "rb") as f:
-        data = f.read()
-    length = int.from_bytes(data[12:16], "little")
-    doc = json.loads(data[20:20 + length])
+    doc = glb_document(glb)
     cam_extras = doc["nodes"][0]["extras"]
     width, height = cam_extras["width"], cam_extras["height"]
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = width, height
     scene.render.resolution_percentage = 100
     scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
     scene.cycles.samples = samples
-    scene.cycles.use_denoising = True
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.use_denoising = False
+    scene.cycles.seed = 0
+    scene.cycles.max_bounces = bounces
+    scene.cycles.diffuse_bounces = bounces
+    scene.cycles.glossy_bounces = bounces
+    scene.cycles.transmission_bounces = bounces
+    scene.cycles.caustics_reflective = False
+    scene.cycles.caustics_refractive = False
+    scene.cycles.pixel_filter_type = "BOX"
+    scene.cycles.filter_width = 1.0
+    scene.render.film_transparent = True
+    scene.render.dither_intensity = 0.0
     scene.view_settings.view_transform = "Standard"
     scene.view_settings.look = "None"
     scene.view_settings.exposure = 0.0
@@ -75,77 +201,161 @@ def render(glb, out_png, samples):
     scene.camera = camera
     # The exact K: focal length in pixels over the sensor's larger side, shift for cx, cy.
     cam = camera.data
-    cam.sensor_fit = "HORIZONTAL" if width >= height else "VERTICAL"
-    cam.sensor_width = 32.0
-    cam.sensor_height = 32.0
     side = max(width, height)
+    cam.sensor_fit = "HORIZONTAL" if width >= height else "VERTICAL"
+    cam.sensor_width = cam.sensor_height = 32.0
     cam.lens = cam_extras["f_px"] * 32.0 / side
     cam.shift_x = -cam_extras["shift_px"][0] / side
     cam.shift_y = cam_extras["shift_px"][1] / side
     cam.clip_start = 0.01
     cam.clip_end = 1000.0
-    # synth's light: radiance L on a Lambertian albedo a gives a * L * cos / 1 in linear
-    # units (no 1/pi); Blender's sun of strength S gives a * S * cos / pi, so S = pi * L.
     light = doc["extensions"]["KHR_lights_punctual"]["lights"][0]
     for o in scene.objects:
         if o.type == "LIGHT":
             o.data.energy = math.pi * light["intensity"]
+            o.data.color = light["color"]
             o.data.angle = 0.0
+            o.data.cycles.cast_shadow = True
     ambient = doc["scenes"][0]["extras"]["ambient"]
     world = bpy.data.worlds.new("ambient")
     world.use_nodes = True
     world.node_tree.nodes["Background"].inputs[0].default_value = (*ambient, 1.0)
     world.node_tree.nodes["Background"].inputs[1].default_value = 1.0
     scene.world = world
-    scene.render.filepath = out_png
-    scene.render.image_settings.file_format = "PNG"
-    scene.render.image_settings.color_mode = "RGB"
+    reconstructed = 0
+    for o in scene.objects:
+        if o.type != "MESH":
+            continue
+        if "environment" in o.keys():
+            # synth draws the room or street in a colour pass of its own: it casts no
+            # shadows and the lights ignore it.
+            o.visible_shadow = False
+            o.visible_diffuse = False
+            o.visible_glossy = False
+            o.visible_transmission = False
+            o.visible_volume_scatter = False
+            continue
+        model = o.get("model")
+        if model is not None and model.get("source") == "procedural":
+            for slot in o.material_slots:
+                m = slot.material
+                bsdf = next(n for n in m.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+                colour = tuple(bsdf.inputs["Base Color"].default_value)[:3]
+                set_principled(m, *finish_of(colour))
+                reconstructed += 1
+    scene.render.filepath = out_exr
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_mode = "RGBA"
+    scene.render.image_settings.color_depth = "32"
     bpy.ops.render.render(write_still=True)
+    return reconstructed
+
+
+def read_exr_rgba(path):
+    """Linear premultiplied RGBA of an EXR, top row first (through Blender's image loader)."""
+    import bpy
+
+    image = bpy.data.images.load(path)
+    w, h = image.size
+    pixels = np.empty(w * h * 4, dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    bpy.data.images.remove(image)
+    return pixels.reshape(h, w, 4)[::-1].astype(np.float64)
+
+
+def compare(dataset, image, exr, stem):
+    ours8 = np.asarray(Image.open(os.path.join(dataset, image["rgb"])).convert("RGB"))
+    ours = ours8.astype(np.float64) / 255.0
+    mask = np.asarray(Image.open(os.path.join(dataset, image["mask"])))
+    rgba = read_exr_rgba(exr)
+    alpha = np.clip(rgba[..., 3:4], 0.0, 1.0)
+    # The sky is synth's backdrop: composite the render over synth's image in linear light.
+    linear = rgba[..., :3] + (1.0 - alpha) * srgb_decode(ours)
+    ref8 = np.round(srgb_encode(linear) * 255).astype(np.uint8)
+    ref = ref8.astype(np.float64) / 255.0
+    Image.fromarray(ref8).save(stem + "-cycles.png")
+    Image.fromarray(np.concatenate([ours8, ref8], axis=1)).save(stem + "-side.png")
+    la, lb = luma(ours), luma(ref)
+    smap = ssim_map(la, lb)
+    covered = alpha[5:-5, 5:-5, 0] > 0.5
+    objects = mask > 0
+    environment = (~objects) & (alpha[..., 0] > 0.5)
+    diff = la - lb
+    return {
+        "ssim": float(smap.mean()),
+        "ssim_covered": float(smap[covered].mean()) if covered.any() else float("nan"),
+        "psnr": psnr(ours, ref),
+        "object_fraction": float(objects.mean()),
+        "bias_objects": float(diff[objects].mean()) if objects.any() else float("nan"),
+        "bias_environment": float(diff[environment].mean()) if environment.any()
+        else float("nan"),
+        "mae_objects": float(np.abs(diff[objects]).mean()) if objects.any() else float("nan"),
+        "mae_environment": float(np.abs(diff[environment]).mean()) if environment.any()
+        else float("nan"),
+        "ssim_objects": float(smap[objects[5:-5, 5:-5]].mean()) if objects[5:-5, 5:-5].any()
+        else float("nan"),
+    }
+
+
+def parse_args():
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+    p = argparse.ArgumentParser(prog="blender -b -t 1 --python tools/reference_render.py --")
+    p.add_argument("datasets", nargs="+", help="dataset roots written by synth generate")
+    p.add_argument("--out", default="reference-out", help="output folder")
+    p.add_argument("--samples", type=int, default=128, help="Cycles samples per pixel")
+    p.add_argument("--bounces", type=int, default=4, help="Cycles light bounces")
+    p.add_argument("--synth", default="synth", help="the synth binary")
+    p.add_argument("--limit", type=int, default=0, help="at most this many samples per dataset")
+    return p.parse_args(argv)
+
+
+def fmt(x, digits):
+    return "n/a" if x != x else f"{x:.{digits}f}"
 
 
 def main():
-    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    datasets, out, samples, synth_bin = [], "reference-out", 256, "synth"
-    i = 0
-    while i < len(argv):
-        if argv[i] == "--out":
-            out, i = argv[i + 1], i + 2
-        elif argv[i] == "--samples":
-            samples, i = int(argv[i + 1]), i + 2
-        elif argv[i] == "--synth":
-            synth_bin, i = argv[i + 1], i + 2
-        else:
-            datasets.append(argv[i])
-            i += 1
-    os.makedirs(out, exist_ok=True)
-    from PIL import Image
-
+    args = parse_args()
+    os.makedirs(args.out, exist_ok=True)
     rows = []
-    for dataset in datasets:
+    for dataset in args.datasets:
         name = os.path.basename(os.path.normpath(dataset))
         with open(os.path.join(dataset, "annotations.jsonl")) as f:
             images = [json.loads(line) for line in f]
+        if args.limit:
+            images = images[:args.limit]
         for image in images:
-            stem = os.path.join(out, f"{name}-{image['image_id']:06d}")
-            subprocess.run([synth_bin, "scene", "export", dataset, "--image",
+            stem = os.path.join(args.out, f"{name}-{image['image_id']:06d}")
+            subprocess.run([args.synth, "scene", "export", dataset, "--image",
                             str(image["image_id"]), "--out", stem + ".glb", "--overwrite",
                             "--quiet"], check=True)
-            render(stem + ".glb", stem + "-cycles.png", samples)
-            ours = np.asarray(Image.open(os.path.join(dataset, image["rgb"])).convert("RGB"),
-                              dtype=np.float64) / 255.0
-            ref = np.asarray(Image.open(stem + "-cycles.png").convert("RGB"),
-                             dtype=np.float64) / 255.0
-            s, p = ssim(luma(ours), luma(ref)), psnr(ours, ref)
-            rows.append((name, image["image_id"], s, p))
-            side = np.concatenate([ours, ref], axis=1)
-            Image.fromarray((side * 255).round().astype(np.uint8)).save(stem + "-side.png")
-            print(f"{name} {image['image_id']}: SSIM {s:.3f} PSNR {p:.2f} dB", flush=True)
-    print("\n| scene | image | SSIM | PSNR dB |\n|---|---|---|---|")
-    for name, image_id, s, p in rows:
-        print(f"| {name} | {image_id} | {s:.3f} | {p:.2f} |")
+            start = time.monotonic()
+            reconstructed = render(stem + ".glb", stem + ".exr", args.samples, args.bounces)
+            seconds = time.monotonic() - start
+            row = {"dataset": name, "image_id": image["image_id"], "seconds": seconds,
+                   "reconstructed_materials": reconstructed,
+                   "objects": len(image["objects"]),
+                   "distractors": len(image.get("distractors", [])),
+                   "environment": (image.get("environment") or {}).get("kind", "none"),
+                   **compare(dataset, image, stem + ".exr", stem)}
+            rows.append(row)
+            print(f"REF {name} {image['image_id']}: SSIM {row['ssim']:.3f} "
+                  f"(covered {row['ssim_covered']:.3f}) PSNR {row['psnr']:.2f} dB, "
+                  f"{seconds:.1f} s", flush=True)
+            with open(os.path.join(args.out, "results.json"), "w") as f:
+                json.dump({"samples": args.samples, "bounces": args.bounces, "rows": rows},
+                          f, indent=1)
+    print("\n| scene | image | SSIM | SSIM (no sky) | SSIM objects | PSNR dB | "
+          "luma bias objects | luma bias environment |\n|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['dataset']} | {r['image_id']} | {r['ssim']:.3f} | "
+              f"{fmt(r['ssim_covered'], 3)} | {fmt(r['ssim_objects'], 3)} | {r['psnr']:.2f} | "
+              f"{fmt(r['bias_objects'], 3)} | {fmt(r['bias_environment'], 3)} |")
     if rows:
-        print(f"| **mean** | {len(rows)} | {np.mean([r[2] for r in rows]):.3f} | "
-              f"{np.mean([r[3] for r in rows]):.2f} |")
+        def mean(key):
+            return float(np.nanmean([r[key] for r in rows]))
+        print(f"| **mean** | {len(rows)} | {mean('ssim'):.3f} | {mean('ssim_covered'):.3f} | "
+              f"{mean('ssim_objects'):.3f} | {mean('psnr'):.2f} | {mean('bias_objects'):.3f} | "
+              f"{mean('bias_environment'):.3f} |")
 
 
 if __name__ == "__main__":
