@@ -39,8 +39,9 @@ Cycles to compute what synth's shading models (shaders/object.wgsl, shaders/brdf
 It reports per sample SSIM (Gaussian window, sigma 1.5, on luma) over the whole image and over
 the pixels Cycles covered (no sky), PSNR over RGB, and the mean signed luma difference
 (synth minus Cycles) on the objects (synth's mask) and on the environment, then the means, as
-a Markdown table. For each sample it writes `NAME-ID-cycles.png` and `NAME-ID-side.png`
-(synth left, Cycles right) into `--out`, and `results.json` with every number.
+a Markdown table; `results.json` in `--out` also holds each region's share of the squared
+error. For each sample it writes `NAME-ID-cycles.png`, `NAME-ID-side.png` (synth left, Cycles
+right) and `NAME-ID-diff.png` (synth, Cycles, |luma difference| x 4) into `--out`.
 """
 
 import argparse
@@ -158,14 +159,47 @@ def glb_document(path):
     return json.loads(data[20:20 + length])
 
 
-def set_principled(material, metallic, roughness):
-    for node in material.node_tree.nodes if material.use_nodes else []:
-        if node.type == "BSDF_PRINCIPLED":
-            node.inputs["Metallic"].default_value = metallic
-            node.inputs["Roughness"].default_value = roughness
+def principled_of(material):
+    if not material.use_nodes:
+        return None
+    return next((n for n in material.node_tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
 
 
-def render(glb, out_exr, samples, bounces):
+def use_gltf_brdf(material):
+    """Gives a dielectric glTF 2.0's diffuse lobe, which is synth's (shaders/brdf.wgsl): Lambert
+    on the base colour, less the 4 % the specular lobe takes at normal incidence. Blender 3.4's
+    Principled BSDF has Disney's diffuse instead, whose retro-reflection brightens rough
+    surfaces seen or lit at grazing angles (floors, ceilings, streets) by up to half again.
+    The specular lobe stays the Principled BSDF's (GGX, Fresnel of IOR 1.5 on the microfacet
+    normal, as synth's Schlick term): its base colour is set to black, which leaves no
+    diffuse. Metals keep the Principled BSDF as it is (metallic 1 has no diffuse lobe)."""
+    principled = principled_of(material)
+    if principled is None or principled.inputs["Metallic"].default_value >= 0.5:
+        return
+    nodes, links = material.node_tree.nodes, material.node_tree.links
+    output = next(n for n in nodes if n.type == "OUTPUT_MATERIAL")
+    base = principled.inputs["Base Color"]
+    diffuse = nodes.new("ShaderNodeBsdfDiffuse")
+    diffuse.inputs["Roughness"].default_value = 0.0  # 0: Lambert, else Oren-Nayar
+    weight = nodes.new("ShaderNodeMixRGB")
+    weight.blend_type = "MULTIPLY"
+    weight.inputs["Fac"].default_value = 1.0
+    weight.inputs["Color2"].default_value = (0.96, 0.96, 0.96, 1.0)
+    if base.is_linked:
+        links.new(base.links[0].from_socket, weight.inputs["Color1"])
+        links.remove(base.links[0])
+    else:
+        weight.inputs["Color1"].default_value = base.default_value
+    links.new(weight.outputs["Color"], diffuse.inputs["Color"])
+    base.default_value = (0.0, 0.0, 0.0, 1.0)
+    principled.inputs["Specular"].default_value = 0.5  # F0 = 0.04
+    both = nodes.new("ShaderNodeAddShader")
+    links.new(diffuse.outputs[0], both.inputs[0])
+    links.new(principled.outputs[0], both.inputs[1])
+    links.new(both.outputs[0], output.inputs["Surface"])
+
+
+def render(glb, out_exr, samples, bounces, classes=True, gltf_brdf=True):
     """Renders `glb` with Cycles to a linear, premultiplied RGBA EXR."""
     import bpy
 
@@ -236,13 +270,17 @@ def render(glb, out_exr, samples, bounces):
             o.visible_volume_scatter = False
             continue
         model = o.get("model")
-        if model is not None and model.get("source") == "procedural":
+        if classes and model is not None and model.get("source") == "procedural":
             for slot in o.material_slots:
-                m = slot.material
-                bsdf = next(n for n in m.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+                bsdf = principled_of(slot.material)
                 colour = tuple(bsdf.inputs["Base Color"].default_value)[:3]
-                set_principled(m, *finish_of(colour))
+                metallic, roughness = finish_of(colour)
+                bsdf.inputs["Metallic"].default_value = metallic
+                bsdf.inputs["Roughness"].default_value = roughness
                 reconstructed += 1
+    if gltf_brdf:
+        for material in bpy.data.materials:
+            use_gltf_brdf(material)
     scene.render.filepath = out_exr
     scene.render.image_settings.file_format = "OPEN_EXR"
     scene.render.image_settings.color_mode = "RGBA"
@@ -276,12 +314,22 @@ def compare(dataset, image, exr, stem):
     Image.fromarray(ref8).save(stem + "-cycles.png")
     Image.fromarray(np.concatenate([ours8, ref8], axis=1)).save(stem + "-side.png")
     la, lb = luma(ours), luma(ref)
+    # |synth - Cycles| on luma, times 4, as grey.
+    error8 = np.round(np.clip(4 * np.abs(la - lb), 0, 1) * 255).astype(np.uint8)
+    Image.fromarray(np.concatenate([ours8, ref8, np.repeat(error8[..., None], 3, axis=2)],
+                                   axis=1)).save(stem + "-diff.png")
     smap = ssim_map(la, lb)
     covered = alpha[5:-5, 5:-5, 0] > 0.5
     objects = mask > 0
     environment = (~objects) & (alpha[..., 0] > 0.5)
     diff = la - lb
+    squared = ((ours - ref) ** 2).sum(axis=2)
+    total = max(float(squared.sum()), 1e-12)
+    sky = alpha[..., 0] <= 0.5
     return {
+        "error_share_objects": float(squared[objects].sum()) / total,
+        "error_share_environment": float(squared[environment].sum()) / total,
+        "error_share_sky": float(squared[sky & ~objects].sum()) / total,
         "ssim": float(smap.mean()),
         "ssim_covered": float(smap[covered].mean()) if covered.any() else float("nan"),
         "psnr": psnr(ours, ref),
@@ -304,6 +352,12 @@ def parse_args():
     p.add_argument("--out", default="reference-out", help="output folder")
     p.add_argument("--samples", type=int, default=128, help="Cycles samples per pixel")
     p.add_argument("--bounces", type=int, default=4, help="Cycles light bounces")
+    p.add_argument("--materials", choices=["classes", "export"], default="classes",
+                   help="classes: procedural parts get their class's metallic and roughness "
+                   "(default); export: the .glb's materials as they are")
+    p.add_argument("--bsdf", choices=["gltf", "principled"], default="gltf",
+                   help="gltf: glTF's (and synth's) Lambert + GGX BRDF (default); principled: "
+                   "Blender's Principled BSDF as the importer sets it up")
     p.add_argument("--synth", default="synth", help="the synth binary")
     p.add_argument("--limit", type=int, default=0, help="at most this many samples per dataset")
     return p.parse_args(argv)
@@ -329,7 +383,8 @@ def main():
                             str(image["image_id"]), "--out", stem + ".glb", "--overwrite",
                             "--quiet"], check=True)
             start = time.monotonic()
-            reconstructed = render(stem + ".glb", stem + ".exr", args.samples, args.bounces)
+            reconstructed = render(stem + ".glb", stem + ".exr", args.samples, args.bounces,
+                                  args.materials == "classes", args.bsdf == "gltf")
             seconds = time.monotonic() - start
             row = {"dataset": name, "image_id": image["image_id"], "seconds": seconds,
                    "reconstructed_materials": reconstructed,
@@ -342,7 +397,8 @@ def main():
                   f"(covered {row['ssim_covered']:.3f}) PSNR {row['psnr']:.2f} dB, "
                   f"{seconds:.1f} s", flush=True)
             with open(os.path.join(args.out, "results.json"), "w") as f:
-                json.dump({"samples": args.samples, "bounces": args.bounces, "rows": rows},
+                json.dump({"samples": args.samples, "bounces": args.bounces,
+                           "materials": args.materials, "bsdf": args.bsdf, "rows": rows},
                           f, indent=1)
     print("\n| scene | image | SSIM | SSIM (no sky) | SSIM objects | PSNR dB | "
           "luma bias objects | luma bias environment |\n|---|---|---|---|---|---|---|---|")
