@@ -1,12 +1,15 @@
 """Reference comparison: render synth's exported scenes with Blender Cycles and compare.
 
 Not part of synth or its CI. Needs Debian's Blender (3.4) and, for Blender's Python,
-`apt install python3-numpy python3-pil`. Typical run (docs/realism.md, "Reference comparison"):
+`apt install python3-numpy python3-pil`. The run of docs/realism.md ("Reference comparison"):
 
-    synth generate --scene tools/reference/indoor.toml --n 16 --out /tmp/ref/indoor
-    synth generate --scene tools/reference/street.toml --n 8 --out /tmp/ref/street
+    for s in 0 1; do
+      synth generate --scene tools/reference/indoor.toml --n 8 --seed $s --out /tmp/ref/ds/indoor-s$s
+      synth generate --scene tools/reference/street.toml --n 6 --seed $s --out /tmp/ref/ds/street-s$s
+    done
     nice -n 10 blender -b -t 1 --python tools/reference_render.py -- \
-        /tmp/ref/indoor /tmp/ref/street --out /tmp/ref/out --samples 128
+        /tmp/ref/ds/indoor-s0 /tmp/ref/ds/indoor-s1 /tmp/ref/ds/street-s0 /tmp/ref/ds/street-s1 \
+        --out /tmp/ref/main --samples 256
 
 For every sample of every dataset it runs `synth scene export`, imports the .glb and sets up
 Cycles to compute what synth's shading models (shaders/object.wgsl, shaders/brdf.wgsl):
@@ -23,6 +26,8 @@ Cycles to compute what synth's shading models (shaders/object.wgsl, shaders/brdf
   ceilings as they do in synth, and no bounce light comes off them. Targets and distractors
   take part in full: they shadow the sun, occlude the world and light each other, which is
   what the comparison measures.
+- BRDF: glTF's (and synth's) Lambert diffuse for dielectrics (`use_gltf_brdf`), not the
+  Principled BSDF's Disney diffuse; `--bsdf principled` keeps the importer's material.
 - Materials: the export writes metallic 0 and roughness 1 for every material, and the OBJ
   models in `models/` carry no material classes, so for procedural models the script finds
   each part's class (wood, metal, fabric ...) from its base colour as synth does
