@@ -44,8 +44,8 @@ Cycles to compute what synth's shading models (shaders/object.wgsl, shaders/brdf
 It reports per sample SSIM (Gaussian window, sigma 1.5, on luma) over the whole image and over
 the pixels Cycles covered (no sky), PSNR over RGB, and the mean signed luma difference
 (synth minus Cycles) on the objects (synth's mask) and on the environment, then the means, as
-a Markdown table; `results.json` in `--out` also holds each region's share of the squared
-error. For each sample it writes `NAME-ID-cycles.png`, `NAME-ID-side.png` (synth left, Cycles
+a Markdown table, and the squared error's share by region (object interiors, silhouettes,
+environment near the objects, the rest); `results.json` in `--out` holds every number. For each sample it writes `NAME-ID-cycles.png`, `NAME-ID-side.png` (synth left, Cycles
 right) and `NAME-ID-diff.png` (synth, Cycles, |luma difference| x 4) into `--out`.
 """
 
@@ -306,6 +306,31 @@ def read_exr_rgba(path):
     return pixels.reshape(h, w, 4)[::-1].astype(np.float64)
 
 
+def dilate(mask, radius):
+    """`mask` grown by a disc of `radius` pixels (nothing wraps around the border)."""
+    h, w = mask.shape
+    padded = np.pad(mask, radius)
+    out = np.zeros_like(mask)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            if dx * dx + dy * dy <= radius * radius:
+                out |= padded[radius + dy:radius + dy + h, radius + dx:radius + dx + w]
+    return out
+
+
+# The regions the squared error is split into: object interiors, silhouettes (within 1 px of
+# the mask's edge, on either side), the environment within NEAR_PX of an object, the rest.
+NEAR_PX = 12
+REGIONS = ("interior", "silhouette", "near", "far")
+
+
+def regions_of(objects):
+    silhouette = dilate(objects, 1) & dilate(~objects, 1)
+    grown = dilate(objects, NEAR_PX)
+    return {"interior": objects & ~silhouette, "silhouette": silhouette,
+            "near": grown & ~objects & ~silhouette, "far": ~grown}
+
+
 def compare(dataset, image, exr, stem):
     ours8 = np.asarray(Image.open(os.path.join(dataset, image["rgb"])).convert("RGB"))
     ours = ours8.astype(np.float64) / 255.0
@@ -330,11 +355,15 @@ def compare(dataset, image, exr, stem):
     diff = la - lb
     squared = ((ours - ref) ** 2).sum(axis=2)
     total = max(float(squared.sum()), 1e-12)
-    sky = alpha[..., 0] <= 0.5
+    regions = {}
+    for region, pixels in regions_of(objects).items():
+        regions[region] = {
+            "pixels": float(pixels.mean()),
+            "error_share": float(squared[pixels].sum()) / total,
+            "luma_bias": float(diff[pixels].mean()) if pixels.any() else float("nan"),
+        }
     return {
-        "error_share_objects": float(squared[objects].sum()) / total,
-        "error_share_environment": float(squared[environment].sum()) / total,
-        "error_share_sky": float(squared[sky & ~objects].sum()) / total,
+        "regions": regions,
         "ssim": float(smap.mean()),
         "ssim_covered": float(smap[covered].mean()) if covered.any() else float("nan"),
         "psnr": psnr(ours, ref),
@@ -365,16 +394,23 @@ def parse_args():
                    "Blender's Principled BSDF as the importer sets it up")
     p.add_argument("--synth", default="synth", help="the synth binary")
     p.add_argument("--limit", type=int, default=0, help="at most this many samples per dataset")
+    p.add_argument("--reuse", action="store_true",
+                   help="compare again with the renders (NAME-ID.exr) already in --out")
     return p.parse_args(argv)
 
 
-def fmt(x, digits):
-    return "n/a" if x != x else f"{x:.{digits}f}"
+def fmt(x, digits, sign=""):
+    return "n/a" if x != x else f"{x:{sign}.{digits}f}"
 
 
 def main():
     args = parse_args()
     os.makedirs(args.out, exist_ok=True)
+    results = os.path.join(args.out, "results.json")
+    previous = {}
+    if args.reuse and os.path.exists(results):
+        with open(results) as f:
+            previous = {(r["dataset"], r["image_id"]): r for r in json.load(f)["rows"]}
     rows = []
     for dataset in args.datasets:
         name = os.path.basename(os.path.normpath(dataset))
@@ -384,13 +420,16 @@ def main():
             images = images[:args.limit]
         for image in images:
             stem = os.path.join(args.out, f"{name}-{image['image_id']:06d}")
-            subprocess.run([args.synth, "scene", "export", dataset, "--image",
-                            str(image["image_id"]), "--out", stem + ".glb", "--overwrite",
-                            "--quiet"], check=True)
-            start = time.monotonic()
-            reconstructed = render(stem + ".glb", stem + ".exr", args.samples, args.bounces,
-                                  args.materials == "classes", args.bsdf == "gltf")
-            seconds = time.monotonic() - start
+            seconds, reconstructed = float("nan"), None
+            if not (args.reuse and os.path.exists(stem + ".exr")):
+                subprocess.run([args.synth, "scene", "export", dataset, "--image",
+                                str(image["image_id"]), "--out", stem + ".glb", "--overwrite",
+                                "--quiet"], check=True)
+                start = time.monotonic()
+                reconstructed = render(stem + ".glb", stem + ".exr", args.samples,
+                                       args.bounces, args.materials == "classes",
+                                       args.bsdf == "gltf")
+                seconds = time.monotonic() - start
             row = {"dataset": name, "image_id": image["image_id"], "seconds": seconds,
                    "reconstructed_materials": reconstructed,
                    "objects": len(image["objects"]),
@@ -401,22 +440,36 @@ def main():
             print(f"REF {name} {image['image_id']}: SSIM {row['ssim']:.3f} "
                   f"(covered {row['ssim_covered']:.3f}) PSNR {row['psnr']:.2f} dB, "
                   f"{seconds:.1f} s", flush=True)
-            with open(os.path.join(args.out, "results.json"), "w") as f:
+            if reconstructed is None:
+                # Reused: keep what the run that rendered measured.
+                earlier = previous.get((name, image["image_id"]), {})
+                for key in ("seconds", "reconstructed_materials"):
+                    row[key] = earlier.get(key, row[key])
+            with open(results + ".partial", "w") as f:
                 json.dump({"samples": args.samples, "bounces": args.bounces,
                            "materials": args.materials, "bsdf": args.bsdf, "rows": rows},
                           f, indent=1)
-    print("\n| scene | image | SSIM | SSIM (no sky) | SSIM objects | PSNR dB | "
-          "luma bias objects | luma bias environment |\n|---|---|---|---|---|---|---|---|")
+            os.replace(results + ".partial", results)
+    print("\n| scene | image | objects + distractors | SSIM | SSIM (no sky) | SSIM objects | "
+          "PSNR dB | luma bias objects | luma bias environment |\n"
+          "|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['dataset']} | {r['image_id']} | {r['ssim']:.3f} | "
-              f"{fmt(r['ssim_covered'], 3)} | {fmt(r['ssim_objects'], 3)} | {r['psnr']:.2f} | "
-              f"{fmt(r['bias_objects'], 3)} | {fmt(r['bias_environment'], 3)} |")
+        print(f"| {r['dataset']} | {r['image_id']} | {r['objects']} + {r['distractors']} | "
+              f"{r['ssim']:.3f} | {fmt(r['ssim_covered'], 3)} | {fmt(r['ssim_objects'], 3)} | "
+              f"{r['psnr']:.2f} | {fmt(r['bias_objects'], 3, '+')} | "
+              f"{fmt(r['bias_environment'], 3, '+')} |")
     if rows:
         def mean(key):
             return float(np.nanmean([r[key] for r in rows]))
-        print(f"| **mean** | {len(rows)} | {mean('ssim'):.3f} | {mean('ssim_covered'):.3f} | "
-              f"{mean('ssim_objects'):.3f} | {mean('psnr'):.2f} | {mean('bias_objects'):.3f} | "
-              f"{mean('bias_environment'):.3f} |")
+        print(f"| **mean** | {len(rows)} | | **{mean('ssim'):.3f}** | {mean('ssim_covered'):.3f} | "
+              f"{mean('ssim_objects'):.3f} | **{mean('psnr'):.2f}** | "
+              f"{mean('bias_objects'):+.3f} | {mean('bias_environment'):+.3f} |")
+        print("\n| region | share of pixels | share of squared error | luma bias |\n|---|---|---|---|")
+        for region in REGIONS:
+            def region_mean(key):
+                return float(np.nanmean([r["regions"][region][key] for r in rows]))
+            print(f"| {region} | {100 * region_mean('pixels'):.1f} % | "
+                  f"{100 * region_mean('error_share'):.1f} % | {region_mean('luma_bias'):+.4f} |")
 
 
 if __name__ == "__main__":
