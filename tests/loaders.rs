@@ -363,6 +363,10 @@ fn glb_external_and_embedded_gltf_round_trip_procedural_models() {
                 model.mesh.materials.iter().map(|m| m.base_color).collect();
             let want: Vec<[f32; 3]> = original.materials.iter().map(|m| m.base_color).collect();
             assert_eq!(colours, want, "{}: base colours", path.display());
+            let finish = |m: &synth::mesh::Material| (m.metallic, m.roughness);
+            let read: Vec<(f32, f32)> = model.mesh.materials.iter().map(finish).collect();
+            let written: Vec<(f32, f32)> = original.materials.iter().map(finish).collect();
+            assert_eq!(read, written, "{}: metallic and roughness", path.display());
         }
     }
 }

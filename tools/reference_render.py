@@ -28,8 +28,8 @@ Cycles to compute what synth's shading models (shaders/object.wgsl, shaders/brdf
   what the comparison measures.
 - BRDF: glTF's (and synth's) Lambert diffuse for dielectrics (`use_gltf_brdf`), not the
   Principled BSDF's Disney diffuse; `--bsdf principled` keeps the importer's material.
-- Materials: the export writes metallic 0 and roughness 1 for every material, and the OBJ
-  models in `models/` carry no material classes, so for procedural models the script finds
+- Materials: datasets written before synth's export carried metallic and roughness (it wrote
+  metallic 0 and roughness 1, and `models/` had neither), so for procedural models the script finds
   each part's class (wood, metal, fabric ...) from its base colour as synth does
   (src/procedural/materials.rs, `finish_of`) and uses the middle of the class's metallic and
   roughness ranges. synth draws the exact values and the procedural patterns (grain, weave,

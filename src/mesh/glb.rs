@@ -37,8 +37,6 @@ const TARGET_ARRAY_BUFFER: u32 = 34962;
 const TARGET_ELEMENT_ARRAY_BUFFER: u32 = 34963;
 /// Primitive mode TRIANGLES.
 const MODE_TRIANGLES: u32 = 4;
-/// Roughness of every material (diffuse-looking surfaces).
-const ROUGHNESS: f32 = 0.8;
 
 /// Why a GLB could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -171,8 +169,8 @@ pub fn glb_bytes(mesh: &Mesh, metadata: &GlbMetadata) -> Result<Vec<u8>, GlbBuil
                 "name": m.name,
                 "pbrMetallicRoughness": {
                     "baseColorFactor": [r, g, b, 1.0f32],
-                    "metallicFactor": 0.0f32,
-                    "roughnessFactor": ROUGHNESS,
+                    "metallicFactor": m.metallic,
+                    "roughnessFactor": m.roughness,
                 },
             })
         })
