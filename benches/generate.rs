@@ -12,7 +12,8 @@
 //! 4`, `mip` = `mipmaps = true`, `aa+mip` both; `phone` adds the camera of
 //! `scenes/phone.toml` (standard distortion), `fisheye` the one of
 //! `scenes/action-camera.toml`, `crop` the one of `scenes/crop.toml`, e.g. `plain,phone,fisheye`
-//! for docs/cameras.md: several are run interleaved, run by run, so that they are paired under
+//! for docs/cameras.md; `pretrain`, `indoor` and `street` run those presets whole, at 512x512,
+//! for docs/realism.md: several are run interleaved, run by run, so that they are paired under
 //! the same load). Each run is a child process, so that its peak RSS is its own.
 
 use std::process::Command;
@@ -28,6 +29,10 @@ const CHILD_ENV: &str = "SYNTH_BENCH_CHILD";
 const PHONE_CAMERA: &str = "[camera]\nfocal_mm = { distribution = \"log-uniform\", min = 22.0, max = 30.0 }\nprincipal_offset = [-0.02, 0.02]\n[camera.distortion]\nmodel = \"standard\"\nk1 = [-0.1, 0.0]\nk2 = [0.0, 0.05]\np1 = [-0.002, 0.002]\np2 = [-0.002, 0.002]\n";
 /// The `[camera]` of `scenes/action-camera.toml`.
 const FISHEYE_CAMERA: &str = "[camera]\nfocal_mm = { distribution = \"log-uniform\", min = 20.0, max = 24.0 }\n[camera.distortion]\nmodel = \"fisheye\"\nk1 = [-0.02, 0.06]\nk2 = [-0.01, 0.01]\n";
+/// The realism presets, read as `--scene` reads them.
+const PRETRAIN_SCENE: &str = include_str!("../scenes/pretrain.toml");
+const INDOOR_SCENE: &str = include_str!("../scenes/indoor.toml");
+const STREET_SCENE: &str = include_str!("../scenes/street.toml");
 /// The `[camera]` of `scenes/crop.toml`.
 const CROP_CAMERA: &str = "[camera.crop]\nframe_scale = [1.0, 2.0]\n";
 
@@ -56,11 +61,17 @@ fn child(spec: &str) {
     .iter()
     .find(|(name, _)| render.contains(name))
     .map_or("", |(_, camera)| camera);
-    let toml = format!(
-        "[render]\nantialias = {}\nmipmaps = {}\n{camera}",
-        if render.contains("aa") { 4 } else { 1 },
-        render.contains("mip")
-    );
+    let toml = match render {
+        // The realism presets as they ship (room or street, pbr, shadows, distractors, sensor).
+        "pretrain" => PRETRAIN_SCENE.to_owned(),
+        "indoor" => INDOOR_SCENE.to_owned(),
+        "street" => STREET_SCENE.to_owned(),
+        _ => format!(
+            "[render]\nantialias = {}\nmipmaps = {}\n{camera}",
+            if render.contains("aa") { 4 } else { 1 },
+            render.contains("mip")
+        ),
+    };
     let scene = SceneSpec::from_toml_str(&toml, "bench")
         .and_then(|s| s.with_image_size(512, 512, "bench"))
         .expect("chair preset");
@@ -106,7 +117,7 @@ fn main() {
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let exe = std::env::current_exe().expect("bench executable");
     println!(
-        "synth generate benchmark: 512x512, chair preset, one object, {cores} cores, {runs} run(s) each"
+        "synth generate benchmark: 512x512 (plain .. crop: the chair preset, one object; pretrain, indoor, street: those presets), {cores} cores, {runs} run(s) each"
     );
     println!(
         "{:<7} {:<7} {:>6} {:>9} {:>9} {:>11} {:>9} {:>8} {:>8} {:>8} {:>9} {:>7}  adapter",
