@@ -1,7 +1,8 @@
 //! Scoring predictions against a dataset's ground truth (`synth eval`): each predicted object
 //! is matched to the ground-truth object with its `image_id` and `instance_id`, scored with the
-//! paper's errors ([`object_errors`]) and grouped by the ground truth's category into the
-//! paper's table and `Acc_Rt` curves. Every prediction that cannot be scored is listed with the
+//! paper's errors through each side's full camera
+//! ([`crate::metrics::object_errors_with_cameras`]) and grouped by the ground truth's category
+//! into the paper's table and `Acc_Rt` curves. Every prediction that cannot be scored is listed with the
 //! reason, and every ground-truth object without a prediction is listed as missed. No I/O: the
 //! records come parsed, the model points through [`ModelPoints`]. It lives here rather than in
 //! `metrics` because it reads dataset and prediction records, which sit above the metrics.
