@@ -3,7 +3,9 @@
 // Target 0 (Rgba8UnormSrgb): the shaded colour in linear RGB, the target encodes sRGB. Lambert
 // shading: Lambert + ambient on the material's colour (its base colour times its sRGB texture,
 // sampled by UV). PBR shading: `shade_pbr`, the metallic-roughness BRDF of brdf.wgsl on the
-// surface material.wgsl reads.
+// surface material.wgsl reads. With the light rig on (`rig.mode.x` 1, lighting.wgsl) the
+// environment and up to three punctual lights replace the frame's ambient and single light,
+// through the same BRDF (`rig_diffuse` for Lambert, `rig_pbr` for PBR).
 // Target 1 (Rgba32Uint): bitcast<u32> of the object-frame XYZ (metres) of the surface point whose
 // projection is the pixel centre, in r, g, b, and the instance id in a. Float targets are not
 // renderable on GL, so floats travel as their bits.
@@ -170,13 +172,21 @@ fn shade(in: VertexOutput, front_facing: bool) -> vec4<f32> {
         normal = -normal;
     }
     if (shading_is_pbr()) {
+        if (rig.mode.x != 0.0) {
+            return shade_pbr_rig(in, normal);
+        }
         return shade_pbr(in, normal);
+    }
+    let texel = textureSample(base_color_texture, base_color_sampler, in.uv).rgb;
+    let albedo = material.base_color.rgb * texel * object.albedo_scale.rgb;
+    if (rig.mode.x != 0.0) {
+        // The light rig of lighting.wgsl: environment, punctual lights, ambient occlusion.
+        let light = rig_diffuse(in.point_in_camera, normal, in.clip_position.xy, frame.intrinsics);
+        return vec4<f32>(albedo * light, 1.0);
     }
     let lambert = max(dot(normal, frame.light_direction_in_camera.xyz), 0.0)
         * light_reaching(in.point_in_camera, normal);
     let shading = frame.ambient.rgb + frame.light_radiance.rgb * lambert;
-    let texel = textureSample(base_color_texture, base_color_sampler, in.uv).rgb;
-    let albedo = material.base_color.rgb * texel * object.albedo_scale.rgb;
     return vec4<f32>(albedo * shading, 1.0);
 }
 
@@ -195,6 +205,19 @@ fn shade_pbr(in: VertexOutput, normal: vec3<f32>) -> vec4<f32> {
     let ambient = brdf_uniform_ambient(surface.normal, v, base_colour, surface.metallic,
         surface.roughness) * surface.occlusion;
     return vec4<f32>(frame.light_radiance.rgb * direct + frame.ambient.rgb * ambient, 1.0);
+}
+
+// Metallic-roughness shading (brdf.wgsl) of the material's surface (material.wgsl) under the
+// light rig (lighting.wgsl's `rig_pbr`): the environment's diffuse and specular split-sum
+// terms and the rig's punctual lights.
+fn shade_pbr_rig(in: VertexOutput, normal: vec3<f32>) -> vec4<f32> {
+    let surface = material_surface(in.uv, in.point_in_object, normal, in.tangent_in_camera);
+    let base_colour = surface.base_colour * object.albedo_scale.rgb;
+    let v = normalize(-in.point_in_camera);
+    let radiance = rig_pbr(in.point_in_camera, normal, surface.normal, v, base_colour,
+        surface.metallic, surface.roughness, surface.occlusion, in.clip_position.xy,
+        frame.intrinsics);
+    return vec4<f32>(radiance, 1.0);
 }
 
 // The object-frame point seen at the pixel centre, as bits, and the instance id.

@@ -37,6 +37,8 @@ pub enum Stream {
     /// A sample's camera beyond the focal length (`[camera]`: aspect, principal point, skew,
     /// distortion, crop).
     Camera = 0x4341_4d52,
+    /// A sample's light rig (`[lighting]`'s environment and fill lights).
+    Lighting = 0x4c49_4748,
 }
 
 /// SplitMix64's finaliser: a bijective 64-bit mix with full avalanche.

@@ -14,6 +14,7 @@ mod export_safety;
 mod generate;
 mod golden;
 mod library_generate;
+mod lighting;
 mod loaders;
 mod metrics;
 mod models_cli;

@@ -17,9 +17,9 @@ use crate::dataset::manifest::{BackgroundsRecord, LibraryRecord, Manifest};
 use crate::dataset::webdataset::{DEFAULT_SHARD_SIZE, MAX_SHARD_SIZE, shard_count};
 use crate::dataset::{DatasetError, MANIFEST_FILE, read_manifest};
 use crate::generate::{
-    BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES, DEFAULT_MODEL_CACHE_BYTES, GenerateConfig,
-    GenerateError, GenerateSummary, LibrarySpec, ModelSource, ModelWeights, OutputFormat,
-    RunLibrary, Shard, generate,
+    BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES, DEFAULT_ENVIRONMENT_CACHE_MAPS,
+    DEFAULT_MODEL_CACHE_BYTES, EnvironmentMaps, GenerateConfig, GenerateError, GenerateSummary,
+    LibrarySpec, ModelSource, ModelWeights, OutputFormat, RunLibrary, Shard, generate,
 };
 use crate::mesh::library::{OnBadModel, ScaleFrom};
 use crate::mesh::normalise::AxisConvention;
@@ -152,6 +152,13 @@ pub struct GenerateArgs {
     /// may hold fewer); with --shard K/N each process renders whole .tar shards [default: 1000].
     #[arg(long, value_name = "N", allow_hyphen_values = true)]
     pub shard_size: Option<String>,
+    /// Environment light from the equirectangular .hdr and .exr maps under DIR (searched
+    /// recursively): sets the scene's lighting.environment = "maps" and lighting.environments
+    /// = DIR. Every map is decoded when the run starts (a corrupt one stops it, nothing
+    /// written); each sample draws one and turns it about the up axis (docs/realism.md). A
+    /// resumed run reopens the folder its manifest names.
+    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    pub environments: Option<PathBuf>,
 }
 
 /// The output format `--format` and `--shard-size` ask for.
@@ -241,6 +248,12 @@ fn resolve_scene(args: &GenerateArgs) -> anyhow::Result<SceneSpec> {
     if let Some(objects) = &args.objects {
         let (min, max) = parse_objects(objects)?;
         scene = scene.with_objects_per_image(min, max, &format!("--objects {objects}"))?;
+    }
+    if let Some(dir) = &args.environments {
+        let dir = dir
+            .to_str()
+            .with_context(|| format!("--environments {}: not UTF-8", dir.display()))?;
+        scene = scene.with_environments(dir);
     }
     Ok(scene)
 }
@@ -581,6 +594,25 @@ pub fn load_library(config: &mut GenerateConfig, spec: &LibrarySpec) -> anyhow::
         );
     }
     config.models = ModelSource::Library(std::sync::Arc::new(library));
+    Ok(())
+}
+
+/// Opens the environment maps of a scene with `lighting.environment = "maps"` (every map
+/// decoded and prefiltered) into `config`.
+pub fn load_environments(config: &mut GenerateConfig) -> anyhow::Result<()> {
+    let lighting = config.scene.lighting();
+    if lighting.environment != crate::scene::LightEnvironment::Maps {
+        return Ok(());
+    }
+    if lighting.environments.is_empty() {
+        bail!("{}", GenerateError::NoEnvironmentMaps);
+    }
+    let dir = PathBuf::from(&lighting.environments);
+    // The specular chain only where a material reads it (PBR shading).
+    let specular = config.scene.render().shading == crate::scene::ShadingModel::Pbr;
+    let maps = EnvironmentMaps::open(&dir, DEFAULT_ENVIRONMENT_CACHE_MAPS, specular)
+        .with_context(|| format!("environment maps {}", dir.display()))?;
+    config.environments = Some(Arc::new(maps));
     Ok(())
 }
 
@@ -932,6 +964,7 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
             load_backgrounds(&mut config, dir)?;
         }
     }
+    load_environments(&mut config)?;
     if config.resume {
         check_not_dangling(&config.out_dir)?;
     } else {

@@ -18,7 +18,7 @@ use super::args::{QuietArg, print};
 use crate::category::Category;
 use crate::dataset::atomic::{self, IfExists};
 use crate::dataset::{Dataset, DatasetModel, ModelRef};
-use crate::export::scene::{SceneDescription, SceneLight, SceneNode, scene_glb_bytes};
+use crate::export::scene::{FillLight, SceneDescription, SceneLight, SceneNode, scene_glb_bytes};
 use crate::generate::{
     GenerateConfig, GenerateError, LibrarySpec, ModelSource, RunLibrary, SceneModels, draw_scene,
     target_model_id,
@@ -224,15 +224,36 @@ fn export(args: SceneExportArgs) -> anyhow::Result<ExitCode> {
         });
     }
     let light = &scene.view.light;
-    let description = SceneDescription {
-        camera: scene.camera,
-        nodes,
-        light: SceneLight {
+    // The light rig's lights and environment, as the annotation recorded them (the view's own
+    // light first).
+    let rig = image.randomisation.as_ref();
+    let rig_lights = rig.map_or(&[][..], |r| r.lights.as_slice());
+    let main_light = match rig_lights.first() {
+        Some(l) => SceneLight {
+            towards_light_in_camera: Vector3::from(l.direction_in_camera),
+            radiance: l.radiance.map(f64::from),
+            ambient: [f64::from(light.ambient); 3],
+        },
+        None => SceneLight {
             towards_light_in_camera: light.direction_in_camera,
             radiance: light.color.map(|c| f64::from(c * light.intensity)),
             ambient: [f64::from(light.ambient); 3],
         },
-        environment_map: None,
+    };
+    let fill_lights = rig_lights
+        .iter()
+        .skip(1)
+        .map(|l| FillLight {
+            towards_light_in_camera: Vector3::from(l.direction_in_camera),
+            radiance: l.radiance.map(f64::from),
+        })
+        .collect();
+    let description = SceneDescription {
+        camera: scene.camera,
+        nodes,
+        light: main_light,
+        fill_lights,
+        environment_map: rig.and_then(|r| r.environment_light.clone()),
         extras: json!({
             "dataset": args.dataset.display().to_string(),
             "image_id": image.image_id,

@@ -151,6 +151,29 @@ pub struct RandomisationRecord {
     /// Quality of the JPEG round trip the stored RGB went through.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub jpeg_quality: Option<u8>,
+    /// The light rig's environment (`[lighting] environment`): `uniform`, `sky`, `indoor`,
+    /// or the map's path relative to `lighting.environments`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environment_light: Option<String>,
+    /// The environment's turn about the up axis, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environment_rotation_deg: Option<f64>,
+    /// Factor on the environment's radiance.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environment_intensity: Option<f64>,
+    /// The light rig's directional lights: the view's own first, then the fill lights.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub lights: Vec<LightRecord>,
+}
+
+/// One directional light of the light rig.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LightRecord {
+    /// Unit vector from the surface towards the light, camera coordinates (OpenCV axes).
+    pub direction_in_camera: [f64; 3],
+    /// Colour times intensity, linear RGB: a white Lambertian surface facing the light
+    /// reflects this radiance.
+    pub radiance: [f32; 3],
 }
 
 /// One image and the objects in it.

@@ -30,7 +30,8 @@ use std::io::{BufRead as _, BufReader};
 use std::path::{Path, PathBuf};
 
 pub use annotation::{
-    DistractorAnnotation, ImageAnnotation, ModelRef, ObjectAnnotation, RandomisationRecord,
+    DistractorAnnotation, ImageAnnotation, LightRecord, ModelRef, ObjectAnnotation,
+    RandomisationRecord,
 };
 pub use paths::{UnsafePath, resolve_inside};
 pub use reader::{

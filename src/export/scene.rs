@@ -54,6 +54,35 @@ pub struct SceneLight {
     pub ambient: [f64; 3],
 }
 
+/// A further directional light of a sample, synth's camera axes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FillLight {
+    /// Unit vector from the surface towards the light.
+    pub towards_light_in_camera: Vector3<f64>,
+    /// Light colour times intensity, linear RGB.
+    pub radiance: [f64; 3],
+}
+
+/// A directional light as a `KHR_lights_punctual` light (colour normalised to its peak, the
+/// peak as intensity) and the rotation of its node (which shines down its -z).
+fn directional_light(
+    name: &str,
+    towards_light_in_camera: &Vector3<f64>,
+    radiance: [f64; 3],
+) -> (Value, [f64; 4]) {
+    let l = gltf_from_camera() * towards_light_in_camera;
+    // The light shines down its node's -z: the node's +z points towards the light.
+    let light_rotation = Rotation3::rotation_between(&Vector3::z(), &l)
+        .unwrap_or_else(|| Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&light_rotation);
+    let peak = radiance.iter().copied().fold(0.0, f64::max);
+    let colour = radiance.map(|r| if peak > 0.0 { r / peak } else { 1.0 });
+    (
+        json!({ "name": name, "type": "directional", "color": colour, "intensity": peak }),
+        [q.i, q.j, q.k, q.w],
+    )
+}
+
 /// A sample's scene, ready to write.
 #[derive(Clone, Debug)]
 pub struct SceneDescription<'a> {
@@ -63,6 +92,8 @@ pub struct SceneDescription<'a> {
     pub nodes: Vec<SceneNode<'a>>,
     /// The light.
     pub light: SceneLight,
+    /// The light rig's fill lights (`[lighting] lights` above 1), after the main light.
+    pub fill_lights: Vec<FillLight>,
     /// The environment map's name, if the sample used one.
     pub environment_map: Option<String>,
     /// JSON for the scene's `extras` (dataset, image id, seed).
@@ -197,22 +228,27 @@ pub fn scene_glb_bytes(scene: &SceneDescription<'_>) -> Result<Vec<u8>, SceneGlb
         "camera": 0,
         "extras": camera_extras,
     }));
-    let c = gltf_from_camera();
-    let l = c * scene.light.towards_light_in_camera;
-    // The light shines down its node's -z: the node's +z points towards the light.
-    let light_rotation = Rotation3::rotation_between(&Vector3::z(), &l)
-        .unwrap_or_else(|| Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
-    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&light_rotation);
-    let peak = scene.light.radiance.iter().copied().fold(0.0, f64::max);
-    let colour = scene
-        .light
-        .radiance
-        .map(|r| if peak > 0.0 { r / peak } else { 1.0 });
-    nodes.push(json!({
-        "name": "sun",
-        "rotation": [q.i, q.j, q.k, q.w],
-        "extensions": { "KHR_lights_punctual": { "light": 0 } },
-    }));
+    let mut lights = Vec::new();
+    let sun = directional_light(
+        "sun",
+        &scene.light.towards_light_in_camera,
+        scene.light.radiance,
+    );
+    let fills = scene.fill_lights.iter().enumerate().map(|(k, fill)| {
+        directional_light(
+            &format!("fill {}", k + 1),
+            &fill.towards_light_in_camera,
+            fill.radiance,
+        )
+    });
+    for (index, (light, rotation)) in std::iter::once(sun).chain(fills).enumerate() {
+        nodes.push(json!({
+            "name": light["name"],
+            "rotation": rotation,
+            "extensions": { "KHR_lights_punctual": { "light": index } },
+        }));
+        lights.push(light);
+    }
     for node in &scene.nodes {
         let mesh = node.mesh;
         let position = buffers.accessor(
@@ -330,9 +366,7 @@ pub fn scene_glb_bytes(scene: &SceneDescription<'_>) -> Result<Vec<u8>, SceneGlb
     let mut document = json!({
         "asset": { "version": "2.0", "generator": concat!("synth ", env!("CARGO_PKG_VERSION")) },
         "extensionsUsed": ["KHR_lights_punctual"],
-        "extensions": { "KHR_lights_punctual": { "lights": [ {
-            "name": "sun", "type": "directional", "color": colour, "intensity": peak,
-        } ] } },
+        "extensions": { "KHR_lights_punctual": { "lights": lights } },
         "scene": 0,
         "scenes": [ { "name": "sample", "nodes": (0..nodes.len()).collect::<Vec<_>>(), "extras": scene_extras } ],
         "cameras": [ { "name": "camera", "type": "perspective", "perspective": {

@@ -12,6 +12,7 @@
 mod backgrounds;
 pub mod distractors;
 pub mod effects;
+mod environments;
 mod fingerprint;
 mod model_cache;
 mod model_library;
@@ -25,6 +26,10 @@ use crate::category::Category;
 pub use backgrounds::{
     BACKGROUND_EXTENSIONS, BackgroundError, BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES,
     MAX_BACKGROUND_DEPTH,
+};
+pub use environments::{
+    DEFAULT_ENVIRONMENT_CACHE_MAPS, ENVIRONMENT_EXTENSIONS, EnvironmentError, EnvironmentMaps,
+    MAX_ENVIRONMENT_DEPTH, read_environment_map,
 };
 pub use model_cache::DEFAULT_MODEL_CACHE_BYTES;
 pub use model_library::{LibraryError, LibrarySpec, ModelSource, RunLibrary, dataset_model_ids};
@@ -53,17 +58,19 @@ use crate::dataset::manifest::{
 };
 use crate::dataset::webdataset;
 use crate::dataset::{
-    ANNOTATIONS_FILE, DatasetError, MANIFEST_FILE, ModelRef, RandomisationRecord,
+    ANNOTATIONS_FILE, DatasetError, LightRecord, MANIFEST_FILE, ModelRef, RandomisationRecord,
 };
 use crate::geometry::project_box_corners_through;
 use crate::mesh::Mesh;
+use crate::render::ibl::{EnvironmentMap, Prefiltered, prefilter};
 use crate::render::{
-    BackendChoice, ContextInstance, FrameSpec, Lighting, ObjectInstance, PixelRays, RenderError,
-    Renderer,
+    AmbientOcclusion, BackendChoice, ContextInstance, FrameSpec, LightRig, Lighting,
+    ObjectInstance, PixelRays, PunctualLight, RenderError, Renderer,
 };
 use crate::scene::layout::{compose, layout_on_ground};
 use crate::scene::{
-    CameraSpec, Environment, SampledRandomisation, SampledView, SceneSpec, sky_background,
+    CameraSpec, Environment, SampledEnvironment, SampledLighting, SampledRandomisation,
+    SampledView, SceneSpec, sky_background,
 };
 use crate::seed::{Stream, SynthRng, derive_seed, rng_from_seed, sample_seed};
 use sample::{
@@ -183,6 +190,9 @@ pub struct GenerateConfig {
     pub backgrounds: Option<Arc<BackgroundPhotos>>,
     /// How [`generate`] stores the samples.
     pub format: OutputFormat,
+    /// The environment maps of `[lighting] environment = "maps"`, opened from the scene's
+    /// `lighting.environments` folder (see [`EnvironmentMaps::open`]).
+    pub environments: Option<Arc<EnvironmentMaps>>,
 }
 
 impl GenerateConfig {
@@ -209,6 +219,7 @@ impl GenerateConfig {
             models: ModelSource::Procedural,
             backgrounds: None,
             format: OutputFormat::Directory,
+            environments: None,
         }
     }
 
@@ -404,6 +415,15 @@ pub enum GenerateError {
     /// A resumed run's recorded scene is not valid.
     #[error(transparent)]
     Scene(#[from] crate::scene::SceneError),
+    /// An environment map could not be read.
+    #[error(transparent)]
+    Environment(#[from] EnvironmentError),
+    /// The scene lights with environment maps but none were opened.
+    #[error(
+        "lighting.environment = \"maps\" needs a folder of .hdr / .exr maps: set \
+         lighting.environments in the scene or pass --environments DIR"
+    )]
+    NoEnvironmentMaps,
     /// A [`SampleSink`] could not take a sample or a model.
     #[error("sample sink: {0}")]
     Sink(Box<dyn std::error::Error + Send + Sync>),
@@ -424,6 +444,8 @@ struct Job {
     distractors: Vec<PlacedDistractor>,
     randomisation: SampledRandomisation,
     environment: Option<Environment>,
+    /// The light rig drawn for the sample, if the scene has one.
+    lighting: Option<SampledLighting>,
 }
 
 /// A sample the sink received, on its way to be committed in order.
@@ -443,6 +465,115 @@ fn pixel_rays(camera: &CameraModel) -> PixelRays {
         };
         ray.map_or([f64::NAN; 2], |p| [p.x, p.y])
     })
+}
+
+/// The light rig of a sample: its environment prefiltered (a map from the cache, or the
+/// procedural one built at [`PROCEDURAL_ENVIRONMENT_WIDTH_PX`]), the rotation into its frame.
+struct SampleRig {
+    sampled: SampledLighting,
+    environment: Arc<Prefiltered>,
+    environment_from_camera: nalgebra::Rotation3<f64>,
+    lights: Vec<PunctualLight>,
+}
+
+/// Width of the map a procedural environment (sky, indoor rig, uniform) is drawn into for
+/// prefiltering, texels (height: half).
+pub const PROCEDURAL_ENVIRONMENT_WIDTH_PX: u32 = 64;
+
+/// Draws sample `seed`'s light rig, if its scene has one, and prefilters its environment.
+fn sample_rig(
+    config: &GenerateConfig,
+    seed: u64,
+    view: &SampledView,
+    environment: Option<&Environment>,
+) -> Result<Option<SampleRig>, GenerateError> {
+    let lighting = config.scene.lighting();
+    let maps = config.environments.as_deref();
+    let Some(sampled) = lighting.sample_rig(
+        seed,
+        &view.light,
+        &view.pose.rotation,
+        view.azimuth_rad,
+        environment.and_then(|e| e.sky.as_ref()),
+        maps.map_or(0, EnvironmentMaps::len),
+    ) else {
+        return Ok(None);
+    };
+    let prefiltered = match (&sampled.environment, maps) {
+        (SampledEnvironment::Map { index }, Some(maps)) => maps.prefiltered(*index)?,
+        (SampledEnvironment::Map { .. }, None) => return Err(GenerateError::NoEnvironmentMaps),
+        (procedural, _) => {
+            let width = PROCEDURAL_ENVIRONMENT_WIDTH_PX;
+            let map = EnvironmentMap::from_fn(width, width / 2, |d| {
+                procedural.radiance(d).unwrap_or_default().map(|c| c as f32)
+            });
+            // The specular chain only where a material reads it (PBR shading).
+            Arc::new(prefilter(
+                &map,
+                config.scene.render().shading == crate::scene::ShadingModel::Pbr,
+            ))
+        }
+    };
+    let environment_from_camera =
+        nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::y_axis(), sampled.rotation_rad)
+            * view.pose.rotation.inverse();
+    let lights = sampled
+        .lights
+        .iter()
+        .map(|l| PunctualLight {
+            direction_in_camera: l.direction_in_camera.map(|c| c as f32).into(),
+            radiance: l.radiance,
+        })
+        .collect();
+    Ok(Some(SampleRig {
+        sampled,
+        environment: prefiltered,
+        environment_from_camera,
+        lights,
+    }))
+}
+
+impl SampleRig {
+    /// The renderer's view of it.
+    fn light_rig(&self, spec: &crate::scene::LightingSpec) -> LightRig<'_> {
+        LightRig {
+            environment: &self.environment,
+            environment_from_camera: self.environment_from_camera,
+            environment_intensity: self.sampled.intensity as f32,
+            lights: &self.lights,
+            shadow_filter_texels: spec.shadow_softness_texels as f32,
+            ambient_occlusion: (spec.ambient_occlusion > 0.0).then_some(AmbientOcclusion {
+                strength: spec.ambient_occlusion as f32,
+                radius_m: spec.ambient_occlusion_radius_m as f32,
+            }),
+        }
+    }
+}
+
+/// Writes the light rig a sample drew into its randomisation record.
+fn record_lighting(
+    record: &mut RandomisationRecord,
+    lighting: &SampledLighting,
+    maps: Option<&EnvironmentMaps>,
+) {
+    record.environment_light = Some(match lighting.environment {
+        SampledEnvironment::Uniform { .. } => "uniform".to_owned(),
+        SampledEnvironment::Sky(_) => "sky".to_owned(),
+        SampledEnvironment::Indoor(_) => "indoor".to_owned(),
+        SampledEnvironment::Map { index } => maps
+            .and_then(|m| m.relative_path(index))
+            .map_or_else(|| format!("map {index}"), str::to_owned),
+    });
+    record.environment_rotation_deg = Some(lighting.rotation_rad.to_degrees());
+    record.environment_intensity = Some(lighting.intensity);
+    record.lights = lighting
+        .lights
+        .iter()
+        .map(|l| LightRecord {
+            direction_in_camera: l.direction_in_camera.into(),
+            radiance: l.radiance,
+        })
+        .collect();
 }
 
 fn lighting_of(view: &SampledView) -> Lighting {
@@ -1246,9 +1377,13 @@ fn render_sample(
         model,
         camera_from_context: view.pose,
     });
+    let rig = sample_rig(config, seed, &view, environment.as_ref())?;
+    let light_rig = rig.as_ref().map(|r| r.light_rig(config.scene.lighting()));
     let frame = match &rays {
-        None => renderer.render_in(&frame_spec, context.as_ref()),
-        Some(rays) => renderer.render_rays(&frame_spec, context.as_ref(), rays),
+        None => renderer.render_lit(&frame_spec, context.as_ref(), light_rig.as_ref()),
+        Some(rays) => {
+            renderer.render_rays_lit(&frame_spec, context.as_ref(), rays, light_rig.as_ref())
+        }
     };
     if let Some(model) = context_model {
         renderer.remove(model);
@@ -1266,6 +1401,7 @@ fn render_sample(
             distractors: placed_distractors,
             randomisation,
             environment,
+            lighting: rig.map(|r| r.sampled),
         },
         render,
         readback,
@@ -1306,10 +1442,13 @@ fn assemble_and_sink<S: SampleSink>(
     record.white_balance = sensor.white_balance;
     record.vignetting = sensor.vignetting;
     record.jpeg_quality = sensor.jpeg_quality;
+    if let Some(lighting) = &job.lighting {
+        record_lighting(&mut record, lighting, config.environments.as_deref());
+    }
     let randomisation = SampleRandomisation {
         blur_sigma_px: drawn.blur_sigma_px,
         noise: drawn.noise,
-        record: (drawn.changes_rgb() || sensor.any()).then_some(record),
+        record: (drawn.changes_rgb() || sensor.any() || job.lighting.is_some()).then_some(record),
         albedo_scales: &drawn.albedo_scales,
         sensor,
     };

@@ -2,20 +2,26 @@
 //!
 //! One pass draws every object of a frame into an sRGB colour target and an `Rgba32Uint` target
 //! holding the bits of the object-frame XYZ and the instance id; both are read back and handed
-//! out as plain buffers ([`RenderedFrame`]). With anti-aliasing on ([`RenderOptions`]) the
-//! colour comes from a second, multisampled pass instead, resolved to one colour per pixel; the
-//! XYZ + id pass stays single-sample. Split by layer: `context` opens the device, `renderer`
-//! owns the pipelines, models and targets, `options` says how the RGB image is rendered, `rays` renders
-//! through cameras with lens distortion (per-pixel rays, exact ray casts),
-//! `mipmaps` builds texture mip chains, `shaders` loads the WGSL, `brdf` is the shader's BRDF
-//! on the CPU (the tests' reference).
+//! out as plain buffers ([`RenderedFrame`]). A frame is lit by its [`Lighting`] (ambient and one
+//! directional light) or by a [`LightRig`] ([`Renderer::render_lit`]: an environment
+//! prefiltered by [`ibl`], up to three directional lights with soft shadows, ambient
+//! occlusion). With anti-aliasing on ([`RenderOptions`]) the colour comes from a second,
+//! multisampled pass instead, resolved to one colour per pixel; the XYZ + id pass stays
+//! single-sample. Split by layer: `context` opens the device, `renderer` owns the pipelines,
+//! models and targets, `options` says how the RGB image is rendered, `rays` renders through
+//! cameras with lens distortion (per-pixel rays, exact ray casts), `mipmaps` builds texture mip
+//! chains, `ibl` prefilters environment maps on the CPU, `rig` holds the light rig and its
+//! uniform, `shaders` loads the WGSL, `brdf` is the shader's BRDF on the CPU (the tests'
+//! reference).
 
 pub mod brdf;
 mod context;
+pub mod ibl;
 mod mipmaps;
 mod options;
 mod rays;
 mod renderer;
+mod rig;
 pub mod shaders;
 
 pub use context::{AdapterSummary, BackendChoice};
@@ -25,6 +31,9 @@ pub use rays::{MAX_PINHOLE_SCALE, PixelRays};
 pub use renderer::{
     CONTEXT_NEAR_M, ContextInstance, FrameSpec, Lighting, ModelHandle, ObjectInstance,
     RenderTimings, RenderedFrame, Renderer, SHADOW_MAP_PX, clip_from_camera, device_bytes,
+};
+pub use rig::{
+    AmbientOcclusion, DEFAULT_SHADOW_FILTER_TEXELS, LightRig, MAX_PUNCTUAL_LIGHTS, PunctualLight,
 };
 
 use crate::mesh::MeshError;

@@ -6,8 +6,10 @@ use bytemuck::{Pod, Zeroable};
 use nalgebra::{Matrix4, Vector3};
 
 use super::context::{AdapterSummary, BackendChoice, GpuContext};
+use super::ibl::{BRDF_LUT_PX, SPECULAR_LEVELS, SPECULAR_WIDTH_PX};
 use super::options::Shading;
 use super::rays::{CastObject, PixelRays, ReadBackIds, cast_rays, count_hits, resample_color};
+use super::rig::{LightRig, LightShadow, MAX_PUNCTUAL_LIGHTS, RigUniform};
 use super::{RenderError, RenderOptions, mipmaps, shaders};
 use crate::camera::{Intrinsics, Pose};
 use crate::mesh::{Material, MaterialClass, Mesh};
@@ -15,11 +17,20 @@ use crate::mesh::{Material, MaterialClass, Mesh};
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba32Uint;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// The camera depth of the ambient-occlusion pre-pass, as bits (float targets are not
+/// renderable on GL).
+const VIEW_DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+/// The environment's specular chain and the BRDF table.
+const ENVIRONMENT_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba16Float;
 /// The near plane of the context pass, metres: context closer to the camera is clipped.
 pub const CONTEXT_NEAR_M: f64 = 0.01;
 
 /// Side of the shadow map in texels, when shadows are on.
 pub const SHADOW_MAP_PX: u32 = 2048;
+
+/// Layers of every shadow array: GL tells a texture array from a plain texture by its layer
+/// count, so an array has at least two.
+const MIN_SHADOW_LAYERS: u32 = 2;
 
 /// The shadow map's depth range reaches this far before and behind the objects along the light,
 /// metres, so that every receiver in the scene is compared.
@@ -338,6 +349,50 @@ struct Targets {
     /// The multisampled colour and depth targets of the anti-aliased colour pass; the colour
     /// resolves into `color`.
     multisampled: Option<(wgpu::Texture, wgpu::Texture)>,
+    /// Camera z of the ambient-occlusion pre-pass.
+    view_depth: wgpu::TextureView,
+}
+
+/// What every rig group binds whatever the frame: the uniform, the environment's tables and
+/// the samplers.
+struct RigTables {
+    layout: wgpu::BindGroupLayout,
+    buffer: wgpu::Buffer,
+    specular: wgpu::Texture,
+    specular_view: wgpu::TextureView,
+    sampler: wgpu::Sampler,
+    brdf_lut: wgpu::TextureView,
+    shadow_sampler: wgpu::Sampler,
+}
+
+/// The GPU side of the light rig (group 3 of the object pass).
+struct RigResources {
+    tables: RigTables,
+    /// One layer per punctual light, grown on demand; a 1 x 1 stand-in until a rig casts
+    /// shadows.
+    shadow_maps: wgpu::Texture,
+    /// Layers of `shadow_maps` at [`SHADOW_MAP_PX`]; 0 for the stand-in.
+    shadow_layers: u32,
+    /// For passes that draw a shadow map or the view depth: 1 x 1 stand-ins for both.
+    pass_group: wgpu::BindGroup,
+    /// For the colour pass of a rig frame; rebuilt when the targets or shadow maps change.
+    frame_group: Option<wgpu::BindGroup>,
+    /// The frame uniforms of the shadow passes, one per light (its clip transform in
+    /// `light_clip_from_camera`).
+    shadow_frames: Vec<(wgpu::Buffer, wgpu::BindGroup)>,
+    /// `fs_view_depth`: camera z, single sample.
+    view_depth_pipeline: wgpu::RenderPipeline,
+}
+
+/// What the current frame draws beyond the plain passes.
+#[derive(Clone, Copy, Default)]
+struct RigFrame {
+    /// Shadow layers to draw (lights casting shadows).
+    shadow_layers: u32,
+    /// Whether the view depth pre-pass runs (ambient occlusion).
+    view_depth: bool,
+    /// Whether the colour pass binds the full rig group.
+    active: bool,
 }
 
 /// A headless renderer: one device, one pipeline, the uploaded models and reusable targets.
@@ -375,6 +430,8 @@ pub struct Renderer {
     object_capacity: u64,
     models: Vec<Option<GpuModel>>,
     targets: Option<Targets>,
+    rig: RigResources,
+    rig_frame: RigFrame,
 }
 
 fn uniform_layout(
@@ -459,6 +516,168 @@ fn frame_group(
             },
         ],
     })
+}
+
+/// Group 3, the light rig: uniform, specular chain, its sampler, BRDF table, shadow layers,
+/// their comparison sampler, the view depth.
+fn rig_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+    let texture = |binding, sample_type, view_dimension| wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Texture {
+            sample_type,
+            view_dimension,
+            multisampled: false,
+        },
+        count: None,
+    };
+    let float = wgpu::TextureSampleType::Float { filterable: true };
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("light rig"),
+        entries: &[
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: NonZeroU64::new(std::mem::size_of::<RigUniform>() as u64),
+                },
+                count: None,
+            },
+            texture(1, float, wgpu::TextureViewDimension::D2),
+            wgpu::BindGroupLayoutEntry {
+                binding: 2,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                count: None,
+            },
+            texture(3, float, wgpu::TextureViewDimension::D2),
+            texture(
+                4,
+                wgpu::TextureSampleType::Depth,
+                wgpu::TextureViewDimension::D2Array,
+            ),
+            wgpu::BindGroupLayoutEntry {
+                binding: 5,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
+                count: None,
+            },
+            texture(
+                6,
+                wgpu::TextureSampleType::Uint,
+                wgpu::TextureViewDimension::D2,
+            ),
+        ],
+    })
+}
+
+/// A rig group over the rig's uniform and tables with `shadow_maps` and `view_depth`.
+fn rig_group(
+    device: &wgpu::Device,
+    rig: &RigTables,
+    shadow_maps: &wgpu::TextureView,
+    view_depth: &wgpu::TextureView,
+) -> wgpu::BindGroup {
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("light rig"),
+        layout: &rig.layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: rig.buffer.as_entire_binding(),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::TextureView(&rig.specular_view),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: wgpu::BindingResource::Sampler(&rig.sampler),
+            },
+            wgpu::BindGroupEntry {
+                binding: 3,
+                resource: wgpu::BindingResource::TextureView(&rig.brdf_lut),
+            },
+            wgpu::BindGroupEntry {
+                binding: 4,
+                resource: wgpu::BindingResource::TextureView(shadow_maps),
+            },
+            wgpu::BindGroupEntry {
+                binding: 5,
+                resource: wgpu::BindingResource::Sampler(&rig.shadow_sampler),
+            },
+            wgpu::BindGroupEntry {
+                binding: 6,
+                resource: wgpu::BindingResource::TextureView(view_depth),
+            },
+        ],
+    })
+}
+
+/// A depth texture of `side` x `side` with `layers` layers.
+fn shadow_array(device: &wgpu::Device, side: u32, layers: u32) -> wgpu::Texture {
+    device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("light shadow maps"),
+        size: wgpu::Extent3d {
+            width: side,
+            height: side,
+            depth_or_array_layers: layers,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: DEPTH_FORMAT,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+        view_formats: &[],
+    })
+}
+
+/// The view of every layer of a shadow array.
+fn array_view(texture: &wgpu::Texture) -> wgpu::TextureView {
+    texture.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::D2Array),
+        ..Default::default()
+    })
+}
+
+/// Linear RGB texels as half floats, alpha 1.
+fn half_texels(texels: impl Iterator<Item = [f32; 3]>) -> Vec<u16> {
+    texels
+        .flat_map(|[r, g, b]| [r, g, b, 1.0])
+        .map(|v| half::f16::from_f32(v).to_bits())
+        .collect()
+}
+
+/// Writes `data` (half-float RGBA) into mip `level` of `texture`, `width x height`.
+fn write_half_level(
+    queue: &wgpu::Queue,
+    texture: &wgpu::Texture,
+    level: u32,
+    width: u32,
+    height: u32,
+    data: &[u16],
+) {
+    queue.write_texture(
+        wgpu::TexelCopyTextureInfo {
+            texture,
+            mip_level: level,
+            origin: wgpu::Origin3d::ZERO,
+            aspect: wgpu::TextureAspect::All,
+        },
+        bytemuck::cast_slice(data),
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(8 * width),
+            rows_per_image: Some(height),
+        },
+        wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        },
+    );
 }
 
 fn uniform_group(
@@ -911,6 +1130,7 @@ impl Renderer {
         let frame_layout = frame_layout(device, frame_size);
         let object_layout = uniform_layout(device, "object", true, object_size);
         let material_layout = material_layout(device, material_size);
+        let rig_layout = rig_layout(device);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("object.wgsl"),
             source: wgpu::ShaderSource::Wgsl(shaders::object_module().into()),
@@ -921,6 +1141,7 @@ impl Renderer {
                 Some(&frame_layout),
                 Some(&object_layout),
                 Some(&material_layout),
+                Some(&rig_layout),
             ],
             immediate_size: 0,
         });
@@ -1002,11 +1223,36 @@ impl Renderer {
                 &shadow_sampler,
             )
         };
+        let shadow_frames = (0..MAX_PUNCTUAL_LIGHTS)
+            .map(|_| {
+                let buffer = device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("light shadow frame"),
+                    size: frame_size,
+                    usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                });
+                let group = shadow_frame_group(&buffer);
+                (buffer, group)
+            })
+            .collect();
         let (frame_buffer, frame_bind_group) = frame_uniform("frame", &shadow_map);
         let shadow_frame_group = shadow_frame_group(&frame_buffer);
         let (context_frame_buffer, context_frame_group) =
             frame_uniform("context frame", &shadow_map);
         let shadow_pipeline = shadow_pipeline(device, &layout, &module);
+        let rig = Self::rig_resources(
+            &gpu,
+            rig_layout,
+            shadow_frames,
+            object_pipeline(
+                device,
+                &layout,
+                &module,
+                "fs_view_depth",
+                &[Some(VIEW_DEPTH_FORMAT)],
+                1,
+            ),
+        );
         let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
         let white = image::RgbaImage::from_pixel(1, 1, image::Rgba([255; 4]));
         let white_texture = upload_texture(&gpu, &white, "white", false, true);
@@ -1036,8 +1282,118 @@ impl Renderer {
             object_capacity: 1,
             models: Vec::new(),
             targets: None,
+            rig,
+            rig_frame: RigFrame::default(),
             gpu,
         })
+    }
+
+    /// The rig's buffer, tables and stand-ins; its uniform starts all zero (the frame's own
+    /// light shades).
+    fn rig_resources(
+        gpu: &GpuContext,
+        layout: wgpu::BindGroupLayout,
+        shadow_frames: Vec<(wgpu::Buffer, wgpu::BindGroup)>,
+        view_depth_pipeline: wgpu::RenderPipeline,
+    ) -> RigResources {
+        let device = &gpu.device;
+        let buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("light rig"),
+            size: std::mem::size_of::<RigUniform>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let texture_2d = |label, width, height, levels, format| {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size: wgpu::Extent3d {
+                    width,
+                    height,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: levels,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            })
+        };
+        let specular = texture_2d(
+            "environment specular",
+            SPECULAR_WIDTH_PX,
+            SPECULAR_WIDTH_PX / 2,
+            SPECULAR_LEVELS,
+            ENVIRONMENT_FORMAT,
+        );
+        let specular_view = specular.create_view(&Default::default());
+        let lut = texture_2d(
+            "brdf table",
+            BRDF_LUT_PX,
+            BRDF_LUT_PX,
+            1,
+            ENVIRONMENT_FORMAT,
+        );
+        let table = half_texels(super::ibl::brdf_lut().into_iter().map(|[a, b]| [a, b, 0.0]));
+        write_half_level(&gpu.queue, &lut, 0, BRDF_LUT_PX, BRDF_LUT_PX, &table);
+        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("environment"),
+            address_mode_u: wgpu::AddressMode::Repeat,
+            address_mode_v: wgpu::AddressMode::ClampToEdge,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            mipmap_filter: wgpu::MipmapFilterMode::Linear,
+            ..Default::default()
+        });
+        let shadow_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("light shadow maps"),
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            compare: Some(wgpu::CompareFunction::LessEqual),
+            ..Default::default()
+        });
+        let shadow_maps = shadow_array(device, 1, MIN_SHADOW_LAYERS);
+        let stand_in_shadows = shadow_array(device, 1, MIN_SHADOW_LAYERS);
+        let stand_in_depth = device
+            .create_texture(&wgpu::TextureDescriptor {
+                label: Some("no view depth"),
+                size: wgpu::Extent3d {
+                    width: 1,
+                    height: 1,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: VIEW_DEPTH_FORMAT,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            })
+            .create_view(&Default::default());
+        let tables = RigTables {
+            layout,
+            buffer,
+            specular,
+            specular_view,
+            sampler,
+            brdf_lut: lut.create_view(&Default::default()),
+            shadow_sampler,
+        };
+        let pass_group = rig_group(
+            device,
+            &tables,
+            &array_view(&stand_in_shadows),
+            &stand_in_depth,
+        );
+        RigResources {
+            tables,
+            shadow_maps,
+            shadow_layers: 0,
+            pass_group,
+            frame_group: None,
+            shadow_frames,
+            view_depth_pipeline,
+        }
     }
 
     fn object_uniforms(
@@ -1336,7 +1692,14 @@ impl Renderer {
             color_readback: readback("color readback", COLOR_BYTES_PER_PIXEL),
             ids_readback: readback("ids readback", ID_BYTES_PER_PIXEL),
             multisampled,
+            view_depth: texture(
+                "view depth",
+                VIEW_DEPTH_FORMAT,
+                wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+            )
+            .create_view(&Default::default()),
         });
+        self.rig.frame_group = None;
         Ok(())
     }
 
@@ -1371,11 +1734,10 @@ impl Renderer {
         (CONTEXT_NEAR_M.max(far * CONTEXT_MIN_NEAR_OVER_FAR), far)
     }
 
-    /// The light's orthographic view of the objects' bounding spheres, square, reaching
+    /// The orthographic view along the light `towards_light` (camera coordinates, from the
+    /// surface to the light) of the objects' bounding spheres, square, reaching
     /// [`SHADOW_DEPTH_MARGIN_M`] before and behind them along the light.
-    fn shadow_view(&self, spec: &FrameSpec<'_>) -> ShadowView {
-        let d = &spec.lighting.direction_in_camera;
-        let towards_light = Vector3::new(f64::from(d[0]), f64::from(d[1]), f64::from(d[2]));
+    fn shadow_view(&self, spec: &FrameSpec<'_>, towards_light: Vector3<f64>) -> ShadowView {
         let forward = -towards_light.normalize();
         let helper = if forward.y.abs() < 0.9 {
             Vector3::y()
@@ -1429,6 +1791,94 @@ impl Renderer {
         }
     }
 
+    /// Writes the rig's uniform and environment for this frame (zeros without a rig, so that
+    /// the frame's own light shades) and the shadow frames of its lights; grows the shadow
+    /// layers and rebuilds the rig group when needed.
+    fn prepare_rig(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        rig: Option<&LightRig<'_>>,
+        near: f64,
+        far: f64,
+    ) -> Result<(), RenderError> {
+        let Some(rig) = rig else {
+            if self.rig_frame.active {
+                self.gpu.queue.write_buffer(
+                    &self.rig.tables.buffer,
+                    0,
+                    bytemuck::bytes_of(&RigUniform::zeroed()),
+                );
+            }
+            self.rig_frame = RigFrame::default();
+            return Ok(());
+        };
+        let lights = &rig.lights[..rig.lights.len().min(MAX_PUNCTUAL_LIGHTS)];
+        let shadow_layers = if self.options.shadows {
+            lights.len() as u32
+        } else {
+            0
+        };
+        if shadow_layers > self.rig.shadow_layers {
+            self.rig.shadow_maps = shadow_array(
+                &self.gpu.device,
+                SHADOW_MAP_PX,
+                shadow_layers.max(MIN_SHADOW_LAYERS),
+            );
+            self.rig.shadow_layers = shadow_layers;
+            self.rig.frame_group = None;
+        }
+        let mut shadows = Vec::with_capacity(lights.len());
+        for (k, light) in lights.iter().enumerate() {
+            if (k as u32) >= shadow_layers {
+                shadows.push(None);
+                continue;
+            }
+            let d = light.direction_in_camera;
+            let view = self.shadow_view(spec, Vector3::new(d[0].into(), d[1].into(), d[2].into()));
+            let frame = frame_uniform(spec, near, far, Some(&view));
+            self.gpu.queue.write_buffer(
+                &self.rig.shadow_frames[k].0,
+                0,
+                bytemuck::bytes_of(&frame),
+            );
+            shadows.push(Some(LightShadow {
+                light_clip_from_camera: to_columns(&view.light_clip_from_camera),
+                depth_bias: view.depth_bias as f32,
+                normal_offset_m: view.normal_offset_m as f32,
+            }));
+        }
+        let filter_uv = rig.shadow_filter_texels / SHADOW_MAP_PX as f32;
+        let uniform = RigUniform::new(rig, &shadows, filter_uv);
+        self.gpu
+            .queue
+            .write_buffer(&self.rig.tables.buffer, 0, bytemuck::bytes_of(&uniform));
+        for (level, map) in (0..).zip(&rig.environment.specular) {
+            write_half_level(
+                &self.gpu.queue,
+                &self.rig.tables.specular,
+                level,
+                map.width(),
+                map.height(),
+                &half_texels(map.texels().iter().copied()),
+            );
+        }
+        if self.rig.frame_group.is_none() {
+            let targets = self.targets.as_ref().ok_or(RenderError::NoTargets)?;
+            self.rig.frame_group = Some(rig_group(
+                &self.gpu.device,
+                &self.rig.tables,
+                &array_view(&self.rig.shadow_maps),
+                &targets.view_depth,
+            ));
+        }
+        self.rig_frame = RigFrame {
+            shadow_layers,
+            view_depth: rig.ambient_occlusion.is_some_and(|ao| ao.strength > 0.0),
+            active: true,
+        };
+        Ok(())
+    }
+
     /// Renders a frame and reads it back.
     pub fn render(&mut self, spec: &FrameSpec<'_>) -> Result<RenderedFrame, RenderError> {
         self.render_in(spec, None)
@@ -1441,7 +1891,19 @@ impl Renderer {
         spec: &FrameSpec<'_>,
         context: Option<&ContextInstance>,
     ) -> Result<RenderedFrame, RenderError> {
-        self.render_pinhole(spec, context, false)
+        self.render_lit(spec, context, None)
+    }
+
+    /// Renders a frame with `context` (if any) behind its objects, lit by `rig` instead of
+    /// `spec.lighting` when one is given, and reads it back. Neither changes anything but the
+    /// colour image.
+    pub fn render_lit(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        context: Option<&ContextInstance>,
+        rig: Option<&LightRig<'_>>,
+    ) -> Result<RenderedFrame, RenderError> {
+        self.render_pinhole(spec, context, false, rig)
     }
 
     /// Renders a frame through a camera with lens distortion or any other linear or nonlinear
@@ -1456,6 +1918,18 @@ impl Renderer {
         context: Option<&ContextInstance>,
         rays: &PixelRays,
     ) -> Result<RenderedFrame, RenderError> {
+        self.render_rays_lit(spec, context, rays, None)
+    }
+
+    /// [`Renderer::render_rays`], the pinhole colour image lit by `rig` instead of
+    /// `spec.lighting` when one is given (as [`Renderer::render_lit`]).
+    pub fn render_rays_lit(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        context: Option<&ContextInstance>,
+        rays: &PixelRays,
+        rig: Option<&LightRig<'_>>,
+    ) -> Result<RenderedFrame, RenderError> {
         let max = self.gpu.device.limits().max_texture_dimension_2d;
         let pinhole = rays.pinhole(max);
         let wide = FrameSpec {
@@ -1463,7 +1937,7 @@ impl Renderer {
             ..spec.clone()
         };
         let started = std::time::Instant::now();
-        let visible = self.render_pinhole(&wide, context, true)?;
+        let visible = self.render_pinhole(&wide, context, true, rig)?;
         let mut timings = visible.timings;
         let corners: Vec<std::sync::Arc<[[[f32; 3]; 3]]>> = spec
             .objects
@@ -1517,13 +1991,14 @@ impl Renderer {
         })
     }
 
-    /// [`Renderer::render_in`], with the XYZ + id target holding triangle indices when
+    /// [`Renderer::render_lit`], with the XYZ + id target holding triangle indices when
     /// `triangle_ids` (then the per-object pixel counts are left to the caller).
     fn render_pinhole(
         &mut self,
         spec: &FrameSpec<'_>,
         context: Option<&ContextInstance>,
         triangle_ids: bool,
+        rig: Option<&LightRig<'_>>,
     ) -> Result<RenderedFrame, RenderError> {
         let handles = spec
             .objects
@@ -1548,7 +2023,12 @@ impl Renderer {
             self.object_capacity = capacity;
         }
         let (near, far) = self.depth_range(spec);
-        let shadow = self.options.shadows.then(|| self.shadow_view(spec));
+        // With a rig the frame's own light casts no shadow: the rig's lights do.
+        let shadow = (self.options.shadows && rig.is_none()).then(|| {
+            let d = spec.lighting.direction_in_camera;
+            self.shadow_view(spec, Vector3::new(d[0].into(), d[1].into(), d[2].into()))
+        });
+        self.prepare_rig(spec, rig, near, far)?;
         let frame = frame_uniform(spec, near, far, shadow.as_ref());
         self.gpu
             .queue
@@ -1689,9 +2169,94 @@ impl Renderer {
             self.record(
                 &mut pass,
                 &self.shadow_pipeline,
-                &self.shadow_frame_group,
+                (&self.shadow_frame_group, &self.rig.pass_group),
                 objects,
             );
+        }
+        let rig_frame = if with_color {
+            self.rig_frame
+        } else {
+            RigFrame::default()
+        };
+        // The colour passes of a rig frame bind the whole rig; every other pass the stand-ins.
+        let color_rig = match (&self.rig.frame_group, rig_frame.active) {
+            (Some(group), true) => group,
+            _ => &self.rig.pass_group,
+        };
+        for layer in 0..rig_frame.shadow_layers {
+            let view = self
+                .rig
+                .shadow_maps
+                .create_view(&wgpu::TextureViewDescriptor {
+                    dimension: Some(wgpu::TextureViewDimension::D2),
+                    base_array_layer: layer,
+                    array_layer_count: Some(1),
+                    ..Default::default()
+                });
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("light shadow pass"),
+                color_attachments: &[],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &view,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            self.record(
+                &mut pass,
+                &self.shadow_pipeline,
+                (
+                    &self.rig.shadow_frames[layer as usize].1,
+                    &self.rig.pass_group,
+                ),
+                objects,
+            );
+        }
+        if rig_frame.view_depth {
+            // Context first, then the objects over it, each with its own depth range.
+            let passes = [
+                (
+                    context,
+                    &self.context_frame_group,
+                    wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                ),
+                (None, &self.frame_group, wgpu::LoadOp::Load),
+            ];
+            for (k, (context_draw, frame_group, load)) in passes.into_iter().enumerate() {
+                let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("view depth pass"),
+                    color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                        view: &targets.view_depth,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: wgpu::Operations {
+                            load,
+                            store: wgpu::StoreOp::Store,
+                        },
+                    })],
+                    depth_stencil_attachment: depth_attachment(&depth_view),
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                });
+                let draws = match (k, context_draw) {
+                    (0, Some(c)) => vec![c],
+                    (0, None) => Vec::new(),
+                    _ => objects.to_vec(),
+                };
+                self.record(
+                    &mut pass,
+                    &self.rig.view_depth_pipeline,
+                    (frame_group, &self.rig.pass_group),
+                    &draws,
+                );
+            }
         }
         if let Some(context) = context {
             let (color, depth) = multisampled
@@ -1716,7 +2281,7 @@ impl Renderer {
             self.record(
                 &mut pass,
                 &self.context_pipeline,
-                &self.context_frame_group,
+                (&self.context_frame_group, color_rig),
                 &[context],
             );
         }
@@ -1738,7 +2303,12 @@ impl Renderer {
                     occlusion_query_set: None,
                     multiview_mask: None,
                 });
-                self.record(&mut pass, &self.pipeline, &self.frame_group, objects);
+                self.record(
+                    &mut pass,
+                    &self.pipeline,
+                    (&self.frame_group, color_rig),
+                    objects,
+                );
             }
             Some(antialias) => {
                 {
@@ -1750,7 +2320,12 @@ impl Renderer {
                         occlusion_query_set: None,
                         multiview_mask: None,
                     });
-                    self.record(&mut pass, &antialias.ids, &self.frame_group, objects);
+                    self.record(
+                        &mut pass,
+                        &antialias.ids,
+                        (&self.frame_group, &self.rig.pass_group),
+                        objects,
+                    );
                 }
                 if with_color {
                     let (color_multisampled, depth_multisampled) =
@@ -1771,7 +2346,12 @@ impl Renderer {
                         occlusion_query_set: None,
                         multiview_mask: None,
                     });
-                    self.record(&mut pass, &antialias.color, &self.frame_group, objects);
+                    self.record(
+                        &mut pass,
+                        &antialias.color,
+                        (&self.frame_group, color_rig),
+                        objects,
+                    );
                 }
             }
         }
@@ -1814,16 +2394,18 @@ impl Renderer {
         Ok(())
     }
 
-    /// Records the draws of `objects` into `pass` with `pipeline`.
+    /// Records the draws of `objects` into `pass` with `pipeline`, the frame group
+    /// `frame_group` and the rig group `rig_group`.
     fn record(
         &self,
         pass: &mut wgpu::RenderPass<'_>,
         pipeline: &wgpu::RenderPipeline,
-        frame_group: &wgpu::BindGroup,
+        (frame_group, rig_group): (&wgpu::BindGroup, &wgpu::BindGroup),
         objects: &[(usize, ModelHandle)],
     ) {
         pass.set_pipeline(pipeline);
         pass.set_bind_group(0, frame_group, &[]);
+        pass.set_bind_group(3, rig_group, &[]);
         for &(k, handle) in objects {
             // Object k of the frame spec has its uniforms at slot k.
             let Some(Some(model)) = self.models.get(handle.0) else {

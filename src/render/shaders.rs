@@ -2,7 +2,9 @@
 //!
 //! A shader module can be made of several files, concatenated in the order [`MODULES`] lists
 //! them. The object pass is the BRDF (`brdf.wgsl`, pure functions), the material bind group
-//! and surface sampling (`material.wgsl`), then the pass itself (`object.wgsl`). WGSL
+//! and surface sampling (`material.wgsl`), the light rig (`lighting.wgsl`: environment and
+//! punctual lights, shadows, ambient occlusion, bind group 3), then the pass itself
+//! (`object.wgsl`). WGSL
 //! declarations are visible across a whole module whatever their order, so each file may use
 //! the others'.
 
@@ -12,6 +14,10 @@ pub const BRDF_WGSL: &str = include_str!("../../shaders/brdf.wgsl");
 /// The material bind group and the surface a fragment reads from it (`shaders/material.wgsl`).
 pub const MATERIAL_WGSL: &str = include_str!("../../shaders/material.wgsl");
 
+/// Environment and punctual light, shadows and ambient occlusion (group 3)
+/// (`shaders/lighting.wgsl`).
+pub const LIGHTING_WGSL: &str = include_str!("../../shaders/lighting.wgsl");
+
 /// The object pass's own file: shaded colour plus object XYZ and instance id
 /// (`shaders/object.wgsl`).
 pub const OBJECT_WGSL: &str = include_str!("../../shaders/object.wgsl");
@@ -20,6 +26,7 @@ pub const OBJECT_WGSL: &str = include_str!("../../shaders/object.wgsl");
 pub const ALL: &[(&str, &str)] = &[
     ("brdf.wgsl", BRDF_WGSL),
     ("material.wgsl", MATERIAL_WGSL),
+    ("lighting.wgsl", LIGHTING_WGSL),
     ("object.wgsl", OBJECT_WGSL),
 ];
 
@@ -27,7 +34,10 @@ pub const ALL: &[(&str, &str)] = &[
 /// alone checks that the BRDF file stays free of bindings, so any pass can include it.
 pub const MODULES: &[(&str, &[&str])] = &[
     ("brdf", &["brdf.wgsl"]),
-    ("object", &["brdf.wgsl", "material.wgsl", "object.wgsl"]),
+    (
+        "object",
+        &["brdf.wgsl", "material.wgsl", "lighting.wgsl", "object.wgsl"],
+    ),
 ];
 
 /// The source of a module made of `files` (names from [`ALL`]), joined in that order; `None`

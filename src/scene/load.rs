@@ -100,6 +100,14 @@ impl SceneSpec {
         Ok(self)
     }
 
+    /// The scene lit by the environment maps under `dir` (e.g. from `--environments DIR`):
+    /// `lighting.environment = "maps"`, `lighting.environments = dir`.
+    pub fn with_environments(mut self, dir: &str) -> Self {
+        self.lighting.environment = crate::scene::LightEnvironment::Maps;
+        self.lighting.environments = dir.to_owned();
+        self
+    }
+
     /// The scene with another model pool size, validated like a file value.
     pub fn with_procedural_models(mut self, count: u32, origin: &str) -> Result<Self, SceneError> {
         self.objects.procedural_models = count;

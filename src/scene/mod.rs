@@ -14,7 +14,7 @@
 //! backgrounds), `randomisation` (the per-sample domain-randomisation draws), `environment`
 //! (the room or street around the objects: its draws, its mesh and the sky), `lens` (the
 //! per-image camera beyond the focal length: aspect, principal point, skew, distortion, crop),
-//! `error`.
+//! `lighting` (the light rig's draws and the procedural sky and indoor environments), `error`.
 
 mod background;
 mod distribution;
@@ -23,6 +23,7 @@ mod error;
 pub mod layout;
 
 mod lens;
+mod lighting;
 mod load;
 mod randomisation;
 mod sample;
@@ -43,6 +44,10 @@ pub use environment::{
 pub use error::SceneError;
 
 pub use lens::CAMERA_DRAWS;
+pub use lighting::{
+    INDOOR_PANEL_DEG, INDOOR_WINDOW_HALF_DEG, IndoorRig, LIGHTING_DRAWS, ProceduralSky, RigLight,
+    SKY_GROUND_ALBEDO, SampledEnvironment, SampledLighting, temperature_rgb,
+};
 pub use load::PRESET_NAMES;
 pub use randomisation::{
     PhotoCrop, RANDOMISATION_DRAWS_PER_OBJECT, RANDOMISATION_DRAWS_PER_SAMPLE,
@@ -53,6 +58,6 @@ pub use sample::{
 };
 pub use spec::{
     BackgroundSpec, CameraSpec, CategoryMix, CropSpec, DistortionModelName, DistortionSpec,
-    DistractorsSpec, EnvironmentKind, EnvironmentSpec, ImageSpec, LightingSpec, ObjectsSpec,
-    PoseSpec, RandomisationSpec, RenderSpec, SceneSpec, SensorSpec, ShadingModel,
+    DistractorsSpec, EnvironmentKind, EnvironmentSpec, ImageSpec, LightEnvironment, LightingSpec,
+    ObjectsSpec, PoseSpec, RandomisationSpec, RenderSpec, SceneSpec, SensorSpec, ShadingModel,
 };

@@ -372,8 +372,30 @@ impl Default for PoseSpec {
     }
 }
 
-/// `[lighting]`: an ambient term plus one directional light fixed in the object frame.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// Where a sample's environment light comes from (`lighting.environment`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LightEnvironment {
+    /// No environment: the white `ambient` term (and, with any other light-rig key set, the
+    /// same ambient as a uniform environment).
+    #[default]
+    None,
+    /// The same radiance from every direction (`environment_intensity`, white).
+    Uniform,
+    /// The procedural sky: a gradient from horizon to zenith over a darker ground; the
+    /// `[environment]` street's own sky colours when it has one.
+    Sky,
+    /// The procedural indoor rig: walls, a bright ceiling panel, a window, a dark floor.
+    Indoor,
+    /// Equirectangular `.hdr` / `.exr` files of `environments` (or `--environments DIR`).
+    Maps,
+}
+
+/// `[lighting]`: an ambient term plus one directional light fixed in the object frame; with the
+/// light-rig keys (`environment`, `lights`, `light_temperature_k`, `ambient_occlusion`) an
+/// environment, up to three lights and ambient occlusion instead (`docs/realism.md`). Every
+/// light-rig key is left out of the serialised scene at its default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LightingSpec {
     /// Ambient intensity (linear, multiplies the albedo).
@@ -387,6 +409,39 @@ pub struct LightingSpec {
     pub elevation_deg: Interval,
     /// Per-channel relative jitter of the light colour around white (0 = always white).
     pub color_jitter: f64,
+    /// The environment light: `none` (default), `uniform`, `sky`, `indoor` or `maps`.
+    #[serde(skip_serializing_if = "LightingSpec::is_default_environment")]
+    pub environment: LightEnvironment,
+    /// The folder of `.hdr` / `.exr` maps for `environment = "maps"` (relative paths from the
+    /// working directory); `--environments DIR` overrides it.
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub environments: String,
+    /// Factor on the environment's radiance, drawn per sample.
+    #[serde(skip_serializing_if = "LightingSpec::is_default_environment_intensity")]
+    pub environment_intensity: Interval,
+    /// Rotation of the environment about the up axis, degrees, drawn per sample.
+    #[serde(skip_serializing_if = "LightingSpec::is_default_environment_rotation")]
+    pub environment_rotation_deg: Interval,
+    /// Directional lights per sample, 1 to 3: the first as `intensity`, `azimuth_deg`,
+    /// `elevation_deg` say, the others with `fill_intensity`.
+    #[serde(skip_serializing_if = "LightingSpec::is_default_lights")]
+    pub lights: u32,
+    /// Intensity of the second and third lights.
+    #[serde(skip_serializing_if = "LightingSpec::is_default_fill_intensity")]
+    pub fill_intensity: Interval,
+    /// Colour temperature of each light, kelvin, drawn per light; `[0, 0]` (default) keeps
+    /// white lights (with `color_jitter`).
+    #[serde(skip_serializing_if = "LightingSpec::is_default_temperature")]
+    pub light_temperature_k: Interval,
+    /// Radius of the soft shadows' filter, shadow-map texels (light-rig frames only).
+    #[serde(skip_serializing_if = "LightingSpec::is_default_shadow_softness")]
+    pub shadow_softness_texels: f64,
+    /// Strength of the screen-space ambient occlusion of the environment light, 0 (off) to 1.
+    #[serde(skip_serializing_if = "LightingSpec::is_default_ambient_occlusion")]
+    pub ambient_occlusion: f64,
+    /// Radius of the ambient occlusion's neighbourhood, metres.
+    #[serde(skip_serializing_if = "LightingSpec::is_default_ambient_occlusion_radius")]
+    pub ambient_occlusion_radius_m: f64,
 }
 
 impl Default for LightingSpec {
@@ -397,7 +452,70 @@ impl Default for LightingSpec {
             azimuth_deg: Interval::new(-180.0, 180.0),
             elevation_deg: Interval::new(10.0, 80.0),
             color_jitter: 0.1,
+            environment: LightEnvironment::None,
+            environments: String::new(),
+            environment_intensity: Self::DEFAULT_ENVIRONMENT_INTENSITY,
+            environment_rotation_deg: Self::DEFAULT_ENVIRONMENT_ROTATION_DEG,
+            lights: 1,
+            fill_intensity: Self::DEFAULT_FILL_INTENSITY,
+            light_temperature_k: Interval::new(0.0, 0.0),
+            shadow_softness_texels: Self::DEFAULT_SHADOW_SOFTNESS_TEXELS,
+            ambient_occlusion: 0.0,
+            ambient_occlusion_radius_m: Self::DEFAULT_AMBIENT_OCCLUSION_RADIUS_M,
         }
+    }
+}
+
+impl LightingSpec {
+    const DEFAULT_ENVIRONMENT_INTENSITY: Interval = Interval::new(1.0, 1.0);
+    const DEFAULT_ENVIRONMENT_ROTATION_DEG: Interval = Interval::new(-180.0, 180.0);
+    const DEFAULT_FILL_INTENSITY: Interval = Interval::new(0.2, 0.6);
+    const DEFAULT_SHADOW_SOFTNESS_TEXELS: f64 = 2.0;
+    const DEFAULT_AMBIENT_OCCLUSION_RADIUS_M: f64 = 0.5;
+
+    /// Whether a sample is lit by the light rig (an environment, several or tinted lights,
+    /// ambient occlusion) rather than by the ambient term and one light alone.
+    pub fn uses_rig(&self) -> bool {
+        self.environment != LightEnvironment::None
+            || self.lights > 1
+            || self.light_temperature_k.max > 0.0
+            || self.ambient_occlusion > 0.0
+    }
+
+    fn is_default_environment(value: &LightEnvironment) -> bool {
+        *value == LightEnvironment::None
+    }
+
+    fn is_default_environment_intensity(value: &Interval) -> bool {
+        *value == Self::DEFAULT_ENVIRONMENT_INTENSITY
+    }
+
+    fn is_default_environment_rotation(value: &Interval) -> bool {
+        *value == Self::DEFAULT_ENVIRONMENT_ROTATION_DEG
+    }
+
+    fn is_default_lights(value: &u32) -> bool {
+        *value == 1
+    }
+
+    fn is_default_fill_intensity(value: &Interval) -> bool {
+        *value == Self::DEFAULT_FILL_INTENSITY
+    }
+
+    fn is_default_temperature(value: &Interval) -> bool {
+        value.min == 0.0 && value.max == 0.0
+    }
+
+    fn is_default_shadow_softness(value: &f64) -> bool {
+        *value == Self::DEFAULT_SHADOW_SOFTNESS_TEXELS
+    }
+
+    fn is_default_ambient_occlusion(value: &f64) -> bool {
+        *value == 0.0
+    }
+
+    fn is_default_ambient_occlusion_radius(value: &f64) -> bool {
+        *value == Self::DEFAULT_AMBIENT_OCCLUSION_RADIUS_M
     }
 }
 

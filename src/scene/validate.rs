@@ -43,6 +43,16 @@ pub const AMBIENT: Interval = Interval::new(0.0, 2.0);
 pub const INTENSITY: Interval = Interval::new(0.0, 10.0);
 /// Allowed light colour jitter.
 pub const COLOR_JITTER: Interval = Interval::new(0.0, 0.5);
+/// Allowed `lighting.environment_intensity` bounds.
+pub const ENVIRONMENT_INTENSITY: Interval = Interval::new(0.0, 100.0);
+/// Allowed `lighting.lights`: the renderer's punctual lights.
+pub const LIGHTS: Interval = Interval::new(1.0, 3.0);
+/// Allowed `lighting.light_temperature_k` bounds, kelvin (or `[0, 0]`: white).
+pub const LIGHT_TEMPERATURE_K: Interval = Interval::new(1667.0, 25000.0);
+/// Allowed `lighting.shadow_softness_texels`.
+pub const SHADOW_SOFTNESS_TEXELS: Interval = Interval::new(0.0, 16.0);
+/// Allowed `lighting.ambient_occlusion_radius_m`, metres.
+pub const AMBIENT_OCCLUSION_RADIUS_M: Interval = Interval::new(0.01, 5.0);
 /// Allowed category weights in `[objects.mix]`.
 pub const CATEGORY_WEIGHT: Interval = Interval::new(0.0, 1.0e6);
 /// Allowed background weights.
@@ -239,6 +249,45 @@ pub fn validate(spec: &SceneSpec, origin: &str) -> Result<(), SceneError> {
         ELEVATION_DEG,
     )?;
     check.value("lighting.color_jitter", lighting.color_jitter, COLOR_JITTER)?;
+    check.interval(
+        "lighting.environment_intensity",
+        lighting.environment_intensity,
+        ENVIRONMENT_INTENSITY,
+    )?;
+    check.interval(
+        "lighting.environment_rotation_deg",
+        lighting.environment_rotation_deg,
+        AZIMUTH_DEG,
+    )?;
+    check.value("lighting.lights", f64::from(lighting.lights), LIGHTS)?;
+    check.interval(
+        "lighting.fill_intensity",
+        lighting.fill_intensity,
+        INTENSITY,
+    )?;
+    let temperature = lighting.light_temperature_k;
+    if !(temperature.min == 0.0 && temperature.max == 0.0) {
+        check.interval(
+            "lighting.light_temperature_k",
+            temperature,
+            LIGHT_TEMPERATURE_K,
+        )?;
+    }
+    check.value(
+        "lighting.shadow_softness_texels",
+        lighting.shadow_softness_texels,
+        SHADOW_SOFTNESS_TEXELS,
+    )?;
+    check.value(
+        "lighting.ambient_occlusion",
+        lighting.ambient_occlusion,
+        PROBABILITY,
+    )?;
+    check.value(
+        "lighting.ambient_occlusion_radius_m",
+        lighting.ambient_occlusion_radius_m,
+        AMBIENT_OCCLUSION_RADIUS_M,
+    )?;
 
     let background = spec.background();
     check.value("background.solid", background.solid, BACKGROUND_WEIGHT)?;
