@@ -228,6 +228,14 @@ impl ObjectAnnotation {
 }
 
 impl ImageAnnotation {
+    /// Whether the record's camera is a pinhole with square pixels, no skew and no
+    /// distortion (its principal point anywhere): what [`Self::intrinsics`] describes fully.
+    pub fn is_square_pinhole(&self) -> bool {
+        self.distortion.is_none_or(|d| d.is_none())
+            && self.k[0][0] == self.k[1][1]
+            && self.k[0][1] == 0.0
+    }
+
     /// The full camera the record holds: `fx`, `fy`, `cx`, `cy` and skew from `K`, and the
     /// distortion. Errors when it has no inverse over the image.
     pub fn camera(&self) -> Result<CameraModel, CameraError> {

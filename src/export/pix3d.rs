@@ -122,12 +122,9 @@ pub struct Pix3dEntry {
 /// Whether `image`'s camera is the one `focal_length` describes: square pixels, no skew, the
 /// principal point at the image centre and no distortion.
 fn is_centred_pinhole(image: &ImageAnnotation) -> bool {
-    let k = &image.k;
-    image.distortion.is_none_or(|d| d.is_none())
-        && k[0][0] == k[1][1]
-        && k[0][1] == 0.0
-        && k[0][2] == f64::from(image.width) / 2.0
-        && k[1][2] == f64::from(image.height) / 2.0
+    image.is_square_pinhole()
+        && image.k[0][2] == f64::from(image.width) / 2.0
+        && image.k[1][2] == f64::from(image.height) / 2.0
 }
 
 /// Mesh R-CNN's COCO-style file (`load_pix3d_json`).

@@ -66,7 +66,7 @@ impl SimDataset {
             }
             // The simulated Stage 1 projects through a pinhole with a principal point; refuse
             // the cameras it would get wrong rather than score them against the wrong model.
-            if let Some(image) = opened.images().iter().find(|i| !is_pinhole_record(i)) {
+            if let Some(image) = opened.images().iter().find(|i| !i.is_square_pinhole()) {
                 return Err(SimulateError::FullCamera {
                     root: root.clone(),
                     image_id: image.image_id,
@@ -172,12 +172,4 @@ pub fn load_field(root: &Path, image: &ImageAnnotation) -> Result<LoadedField, S
     let xyz = read_location_field_exr(&sample_path(root, image, SampleFile::LocationField)?, w, h)?;
     let mask = read_mask_png(&sample_path(root, image, SampleFile::Mask)?, w, h)?;
     Ok(LoadedField::from_read(w, h, xyz, mask))
-}
-
-/// Whether an image's camera is a pinhole with square pixels, no skew and no distortion (its
-/// principal point anywhere): what the simulated Stage 1 models.
-fn is_pinhole_record(image: &ImageAnnotation) -> bool {
-    image.distortion.is_none_or(|d| d.is_none())
-        && image.k[0][0] == image.k[1][1]
-        && image.k[0][1] == 0.0
 }
