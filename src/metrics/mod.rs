@@ -19,7 +19,7 @@ pub use summary::{
     acc_rt_curve, accuracy, curve_thresholds, median,
 };
 
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{CameraModel, Intrinsics, Pose};
@@ -173,21 +173,12 @@ pub fn projection_error(
     pred: &ProjectionParams,
     gt_box: &Box2,
 ) -> Result<f64, MetricsError> {
-    if model_points.is_empty() {
-        return Err(MetricsError::EmptyModel);
-    }
-    let d_bbox = box_diagonal(gt_box)?;
-    let mut sum = 0.0;
-    for (index, x) in model_points.iter().enumerate() {
-        let Some(p_gt) = gt.intrinsics.project(&gt.pose.transform(x)) else {
-            return Err(MetricsError::BehindGroundTruthCamera { index });
-        };
-        let Some(p_pred) = pred.intrinsics.project(&pred.pose.transform(x)) else {
-            return Ok(f64::INFINITY);
-        };
-        sum += (p_gt - p_pred).norm();
-    }
-    Ok(sum / model_points.len() as f64 / d_bbox)
+    mean_projection_distance(
+        model_points,
+        |x| gt.intrinsics.project(&gt.pose.transform(x)),
+        |x| pred.intrinsics.project(&pred.pose.transform(x)),
+        gt_box,
+    )
 }
 
 /// `e_P` through full cameras: as [`projection_error`], with each side's points projected
@@ -199,16 +190,33 @@ pub fn camera_projection_error(
     pred: &CameraProjection,
     gt_box: &Box2,
 ) -> Result<f64, MetricsError> {
+    mean_projection_distance(
+        model_points,
+        |x| gt.camera.project(&gt.pose.transform(x)),
+        |x| pred.camera.project(&pred.pose.transform(x)),
+        gt_box,
+    )
+}
+
+/// `e_P` from the two projections of each model point: their mean distance over the
+/// ground-truth box's diagonal. An error where `project_gt` fails, infinite where
+/// `project_pred` does.
+fn mean_projection_distance(
+    model_points: &[Vector3<f64>],
+    project_gt: impl Fn(&Vector3<f64>) -> Option<Point2<f64>>,
+    project_pred: impl Fn(&Vector3<f64>) -> Option<Point2<f64>>,
+    gt_box: &Box2,
+) -> Result<f64, MetricsError> {
     if model_points.is_empty() {
         return Err(MetricsError::EmptyModel);
     }
     let d_bbox = box_diagonal(gt_box)?;
     let mut sum = 0.0;
     for (index, x) in model_points.iter().enumerate() {
-        let Some(p_gt) = gt.camera.project(&gt.pose.transform(x)) else {
+        let Some(p_gt) = project_gt(x) else {
             return Err(MetricsError::BehindGroundTruthCamera { index });
         };
-        let Some(p_pred) = pred.camera.project(&pred.pose.transform(x)) else {
+        let Some(p_pred) = project_pred(x) else {
             return Ok(f64::INFINITY);
         };
         sum += (p_gt - p_pred).norm();
