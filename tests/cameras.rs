@@ -246,23 +246,15 @@ fn camera_presets_generate_exact_samples_that_synth_check_passes() {
             crate::util::stderr(&output)
         );
         exports_carry_the_camera(preset, &out, &first);
-        // The simulated Stage 1 models principal points (crops) but refuses lens distortion.
+        // The simulated Stage 1 and Stage 2 run through the full camera (tests/simulate.rs
+        // checks their accuracy).
         let output =
             crate::util::synth(&["simulate", "--noise", "none", out.to_str().expect("utf-8")]);
-        if distortion.is_some() {
-            assert_eq!(output.status.code(), Some(2), "{preset}: simulate ran");
-            assert!(
-                crate::util::stderr(&output).contains("has a full camera"),
-                "{preset}: {}",
-                crate::util::stderr(&output)
-            );
-        } else {
-            assert!(
-                output.status.success(),
-                "{preset}: {}",
-                crate::util::stderr(&output)
-            );
-        }
+        assert!(
+            output.status.success(),
+            "{preset}: {}",
+            crate::util::stderr(&output)
+        );
     }
 }
 

@@ -697,3 +697,311 @@ fn camera_ablation_cli_writes_a_deterministic_report() {
         );
     }
 }
+
+/// The camera datasets' noise-free bound for LF: the location field is stored as `f32` and
+/// reprojects onto its pixel centres within about 1e-5 px through the full camera
+/// (docs/cameras.md), which moves a pose or focal length recovered from a 160 x 120 image by
+/// under 1e-7 (4e-8 measured).
+const FULL_CAMERA_NOISE_FREE_TOLERANCE: f64 = 1e-6;
+
+/// The noise-free bound for BB: corners projected and undistorted in `f64` (3e-15 measured).
+const FULL_CAMERA_BOX_CORNER_TOLERANCE: f64 = 1e-12;
+
+/// How far apart (as a ratio) the noisy medians through a lens and through the ideal camera
+/// may be on the same views and noise draws (at most 1.2 measured on 8 objects).
+const LENS_MEDIAN_RATIO: f64 = 1.5;
+
+/// The datasets through full cameras, generated once (8 chairs at 160 x 120 each): the `phone`
+/// preset (standard distortion, decentred principal point), `phone` with `fy != fx` and skew,
+/// `action-camera` (fisheye), and `phone` and `action-camera` with the ideal camera. A scene's
+/// camera draws have a stream of their own, so the ideal twin of a preset has the same views,
+/// models and focal lengths, and the same noise draws (keyed by image and instance).
+struct CameraDatasets {
+    _dir: TempDir,
+    phone: PathBuf,
+    phone_skewed: PathBuf,
+    action_camera: PathBuf,
+    phone_ideal: PathBuf,
+    action_camera_ideal: PathBuf,
+}
+
+fn camera_datasets() -> &'static CameraDatasets {
+    static DATASETS: OnceLock<CameraDatasets> = OnceLock::new();
+    DATASETS.get_or_init(|| {
+        let dir = TempDir::new("simulate-cameras");
+        let preset = |name: &str| {
+            fs::read_to_string(format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR")))
+                .expect("preset")
+        };
+        // The ideal twin: the preset without its principal offset and lens.
+        let ideal = |text: &str| {
+            let lens = text.find("[camera.distortion]").expect("a lens");
+            let after = lens + text[lens..].find("\n\n").expect("section end");
+            let text = format!("{}{}", &text[..lens], &text[after + 2..]);
+            text.lines()
+                .filter(|l| !l.starts_with("principal_offset"))
+                .collect::<Vec<_>>()
+                .join("\n")
+        };
+        let phone = preset("phone");
+        let skewed = phone.replace(
+            "principal_offset = [-0.02, 0.02]",
+            "principal_offset = [-0.02, 0.02]\naspect = [0.9, 1.1]\nskew = [-0.05, 0.05]",
+        );
+        assert_ne!(skewed, phone, "phone.toml has its principal offset");
+        let action = preset("action-camera");
+        let generate = |name: &str, scene: &str| {
+            let file = dir.path().join(format!("{name}.toml"));
+            fs::write(&file, scene).expect("scene");
+            let out = dir.path().join(name);
+            let output = synth(&[
+                "generate",
+                "--scene",
+                file.to_str().expect("utf-8"),
+                "--n",
+                "8",
+                "--size",
+                "160x120",
+                "--seed",
+                "4",
+                "--out",
+                out.to_str().expect("utf-8"),
+                "--quiet",
+            ]);
+            assert!(
+                output.status.success(),
+                "generate {name}: {}",
+                stderr(&output)
+            );
+            out
+        };
+        CameraDatasets {
+            phone: generate("phone", &phone),
+            phone_skewed: generate("phone-skewed", &skewed),
+            action_camera: generate("action-camera", &action),
+            phone_ideal: generate("phone-ideal", &ideal(&phone)),
+            action_camera_ideal: generate("action-camera-ideal", &ideal(&action)),
+            _dir: dir,
+        }
+    })
+}
+
+/// Stage 2 of every variant of `Method::ALL` x (f pred, f GT, f constant) on `dataset`.
+fn focal_variants() -> Vec<(String, usize, SolveSettings)> {
+    let mut variants = Vec::new();
+    for m in Method::ALL {
+        for focal_init in [
+            FocalInit::Predicted,
+            FocalInit::GroundTruth,
+            FocalInit::Constant,
+        ] {
+            let settings = SolveSettings {
+                focal_init,
+                ..SolveSettings::standard(m)
+            };
+            variants.push((format!("{} {}", m.name(), focal_init.label()), 0, settings));
+        }
+    }
+    variants
+}
+
+/// The largest of e_R, e_t, e_Rt, e_f and e_P over a variant's objects, and the variant's
+/// failures.
+fn largest_error(v: &VariantResult) -> f64 {
+    v.objects
+        .iter()
+        .map(|o| {
+            let e = &o.errors;
+            assert!(o.failure.is_none(), "{}: {:?}", v.variant.label, o.failure);
+            [e.rotation_rad, e.translation, e.pose, e.focal, e.projection]
+                .into_iter()
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn noise_free_simulation_is_exact_through_full_cameras() {
+    let d = camera_datasets();
+    for (name, root) in [
+        ("phone", &d.phone),
+        ("phone with aspect and skew", &d.phone_skewed),
+        ("action-camera", &d.action_camera),
+    ] {
+        let dataset = SimDataset::load(root).expect("loads");
+        assert!(
+            dataset
+                .cameras
+                .iter()
+                .all(|c| matches!(c, synth::simulate::stage1::ImageCamera::Full(_))),
+            "{name}: every image has a full camera"
+        );
+        let mut p = plan(vec![NoisePreset::noise_free()], focal_variants());
+        p.keep_predictions_for_images = dataset.images.len();
+        let result = run_plan(&dataset, &p).expect("runs");
+        for v in &result.variants {
+            assert_eq!(v.objects.len(), 8);
+            let largest = largest_error(v);
+            eprintln!("{name} {}: largest error {largest:.1e}", v.variant.label);
+            let tolerance = match v.variant.settings.method {
+                Method::Lf => FULL_CAMERA_NOISE_FREE_TOLERANCE,
+                Method::Bb => FULL_CAMERA_BOX_CORNER_TOLERANCE,
+            };
+            assert!(
+                largest < tolerance,
+                "{name} {}: an error is {largest}",
+                v.variant.label
+            );
+        }
+        // Multi-object groups under one full camera: per object and joint, both exact.
+        let multi = synth::simulate::multi::run_multi(&dataset, &result.kept, &Method::ALL, 2, 7);
+        assert_eq!((multi.groups, multi.rows.len()), (2, 4), "{name}");
+        for row in &multi.rows {
+            let s = &row.summary;
+            for value in [
+                s.med_err_r_deg.to_radians(),
+                s.med_err_t,
+                s.med_err_f,
+                s.med_err_p,
+            ] {
+                assert!(
+                    value < FULL_CAMERA_NOISE_FREE_TOLERANCE,
+                    "{name} {:?} {}: {value}",
+                    row.method,
+                    row.mode
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn assuming_the_pinhole_on_a_lens_fails() {
+    // The location field's 2D points are the observed (distorted) pixel centres; Stage 2 run
+    // through the pinhole part of the camera instead of the full one mis-solves them. The
+    // fisheye moves a point by pixels at the image border, so the errors grow by orders of
+    // magnitude above the exact bound.
+    let d = camera_datasets();
+    let mut dataset = SimDataset::load(&d.action_camera).expect("loads");
+    for camera in &mut dataset.cameras {
+        *camera =
+            synth::simulate::stage1::ImageCamera::Pinhole(camera.model().undistorted_intrinsics());
+    }
+    let variants = vec![("LF".to_owned(), 0, SolveSettings::standard(Method::Lf))];
+    let result =
+        run_plan(&dataset, &plan(vec![NoisePreset::noise_free()], variants)).expect("runs");
+    let [_, _, _, e_p] = medians(&result.variants[0]);
+    let focal: Vec<f64> = result.variants[0]
+        .objects
+        .iter()
+        .map(|o| o.errors.focal)
+        .collect();
+    let e_f = median(&focal).expect("objects");
+    eprintln!("pinhole assumed on the fisheye: MedErr_f {e_f:.2e}, MedErr_P {e_p:.2e}");
+    assert!(
+        e_f > 1e3 * FULL_CAMERA_NOISE_FREE_TOLERANCE
+            && e_p > 1e3 * FULL_CAMERA_NOISE_FREE_TOLERANCE,
+        "the wrong camera model went unnoticed: MedErr_f {e_f}, MedErr_P {e_p}"
+    );
+}
+
+#[test]
+fn noisy_simulation_through_full_cameras_matches_the_ideal_camera() {
+    // The same views, models and noise draws through the lens and through the ideal camera:
+    // the pix3d preset's medians stay of the same order (within LENS_MEDIAN_RATIO).
+    let d = camera_datasets();
+    let preset = NoisePreset::resolve("pix3d").expect("preset");
+    let variants: Vec<(String, usize, SolveSettings)> = Method::ALL
+        .iter()
+        .map(|&m| (m.name().to_owned(), 0, SolveSettings::standard(m)))
+        .collect();
+    for (name, lens, ideal) in [
+        ("phone", &d.phone, &d.phone_ideal),
+        ("action-camera", &d.action_camera, &d.action_camera_ideal),
+    ] {
+        let run = |root: &Path| {
+            let dataset = SimDataset::load(root).expect("loads");
+            let pinholes = dataset
+                .cameras
+                .iter()
+                .filter(|c| matches!(c, synth::simulate::stage1::ImageCamera::Pinhole(_)))
+                .count();
+            assert_eq!(
+                pinholes,
+                if root == ideal { 8 } else { 0 },
+                "{}",
+                root.display()
+            );
+            run_plan(&dataset, &plan(vec![preset.clone()], variants.clone())).expect("runs")
+        };
+        let (with_lens, without) = (run(lens), run(ideal));
+        for (a, b) in with_lens.variants.iter().zip(&without.variants) {
+            let (ma, mb) = (medians(a), medians(b));
+            eprintln!(
+                "{name} {}: e_R, e_t, e_Rt, e_P medians {ma:.3?} (lens) against {mb:.3?} (ideal)",
+                a.variant.label
+            );
+            for ((metric, x), y) in ["e_R", "e_t", "e_Rt", "e_P"].iter().zip(ma).zip(mb) {
+                assert!(
+                    x.is_finite()
+                        && y.is_finite()
+                        && x < LENS_MEDIAN_RATIO * y
+                        && y < LENS_MEDIAN_RATIO * x,
+                    "{name} {} {metric}: {x} through the lens, {y} through the ideal camera",
+                    a.variant.label
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn simulate_and_ablate_focal_run_on_full_cameras() {
+    let d = camera_datasets();
+    let dir = TempDir::new("simulate-full-camera-cli");
+    let json = dir.path().join("sim.json");
+    let root = d.action_camera.to_str().expect("utf-8");
+    let output = synth(&[
+        "simulate",
+        root,
+        "--noise",
+        "none",
+        "--method",
+        "lf",
+        "--json",
+        json.to_str().expect("utf-8"),
+    ]);
+    assert!(output.status.success(), "simulate: {}", stderr(&output));
+    let report: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&json).expect("json")).expect("valid");
+    assert_eq!(report["objects"].as_array().expect("objects").len(), 8);
+    assert_eq!(report["table"]["rows"][0]["summary"]["acc_p_01"], 1.0);
+    let out = dir.path().join("ablate");
+    let output = synth(&[
+        "ablate",
+        "focal",
+        d.phone.to_str().expect("utf-8"),
+        root,
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--focal-sigmas",
+        "0,0.3",
+        "--noise-scales",
+        "0,1",
+        "--multi-groups",
+        "2",
+        "--no-plots",
+    ]);
+    assert!(output.status.success(), "ablate focal: {}", stderr(&output));
+    let report: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.join("report.json")).expect("report.json"))
+            .expect("valid");
+    assert_eq!(report["multi"]["groups"], 2);
+    for table in report["main"].as_array().expect("main tables") {
+        let rows = table["table"]["rows"].as_array().expect("rows");
+        let acc = rows.last().expect("mean")["summary"]["acc_p_01"]
+            .as_f64()
+            .expect("Acc_P0.1");
+        assert!(acc >= 0.5, "{}: Acc_P0.1 {acc}", table["method"]);
+    }
+}

@@ -91,7 +91,8 @@ pub struct AblateCameraArgs {
 )]
 pub struct AblateFocalArgs {
     /// Dataset roots (each holds annotations.jsonl, models/, lf/ and mask/); several are
-    /// simulated as one, e.g. one per category for a per-category table.
+    /// simulated as one, e.g. one per category for a per-category table. Images with a full
+    /// camera (fy != fx, skew, lens distortion) are simulated and solved through it.
     #[arg(required = true)]
     pub datasets: Vec<PathBuf>,
     /// The noise preset: a built-in name (none, pix3d, outliers) or a TOML file; pix3d, the

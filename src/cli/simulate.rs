@@ -1,5 +1,6 @@
 //! `synth simulate DATASET --noise PRESET`: simulated Stage 1 (a noise preset standing in for
-//! the network), then Stage 2, then the paper's metrics table per category and mean.
+//! the network), then Stage 2, then the paper's metrics table per category and mean, each
+//! image through its own camera.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -62,7 +63,8 @@ impl From<FocalInitArg> for FocalInit {
 )]
 pub struct SimulateArgs {
     /// Dataset roots (each holds annotations.jsonl, models/, lf/ and mask/); several are
-    /// simulated as one, e.g. one per category for a per-category table.
+    /// simulated as one, e.g. one per category for a per-category table. Images with a full
+    /// camera (fy != fx, skew, lens distortion) are simulated and solved through it.
     #[arg(required = true)]
     pub datasets: Vec<PathBuf>,
     /// The noise preset: a built-in name or a TOML file.

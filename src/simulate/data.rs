@@ -1,6 +1,6 @@
-//! The dataset as the simulator reads it: annotations, model points for the metrics, and the
-//! location field and mask of one image at a time (fields are large, so they are loaded by the
-//! worker that needs them and dropped after).
+//! The dataset as the simulator reads it: annotations, each image's camera, model points for
+//! the metrics, and the location field and mask of one image at a time (fields are large, so
+//! they are loaded by the worker that needs them and dropped after).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 
 use super::SimulateError;
-use super::stage1::ObjectTruth;
+use super::stage1::{ImageCamera, ObjectTruth};
+use crate::camera::CameraError;
 use crate::dataset::{
     Dataset, ImageAnnotation, ObjectAnnotation, SampleFile, read_location_field_exr, read_mask_png,
     sample_path,
@@ -30,6 +31,9 @@ pub struct SimDataset {
     pub images: Vec<ImageAnnotation>,
     /// For each image, the index of its dataset in `roots`.
     pub image_source: Vec<usize>,
+    /// For each image, its camera: the pinhole of [`ImageAnnotation::intrinsics`] for a
+    /// square-pixel pinhole image, the full [`ImageAnnotation::camera`] otherwise.
+    pub cameras: Vec<ImageCamera>,
     /// Model points (every `v` line of the model's OBJ) by dataset and model id.
     pub models: BTreeMap<(usize, String), Vec<Vector3<f64>>>,
     /// Models scored with their 8 box corners instead, with the reason (as `synth eval` does),
@@ -56,6 +60,7 @@ impl SimDataset {
             roots: roots.to_vec(),
             images: Vec::new(),
             image_source: Vec::new(),
+            cameras: Vec::new(),
             models: BTreeMap::new(),
             model_fallbacks: BTreeMap::new(),
         };
@@ -64,13 +69,14 @@ impl SimDataset {
             if opened.images().iter().all(|i| i.objects.is_empty()) {
                 return Err(SimulateError::EmptyDataset { root: root.clone() });
             }
-            // The simulated Stage 1 projects through a pinhole with a principal point; refuse
-            // the cameras it would get wrong rather than score them against the wrong model.
-            if let Some(image) = opened.images().iter().find(|i| !i.is_square_pinhole()) {
-                return Err(SimulateError::FullCamera {
-                    root: root.clone(),
-                    image_id: image.image_id,
-                });
+            for image in opened.images() {
+                dataset.cameras.push(image_camera(image).map_err(|source| {
+                    SimulateError::InvalidCamera {
+                        root: root.clone(),
+                        image_id: image.image_id,
+                        source,
+                    }
+                })?);
             }
             for image in opened.images() {
                 for object in &image.objects {
@@ -147,7 +153,7 @@ impl SimDataset {
             image_id: image.image_id,
             instance_id: object.instance_id,
             category: object.category,
-            intrinsics: image.intrinsics(),
+            camera: self.cameras[image_index],
             pose: object.pose(),
             dims: Vector3::from(object.dims),
             gt_box: object.bbox_visible.unwrap_or(object.bbox_amodal),
@@ -160,6 +166,17 @@ impl SimDataset {
     pub fn median_f_mm(&self) -> f64 {
         let values: Vec<f64> = self.images.iter().map(|i| i.f_mm).collect();
         crate::metrics::median(&values).unwrap_or(f64::NAN)
+    }
+}
+
+/// The camera the simulator projects an image through: the pinhole (bit for bit the
+/// arithmetic of [`ImageAnnotation::intrinsics`]) when the image has square pixels, no skew
+/// and no distortion, its full camera otherwise.
+pub fn image_camera(image: &ImageAnnotation) -> Result<ImageCamera, CameraError> {
+    if image.is_square_pinhole() {
+        Ok(ImageCamera::Pinhole(image.intrinsics()))
+    } else {
+        image.camera().map(ImageCamera::Full)
     }
 }
 

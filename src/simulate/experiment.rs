@@ -2,6 +2,12 @@
 //! of variants (noise preset, correspondence method, initial focal length, PnP strategy) over
 //! every object of a dataset.
 //!
+//! Stage 2 and the metrics see the image's camera: square-pixel pinhole images go through
+//! [`solver::solve`] and [`metrics::object_errors`] as they always have; any other camera
+//! through [`solve_with_camera`] (principal point, aspect ratio, skew and distortion given,
+//! the focal length `fx` as the variant's initial one) and [`metrics::object_errors_with_cameras`]
+//! (`e_P` through each side's full camera), as `synth solve` and `synth eval` do.
+//!
 //! Images are processed in parallel (rayon), each by one worker that loads its location field
 //! once, draws every object's noise once and evaluates all variants on it; results are
 //! collected in image order, so the output does not depend on the thread count.
@@ -15,15 +21,17 @@ use super::SimulateError;
 use super::data::{LoadedField, SimDataset, load_field};
 use super::noise::NoisePreset;
 use super::stage1::{
-    NoiseDraws, ObjectTruth, SimulatedCorrespondences, Stage1Prediction, Stage1Request,
-    simulate_object,
+    ImageCamera, NoiseDraws, ObjectTruth, SimulatedCorrespondences, Stage1Prediction,
+    Stage1Request, simulate_object,
 };
-use crate::camera::{Intrinsics, f_mm_to_px};
+use crate::camera::{Intrinsics, Pose, f_mm_to_px};
 use crate::category::Category;
-use crate::metrics::{self, MetricsError, ObjectErrors, ProjectionParams, Table};
+use crate::geometry::Box2;
+use crate::metrics::{self, CameraProjection, MetricsError, ObjectErrors, ProjectionParams, Table};
 use crate::seed::{Stream, derive_seed};
 use crate::solver::{
-    self, Loss, RansacParams, RansacThreshold, RefineParams, SolverError, Stage2Params,
+    self, CameraRefinement, Loss, RansacParams, RansacThreshold, RefineParams, SolverError,
+    Stage2Params, solve_with_camera,
 };
 
 /// The key that separates RANSAC's sampler seed from the noise draws of the same object.
@@ -318,10 +326,12 @@ pub fn failed_errors() -> ObjectErrors {
     }
 }
 
-/// Stage 2 of one object from simulated correspondences: the pose and focal length.
+/// Stage 2 of one object from simulated correspondences seen through `camera` (its focal
+/// length is the initial one): the pose and focal length (`fx`). A full camera runs
+/// [`solve_with_camera`] with its principal point, aspect ratio, skew and distortion given.
 pub fn solve_correspondences(
     correspondences: &SimulatedCorrespondences,
-    intrinsics: &Intrinsics,
+    camera: &ImageCamera,
     settings: &SolveSettings,
     ransac_seed: u64,
 ) -> Result<solver::Stage2Result, SolverError> {
@@ -338,38 +348,68 @@ pub fn solve_correspondences(
             ..RansacParams::default()
         }),
     };
-    solver::solve(
-        &correspondences.points_3d,
-        &correspondences.points_2d,
-        intrinsics,
-        &params,
-    )
+    let (points_3d, points_2d) = (&correspondences.points_3d, &correspondences.points_2d);
+    match camera {
+        ImageCamera::Pinhole(intrinsics) => {
+            solver::solve(points_3d, points_2d, intrinsics, &params)
+        }
+        ImageCamera::Full(camera) => solve_with_camera(
+            points_3d,
+            points_2d,
+            camera,
+            &params,
+            &CameraRefinement::default(),
+        )
+        .map(|solved| solved.stage2),
+    }
 }
 
 /// Scores a Stage-2 solution against the ground truth.
 pub fn score(
     truth: &ObjectTruth<'_>,
     solution: &solver::Stage2Result,
-    pred_box: &crate::geometry::Box2,
+    pred_box: &Box2,
 ) -> Result<ObjectErrors, MetricsError> {
-    let gt = ProjectionParams {
-        pose: truth.pose,
-        intrinsics: truth.intrinsics,
-    };
-    let pred = ProjectionParams {
-        pose: solution.pose(),
-        intrinsics: Intrinsics {
-            f_px: solution.f_px,
-            ..truth.intrinsics
-        },
-    };
-    metrics::object_errors(
-        truth.model_points,
-        &gt,
-        &truth.gt_box,
-        &pred,
-        Some(pred_box),
-    )
+    score_pose(truth, solution.pose(), solution.f_px, pred_box)
+}
+
+/// Scores a pose and focal length (`fx`; a full camera keeps its aspect ratio and skew angle)
+/// against the ground truth, through the true camera: the pinhole's metrics for a square-pixel
+/// pinhole image, `e_P` through both full cameras otherwise.
+pub fn score_pose(
+    truth: &ObjectTruth<'_>,
+    pose: Pose,
+    f_px: f64,
+    pred_box: &Box2,
+) -> Result<ObjectErrors, MetricsError> {
+    match truth.camera {
+        ImageCamera::Pinhole(intrinsics) => metrics::object_errors(
+            truth.model_points,
+            &ProjectionParams {
+                pose: truth.pose,
+                intrinsics,
+            },
+            &truth.gt_box,
+            &ProjectionParams {
+                pose,
+                intrinsics: Intrinsics { f_px, ..intrinsics },
+            },
+            Some(pred_box),
+        ),
+        ImageCamera::Full(camera) => metrics::object_errors_with_cameras(
+            truth.model_points,
+            &CameraProjection {
+                pose: truth.pose,
+                camera,
+            },
+            &truth.gt_box,
+            &CameraProjection {
+                pose,
+                camera: camera.with_f_px(f_px),
+            },
+            Some(pred_box),
+        ),
+    }
 }
 
 /// The initial focal length of a variant.
@@ -380,9 +420,9 @@ fn initial_f_px(
     constant_f_mm: f64,
 ) -> f64 {
     match focal_init {
-        FocalInit::GroundTruth => truth.intrinsics.f_px,
+        FocalInit::GroundTruth => truth.camera.f_px(),
         FocalInit::Predicted => prediction.f_px,
-        FocalInit::Constant => f_mm_to_px(constant_f_mm, truth.intrinsics.width),
+        FocalInit::Constant => f_mm_to_px(constant_f_mm, truth.camera.width()),
     }
 }
 
@@ -400,7 +440,7 @@ fn evaluate(
         instance_id: truth.instance_id,
         category: truth.category,
         errors: failed_errors(),
-        initial_focal_error: (f_init - truth.intrinsics.f_px).abs() / truth.intrinsics.f_px,
+        initial_focal_error: (f_init - truth.camera.f_px()).abs() / truth.camera.f_px(),
         failure: None,
     };
     if !prediction.detected {
@@ -411,11 +451,8 @@ fn evaluate(
         Method::Lf => &prediction.lf,
         Method::Bb => &prediction.bb,
     };
-    let intrinsics = Intrinsics {
-        f_px: f_init,
-        ..truth.intrinsics
-    };
-    let result = solve_correspondences(correspondences, &intrinsics, settings, ransac_seed)
+    let camera = truth.camera.with_f_px(f_init);
+    let result = solve_correspondences(correspondences, &camera, settings, ransac_seed)
         .map_err(ObjectFailure::from)
         .and_then(|solution| {
             score(truth, &solution, &prediction.bbox).map_err(ObjectFailure::from)

@@ -51,17 +51,16 @@ pub enum SimulateError {
         /// The dataset root.
         root: PathBuf,
     },
-    /// An image's camera has lens distortion, non-square pixels or skew.
-    #[error(
-        "{root}: image {image_id} has a full camera (lens distortion, fy != fx or skew), which \
-         the simulated Stage 1 does not model; `synth solve` and `synth eval` take such cameras \
-         (docs/predictions.md) and `synth ablate camera` measures what they cost"
-    )]
-    FullCamera {
+    /// An image's annotated camera is invalid (its `K` and distortion have no inverse over
+    /// the image).
+    #[error("{root}: image {image_id}: invalid camera: {source}")]
+    InvalidCamera {
         /// The dataset root.
         root: PathBuf,
-        /// The first such image.
+        /// The image.
         image_id: u64,
+        /// Why the camera is invalid.
+        source: crate::camera::CameraError,
     },
     /// A file's size disagrees with the annotation.
     #[error("{path}: is {actual_width}x{actual_height}, the annotation says {width}x{height}")]

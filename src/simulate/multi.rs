@@ -4,29 +4,34 @@
 //!
 //! Objects of different images were seen by different cameras, so pooling them is not a valid
 //! multi-object image. Instead each group puts 2 to 4 annotated objects under one camera: the
-//! first member's intrinsics; every other member keeps its rotation and the ray through its box
+//! first member's camera (its lens distortion, aspect ratio and skew included); every other member keeps its rotation and the ray through its box
 //! centre and moves along it by `f_shared / f_own`, so that it keeps its apparent size and
 //! place in the image. Its Stage-1 prediction is replayed under that camera: the same predicted
 //! 3D points (LF) and predicted dimensions (BB), the 2D positions re-projected from the true
 //! surface points or corners plus the same pixel noise. The image's predicted focal length is
 //! the first member's. Occlusion between members is not simulated (nothing is rendered), and a
 //! member's ground-truth 2D box (for `d_bbox` and the IoU) is its visible box in its own image,
-//! which the move keeps to first order (same centre, same apparent size).
+//! which the move keeps to first order (same centre, same apparent size). Stage 2 sees the
+//! shared camera: [`solver::refine_multi`] for a square-pixel pinhole,
+//! [`refine_multi_with_camera`] (principal point, aspect, skew and distortion given) otherwise.
 
 use serde::Serialize;
 
 use super::data::SimDataset;
 use super::experiment::{
-    KeptPrediction, Method, SolveSettings, failed_errors, solve_correspondences,
+    KeptPrediction, Method, SolveSettings, failed_errors, score_pose, solve_correspondences,
 };
-use super::stage1::ObjectTruth;
+use super::stage1::{ImageCamera, ObjectTruth};
 use nalgebra::{Point2, Vector3};
 
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::Pose;
 use crate::geometry::Box2;
-use crate::metrics::{self, ObjectErrors, ProjectionParams, Summary};
+use crate::metrics::{ObjectErrors, Summary};
 use crate::seed::{Stream, derive_seed};
-use crate::solver::{self, ObjectCorrespondences, RefineParams};
+use crate::solver::{
+    self, CameraRefinement, ObjectCorrespondences, RefineParams, SolverError,
+    refine_multi_with_camera,
+};
 
 /// Group sizes, used in turn.
 pub const GROUP_SIZES: [usize; 3] = [2, 3, 4];
@@ -137,18 +142,17 @@ fn place_members<'a>(
     dataset: &'a SimDataset,
     members: &[&KeptPrediction],
     method: Method,
-) -> (Intrinsics, Vec<Option<Member<'a>>>) {
-    let first_image = &dataset.images[members[0].image_index];
-    let shared = first_image.intrinsics();
+) -> (ImageCamera, Vec<Option<Member<'a>>>) {
+    let shared = dataset.cameras[members[0].image_index];
     let placed = members
         .iter()
         .map(|k| {
             let image = &dataset.images[k.image_index];
             let object = &image.objects[k.object_index];
             let mut truth = dataset.truth(k.image_index, object);
-            let scale = shared.f_px / truth.intrinsics.f_px;
+            let scale = shared.f_px() / truth.camera.f_px();
             truth.pose = Pose::new(truth.pose.rotation, truth.pose.translation * scale);
-            truth.intrinsics = shared;
+            truth.camera = shared;
             let source = match method {
                 Method::Lf => &k.prediction.lf,
                 Method::Bb => &k.prediction.bb,
@@ -165,25 +169,38 @@ fn place_members<'a>(
 }
 
 fn errors_of(member: &Member<'_>, pose: Pose, f_px: f64) -> ObjectErrors {
-    let gt = ProjectionParams {
-        pose: member.truth.pose,
-        intrinsics: member.truth.intrinsics,
-    };
-    let pred = ProjectionParams {
-        pose,
-        intrinsics: Intrinsics {
-            f_px,
-            ..member.truth.intrinsics
-        },
-    };
-    metrics::object_errors(
-        member.truth.model_points,
-        &gt,
-        &member.truth.gt_box,
-        &pred,
-        Some(&member.pred_box),
-    )
-    .unwrap_or_else(|_| unsolved_errors(member))
+    score_pose(&member.truth, pose, f_px, &member.pred_box)
+        .unwrap_or_else(|_| unsolved_errors(member))
+}
+
+/// The joint refinement's poses (in the order of the problems) and shared focal length.
+struct JointSolution {
+    poses: Vec<Pose>,
+    f_px: f64,
+}
+
+/// One refinement of every member's pose and the shared focal length through `camera` (its
+/// focal length is the initial one).
+fn refine_jointly(
+    problems: &[ObjectCorrespondences<'_>],
+    camera: &ImageCamera,
+) -> Result<JointSolution, SolverError> {
+    let params = RefineParams::default();
+    match camera {
+        ImageCamera::Pinhole(intrinsics) => solver::refine_multi(problems, intrinsics, &params)
+            .map(|r| JointSolution {
+                poses: r.poses,
+                f_px: r.f_px,
+            }),
+        ImageCamera::Full(camera) => {
+            refine_multi_with_camera(problems, camera, &params, &CameraRefinement::default()).map(
+                |r| JointSolution {
+                    f_px: r.camera.f_px(),
+                    poses: r.poses,
+                },
+            )
+        }
+    }
 }
 
 /// The errors of a detected member Stage 2 could not solve: the detection stands, so
@@ -207,10 +224,7 @@ fn run_group(
 ) -> (Vec<ObjectErrors>, Vec<ObjectErrors>) {
     let (shared, placed) = place_members(dataset, members, method);
     let f_pred = members[0].prediction.f_px;
-    let initial = Intrinsics {
-        f_px: f_pred,
-        ..shared
-    };
+    let initial = shared.with_f_px(f_pred);
     let standard = SolveSettings::standard(method);
     let epnp_only = SolveSettings {
         refine: false,
@@ -256,7 +270,7 @@ fn run_group(
             initial: *start,
         })
         .collect();
-    let joint_result = solver::refine_multi(&problems, &initial, &RefineParams::default());
+    let joint_result = refine_jointly(&problems, &initial);
     let mut joint = Vec::new();
     let mut next = 0;
     for (m, s) in placed.iter().zip(&starts) {

@@ -8,12 +8,16 @@
 //! sweep over a noise level is monotone sample by sample rather than only on average. Draws are
 //! seeded by `derive_seed(seed, Stream::Noise, &[image_id, instance_id])`; the focal length,
 //! one per image, by `&[image_id, 0]` (instance ids start at 1).
+//!
+//! Correspondences are what a network outputs on the image: 2D points in observed pixels. The
+//! location-field points are pixel centres; box corners and the perspective error's
+//! foreshortening project through the image's [`ImageCamera`], its lens distortion included.
 
 use nalgebra::{Point2, Rotation3, Vector2, Vector3};
 use rand::Rng as _;
 
 use super::noise::NoisePreset;
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::{CameraModel, Intrinsics, Pose};
 use crate::category::Category;
 use crate::geometry::{Box2, box_corners};
 use crate::predictions::{GridSample, LocationFieldView, grid_samples};
@@ -41,6 +45,78 @@ const KERNEL_RADIUS_SIGMAS: f64 = 3.0;
 /// The smallest predicted box side in pixels after jitter.
 const MIN_BOX_SIDE_PX: f64 = 1.0;
 
+/// An image's camera as the simulator projects through it. Square-pixel pinhole images keep
+/// [`Intrinsics`]' arithmetic (and so the outputs they always had); any other camera (aspect
+/// ratio, skew, lens distortion) projects through its [`CameraModel`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ImageCamera {
+    /// Square pixels, no skew, no distortion; any principal point.
+    Pinhole(Intrinsics),
+    /// A full camera.
+    Full(CameraModel),
+}
+
+impl ImageCamera {
+    /// The pinhole path for an ideal camera, the full model otherwise.
+    pub fn from_model(camera: CameraModel) -> Self {
+        match camera.pinhole() {
+            Some(intrinsics) => Self::Pinhole(intrinsics),
+            None => Self::Full(camera),
+        }
+    }
+
+    /// Projects a camera point to its observed pixel; `None` behind the camera (or beyond
+    /// the distortion's valid radius).
+    pub fn project(&self, point_in_camera: &Vector3<f64>) -> Option<Point2<f64>> {
+        match self {
+            Self::Pinhole(k) => k.project(point_in_camera),
+            Self::Full(camera) => camera.project(point_in_camera),
+        }
+    }
+
+    /// The focal length in pixels (`fx`).
+    pub fn f_px(&self) -> f64 {
+        match self {
+            Self::Pinhole(k) => k.f_px,
+            Self::Full(camera) => camera.f_px(),
+        }
+    }
+
+    /// Image width, pixels.
+    pub fn width(&self) -> u32 {
+        match self {
+            Self::Pinhole(k) => k.width,
+            Self::Full(camera) => camera.width(),
+        }
+    }
+
+    /// Image height, pixels.
+    pub fn height(&self) -> u32 {
+        match self {
+            Self::Pinhole(k) => k.height,
+            Self::Full(camera) => camera.height(),
+        }
+    }
+
+    /// The same camera with focal length `f_px`: `fx = f_px`, and for a full camera `fy` and
+    /// the skew scaled by the same factor (aspect ratio, skew angle, principal point and
+    /// distortion kept).
+    pub fn with_f_px(&self, f_px: f64) -> Self {
+        match self {
+            Self::Pinhole(k) => Self::Pinhole(Intrinsics { f_px, ..*k }),
+            Self::Full(camera) => Self::Full(camera.with_f_px(f_px)),
+        }
+    }
+
+    /// The camera as a [`CameraModel`] (the ideal one for a pinhole).
+    pub fn model(&self) -> CameraModel {
+        match self {
+            Self::Pinhole(k) => CameraModel::ideal(k),
+            Self::Full(camera) => *camera,
+        }
+    }
+}
+
 /// The ground truth of one object: what the simulated network imitates and the metrics compare
 /// with.
 #[derive(Clone, Debug)]
@@ -52,7 +128,7 @@ pub struct ObjectTruth<'a> {
     /// The category.
     pub category: Category,
     /// The true camera.
-    pub intrinsics: Intrinsics,
+    pub camera: ImageCamera,
     /// `camera_from_object`.
     pub pose: Pose,
     /// 3D box dimensions in metres.
@@ -69,7 +145,7 @@ impl ObjectTruth<'_> {
         let corners = box_corners(&self.dims);
         let mut out = [Point2::origin(); 8];
         for (o, c) in out.iter_mut().zip(&corners) {
-            *o = self.intrinsics.project(&self.pose.transform(c))?;
+            *o = self.camera.project(&self.pose.transform(c))?;
         }
         Some(out)
     }
@@ -197,11 +273,11 @@ pub struct SimulatedCorrespondences {
 
 impl SimulatedCorrespondences {
     /// The same prediction seen by another camera: each true point projected with
-    /// `intrinsics` and `pose`, plus its offset scaled by `offset_scale`; `None` if a point is
-    /// behind that camera.
+    /// `camera` and `pose`, plus its offset scaled by `offset_scale`; `None` if a point does not
+    /// project (behind that camera, or beyond its distortion's valid radius).
     pub fn replayed(
         &self,
-        intrinsics: &Intrinsics,
+        camera: &ImageCamera,
         pose: &Pose,
         offset_scale: f64,
     ) -> Option<SimulatedCorrespondences> {
@@ -212,7 +288,7 @@ impl SimulatedCorrespondences {
             .zip(&self.true_points_3d)
             .zip(&self.offsets_2d)
         {
-            *p2 = intrinsics.project(&pose.transform(x))? + o * offset_scale;
+            *p2 = camera.project(&pose.transform(x))? + o * offset_scale;
         }
         Some(out)
     }
@@ -254,7 +330,7 @@ pub fn simulate_object(
     draws: &NoiseDraws,
     request: Stage1Request,
 ) -> Stage1Prediction {
-    let f_px = truth.intrinsics.f_px * focal_log_error(preset, draws).exp();
+    let f_px = truth.camera.f_px() * focal_log_error(preset, draws).exp();
     let detected = draws.miss >= preset.detection.miss_probability;
     let flipped = draws.flip < preset.outliers.flip_probability;
     let bbox = jittered_box(
@@ -276,7 +352,7 @@ pub fn simulate_object(
         _ => SimulatedCorrespondences::default(),
     };
     let bb = if request.bb {
-        let (k, pose) = seen_by.unwrap_or((truth.intrinsics, truth.pose));
+        let (k, pose) = seen_by.unwrap_or((truth.camera, truth.pose));
         simulate_box_corners(truth, &k, &pose, &dims, &turn, flipped, preset, draws)
     } else {
         SimulatedCorrespondences::default()
@@ -297,13 +373,14 @@ fn focal_log_error(preset: &NoisePreset, draws: &NoiseDraws) -> f64 {
     preset.focal.log_bias + preset.focal.log_sigma * draws.focal
 }
 
-/// The dolly-zoom camera the correspondences are foreshortened by; `None` without perspective
+/// The dolly-zoom camera the correspondences are foreshortened by (the image's camera with its
+/// focal length scaled, lens kept, at the distance scaled alike); `None` without perspective
 /// error.
 fn perspective_camera(
     truth: &ObjectTruth<'_>,
     preset: &NoisePreset,
     draws: &NoiseDraws,
-) -> Option<(Intrinsics, Pose)> {
+) -> Option<(ImageCamera, Pose)> {
     let p = &preset.perspective;
     let log_ratio = p.log_ratio(focal_log_error(preset, draws), draws.perspective);
     if log_ratio == 0.0 {
@@ -311,10 +388,7 @@ fn perspective_camera(
     }
     let ratio = log_ratio.exp();
     Some((
-        Intrinsics {
-            f_px: truth.intrinsics.f_px * ratio,
-            ..truth.intrinsics
-        },
+        truth.camera.with_f_px(truth.camera.f_px() * ratio),
         Pose::new(truth.pose.rotation, truth.pose.translation * ratio),
     ))
 }
@@ -324,7 +398,7 @@ fn perspective_camera(
 fn foreshorten_location_field(
     lf: &mut SimulatedCorrespondences,
     truth: &ObjectTruth<'_>,
-    intrinsics: &Intrinsics,
+    camera: &ImageCamera,
     pose: &Pose,
 ) {
     for ((p2, x), offset) in lf
@@ -334,8 +408,8 @@ fn foreshorten_location_field(
         .zip(lf.offsets_2d.iter_mut())
     {
         let (Some(seen), Some(true_2d)) = (
-            intrinsics.project(&pose.transform(x)),
-            truth.intrinsics.project(&truth.pose.transform(x)),
+            camera.project(&pose.transform(x)),
+            truth.camera.project(&truth.pose.transform(x)),
         ) else {
             continue;
         };
@@ -381,7 +455,7 @@ fn predicted_dims(dims: &Vector3<f64>, preset: &NoisePreset, z: &[f64; 4]) -> Ve
 #[allow(clippy::too_many_arguments)]
 fn simulate_box_corners(
     truth: &ObjectTruth<'_>,
-    seen_k: &Intrinsics,
+    seen_k: &ImageCamera,
     seen_pose: &Pose,
     dims_pred: &Vector3<f64>,
     turn: &Rotation3<f64>,
@@ -401,7 +475,7 @@ fn simulate_box_corners(
     for c in &turned_3d {
         let (Some(p), Some(q)) = (
             seen_k.project(&seen_pose.transform(c)),
-            truth.intrinsics.project(&truth.pose.transform(c)),
+            truth.camera.project(&truth.pose.transform(c)),
         ) else {
             return SimulatedCorrespondences::default();
         };
@@ -711,7 +785,7 @@ mod tests {
             image_id: 0,
             instance_id: 1,
             category: Category::Chair,
-            intrinsics: Intrinsics::centred(50.0, w as u32, h as u32),
+            camera: ImageCamera::Pinhole(Intrinsics::centred(50.0, w as u32, h as u32)),
             pose: Pose::new(nalgebra::Rotation3::identity(), Vector3::new(0.0, 0.0, 3.0)),
             dims: Vector3::new(0.5, 0.5, 0.5),
             gt_box,
@@ -736,51 +810,111 @@ mod tests {
         assert_eq!(p.bb.points_2d, corners.to_vec());
     }
 
+    /// The replay test's full camera: `fy != fx`, skew, an off-centre principal point and
+    /// barrel distortion.
+    fn full_camera() -> ImageCamera {
+        let camera = CameraModel::new(crate::camera::CameraParams {
+            fx: 400.0,
+            fy: 420.0,
+            cx: 170.0,
+            cy: 115.0,
+            skew: 8.0,
+            width: 320,
+            height: 240,
+            distortion: crate::camera::Distortion::standard(-0.12, 0.03, 0.001, -0.002, 0.0),
+        })
+        .expect("valid camera");
+        ImageCamera::from_model(camera)
+    }
+
     #[test]
     fn replay_under_a_dolly_camera_keeps_the_offsets() {
+        let pinhole = ImageCamera::Pinhole(Intrinsics::centred(400.0, 320, 240));
+        for camera in [pinhole, full_camera()] {
+            let truth = ObjectTruth {
+                image_id: 2,
+                instance_id: 1,
+                category: Category::Sofa,
+                camera,
+                pose: Pose::new(
+                    nalgebra::Rotation3::from_euler_angles(0.1, 0.8, -0.05),
+                    Vector3::new(-0.2, 0.1, 5.0),
+                ),
+                dims: Vector3::new(2.0, 0.9, 0.9),
+                gt_box: Box2::from([60.0, 80.0, 260.0, 170.0]),
+                model_points: &[],
+            };
+            let preset = NoisePreset::resolve("pix3d").expect("preset");
+            let draws = NoiseDraws::draw(3, 2, 1, 28);
+            let request = Stage1Request {
+                lf: false,
+                bb: true,
+            };
+            let p = simulate_object(&truth, None, &preset, &draws, request);
+            assert_eq!(p.bb.points_2d.len(), 8, "{camera:?}");
+            // Under its own camera the replay is the prediction itself.
+            let same =
+                p.bb.replayed(&truth.camera, &truth.pose, 1.0)
+                    .expect("in front");
+            for (a, b) in same.points_2d.iter().zip(&p.bb.points_2d) {
+                assert!((a - b).norm() < 1e-9, "{camera:?}: {a} against {b}");
+            }
+            // Under a camera with twice the focal length at twice the distance the offsets
+            // stay.
+            let k2 = truth.camera.with_f_px(800.0);
+            let pose2 = Pose::new(truth.pose.rotation, truth.pose.translation * 2.0);
+            let moved = p.bb.replayed(&k2, &pose2, 1.0).expect("in front");
+            for ((q, x), o) in moved
+                .points_2d
+                .iter()
+                .zip(&p.bb.true_points_3d)
+                .zip(&p.bb.offsets_2d)
+            {
+                let seen = k2.project(&pose2.transform(x)).expect("in front");
+                assert!((q - seen - o).norm() < 1e-9, "{camera:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn noise_free_corners_project_through_the_full_camera() {
+        // Without noise the corners are the full camera's projections, which differ from the
+        // pinhole part's by pixels under this lens: the distortion is not dropped.
+        let camera = full_camera();
         let truth = ObjectTruth {
-            image_id: 2,
+            image_id: 0,
             instance_id: 1,
-            category: Category::Sofa,
-            intrinsics: Intrinsics::centred(400.0, 320, 240),
+            category: Category::Table,
+            camera,
             pose: Pose::new(
-                nalgebra::Rotation3::from_euler_angles(0.1, 0.8, -0.05),
-                Vector3::new(-0.2, 0.1, 5.0),
+                nalgebra::Rotation3::from_euler_angles(0.3, -0.6, 0.1),
+                Vector3::new(0.3, -0.1, 4.0),
             ),
-            dims: Vector3::new(2.0, 0.9, 0.9),
-            gt_box: Box2::from([60.0, 80.0, 260.0, 170.0]),
+            dims: Vector3::new(1.6, 0.8, 0.9),
+            gt_box: Box2::from([40.0, 50.0, 280.0, 200.0]),
             model_points: &[],
         };
-        let preset = NoisePreset::resolve("pix3d").expect("preset");
-        let draws = NoiseDraws::draw(3, 2, 1, 28);
         let request = Stage1Request {
             lf: false,
             bb: true,
         };
-        let p = simulate_object(&truth, None, &preset, &draws, request);
-        // Under its own camera the replay is the prediction itself.
-        let same =
-            p.bb.replayed(&truth.intrinsics, &truth.pose, 1.0)
-                .expect("in front");
-        for (a, b) in same.points_2d.iter().zip(&p.bb.points_2d) {
-            assert!((a - b).norm() < 1e-9);
-        }
-        // Under a camera with twice the focal length at twice the distance the offsets stay.
-        let k2 = Intrinsics {
-            f_px: 800.0,
-            ..truth.intrinsics
+        let draws = NoiseDraws::draw(1, 0, 1, 28);
+        let p = simulate_object(&truth, None, &NoisePreset::noise_free(), &draws, request);
+        let ImageCamera::Full(model) = camera else {
+            panic!("a full camera")
         };
-        let pose2 = Pose::new(truth.pose.rotation, truth.pose.translation * 2.0);
-        let moved = p.bb.replayed(&k2, &pose2, 1.0).expect("in front");
-        for ((q, x), o) in moved
-            .points_2d
-            .iter()
-            .zip(&p.bb.true_points_3d)
-            .zip(&p.bb.offsets_2d)
-        {
-            let seen = k2.project(&pose2.transform(x)).expect("in front");
-            assert!((q - seen - o).norm() < 1e-9);
+        let pinhole = model.undistorted_intrinsics();
+        let mut largest_px: f64 = 0.0;
+        for (x, p2) in box_corners(&truth.dims).iter().zip(&p.bb.points_2d) {
+            let exact = model.project(&truth.pose.transform(x)).expect("projects");
+            assert!((exact - p2).norm() < 1e-12, "{exact} against {p2}");
+            let ideal = pinhole.project(&truth.pose.transform(x)).expect("in front");
+            largest_px = largest_px.max((ideal - p2).norm());
         }
+        assert!(
+            largest_px > 1.0,
+            "the lens moves corners by {largest_px} px"
+        );
     }
 
     #[test]
@@ -789,7 +923,7 @@ mod tests {
             image_id: 0,
             instance_id: 1,
             category: Category::Car,
-            intrinsics: Intrinsics::centred(500.0, 640, 480),
+            camera: ImageCamera::Pinhole(Intrinsics::centred(500.0, 640, 480)),
             pose: Pose::new(
                 nalgebra::Rotation3::from_euler_angles(0.2, 0.5, 0.1),
                 Vector3::new(0.1, 0.0, 6.0),
@@ -818,7 +952,7 @@ mod tests {
         let turned = Pose::new(truth.pose.rotation * half_turn, truth.pose.translation);
         for (x, p2) in p.bb.points_3d.iter().zip(&p.bb.points_2d) {
             let q = truth
-                .intrinsics
+                .camera
                 .project(&turned.transform(x))
                 .expect("in front");
             assert!((q - p2).norm() < 1e-9);
