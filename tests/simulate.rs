@@ -786,10 +786,12 @@ fn camera_datasets() -> &'static CameraDatasets {
     })
 }
 
-/// Stage 2 of every variant of `Method::ALL` x (f pred, f GT, f constant) on `dataset`.
-fn focal_variants() -> Vec<(String, usize, SolveSettings)> {
+/// Stage 2 variants for each method: the standard one from f pred, f GT and f constant, and
+/// from f pred with RANSAC, the Cauchy loss, f held, and no refinement (the EPnP pose).
+fn stage2_variants() -> Vec<(String, usize, SolveSettings)> {
     let mut variants = Vec::new();
     for m in Method::ALL {
+        let standard = SolveSettings::standard(m);
         for focal_init in [
             FocalInit::Predicted,
             FocalInit::GroundTruth,
@@ -797,9 +799,42 @@ fn focal_variants() -> Vec<(String, usize, SolveSettings)> {
         ] {
             let settings = SolveSettings {
                 focal_init,
-                ..SolveSettings::standard(m)
+                ..standard
             };
             variants.push((format!("{} {}", m.name(), focal_init.label()), 0, settings));
+        }
+        for (label, settings) in [
+            (
+                "RANSAC",
+                SolveSettings {
+                    ransac: true,
+                    ..standard
+                },
+            ),
+            (
+                "Cauchy",
+                SolveSettings {
+                    loss: synth::solver::Loss::cauchy(1.0),
+                    loss_name: "cauchy",
+                    ..standard
+                },
+            ),
+            (
+                "f held",
+                SolveSettings {
+                    refine_focal: false,
+                    ..standard
+                },
+            ),
+            (
+                "EPnP",
+                SolveSettings {
+                    refine: false,
+                    ..standard
+                },
+            ),
+        ] {
+            variants.push((format!("{} {label}", m.name()), 0, settings));
         }
     }
     variants
@@ -836,7 +871,7 @@ fn noise_free_simulation_is_exact_through_full_cameras() {
                 .all(|c| matches!(c, synth::simulate::stage1::ImageCamera::Full(_))),
             "{name}: every image has a full camera"
         );
-        let mut p = plan(vec![NoisePreset::noise_free()], focal_variants());
+        let mut p = plan(vec![NoisePreset::noise_free()], stage2_variants());
         p.keep_predictions_for_images = dataset.images.len();
         let result = run_plan(&dataset, &p).expect("runs");
         for v in &result.variants {
