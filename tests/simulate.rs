@@ -1032,6 +1032,32 @@ fn simulate_and_ablate_focal_run_on_full_cameras() {
         serde_json::from_str(&fs::read_to_string(out.join("report.json")).expect("report.json"))
             .expect("valid");
     assert_eq!(report["multi"]["groups"], 2);
+    // A camera whose lens folds over inside the image is refused with the image and reason.
+    let broken = dir.path().join("broken");
+    crate::util::copy_tree(&d.phone, &broken);
+    let annotations = broken.join("annotations.jsonl");
+    let mut lines: Vec<serde_json::Value> = fs::read_to_string(&annotations)
+        .expect("annotations")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json"))
+        .collect();
+    lines[1]["distortion"]["coefficients"][0] = serde_json::json!(-5.0);
+    let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
+    fs::write(&annotations, text).expect("write");
+    let output = synth(&[
+        "simulate",
+        broken.to_str().expect("utf-8"),
+        "--noise",
+        "none",
+    ]);
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    let image_id = &lines[1]["image_id"];
+    assert!(
+        stderr(&output).contains(&format!("image {image_id}: invalid camera"))
+            && stderr(&output).contains("folds over"),
+        "{}",
+        stderr(&output)
+    );
     for table in report["main"].as_array().expect("main tables") {
         let rows = table["table"]["rows"].as_array().expect("rows");
         let acc = rows.last().expect("mean")["summary"]["acc_p_01"]
