@@ -3,16 +3,16 @@
 //! refining each object alone.
 //!
 //! Objects of different images were seen by different cameras, so pooling them is not a valid
-//! multi-object image. Instead each group puts 2 to 4 annotated objects under one camera: the
-//! first member's camera (its lens distortion, aspect ratio and skew included); every other member keeps its rotation and the ray through its box
-//! centre and moves along it by `f_shared / f_own`, so that it keeps its apparent size and
-//! place in the image. Its Stage-1 prediction is replayed under that camera: the same predicted
-//! 3D points (LF) and predicted dimensions (BB), the 2D positions re-projected from the true
-//! surface points or corners plus the same pixel noise. The image's predicted focal length is
-//! the first member's. Occlusion between members is not simulated (nothing is rendered), and a
-//! member's ground-truth 2D box (for `d_bbox` and the IoU) is its visible box in its own image,
-//! which the move keeps to first order (same centre, same apparent size). Stage 2 sees the
-//! shared camera: [`solver::refine_multi`] for a square-pixel pinhole,
+//! multi-object image. Instead each group puts 2 to 4 annotated objects under one camera: the first
+//! member's camera (its lens distortion, aspect ratio and skew included); every other member keeps
+//! its rotation and the ray through its box centre and moves along it by `f_shared / f_own`, so
+//! that it keeps its apparent size and place in the image. Its Stage-1 prediction is replayed under
+//! that camera: the same predicted 3D points (LF) and predicted dimensions (BB), the 2D positions
+//! re-projected from the true surface points or corners plus the same pixel noise. The image's
+//! predicted focal length is the first member's. Occlusion between members is not simulated
+//! (nothing is rendered), and a member's ground-truth 2D box (for `d_bbox` and the IoU) is its
+//! visible box in its own image, which the move keeps to first order (same centre, same apparent
+//! size). Stage 2 sees the shared camera: [`solver::refine_multi`] for a square-pixel pinhole,
 //! [`refine_multi_with_camera`] (principal point, aspect, skew and distortion given) otherwise.
 
 use serde::Serialize;
