@@ -244,6 +244,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
             .collect(),
         library: None,
         backgrounds: None,
+        environments: None,
         webdataset: None,
     };
     std::fs::write(

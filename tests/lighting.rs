@@ -859,6 +859,143 @@ fn rig_runs_are_deterministic_across_thread_counts_and_change_only_the_rgb() {
     assert_ne!(pick(&without, "rgb/"), pick(&with, "rgb/"));
 }
 
+/// Turns the finished run in `out` into one interrupted after `done` samples: the later
+/// annotation lines cut, the manifest provisional.
+fn interrupt_after(out: &Path, done: usize) {
+    let annotations = std::fs::read_to_string(out.join("annotations.jsonl")).expect("read");
+    let kept: String = annotations
+        .lines()
+        .take(done)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(out.join("annotations.jsonl"), kept).expect("write");
+    let path = out.join("manifest.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
+    manifest["complete"] = false.into();
+    manifest["models"] = serde_json::Value::Array(Vec::new());
+    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
+}
+
+#[test]
+fn environment_map_runs_resume_from_the_recorded_or_a_moved_folder_and_refuse_changed_maps() {
+    // The manifest records the maps (relative paths, sizes, fingerprint). A resumed run
+    // reopens the recorded folder, or the one --environments names when the maps moved, and
+    // writes the uninterrupted run's samples; a folder whose maps changed is refused, naming
+    // the change, with exit code 2.
+    let dir = TempDir::new("lighting-resume");
+    let maps = dir.path().join("maps");
+    std::fs::create_dir_all(maps.join("outdoor")).expect("mkdir");
+    image::Rgb32FImage::from_fn(32, 16, |x, y| {
+        image::Rgb([0.2 + x as f32 * 0.1, 1.0, 0.1 + y as f32 * 0.2])
+    })
+    .save(maps.join("sky.hdr"))
+    .expect("write map");
+    image::Rgb32FImage::from_fn(16, 8, |x, _| image::Rgb([1.0, 0.5 + x as f32 * 0.05, 0.2]))
+        .save(maps.join("outdoor/dusk.hdr"))
+        .expect("write map");
+    let scene = write_scene(dir.path(), &format!("{BASE_SCENE}{RIG_LIGHTING}"));
+    let maps_arg = maps.to_str().expect("utf-8").to_owned();
+    let run = |name: &str| {
+        let out = dir.path().join(name);
+        let output = synth(&[
+            "generate",
+            "--scene",
+            &scene,
+            "--environments",
+            &maps_arg,
+            "--n",
+            "4",
+            "--size",
+            "96x72",
+            "--quiet",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ]);
+        assert!(output.status.success(), "{}", stderr(&output));
+        out
+    };
+    let full = run("full");
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(full.join("manifest.json")).expect("read"))
+            .expect("json");
+    let recorded = &manifest["environments"];
+    let files: Vec<&str> = recorded["files"]
+        .as_array()
+        .expect("files")
+        .iter()
+        .map(|f| f["path"].as_str().expect("path"))
+        .collect();
+    assert_eq!(files, ["outdoor/dusk.hdr", "sky.hdr"], "{recorded}");
+    assert_eq!(recorded["dir"].as_str(), Some(maps_arg.as_str()));
+    assert_eq!(recorded["fingerprint"].as_str().map(str::len), Some(16));
+    let reference = tree(&full);
+    let resume = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "generate",
+            "--quiet",
+            "--resume",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ];
+        args.extend_from_slice(extra);
+        synth(&args)
+    };
+
+    // From the recorded folder: the same bytes as the whole run.
+    let part = run("part");
+    interrupt_after(&part, 1);
+    let output = resume(&part, &[]);
+    assert!(output.status.success(), "resume: {}", stderr(&output));
+    assert!(tree(&part) == reference, "the resumed run differs");
+
+    // Moved: refused without --environments, naming the recorded folder; resumed with it.
+    let moved_part = run("moved-part");
+    interrupt_after(&moved_part, 2);
+    let moved = dir.path().join("moved");
+    std::fs::rename(&maps, &moved).expect("move the maps");
+    let output = resume(&moved_part, &[]);
+    assert!(
+        !output.status.success(),
+        "resume without the maps succeeded"
+    );
+    let err = stderr(&output);
+    assert!(
+        err.contains("pass --environments DIR if they moved") && err.contains(&maps_arg),
+        "{err}"
+    );
+    let moved_arg = moved.to_str().expect("utf-8");
+    let output = resume(&moved_part, &["--environments", moved_arg]);
+    assert!(
+        output.status.success(),
+        "resume from moved maps: {}",
+        stderr(&output)
+    );
+    let samples = |files: Vec<(String, Vec<u8>)>| -> Vec<(String, Vec<u8>)> {
+        files
+            .into_iter()
+            .filter(|(p, _)| p != "manifest.json")
+            .collect()
+    };
+    assert!(
+        samples(tree(&moved_part)) == samples(reference.clone()),
+        "the run resumed from moved maps differs"
+    );
+
+    // Changed: another map in the folder.
+    interrupt_after(&moved_part, 2);
+    image::Rgb32FImage::from_pixel(8, 4, image::Rgb([1.0, 1.0, 1.0]))
+        .save(moved.join("extra.hdr"))
+        .expect("write map");
+    let output = resume(&moved_part, &["--environments", moved_arg]);
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    let err = stderr(&output);
+    assert!(
+        err.contains("environment maps changed since the run began") && err.contains("extra.hdr"),
+        "{err}"
+    );
+}
+
 #[test]
 fn the_rig_is_recorded_per_sample_and_exported_as_punctual_lights() {
     // Three lights and the indoor environment: each annotation's randomisation record names

@@ -13,7 +13,7 @@ use crate::category::Category;
 use crate::cli::args::{OnBadModelArg, OutputFormatArg, ScaleFromArg, parse_size};
 use crate::dataset::exr::ExrCompression;
 use crate::dataset::files::check_new_dataset;
-use crate::dataset::manifest::{BackgroundsRecord, LibraryRecord, Manifest};
+use crate::dataset::manifest::{FileSetRecord, LibraryRecord, Manifest};
 use crate::dataset::webdataset::{DEFAULT_SHARD_SIZE, MAX_SHARD_SIZE, shard_count};
 use crate::dataset::{DatasetError, MANIFEST_FILE, read_manifest};
 use crate::generate::{
@@ -156,8 +156,9 @@ pub struct GenerateArgs {
     /// recursively): sets the scene's lighting.environment = "maps" and lighting.environments
     /// = DIR. Every map is decoded when the run starts (a corrupt one stops it, nothing
     /// written); each sample draws one and turns it about the up axis (docs/realism.md). A
-    /// resumed run reopens the folder its manifest names.
-    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    /// resumed run reopens the folder its manifest names, or DIR if the maps moved (they must
+    /// be the same files).
+    #[arg(long, value_name = "DIR")]
     pub environments: Option<PathBuf>,
 }
 
@@ -460,6 +461,16 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
         if spec.is_none() && args.models.is_some() {
             bail!("--resume --models: the run in --out draws procedural models, not a library");
         }
+        let mut config = config;
+        if let Some(dir) = &args.environments {
+            if config.scene.lighting().environment != crate::scene::LightEnvironment::Maps {
+                bail!("--resume --environments: the run in --out has no environment maps");
+            }
+            let dir = dir
+                .to_str()
+                .with_context(|| format!("--environments {}: not UTF-8", dir.display()))?;
+            config.scene = config.scene.with_environments(dir);
+        }
         return Ok(Plan {
             config,
             library: spec,
@@ -628,11 +639,7 @@ pub fn load_backgrounds(config: &mut GenerateConfig, dir: &Path) -> anyhow::Resu
 /// background photos.
 fn resume_config(
     args: &GenerateArgs,
-) -> anyhow::Result<(
-    GenerateConfig,
-    Option<LibraryRecord>,
-    Option<BackgroundsRecord>,
-)> {
+) -> anyhow::Result<(GenerateConfig, Option<LibraryRecord>, Option<FileSetRecord>)> {
     let Some(out_dir) = args.out.clone() else {
         bail!("--resume needs --out DIR, the dataset to continue");
     };
@@ -753,7 +760,16 @@ fn resume_differences(args: &GenerateArgs, manifest: &Manifest) -> anyhow::Resul
     let recorded_scene: SceneSpec =
         serde_json::from_value(manifest.scene.clone()).context("--resume: the manifest's scene")?;
     if let Some(path) = &args.scene {
-        let given = serde_json::to_value(resolve_scene(args)?)?;
+        let mut given = serde_json::to_value(resolve_scene(args)?)?;
+        // The maps' folder may move between runs; the check of their files compares them.
+        if args.environments.is_some()
+            && let (Some(then), Some(now)) = (
+                manifest.scene.pointer("/lighting/environments"),
+                given.pointer_mut("/lighting/environments"),
+            )
+        {
+            *now = then.clone();
+        }
         if let Some((key, then, now)) = first_difference("", &manifest.scene, &given) {
             differ(
                 "--scene",
@@ -964,7 +980,13 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
             load_backgrounds(&mut config, dir)?;
         }
     }
-    load_environments(&mut config)?;
+    if config.resume && args.environments.is_none() {
+        load_environments(&mut config).context(
+            "--resume: the run's environment maps (pass --environments DIR if they moved)",
+        )?;
+    } else {
+        load_environments(&mut config)?;
+    }
     if config.resume {
         check_not_dangling(&config.out_dir)?;
     } else {

@@ -170,23 +170,25 @@ pub struct SkippedModelRecord {
     pub error: String,
 }
 
-/// A run's background photos (`--backgrounds`): the directory, its image files and a
-/// fingerprint of their relative paths and sizes, so a resumed run or a shard can tell whether
-/// it sees the same photos.
+/// A folder of input files a run draws from (its background photos, `--backgrounds`; its
+/// environment maps, `--environments`): the folder, its files and a fingerprint of their
+/// relative paths and sizes, so a resumed run or a shard can tell whether it sees the same
+/// files.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct BackgroundsRecord {
-    /// The directory as it was given (`--backgrounds`).
+pub struct FileSetRecord {
+    /// The folder as it was given.
     pub dir: String,
-    /// The image files, sorted by relative path; a sample's photo index points into this list.
-    pub files: Vec<BackgroundFileRecord>,
+    /// The files, sorted by relative path; a sample's index into the folder points into this
+    /// list.
+    pub files: Vec<FileRecord>,
     /// Fingerprint of every file's relative path and size: 16 hex digits.
     pub fingerprint: String,
 }
 
-/// One image file of a [`BackgroundsRecord`].
+/// One file of a [`FileSetRecord`].
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct BackgroundFileRecord {
-    /// The file, relative to the backgrounds directory, with `/` separators.
+pub struct FileRecord {
+    /// The file, relative to the folder, with `/` separators.
     pub path: String,
     /// Its size in bytes.
     pub bytes: u64,
@@ -251,7 +253,11 @@ pub struct Manifest {
     pub library: Option<LibraryRecord>,
     /// The background photos the run drew from (`--backgrounds`); absent without them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub backgrounds: Option<BackgroundsRecord>,
+    pub backgrounds: Option<FileSetRecord>,
+    /// The environment maps the run drew from (`lighting.environment = "maps"`,
+    /// `--environments`); absent without them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environments: Option<FileSetRecord>,
     /// Where the samples are when they are not in the directory layout: the `.tar` shards of
     /// `synth generate --format webdataset`; absent for the directory layout.
     #[serde(default, skip_serializing_if = "Option::is_none")]

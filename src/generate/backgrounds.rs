@@ -14,7 +14,6 @@
 
 use std::collections::BTreeMap;
 use std::fmt;
-use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -22,8 +21,8 @@ use image::RgbImage;
 use image::imageops::FilterType;
 
 use super::effects::{crop_fractions, resample_crop};
-use super::fingerprint::Fingerprint;
-use crate::dataset::manifest::{BackgroundFileRecord, BackgroundsRecord};
+use super::file_set::{self, ListError};
+use crate::dataset::manifest::FileSetRecord;
 use crate::mesh::image_decode::{self, RGB8_BYTES_PER_PIXEL};
 use crate::scene::PhotoCrop;
 
@@ -118,7 +117,7 @@ struct PhotoCache {
 pub struct BackgroundPhotos {
     dir: PathBuf,
     files: Vec<PhotoFile>,
-    record: BackgroundsRecord,
+    record: FileSetRecord,
     cache_budget_bytes: u64,
     cache: Mutex<PhotoCache>,
 }
@@ -133,101 +132,14 @@ impl fmt::Debug for BackgroundPhotos {
     }
 }
 
-/// Whether a file name has one of [`BACKGROUND_EXTENSIONS`].
-fn is_image_name(name: &str) -> bool {
-    name.rsplit_once('.').is_some_and(|(_, ext)| {
-        BACKGROUND_EXTENSIONS
-            .iter()
-            .any(|e| e.eq_ignore_ascii_case(ext))
-    })
-}
-
-/// The image files under `dir`, recursively, as `(relative path with /, path)`, unsorted.
-fn list_images(
-    root: &Path,
-    dir: &Path,
-    depth: usize,
-    out: &mut Vec<(String, PathBuf)>,
-) -> Result<(), BackgroundError> {
-    if depth > MAX_BACKGROUND_DEPTH {
-        return Ok(());
-    }
-    let io = |path: &Path| {
-        let path = path.to_owned();
-        move |error| BackgroundError::Io { path, error }
-    };
-    for entry in fs::read_dir(dir).map_err(io(dir))? {
-        let entry = entry.map_err(io(dir))?;
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if name.starts_with('.') {
-            continue;
-        }
-        let path = entry.path();
-        let meta = fs::metadata(&path).map_err(io(&path))?;
-        if meta.is_dir() {
-            list_images(root, &path, depth + 1, out)?;
-        } else if meta.is_file() && is_image_name(&name) {
-            let relative = path
-                .strip_prefix(root)
-                .unwrap_or(&path)
-                .components()
-                .map(|c| c.as_os_str().to_string_lossy().into_owned())
-                .collect::<Vec<_>>()
-                .join("/");
-            out.push((relative, path));
+impl From<ListError> for BackgroundError {
+    fn from(error: ListError) -> Self {
+        match error {
+            ListError::Io { path, error } => Self::Io { path, error },
+            ListError::NotADirectory { path } => Self::NotADirectory { path },
+            ListError::Empty { dir } => Self::NoImages { dir },
         }
     }
-    Ok(())
-}
-
-/// Lists the photos of `dir` with their sizes, sorted by relative path.
-fn scan(dir: &Path) -> Result<Vec<(BackgroundFileRecord, PathBuf)>, BackgroundError> {
-    let meta = fs::metadata(dir).map_err(|error| BackgroundError::Io {
-        path: dir.to_owned(),
-        error,
-    })?;
-    if !meta.is_dir() {
-        return Err(BackgroundError::NotADirectory {
-            path: dir.to_owned(),
-        });
-    }
-    let mut found = Vec::new();
-    list_images(dir, dir, 0, &mut found)?;
-    found.sort();
-    if found.is_empty() {
-        return Err(BackgroundError::NoImages {
-            dir: dir.to_owned(),
-        });
-    }
-    found
-        .into_iter()
-        .map(|(relative, path)| {
-            let bytes = fs::metadata(&path)
-                .map_err(|error| BackgroundError::Io {
-                    path: path.clone(),
-                    error,
-                })?
-                .len();
-            Ok((
-                BackgroundFileRecord {
-                    path: relative,
-                    bytes,
-                },
-                path,
-            ))
-        })
-        .collect()
-}
-
-/// The fingerprint of a file list: every relative path and size, in order.
-fn fingerprint(files: &[BackgroundFileRecord]) -> String {
-    let mut h = Fingerprint::new();
-    h.word(files.len() as u64);
-    for f in files {
-        h.bytes(f.path.as_bytes());
-        h.word(f.bytes);
-    }
-    h.hex()
 }
 
 /// The largest decoded background photo, bytes (1 GiB: about 350 megapixels of RGB8, or the
@@ -256,7 +168,7 @@ impl BackgroundPhotos {
     /// Lists the photos under `dir` and reads every file's header; `cache_budget_bytes` bounds
     /// the decoded photos kept between samples.
     pub fn open(dir: &Path, cache_budget_bytes: u64) -> Result<Self, BackgroundError> {
-        let scanned = scan(dir)?;
+        let scanned = file_set::list(dir, &BACKGROUND_EXTENSIONS, MAX_BACKGROUND_DEPTH)?;
         let mut files = Vec::with_capacity(scanned.len());
         let mut records = Vec::with_capacity(scanned.len());
         for (record, path) in scanned {
@@ -271,11 +183,7 @@ impl BackgroundPhotos {
         }
         Ok(Self {
             dir: dir.to_owned(),
-            record: BackgroundsRecord {
-                dir: dir.display().to_string(),
-                fingerprint: fingerprint(&records),
-                files: records,
-            },
+            record: file_set::record(dir, records),
             files,
             cache_budget_bytes,
             cache: Mutex::new(PhotoCache::default()),
@@ -283,7 +191,7 @@ impl BackgroundPhotos {
     }
 
     /// What the manifest records.
-    pub fn record(&self) -> &BackgroundsRecord {
+    pub fn record(&self) -> &FileSetRecord {
         &self.record
     }
 
@@ -304,41 +212,14 @@ impl BackgroundPhotos {
 
     /// Checks that these are the photos `recorded` describes (a resumed run): the same
     /// relative paths and sizes.
-    pub fn check_matches(&self, recorded: &BackgroundsRecord) -> Result<(), BackgroundError> {
-        if self.record.fingerprint == recorded.fingerprint {
-            return Ok(());
+    pub fn check_matches(&self, recorded: &FileSetRecord) -> Result<(), BackgroundError> {
+        match file_set::difference(&self.record, recorded) {
+            None => Ok(()),
+            Some(detail) => Err(BackgroundError::Changed {
+                dir: self.dir.clone(),
+                detail,
+            }),
         }
-        let changed = |detail: String| BackgroundError::Changed {
-            dir: self.dir.clone(),
-            detail,
-        };
-        let now: BTreeMap<&str, u64> = self
-            .record
-            .files
-            .iter()
-            .map(|f| (f.path.as_str(), f.bytes))
-            .collect();
-        let then: BTreeMap<&str, u64> = recorded
-            .files
-            .iter()
-            .map(|f| (f.path.as_str(), f.bytes))
-            .collect();
-        if let Some(gone) = then.keys().find(|p| !now.contains_key(*p)) {
-            return Err(changed(format!("{gone} is gone")));
-        }
-        if let Some(new) = now.keys().find(|p| !then.contains_key(*p)) {
-            return Err(changed(format!("{new} is new")));
-        }
-        if let Some((path, bytes)) = now.iter().find(|(p, b)| then[*p] != **b) {
-            return Err(changed(format!(
-                "{path} has {bytes} bytes now, {} then",
-                then[path]
-            )));
-        }
-        Err(changed(format!(
-            "fingerprint {} then, {} now",
-            recorded.fingerprint, self.record.fingerprint
-        )))
     }
 
     /// The background of a sample: `crop` of its photo resampled to `width x height`;
@@ -502,14 +383,21 @@ fn box_reduce(image: &RgbImage, factor: u32) -> RgbImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::fs;
 
     #[test]
     fn image_names_by_extension_ignoring_case() {
         for name in ["a.png", "b.JPG", "c.jpeg", "d.Bmp", "e.tga", "x.y.PNG"] {
-            assert!(is_image_name(name), "{name}");
+            assert!(
+                file_set::has_extension(name, &BACKGROUND_EXTENSIONS),
+                "{name}"
+            );
         }
         for name in ["png", "a.gif", "a.png.txt", "notes"] {
-            assert!(!is_image_name(name), "{name}");
+            assert!(
+                !file_set::has_extension(name, &BACKGROUND_EXTENSIONS),
+                "{name}"
+            );
         }
     }
 
@@ -549,19 +437,5 @@ mod tests {
         assert_eq!(reduced.get_pixel(0, 0).0, [6, 7, 255]);
         // The last column and row hold partial blocks: x = 4, y = 2 alone.
         assert_eq!(reduced.get_pixel(2, 1).0, [42, 7, 255]);
-    }
-
-    #[test]
-    fn fingerprint_sees_paths_and_sizes() {
-        let files = |path: &str, bytes: u64| {
-            vec![BackgroundFileRecord {
-                path: path.into(),
-                bytes,
-            }]
-        };
-        let base = fingerprint(&files("a/b.png", 10));
-        assert_eq!(base, fingerprint(&files("a/b.png", 10)));
-        assert_ne!(base, fingerprint(&files("a/c.png", 10)));
-        assert_ne!(base, fingerprint(&files("a/b.png", 11)));
     }
 }

@@ -12,10 +12,11 @@
 //! do not depend on the cache.
 
 use std::collections::BTreeMap;
-use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
+use super::file_set::{self, ListError};
+use crate::dataset::manifest::FileSetRecord;
 use crate::render::ibl::{EnvironmentMap, Prefiltered, prefilter};
 
 /// File extensions (lower case) taken as environment maps.
@@ -48,6 +49,18 @@ pub enum EnvironmentError {
     NoMaps {
         /// The folder.
         dir: PathBuf,
+    },
+    /// The maps are not the ones a run began with.
+    #[error(
+        "{}: the environment maps changed since the run began: {detail}; restore them, or \
+         start a new run",
+        dir.display()
+    )]
+    Changed {
+        /// The folder.
+        dir: PathBuf,
+        /// What differs.
+        detail: String,
     },
     /// A file cannot be decoded as an environment map.
     #[error("{}: not a readable environment map: {detail}", path.display())]
@@ -92,11 +105,23 @@ pub fn read_environment_map(path: &Path) -> Result<EnvironmentMap, EnvironmentEr
     EnvironmentMap::new(width, height, texels).map_err(|e| decode(e.to_string()))
 }
 
+impl From<ListError> for EnvironmentError {
+    fn from(error: ListError) -> Self {
+        match error {
+            ListError::Io { path, error } => Self::Io { path, error },
+            ListError::NotADirectory { path } => Self::NotADirectory { path },
+            ListError::Empty { dir } => Self::NoMaps { dir },
+        }
+    }
+}
+
 /// The maps of a run.
 pub struct EnvironmentMaps {
     dir: PathBuf,
-    /// Relative path and full path, sorted by relative path.
-    files: Vec<(String, PathBuf)>,
+    /// The full path of each map, in the order of `record.files`.
+    files: Vec<PathBuf>,
+    /// What the manifest records of the folder.
+    record: FileSetRecord,
     capacity: usize,
     specular: bool,
     cache: Mutex<MapCache>,
@@ -122,26 +147,14 @@ impl EnvironmentMaps {
     /// Lists, decodes and prefilters the maps under `dir`, keeping at most `capacity`
     /// prefiltered (at least one); `specular` also builds each map's specular chain.
     pub fn open(dir: &Path, capacity: usize, specular: bool) -> Result<Self, EnvironmentError> {
-        let meta = fs::metadata(dir).map_err(|error| EnvironmentError::Io {
-            path: dir.to_owned(),
-            error,
-        })?;
-        if !meta.is_dir() {
-            return Err(EnvironmentError::NotADirectory {
-                path: dir.to_owned(),
-            });
-        }
-        let mut files = Vec::new();
-        list(dir, dir, 0, &mut files)?;
-        files.sort();
-        if files.is_empty() {
-            return Err(EnvironmentError::NoMaps {
-                dir: dir.to_owned(),
-            });
-        }
+        let (records, files): (Vec<_>, Vec<_>) =
+            file_set::list(dir, &ENVIRONMENT_EXTENSIONS, MAX_ENVIRONMENT_DEPTH)?
+                .into_iter()
+                .unzip();
         let maps = Self {
             dir: dir.to_owned(),
             files,
+            record: file_set::record(dir, records),
             capacity: capacity.max(1),
             specular,
             cache: Mutex::new(MapCache::default()),
@@ -169,7 +182,24 @@ impl EnvironmentMaps {
 
     /// The relative path of map `index`.
     pub fn relative_path(&self, index: usize) -> Option<&str> {
-        self.files.get(index).map(|(relative, _)| relative.as_str())
+        self.record.files.get(index).map(|f| f.path.as_str())
+    }
+
+    /// What the manifest records.
+    pub fn record(&self) -> &FileSetRecord {
+        &self.record
+    }
+
+    /// Checks that these are the maps `recorded` describes (a resumed run or another shard):
+    /// the same relative paths and sizes.
+    pub fn check_matches(&self, recorded: &FileSetRecord) -> Result<(), EnvironmentError> {
+        match file_set::difference(&self.record, recorded) {
+            None => Ok(()),
+            Some(detail) => Err(EnvironmentError::Changed {
+                dir: self.dir.clone(),
+                detail,
+            }),
+        }
     }
 
     /// Map `index`, prefiltered (from the cache, or decoded again).
@@ -184,7 +214,7 @@ impl EnvironmentMaps {
                 return Ok(Arc::clone(map));
             }
         }
-        let map = read_environment_map(&self.files[index].1)?;
+        let map = read_environment_map(&self.files[index])?;
         let prefiltered = Arc::new(prefilter(&map, self.specular));
         let mut cache = self.cache.lock().unwrap_or_else(|e| e.into_inner());
         cache.tick += 1;
@@ -216,44 +246,4 @@ impl EnvironmentMaps {
             .entries
             .len()
     }
-}
-
-/// Appends the maps under `dir` (relative to `root`) to `out`.
-fn list(
-    root: &Path,
-    dir: &Path,
-    depth: usize,
-    out: &mut Vec<(String, PathBuf)>,
-) -> Result<(), EnvironmentError> {
-    let io = |error| EnvironmentError::Io {
-        path: dir.to_owned(),
-        error,
-    };
-    for entry in fs::read_dir(dir).map_err(io)? {
-        let entry = entry.map_err(io)?;
-        let path = entry.path();
-        let name = entry.file_name();
-        if name.to_string_lossy().starts_with('.') {
-            continue;
-        }
-        if path.is_dir() {
-            if depth < MAX_ENVIRONMENT_DEPTH {
-                list(root, &path, depth + 1, out)?;
-            }
-            continue;
-        }
-        let is_map = path
-            .extension()
-            .and_then(|e| e.to_str())
-            .is_some_and(|e| ENVIRONMENT_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()));
-        if is_map {
-            let relative = path
-                .strip_prefix(root)
-                .unwrap_or(&path)
-                .to_string_lossy()
-                .replace('\\', "/");
-            out.push((relative, path));
-        }
-    }
-    Ok(())
 }

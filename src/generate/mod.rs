@@ -13,6 +13,7 @@ mod backgrounds;
 pub mod distractors;
 pub mod effects;
 mod environments;
+mod file_set;
 mod fingerprint;
 mod model_cache;
 mod model_library;
@@ -681,6 +682,7 @@ fn manifest_of(
         models,
         library: config.models.record(),
         backgrounds: config.backgrounds.as_ref().map(|b| b.record().clone()),
+        environments: config.environments.as_ref().map(|e| e.record().clone()),
         webdataset: match config.format {
             OutputFormat::Directory => None,
             OutputFormat::Webdataset { shard_size } => Some(WebdatasetInfo { shard_size, shards }),

@@ -1,6 +1,6 @@
-//! Continuing an interrupted run: check that the run's models and background photos are the
-//! ones its manifest records, find the samples that are done, cut a torn annotation line,
-//! re-verify the last samples' files and clear temporary files.
+//! Continuing an interrupted run: check that the run's models, background photos and
+//! environment maps are the ones its manifest records, find the samples that are done, cut a
+//! torn annotation line, re-verify the last samples' files and clear temporary files.
 //!
 //! Invariant that makes this sound: a sample's files are renamed into place before its
 //! annotation line is appended, and lines are appended in index order. So every complete line
@@ -39,7 +39,7 @@ fn io_error(path: &Path) -> impl Fn(std::io::Error) -> DatasetError + '_ {
 }
 
 /// Refuses to resume a dataset begun with another model source or library, or other
-/// background photos.
+/// background photos or environment maps.
 pub(super) fn check_sources(config: &GenerateConfig) -> Result<(), GenerateError> {
     let path = config.out_dir.join(MANIFEST_FILE);
     let manifest = read_manifest(&config.out_dir).map_err(|e| match e {
@@ -66,6 +66,22 @@ pub(super) fn check_sources(config: &GenerateConfig) -> Result<(), GenerateError
             let dir = &photos.record().dir;
             return Err(mismatch(format!(
                 "the run has no background photos, not those in {dir}"
+            )));
+        }
+    }
+    match (&manifest.environments, &config.environments) {
+        (None, None) => {}
+        (Some(recorded), Some(maps)) => maps.check_matches(recorded)?,
+        (Some(recorded), None) => {
+            let dir = &recorded.dir;
+            return Err(mismatch(format!(
+                "the run draws environment maps from {dir}, and none are given"
+            )));
+        }
+        (None, Some(maps)) => {
+            let dir = &maps.record().dir;
+            return Err(mismatch(format!(
+                "the run has no environment maps, not those in {dir}"
             )));
         }
     }
