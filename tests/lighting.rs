@@ -1,7 +1,9 @@
 //! The light rig (`[lighting]`'s environment, punctual lights, soft shadows, ambient
-//! occlusion): the white furnace (Lambert and a rough PBR dielectric), environment maps read from `.hdr` and `.exr`, spherical-
-//! harmonic irradiance against its analytic value, two lights' shadows on a floor, ambient
-//! occlusion in a corner and on an open floor, a corrupt map stopping the run, determinism.
+//! occlusion): the white furnace (Lambert and a rough PBR dielectric), environment maps read
+//! from `.hdr` and `.exr`, spherical-harmonic irradiance against its analytic value, two
+//! lights' shadows on a floor (Lambert and PBR), ambient occlusion in a corner and on an open
+//! floor (Lambert and PBR), a corrupt map stopping the run, determinism, and resuming a run of
+//! environment maps.
 
 use std::path::Path;
 
@@ -590,17 +592,140 @@ fn two_lights_shadows_darken_the_floor_by_the_expected_ratio() {
 }
 
 #[test]
+fn a_shadow_under_pbr_shading_removes_exactly_the_blocked_light() {
+    // The box on the white floor of the test above, shaded by the metallic-roughness BRDF
+    // (whose specular highlight varies across the floor, so no single value is expected).
+    // Light adds linearly: a floor pixel inside the first light's geometric shadow, outside
+    // the second's, must show what the second light and the environment alone give it; a
+    // pixel outside both shadows what both lights give it. Each is compared with a render
+    // without shadows of just those lights, within one 8-bit step; pixels within 6 cm of a
+    // shadow edge (the filter's reach) are left out.
+    let half = 0.3f32;
+    let floor_y = -half;
+    let object = cuboid([0.0, 0.0, 0.0], [half; 3], [0.5; 3]);
+    let floor = floor_and_wall(4.0, floor_y, None);
+    let (intrinsics, pose) = floor_camera(40.0, 3.5);
+    let towards = |azimuth_deg: f64, elevation_deg: f64| {
+        synth::scene::view_direction(azimuth_deg.to_radians(), elevation_deg.to_radians())
+    };
+    let (l1, l2) = (towards(210.0, 50.0), towards(120.0, 40.0));
+    let light = |l: Vector3<f64>, radiance: f32| PunctualLight {
+        direction_in_camera: (pose.rotation * l).map(|c| c as f32).into(),
+        radiance: [radiance; 3],
+    };
+    let both = [light(l1, 0.45), light(l2, 0.3)];
+    let second = [light(l2, 0.3)];
+    let environment = prefilter(&EnvironmentMap::uniform([0.2; 3]), true);
+    let render = |lights: &[PunctualLight], shadows: bool| {
+        render_rig(
+            &object,
+            Some(&floor),
+            intrinsics,
+            pose,
+            &uniform_rig(&environment, lights),
+            shadows,
+            Shading::Pbr,
+        )
+    };
+    let shadowed_frame = render(&both, true);
+    let unshadowed_both = render(&both, false);
+    let unshadowed_second = render(&second, false);
+
+    let margin = 0.06;
+    let (lo, hi) = (
+        Vector3::repeat(-f64::from(half)),
+        Vector3::repeat(f64::from(half)),
+    );
+    let shrunk = (lo + Vector3::repeat(margin), hi - Vector3::repeat(margin));
+    let grown = (lo - Vector3::repeat(margin), hi + Vector3::repeat(margin));
+    let linear = |frame: &RenderedFrame, i: usize| srgb_to_linear(frame.color_srgb[4 * i]);
+    let (mut shadowed, mut open) = (Vec::new(), Vec::new());
+    for row in 0..intrinsics.height {
+        for col in 0..intrinsics.width {
+            let i = (row * intrinsics.width + col) as usize;
+            if shadowed_frame.instance_ids[i] != 0 {
+                continue;
+            }
+            let Some(p) = floor_point(&intrinsics, &pose, col, row, f64::from(floor_y)) else {
+                continue;
+            };
+            if p.x.abs() > 3.5 || p.z.abs() > 3.5 {
+                continue;
+            }
+            let misses = |l: Vector3<f64>| !ray_meets_box(p, l, grown.0, grown.1);
+            if ray_meets_box(p, l1, shrunk.0, shrunk.1) && misses(l2) {
+                shadowed.push((
+                    linear(&shadowed_frame, i),
+                    linear(&unshadowed_second, i),
+                    linear(&unshadowed_both, i),
+                ));
+            } else if misses(l1) && misses(l2) {
+                open.push((linear(&shadowed_frame, i), linear(&unshadowed_both, i)));
+            }
+        }
+    }
+    assert!(
+        shadowed.len() > 30 && open.len() > 300,
+        "{} shadowed, {} open",
+        shadowed.len(),
+        open.len()
+    );
+    let step = |want: f64| SRGB_STEP_RELATIVE * want.max(0.05);
+    for &(got, want, lit) in &shadowed {
+        assert!(
+            (got - want).abs() <= step(want),
+            "shadowed floor pixel {got} against {want} (lit {lit})"
+        );
+    }
+    for &(got, want) in &open {
+        assert!(
+            (got - want).abs() <= step(want),
+            "open floor pixel {got} against {want}"
+        );
+    }
+    // The blocked light matters there: without the shadow those pixels are brighter.
+    let mean = |v: &mut dyn Iterator<Item = f64>| {
+        let (sum, count) = v.fold((0.0, 0usize), |(s, c), x| (s + x, c + 1));
+        sum / count as f64
+    };
+    let in_shadow = mean(&mut shadowed.iter().map(|s| s.0));
+    let unblocked = mean(&mut shadowed.iter().map(|s| s.2));
+    eprintln!(
+        "pbr shadow: {} shadowed and {} open floor pixels; shadowed mean {in_shadow:.4}, \
+         {unblocked:.4} without the shadow",
+        shadowed.len(),
+        open.len()
+    );
+    assert!(
+        in_shadow < 0.8 * unblocked,
+        "{in_shadow} in the shadow against {unblocked} without it"
+    );
+}
+
+#[test]
 fn ambient_occlusion_darkens_a_corner_and_leaves_an_open_floor() {
-    // A white floor meeting a white wall, a small box on the floor away from both, a uniform
-    // environment of 0.5. With ambient occlusion the floor within 8 cm of the wall is darker
-    // by at least 10 %; the floor farther than the radius from the wall and the box keeps
-    // 0.5 within 2 %.
+    ambient_occlusion_in_a_corner(Shading::Lambert);
+}
+
+#[test]
+fn ambient_occlusion_darkens_a_corner_and_leaves_an_open_floor_under_pbr_shading() {
+    // The white dielectric floor of the metallic-roughness BRDF reflects a uniform
+    // environment as a white Lambertian does (the split sum's diffuse and specular shares add
+    // to one), so the same bounds hold.
+    ambient_occlusion_in_a_corner(Shading::Pbr);
+}
+
+/// A white floor meeting a white wall, a small box on the floor away from both, a uniform
+/// environment of 0.5, shaded by `shading`. With ambient occlusion the floor within 8 cm of
+/// the wall is darker by at least 10 %; the floor farther than the radius from the wall and the
+/// box keeps 0.5 within 2 %.
+fn ambient_occlusion_in_a_corner(shading: Shading) {
     let floor_y = -0.1f32;
     let wall_z = -1.0f32;
     let object = cuboid([0.8, 0.0, 0.8], [0.1; 3], [0.5; 3]);
     let context = floor_and_wall(3.0, floor_y, Some(wall_z));
     let (intrinsics, pose) = floor_camera(35.0, 3.2);
-    let environment = prefilter(&EnvironmentMap::uniform([0.5; 3]), false);
+    let environment = prefilter(&EnvironmentMap::uniform([0.5; 3]), shading == Shading::Pbr);
     let radius_m = 0.4;
     let mut rig = uniform_rig(&environment, &[]);
     rig.ambient_occlusion = Some(AmbientOcclusion {
@@ -614,7 +739,7 @@ fn ambient_occlusion_darkens_a_corner_and_leaves_an_open_floor() {
         pose,
         &rig,
         false,
-        Shading::Lambert,
+        shading,
     );
     let (mut corner, mut open) = (Vec::new(), Vec::new());
     for row in 0..intrinsics.height {
@@ -647,10 +772,18 @@ fn ambient_occlusion_darkens_a_corner_and_leaves_an_open_floor() {
         open.len()
     );
     for &value in &open {
-        assert!((value - 0.5).abs() <= 0.02 * 0.5, "open floor {value}");
+        assert!(
+            (value - 0.5).abs() <= 0.02 * 0.5,
+            "{shading:?}: open floor {value}"
+        );
     }
     let mean = corner.iter().sum::<f64>() / corner.len() as f64;
-    assert!(mean < 0.9 * 0.5, "corner mean {mean}");
+    eprintln!(
+        "ambient occlusion ({shading:?}): {} corner pixels, mean {mean:.4}; {} open, against 0.5",
+        corner.len(),
+        open.len()
+    );
+    assert!(mean < 0.9 * 0.5, "{shading:?}: corner mean {mean}");
 }
 
 fn write_scene(dir: &Path, text: &str) -> String {
