@@ -15,6 +15,7 @@ use std::path::Path;
 
 use super::{DATASET_DIRS, GenerateConfig, GenerateError};
 use crate::dataset::files::TEMP_SUFFIX;
+use crate::dataset::manifest::FileSetRecord;
 use crate::dataset::{
     ANNOTATIONS_FILE, DatasetError, ImageAnnotation, MANIFEST_FILE, read_manifest,
     read_sample_files,
@@ -53,37 +54,23 @@ pub(super) fn check_sources(config: &GenerateConfig) -> Result<(), GenerateError
         path: path.clone(),
         detail,
     };
-    match (&manifest.backgrounds, &config.backgrounds) {
-        (None, None) => {}
-        (Some(recorded), Some(photos)) => photos.check_matches(recorded)?,
-        (Some(recorded), None) => {
-            let dir = &recorded.dir;
-            return Err(mismatch(format!(
-                "the run draws background photos from {dir}, and none are given"
-            )));
-        }
-        (None, Some(photos)) => {
-            let dir = &photos.record().dir;
-            return Err(mismatch(format!(
-                "the run has no background photos, not those in {dir}"
-            )));
-        }
+    check_presence(
+        "background photos",
+        manifest.backgrounds.as_ref(),
+        config.backgrounds.as_ref().map(|b| b.record()),
+        &mismatch,
+    )?;
+    if let (Some(recorded), Some(photos)) = (&manifest.backgrounds, &config.backgrounds) {
+        photos.check_matches(recorded)?;
     }
-    match (&manifest.environments, &config.environments) {
-        (None, None) => {}
-        (Some(recorded), Some(maps)) => maps.check_matches(recorded)?,
-        (Some(recorded), None) => {
-            let dir = &recorded.dir;
-            return Err(mismatch(format!(
-                "the run draws environment maps from {dir}, and none are given"
-            )));
-        }
-        (None, Some(maps)) => {
-            let dir = &maps.record().dir;
-            return Err(mismatch(format!(
-                "the run has no environment maps, not those in {dir}"
-            )));
-        }
+    check_presence(
+        "environment maps",
+        manifest.environments.as_ref(),
+        config.environments.as_ref().map(|e| e.record()),
+        &mismatch,
+    )?;
+    if let (Some(recorded), Some(maps)) = (&manifest.environments, &config.environments) {
+        maps.check_matches(recorded)?;
     }
     match (&manifest.library, config.models.library()) {
         (None, None) => {}
@@ -109,6 +96,27 @@ pub(super) fn check_sources(config: &GenerateConfig) -> Result<(), GenerateError
         )));
     }
     Ok(())
+}
+
+/// Refuses a folder of inputs (`what`, as the messages name it) that the run drew from and is
+/// not given now, or the other way round.
+fn check_presence(
+    what: &str,
+    recorded: Option<&FileSetRecord>,
+    given: Option<&FileSetRecord>,
+    mismatch: &dyn Fn(String) -> GenerateError,
+) -> Result<(), GenerateError> {
+    match (recorded, given) {
+        (Some(recorded), None) => Err(mismatch(format!(
+            "the run draws {what} from {}, and none are given",
+            recorded.dir
+        ))),
+        (None, Some(given)) => Err(mismatch(format!(
+            "the run has no {what}, not those in {}",
+            given.dir
+        ))),
+        _ => Ok(()),
+    }
 }
 
 /// Whether every file of a sample exists, decodes and has the annotated size.

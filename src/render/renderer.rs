@@ -2150,7 +2150,8 @@ impl Renderer {
                 depth.create_view(&Default::default()),
             )
         });
-        if self.options.shadows && with_color {
+        // The frame light's shadow map; a rig frame shades through its own lights' maps alone.
+        if self.options.shadows && with_color && !self.rig_frame.active {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("shadow pass"),
                 color_attachments: &[],
