@@ -255,6 +255,88 @@ fn camera_presets_generate_exact_samples_that_synth_check_passes() {
             "{preset}: {}",
             crate::util::stderr(&output)
         );
+        eval_scores_through_the_full_camera(preset, &out, distortion.is_some());
+    }
+}
+
+/// `synth eval` of the true poses with the image's own camera scores zero e_P: the ground
+/// truth is projected through the same full camera. The same poses stated with the lens left
+/// out score above zero.
+fn eval_scores_through_the_full_camera(preset: &str, root: &std::path::Path, lens: bool) {
+    let lines = std::fs::read_to_string(root.join("annotations.jsonl")).expect("annotations");
+    let predictions = |with_lens: bool| -> String {
+        lines
+            .lines()
+            .map(|line| {
+                let a: serde_json::Value = serde_json::from_str(line).expect("json");
+                let k = &a["K"];
+                let objects: Vec<serde_json::Value> = a["objects"]
+                    .as_array()
+                    .expect("objects")
+                    .iter()
+                    .map(|o| {
+                        serde_json::json!({
+                            "instance_id": o["instance_id"],
+                            "bbox": o["bbox_amodal"],
+                            "pose": {"R": o["R"], "t": o["t"]},
+                        })
+                    })
+                    .collect();
+                let mut p = serde_json::json!({
+                    "image_id": a["image_id"],
+                    "width": a["width"],
+                    "height": a["height"],
+                    "f_px": k[0][0],
+                    "fy": k[1][1],
+                    "skew": k[0][1],
+                    "cx": k[0][2],
+                    "cy": k[1][2],
+                    "objects": objects,
+                });
+                if with_lens && !a["distortion"].is_null() {
+                    p["distortion"] = a["distortion"].clone();
+                }
+                p.to_string() + "\n"
+            })
+            .collect()
+    };
+    let med_err_p = |with_lens: bool| -> f64 {
+        let pred = root.join(format!("pred-{with_lens}.jsonl"));
+        std::fs::write(&pred, predictions(with_lens)).expect("write predictions");
+        let json = root.join(format!("eval-{with_lens}.json"));
+        let output = crate::util::synth(&[
+            "eval",
+            "--gt",
+            root.to_str().expect("utf-8"),
+            "--pred",
+            pred.to_str().expect("utf-8"),
+            "--json",
+            json.to_str().expect("utf-8"),
+        ]);
+        assert!(
+            output.status.success(),
+            "{preset}: eval: {}",
+            crate::util::stderr(&output)
+        );
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("parse");
+        let rows = report["table"]["rows"].as_array().expect("rows");
+        let mean = rows.last().expect("the mean row");
+        mean["summary"]["med_err_p"].as_f64().expect("med_err_p")
+    };
+    let exact = med_err_p(true);
+    eprintln!("{preset}: eval of the true poses, MedErr_P {exact:.2e}");
+    assert!(
+        exact < 1e-9,
+        "{preset}: MedErr_P {exact} for the true poses"
+    );
+    if lens {
+        let without = med_err_p(false);
+        eprintln!("{preset}: the same poses without the lens, MedErr_P {without:.2e}");
+        assert!(
+            without > 1e-4,
+            "{preset}: leaving the lens out scores {without}"
+        );
     }
 }
 

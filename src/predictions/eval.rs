@@ -116,15 +116,23 @@ impl Evaluation {
 }
 
 /// The ground-truth projection parameters and 2D box of an object.
-fn ground_truth(image: &ImageAnnotation, object: &ObjectAnnotation) -> (CameraProjection, Box2) {
+/// The ground truth of one object: its pose through the image's full camera (aspect ratio,
+/// skew and lens distortion as annotated), and its box.
+fn ground_truth(
+    image: &ImageAnnotation,
+    object: &ObjectAnnotation,
+) -> Result<(CameraProjection, Box2), String> {
+    let camera = image
+        .camera()
+        .map_err(|e| format!("the ground truth's camera: {e}"))?;
     let projection = CameraProjection {
         pose: object.pose(),
-        camera: CameraModel::ideal(&image.intrinsics()),
+        camera,
     };
-    (
+    Ok((
         projection,
         object.bbox_visible.unwrap_or(object.bbox_amodal),
-    )
+    ))
 }
 
 /// Why an object without a pose has none.
@@ -178,7 +186,7 @@ fn score_object(
         camera = CameraModel::new(params).map_err(|e| format!("object camera: {e}"))?;
     }
     let pred_box = object.checked_bbox().map_err(|e| e.to_string())?;
-    let (gt, gt_box) = ground_truth(gt_image, gt_object);
+    let (gt, gt_box) = ground_truth(gt_image, gt_object)?;
     let pred = CameraProjection { pose, camera };
     object_errors_with_cameras(
         models.points(gt_image.image_id, gt_object),
