@@ -206,6 +206,7 @@ impl Distortion {
     }
 
     /// The distorted point and the Jacobian `d distorted / d undistorted` (2 x 2).
+    #[inline]
     pub fn distort_with_jacobian(&self, point: Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
         let (x, y) = (point.x, point.y);
         match *self {
@@ -218,14 +219,18 @@ impl Distortion {
                 k3,
                 rational,
             } => {
-                let [k4, k5, k6] = rational.unwrap_or([0.0; 3]);
                 let s = x * x + y * y;
                 let n = 1.0 + s * (k1 + s * (k2 + s * k3));
                 let dn = k1 + s * (2.0 * k2 + s * 3.0 * k3);
-                let d = 1.0 + s * (k4 + s * (k5 + s * k6));
-                let dd = k4 + s * (2.0 * k5 + s * 3.0 * k6);
-                let c = n / d;
-                let dc = (dn * d - n * dd) / (d * d);
+                // Without the rational terms `d = 1` and `dd = 0`: the same values, no division.
+                let (c, dc) = match rational {
+                    None => (n, dn),
+                    Some([k4, k5, k6]) => {
+                        let d = 1.0 + s * (k4 + s * (k5 + s * k6));
+                        let dd = k4 + s * (2.0 * k5 + s * 3.0 * k6);
+                        (n / d, (dn * d - n * dd) / (d * d))
+                    }
+                };
                 let distorted = Vector2::new(
                     x * c + 2.0 * p1 * x * y + p2 * (s + 2.0 * x * x),
                     y * c + p1 * (s + 2.0 * y * y) + 2.0 * p2 * x * y,

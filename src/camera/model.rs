@@ -266,6 +266,15 @@ impl CameraModel {
         }
     }
 
+    /// This camera with other parameters, not validated: the valid range stays this camera's.
+    /// For the intermediate states of a refinement, whose end [`Self::new`] validates.
+    pub(crate) fn with_params_unvalidated(&self, params: CameraParams) -> Self {
+        Self {
+            params,
+            range: self.range,
+        }
+    }
+
     /// `K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]`.
     pub fn k(&self) -> Matrix3<f64> {
         let CameraParams {

@@ -263,9 +263,17 @@ pub fn solve_image(
                     solver_report.iterations =
                         Some(solver_report.iterations.unwrap_or_default() + r.iterations);
                     solver_report.final_cost = Some(r.final_cost);
+                    // Least squares refines in the observed pixels alone (no pinhole
+                    // refinement first): its loss, start and stop are this refinement's.
+                    solver_report
+                        .loss
+                        .get_or_insert_with(|| options.loss_name());
+                    solver_report.initial_cost.get_or_insert(r.initial_cost);
+                    if !r.status.is_converged() || solver_report.stop.is_none() {
+                        solver_report.stop = Some(r.status.name().to_owned());
+                    }
                     if !r.status.is_converged() {
                         solver_report.status = SolveStatus::NotConverged;
-                        solver_report.stop = Some(r.status.name().to_owned());
                     }
                 }
                 object.solver = Some(solver_report);

@@ -18,13 +18,14 @@
 //! affine limit of a small, far object), so it is only determined by perspective and
 //! distortion; see docs/solver.md.
 
-use nalgebra::{DMatrix, DVector, Point2, Rotation3, Vector2, Vector3};
+use nalgebra::{Matrix6, Point2, Rotation3, SMatrix, SVector, Vector2, Vector3, Vector6};
 
+use super::refine::{DAMPING_DIAGONAL_FLOOR, LmOutcome, LmProblem, levenberg_marquardt};
 use super::{
     Loss, MIN_CORRESPONDENCES, ObjectCorrespondences, RefineParams, RefineStatus, RobustForm,
     SolverError, Stage2Params, Stage2Result, is_positive, refine_multi, solve,
 };
-use crate::camera::{CameraModel, CameraParams, Distortion, Pose};
+use crate::camera::{CameraError, CameraModel, CameraParams, Distortion, Pose};
 
 /// What the full-camera refinement frees beside the poses and the focal length.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -76,8 +77,9 @@ pub struct CameraRefineResult {
     pub status: RefineStatus,
 }
 
-/// The observed pixels moved into the square-pixel undistorted camera; an error names the
-/// first point without a ray.
+/// The observed pixels moved into the square-pixel undistorted camera
+/// ([`CameraModel::to_square_undistorted`], to the same tolerance); an error names the first
+/// point without a ray.
 pub fn undistort_points(
     camera: &CameraModel,
     points_2d: &[Point2<f64>],
@@ -92,9 +94,69 @@ pub fn undistort_points(
                     index,
                 });
             }
-            camera
-                .to_square_undistorted(p)
-                .map_err(|source| SolverError::Undistort { index, source })
+            if camera.is_ideal() {
+                return Ok(*p);
+            }
+            // Newton's method from one fixed-point step (`x = d - (distort(d) - d)`, exact to
+            // second order in the distortion), the full solve where it does not converge in a
+            // few steps.
+            let distorted = camera.pixel_to_distorted(p.x, p.y);
+            let guess = distorted * 2.0 - camera.distortion().distort(distorted);
+            let n = camera
+                .undistort_near(p.x, p.y, guess)
+                .map_err(|source| SolverError::Undistort { index, source })?;
+            let f = camera.fx();
+            Ok(Point2::new(f * n.x + camera.cx(), f * n.y + camera.cy()))
+        })
+        .collect()
+}
+
+/// Whether the full-model refinement starts from EPnP (or the given poses) directly, without
+/// the pinhole refinement on the undistorted points first: for least squares without RANSAC.
+fn starts_from_epnp(params: &Stage2Params) -> bool {
+    params.ransac.is_none() && params.refine.loss == Loss::Squared
+}
+
+/// The observed pixels moved into the square-pixel undistorted camera to about `1e-8` in
+/// normalised coordinates (for a start, not a solution): one fixed-point step and one Newton
+/// step. An error names the first point that is not finite or lies beyond the valid range.
+fn undistort_points_roughly(
+    camera: &CameraModel,
+    points_2d: &[Point2<f64>],
+) -> Result<Vec<Point2<f64>>, SolverError> {
+    let distortion = camera.distortion();
+    let range = camera.valid_range();
+    let (f, cx, cy) = (camera.fx(), camera.cx(), camera.cy());
+    points_2d
+        .iter()
+        .enumerate()
+        .map(|(index, p)| {
+            if !(p.x.is_finite() && p.y.is_finite()) {
+                return Err(SolverError::NonFinite {
+                    what: "2D point",
+                    index,
+                });
+            }
+            let distorted = camera.pixel_to_distorted(p.x, p.y);
+            let radius = distorted.norm();
+            if radius >= range.distorted_radius {
+                return Err(SolverError::Undistort {
+                    index,
+                    source: CameraError::BeyondValidRange {
+                        radius,
+                        valid_radius: range.distorted_radius,
+                    },
+                });
+            }
+            let guess = distorted * 2.0 - distortion.distort(distorted);
+            let (image, jacobian) = distortion.distort_with_jacobian(guess);
+            let n = jacobian
+                .try_inverse()
+                .map(|inverse| guess - inverse * (image - distorted))
+                .filter(|n| n.x.is_finite() && n.y.is_finite())
+                .map_or_else(|| camera.undistort(p.x, p.y), Ok)
+                .map_err(|source| SolverError::Undistort { index, source })?;
+            Ok(Point2::new(f * n.x + cx, f * n.y + cy))
         })
         .collect()
 }
@@ -116,8 +178,22 @@ pub fn solve_with_camera(
             camera_refinement: None,
         });
     }
-    let undistorted = undistort_points(camera, points_2d)?;
-    let mut stage2 = solve(points_3d, &undistorted, &square, params)?;
+    // Least squares without RANSAC starts the full-model refinement from EPnP's pose: the
+    // pinhole refinement would take as many iterations to reach nearly the same minimum, and
+    // EPnP's start needs the undistorted points only roughly. A robust loss or RANSAC keeps
+    // the pinhole refinement, for its graduated run and its choice of inliers, on exactly
+    // undistorted points.
+    let direct = !params.skip_refinement && starts_from_epnp(params);
+    let undistorted = if direct {
+        undistort_points_roughly(camera, points_2d)?
+    } else {
+        undistort_points(camera, points_2d)?
+    };
+    let pinhole_params = Stage2Params {
+        skip_refinement: params.skip_refinement || direct,
+        ..*params
+    };
+    let mut stage2 = solve(points_3d, &undistorted, &square, &pinhole_params)?;
     let start = camera.with_f_px(stage2.f_px);
     if params.skip_refinement {
         let rmse = rmse_px(points_3d, points_2d, &start, &stage2.pose(), &stage2.used);
@@ -153,9 +229,10 @@ pub fn solve_with_camera(
 }
 
 /// The joint refinement of several objects of one image through one shared camera (1 + 6N
-/// parameters, plus `k1` and the principal point when asked): [`refine_multi`] on the
-/// undistorted points, then [`refine_camera`] in the observed pixels. For the ideal camera
-/// with nothing else to refine, [`refine_multi`]'s result alone.
+/// parameters, plus `k1` and the principal point when asked): [`refine_camera`] in the
+/// observed pixels from the given poses, after [`refine_multi`] on the undistorted points for
+/// a robust loss (its graduated run). For the ideal camera with nothing else to refine,
+/// [`refine_multi`]'s result alone.
 pub fn refine_multi_with_camera(
     objects: &[ObjectCorrespondences<'_>],
     camera: &CameraModel,
@@ -174,6 +251,9 @@ pub fn refine_multi_with_camera(
             iterations: multi.iterations,
             status: multi.status,
         });
+    }
+    if params.loss == Loss::Squared {
+        return refine_camera(objects, camera, params, refinement);
     }
     let undistorted: Vec<Vec<Point2<f64>>> = objects
         .iter()
@@ -255,18 +335,46 @@ impl Shared {
     }
 }
 
-/// Cost and normal equations at a state; `None` when a point does not project.
-struct Linearization {
+/// The normal equations of one object: its 6 x 6 pose block, the 6 x `M` block coupling its
+/// pose to the shared parameters, and its pose gradient.
+struct ObjectBlocks<const M: usize> {
+    pose: Matrix6<f64>,
+    cross: SMatrix<f64, 6, M>,
+    gradient: Vector6<f64>,
+}
+
+/// The IRLS-weighted normal equations `H = sum w J^T J`, `g = sum w J^T r` at a state, by
+/// blocks: per object, then the `M x M` block of the shared parameters (no object's pose
+/// couples to another's).
+struct Linearization<const M: usize> {
+    objects: Vec<ObjectBlocks<M>>,
+    shared: SMatrix<f64, M, M>,
+    shared_gradient: SVector<f64, M>,
     cost_sum: f64,
-    hessian: DMatrix<f64>,
-    gradient: DVector<f64>,
+    /// `sum w z`, the weighted squared residual norm of the gradient criterion.
+    weighted_sum: f64,
+}
+
+/// A step: per object `(dw, dt)`, then the shared parameters.
+struct Step<const M: usize> {
+    objects: Vec<Vector6<f64>>,
+    shared: SVector<f64, M>,
+}
+
+/// The refinement in observed pixels with `M` free shared parameters (`M = shared.count()`).
+struct CameraProblem<'a, 'b, const M: usize> {
+    objects: &'b [ObjectCorrespondences<'a>],
+    shared: Shared,
+    loss: Loss,
+    /// Whether [`LmProblem::apply`] validates each trial camera with [`CameraModel::new`].
+    validate_steps: bool,
 }
 
 /// Levenberg-Marquardt in the observed pixels through the full camera, from the objects'
 /// initial poses and `camera`: per object `(w, t)`, shared `log f` (unless
 /// `params.refine_focal` is false), `k1` and `(cx, cy)` as `refinement` asks. Robust losses
-/// enter as IRLS weights. Stops on the cost and step tolerances of `params`, or after
-/// `params.max_iterations` steps.
+/// enter as IRLS weights. The damping schedule and stopping criteria are [`refine_multi`]'s,
+/// as `params` sets them.
 pub fn refine_camera(
     objects: &[ObjectCorrespondences<'_>],
     camera: &CameraModel,
@@ -276,6 +384,7 @@ pub fn refine_camera(
     if objects.is_empty() {
         return Err(SolverError::NoObjects);
     }
+    params.validate()?;
     for (index, o) in objects.iter().enumerate() {
         let check = || {
             super::validate(
@@ -295,92 +404,77 @@ pub fn refine_camera(
         k1: refinement.k1,
         principal_point: refinement.principal_point,
     };
+    // A camera without distortion whose k1 is refined starts from the standard model with
+    // zeros: the same projection, and the same (unbounded) valid range.
     let start_camera = if refinement.k1 && camera.distortion().is_none() {
-        CameraModel::new(CameraParams {
+        camera.with_params_unvalidated(CameraParams {
             distortion: Distortion::standard(0.0, 0.0, 0.0, 0.0, 0.0),
             ..*camera.params()
         })
-        .map_err(|source| SolverError::Undistort { index: 0, source })?
     } else {
         *camera
     };
-    let mut state = State {
-        poses: objects.iter().map(|o| o.initial).collect(),
-        camera: start_camera,
+    let poses: Vec<Pose> = objects.iter().map(|o| o.initial).collect();
+    match shared.count() {
+        0 => run::<0>(objects, poses, start_camera, shared, params),
+        1 => run::<1>(objects, poses, start_camera, shared, params),
+        2 => run::<2>(objects, poses, start_camera, shared, params),
+        3 => run::<3>(objects, poses, start_camera, shared, params),
+        _ => run::<4>(objects, poses, start_camera, shared, params),
+    }
+}
+
+/// [`refine_camera`] on validated input with `M` shared parameters. A refined `k1` or
+/// principal point leaves the intermediate cameras unvalidated ([`CameraModel::new`] costs
+/// more than a pass over the points) and validates the last; where that fails (the minimum
+/// folds over inside the image or moves the principal point out of range), the refinement runs
+/// again validating every trial camera, which rejects such steps.
+fn run<const M: usize>(
+    objects: &[ObjectCorrespondences<'_>],
+    poses: Vec<Pose>,
+    camera: CameraModel,
+    shared: Shared,
+    params: &RefineParams,
+) -> Result<CameraRefineResult, SolverError> {
+    debug_assert_eq!(shared.count(), M);
+    let camera_changes = shared.k1 || shared.principal_point;
+    let mut problem = CameraProblem::<M> {
+        objects,
+        shared,
+        loss: params.loss,
+        validate_steps: false,
     };
     let point_count: usize = objects.iter().map(|o| o.points_3d.len()).sum();
     let n = point_count as f64;
-    let mut lin =
-        linearize(objects, &state, shared, params.loss).ok_or(SolverError::PointsBehindCamera {
-            count: 0,
-            total: point_count,
-        })?;
-    let initial_cost = lin.cost_sum / n;
-    let mut lambda = params.initial_damping;
-    let mut nu = 2.0;
-    let mut iterations = 0;
-    let size = lin.gradient.len();
-    let status = loop {
-        if lin.cost_sum == 0.0 {
-            break RefineStatus::ZeroCost;
-        }
-        if iterations >= params.max_iterations {
-            break RefineStatus::MaxIterations;
-        }
-        iterations += 1;
-        let max_diagonal = lin.hessian.diagonal().max();
-        let mut damped = lin.hessian.clone();
-        for i in 0..size {
-            damped[(i, i)] += lambda * lin.hessian[(i, i)].max(1e-12 * max_diagonal);
-        }
-        let Some(step) = damped.cholesky().map(|c| -c.solve(&lin.gradient)) else {
-            lambda *= nu;
-            nu *= 2.0;
-            if lambda > super::MAX_DAMPING {
-                break RefineStatus::NoDecrease;
-            }
-            continue;
-        };
-        let predicted = -lin.gradient.dot(&step) * 2.0 - step.dot(&(&lin.hessian * &step));
-        let Some(trial) = apply(&state, &step, shared) else {
-            lambda *= nu;
-            nu *= 2.0;
-            if lambda > super::MAX_DAMPING {
-                break RefineStatus::NoDecrease;
-            }
-            continue;
-        };
-        let step_norm = scaled_step_norm(&state, &step, shared);
-        let accepted =
-            linearize(objects, &trial, shared, params.loss).filter(|t| t.cost_sum < lin.cost_sum);
-        if let Some(trial_lin) = accepted {
-            let relative_decrease = (lin.cost_sum - trial_lin.cost_sum) / lin.cost_sum;
-            let gain = if predicted > 0.0 {
-                (lin.cost_sum - trial_lin.cost_sum) / predicted
-            } else {
-                0.0
-            };
-            state = trial;
-            lin = trial_lin;
-            lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * gain - 1.0).powi(3));
-            nu = 2.0;
-            if step_norm <= params.step_tolerance {
-                break RefineStatus::StepTolerance;
-            }
-            if relative_decrease <= params.cost_tolerance {
-                break RefineStatus::CostTolerance;
-            }
-        } else {
-            if step_norm <= params.step_tolerance {
-                break RefineStatus::StepTolerance;
-            }
-            lambda *= nu;
-            nu *= 2.0;
-            if lambda > super::MAX_DAMPING {
-                break RefineStatus::NoDecrease;
-            }
-        }
+    let behind = SolverError::PointsBehindCamera {
+        count: 0,
+        total: point_count,
     };
+    let start = State { poses, camera };
+    let lin = problem.linearize(&start).ok_or_else(|| behind.clone())?;
+    let initial_cost = lin.cost_sum / n;
+    let mut outcome = levenberg_marquardt(&problem, start.clone(), lin, params);
+    if camera_changes {
+        match CameraModel::new(*outcome.state.camera.params()) {
+            Ok(valid) => outcome.state.camera = valid,
+            Err(_) => {
+                problem.validate_steps = true;
+                let start = State {
+                    camera: CameraModel::new(*start.camera.params())
+                        .map_err(|source| SolverError::Undistort { index: 0, source })?,
+                    ..start
+                };
+                let lin = problem.linearize(&start).ok_or(behind)?;
+                outcome = levenberg_marquardt(&problem, start, lin, params);
+            }
+        }
+    }
+    let LmOutcome {
+        state,
+        lin,
+        iterations,
+        status,
+    } = outcome;
     let reproj_rmse_px = objects
         .iter()
         .zip(&state.poses)
@@ -400,174 +494,277 @@ pub fn refine_camera(
     })
 }
 
-/// The IRLS-weighted normal equations `H = sum w J^T J`, `g = sum w J^T r` (residuals in
-/// pixels) over every object's points, the poses first (6 per object), then the shared block.
-fn linearize(
-    objects: &[ObjectCorrespondences<'_>],
-    state: &State,
-    shared: Shared,
-    loss: Loss,
-) -> Option<Linearization> {
-    let m = shared.count();
-    let size = 6 * objects.len() + m;
-    let mut hessian = DMatrix::zeros(size, size);
-    let mut gradient = DVector::zeros(size);
-    let mut cost_sum = 0.0;
-    let camera = &state.camera;
-    let (cx, cy) = (camera.cx(), camera.cy());
-    let pixel_matrix = camera.pixel_matrix();
-    let form = loss.form();
-    // One row of the Jacobian: 6 pose entries, then the shared ones.
-    let mut rows = [[0.0f64; 10]; 2];
-    for (k, (o, pose)) in objects.iter().zip(&state.poses).enumerate() {
-        let r = pose.rotation.matrix();
-        for (x, obs) in o.points_3d.iter().zip(o.points_2d) {
-            let pc = r * x + pose.translation;
-            let (pixel, d_pixel) = camera.project_with_jacobian(&pc)?;
-            let residual = Vector2::new(pixel.x - obs.x, pixel.y - obs.y);
-            // d(pc)/d(w) = -R [X]x, so d(pixel)/d(w) = (J R) [X]x^T = -(J R) [X]x.
-            let jr = d_pixel * r;
-            for (axis, row) in rows.iter_mut().enumerate() {
-                let a = Vector3::new(jr[(axis, 0)], jr[(axis, 1)], jr[(axis, 2)]);
-                let w = x.cross(&a);
-                row[..6].copy_from_slice(&[
-                    w.x,
-                    w.y,
-                    w.z,
-                    d_pixel[(axis, 0)],
-                    d_pixel[(axis, 1)],
-                    d_pixel[(axis, 2)],
-                ]);
-            }
-            let mut column = 6;
-            if shared.focal {
-                rows[0][column] = pixel.x - cx;
-                rows[1][column] = pixel.y - cy;
-                column += 1;
-            }
-            if shared.k1 {
-                let normalised = Vector2::new(pc.x / pc.z, pc.y / pc.z);
-                let d_k1 = pixel_matrix * camera.distortion().d_distorted_d_k1(normalised);
-                rows[0][column] = d_k1.x;
-                rows[1][column] = d_k1.y;
-                column += 1;
-            }
-            if shared.principal_point {
-                rows[0][column] = 1.0;
-                rows[1][column] = 0.0;
-                rows[0][column + 1] = 0.0;
-                rows[1][column + 1] = 1.0;
-            }
-            let weights = match form {
-                RobustForm::PerCoordinate => {
-                    let (zu, zv) = (residual.x * residual.x, residual.y * residual.y);
-                    cost_sum += loss.rho(zu) + loss.rho(zv);
-                    [loss.weight(zu), loss.weight(zv)]
+impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
+    type State = State;
+    type Linearization = Linearization<M>;
+    type Step = Step<M>;
+
+    /// The normal equations over every object's points; `None` when a point does not project
+    /// ([`CameraModel::project`]'s conditions).
+    fn linearize(&self, state: &State) -> Option<Linearization<M>> {
+        let camera = &state.camera;
+        let CameraParams {
+            fx,
+            fy,
+            cx,
+            cy,
+            skew,
+            distortion,
+            ..
+        } = *camera.params();
+        let valid_radius = camera.valid_range().undistorted_radius;
+        let valid_radius_squared = valid_radius * valid_radius;
+        let pixel_matrix = camera.pixel_matrix();
+        let form = self.loss.form();
+        let mut shared = SMatrix::<f64, M, M>::zeros();
+        let mut shared_gradient = SVector::<f64, M>::zeros();
+        let mut cost_sum = 0.0;
+        let mut weighted_sum = 0.0;
+        let mut blocks = Vec::with_capacity(self.objects.len());
+        for (o, pose) in self.objects.iter().zip(&state.poses) {
+            let r = pose.rotation.matrix();
+            let r_transpose = r.transpose();
+            let mut pose_block = Matrix6::<f64>::zeros();
+            let mut cross = SMatrix::<f64, 6, M>::zeros();
+            let mut gradient = Vector6::<f64>::zeros();
+            for (x, obs) in o.points_3d.iter().zip(o.points_2d) {
+                let pc = r * x + pose.translation;
+                if pc.z.is_nan() || pc.z <= 0.0 {
+                    return None;
                 }
-                _ => {
-                    let z = residual.norm_squared();
-                    cost_sum += loss.rho(z);
-                    let w = loss.weight(z);
-                    [w, w]
+                let inv_z = 1.0 / pc.z;
+                let normalised = Vector2::new(pc.x * inv_z, pc.y * inv_z);
+                let radius_squared = normalised.norm_squared();
+                if radius_squared.is_nan() || radius_squared >= valid_radius_squared {
+                    return None;
                 }
-            };
-            // Scatter into the pose block of object k and the shared block.
-            let index = |i: usize| {
-                if i < 6 {
-                    6 * k + i
-                } else {
-                    6 * objects.len() + i - 6
+                let (distorted, d_distorted) = distortion.distort_with_jacobian(normalised);
+                let pixel_x = fx * distorted.x + skew * distorted.y + cx;
+                let pixel_y = fy * distorted.y + cy;
+                let residual = Vector2::new(pixel_x - obs.x, pixel_y - obs.y);
+                // d pixel / d pc = P [[1, 0, -x], [0, 1, -y]] / z, with P = K2 d distorted /
+                // d normalised; d(pc)/d(w) = -R [X]x, so d(pixel)/d(w) = X x (R^T d pixel / d pc).
+                let p = pixel_matrix * d_distorted;
+                let row = |axis: usize| {
+                    let (a, b) = (p[(axis, 0)] * inv_z, p[(axis, 1)] * inv_z);
+                    let d_pixel = Vector3::new(a, b, -(a * normalised.x + b * normalised.y));
+                    let w = x.cross(&(r_transpose * d_pixel));
+                    Vector6::new(w.x, w.y, w.z, d_pixel.x, d_pixel.y, d_pixel.z)
+                };
+                let j_pose = [row(0), row(1)];
+                let mut j_shared = [SVector::<f64, M>::zeros(); 2];
+                let mut column = 0;
+                if self.shared.focal {
+                    j_shared[0][column] = pixel_x - cx;
+                    j_shared[1][column] = pixel_y - cy;
+                    column += 1;
                 }
-            };
-            for (axis, (full_row, weight)) in rows.iter().zip(weights).enumerate() {
-                let row = &full_row[..6 + m];
-                for (i, &ji) in row.iter().enumerate() {
-                    if ji == 0.0 {
-                        continue;
+                if self.shared.k1 {
+                    let d_k1 = pixel_matrix * distortion.d_distorted_d_k1(normalised);
+                    j_shared[0][column] = d_k1.x;
+                    j_shared[1][column] = d_k1.y;
+                    column += 1;
+                }
+                if self.shared.principal_point {
+                    j_shared[0][column] = 1.0;
+                    j_shared[1][column + 1] = 1.0;
+                }
+                let weights = match form {
+                    RobustForm::PerCoordinate => {
+                        let (zu, zv) = (residual.x * residual.x, residual.y * residual.y);
+                        cost_sum += self.loss.rho(zu) + self.loss.rho(zv);
+                        [self.loss.weight(zu), self.loss.weight(zv)]
                     }
-                    gradient[index(i)] += weight * ji * residual[axis];
-                    for (j, &jj) in row.iter().enumerate().take(i + 1) {
-                        hessian[(index(i), index(j))] += weight * ji * jj;
+                    _ => {
+                        let z = residual.norm_squared();
+                        cost_sum += self.loss.rho(z);
+                        let w = self.loss.weight(z);
+                        [w, w]
                     }
+                };
+                weighted_sum +=
+                    weights[0] * residual.x * residual.x + weights[1] * residual.y * residual.y;
+                for axis in 0..2 {
+                    let (weight, j, js) = (weights[axis], &j_pose[axis], &j_shared[axis]);
+                    // Full (not triangular) rank-one updates: fixed sizes the compiler unrolls.
+                    let wj = j * weight;
+                    pose_block.ger(1.0, &wj, j, 1.0);
+                    cross.ger(1.0, &wj, js, 1.0);
+                    shared.ger(weight, js, js, 1.0);
+                    gradient.axpy(residual[axis], &wj, 1.0);
+                    shared_gradient.axpy(weight * residual[axis], js, 1.0);
                 }
+            }
+            blocks.push(ObjectBlocks {
+                pose: pose_block,
+                cross,
+                gradient,
+            });
+        }
+        Some(Linearization {
+            objects: blocks,
+            shared,
+            shared_gradient,
+            cost_sum,
+            weighted_sum,
+        })
+    }
+
+    fn cost_sum(lin: &Linearization<M>) -> f64 {
+        lin.cost_sum
+    }
+
+    /// `max_k |g_k| / sqrt(H_kk * sum w z)`, as [`refine_multi`]'s criterion.
+    fn scaled_gradient(&self, lin: &Linearization<M>) -> f64 {
+        let norm = lin.weighted_sum.sqrt();
+        if !is_positive(norm) {
+            return 0.0;
+        }
+        let mut worst = 0.0f64;
+        let mut check = |g: f64, h: f64| {
+            if h > 0.0 {
+                worst = worst.max(g.abs() / (h.sqrt() * norm));
+            }
+        };
+        for o in &lin.objects {
+            for i in 0..6 {
+                check(o.gradient[i], o.pose[(i, i)]);
             }
         }
+        for i in 0..M {
+            check(lin.shared_gradient[i], lin.shared[(i, i)]);
+        }
+        worst
     }
-    hessian.fill_upper_triangle_with_lower_triangle();
-    Some(Linearization {
-        cost_sum,
-        hessian,
-        gradient,
-    })
-}
 
-/// The state after a step; `None` when the stepped camera is invalid (its `k1` folds over).
-fn apply(state: &State, step: &DVector<f64>, shared: Shared) -> Option<State> {
-    let poses: Vec<Pose> = state
-        .poses
-        .iter()
-        .enumerate()
-        .map(|(k, p)| {
-            let d = step.fixed_rows::<6>(6 * k);
-            Pose::new(
-                p.rotation * Rotation3::new(Vector3::new(d[0], d[1], d[2])),
-                p.translation + Vector3::new(d[3], d[4], d[5]),
-            )
-        })
-        .collect();
-    let mut index = 6 * state.poses.len();
-    let mut camera = state.camera;
-    if shared.focal {
-        camera = camera.with_f_px(camera.f_px() * step[index].exp());
-        index += 1;
+    /// Solves `(H + lambda diag(H)) d = -g` by eliminating the poses: per object a 6 x 6
+    /// Cholesky solve, then the `M x M` Schur complement of the shared parameters.
+    fn damped_step(&self, lin: &Linearization<M>, lambda: f64) -> Option<(Step<M>, f64)> {
+        let max_diagonal = lin
+            .objects
+            .iter()
+            .map(|o| o.pose.diagonal().max())
+            .chain(lin.shared.diagonal().iter().copied())
+            .fold(0.0f64, f64::max);
+        let floor = DAMPING_DIAGONAL_FLOOR * max_diagonal;
+        let damp = |h: f64| lambda * h.max(floor);
+        let mut reduced = lin.shared;
+        for i in 0..M {
+            reduced[(i, i)] += damp(lin.shared[(i, i)]);
+        }
+        let mut reduced_rhs = -lin.shared_gradient;
+        let mut eliminated = Vec::with_capacity(lin.objects.len());
+        for o in &lin.objects {
+            let mut b = o.pose;
+            for i in 0..6 {
+                b[(i, i)] += damp(o.pose[(i, i)]);
+            }
+            let chol = b.cholesky()?;
+            let y = chol.solve(&o.gradient);
+            let z = chol.solve(&o.cross);
+            reduced -= o.cross.transpose() * z;
+            reduced_rhs += o.cross.transpose() * y;
+            eliminated.push((y, z));
+        }
+        let shared_step = if M == 0 {
+            SVector::<f64, M>::zeros()
+        } else {
+            reduced.cholesky()?.solve(&reduced_rhs)
+        };
+        let objects: Vec<Vector6<f64>> = eliminated
+            .iter()
+            .map(|(y, z)| -y - z * shared_step)
+            .collect();
+        // Predicted decrease of sum rho under the undamped model: -2 g.d - d.H.d.
+        let mut g_dot_d = lin.shared_gradient.dot(&shared_step);
+        let mut d_h_d = shared_step.dot(&(lin.shared * shared_step));
+        for (o, d) in lin.objects.iter().zip(&objects) {
+            g_dot_d += o.gradient.dot(d);
+            d_h_d += d.dot(&(o.pose * d)) + 2.0 * d.dot(&(o.cross * shared_step));
+        }
+        let predicted = -2.0 * g_dot_d - d_h_d;
+        Some((
+            Step {
+                objects,
+                shared: shared_step,
+            },
+            predicted,
+        ))
     }
-    if shared.k1 || shared.principal_point {
-        let mut params = *camera.params();
-        if shared.k1 {
-            params.distortion = params
-                .distortion
-                .with_k1(params.distortion.k1() + step[index]);
+
+    /// `None` when the pose is not finite, or, validating steps, the stepped camera is invalid
+    /// (its `k1` folds over).
+    fn apply(&self, state: &State, step: &Step<M>) -> Option<State> {
+        let poses: Vec<Pose> = state
+            .poses
+            .iter()
+            .zip(&step.objects)
+            .map(|(p, d)| {
+                Pose::new(
+                    p.rotation * Rotation3::new(Vector3::new(d[0], d[1], d[2])),
+                    p.translation + Vector3::new(d[3], d[4], d[5]),
+                )
+            })
+            .collect();
+        let mut index = 0;
+        let mut camera = state.camera;
+        if self.shared.focal {
+            camera = camera.with_f_px(camera.f_px() * step.shared[index].exp());
             index += 1;
         }
-        if shared.principal_point {
-            params.cx += step[index];
-            params.cy += step[index + 1];
+        if self.shared.k1 || self.shared.principal_point {
+            let mut params = *camera.params();
+            if self.shared.k1 {
+                params.distortion = params
+                    .distortion
+                    .with_k1(params.distortion.k1() + step.shared[index]);
+                index += 1;
+            }
+            if self.shared.principal_point {
+                params.cx += step.shared[index];
+                params.cy += step.shared[index + 1];
+            }
+            camera = if self.validate_steps {
+                CameraModel::new(params).ok()?
+            } else {
+                camera.with_params_unvalidated(params)
+            };
         }
-        camera = CameraModel::new(params).ok()?;
+        if !poses
+            .iter()
+            .all(|p| p.translation.iter().all(|v| v.is_finite()))
+        {
+            return None;
+        }
+        Some(State { poses, camera })
     }
-    if !poses
-        .iter()
-        .all(|p| p.translation.iter().all(|v| v.is_finite()))
-    {
-        return None;
-    }
-    Some(State { poses, camera })
-}
 
-/// `|(dw, dt / |t|, d log f, dk1, d(cx, cy) / fx)|`.
-fn scaled_step_norm(state: &State, step: &DVector<f64>, shared: Shared) -> f64 {
-    let mut sum = 0.0;
-    for (k, p) in state.poses.iter().enumerate() {
-        let d = step.fixed_rows::<6>(6 * k);
-        let t = p.translation.norm().max(f64::MIN_POSITIVE);
-        sum += d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-        sum += (d[3] * d[3] + d[4] * d[4] + d[5] * d[5]) / (t * t);
+    /// `|(dw, dt / |t|, d log f, dk1, d(cx, cy) / fx)|`.
+    fn step_norm(&self, state: &State, step: &Step<M>) -> f64 {
+        let mut sum = 0.0;
+        for (p, d) in state.poses.iter().zip(&step.objects) {
+            let t = p.translation.norm().max(f64::MIN_POSITIVE);
+            sum += d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            sum += (d[3] * d[3] + d[4] * d[4] + d[5] * d[5]) / (t * t);
+        }
+        let mut index = 0;
+        if self.shared.focal {
+            sum += step.shared[index] * step.shared[index];
+            index += 1;
+        }
+        if self.shared.k1 {
+            sum += step.shared[index] * step.shared[index];
+            index += 1;
+        }
+        if self.shared.principal_point {
+            let f = state.camera.f_px();
+            sum += (step.shared[index] * step.shared[index]
+                + step.shared[index + 1] * step.shared[index + 1])
+                / (f * f);
+        }
+        debug_assert!(is_positive(sum) || sum == 0.0);
+        sum.sqrt()
     }
-    let mut index = 6 * state.poses.len();
-    if shared.focal {
-        sum += step[index] * step[index];
-        index += 1;
-    }
-    if shared.k1 {
-        sum += step[index] * step[index];
-        index += 1;
-    }
-    if shared.principal_point {
-        let f = state.camera.f_px();
-        sum += (step[index] * step[index] + step[index + 1] * step[index + 1]) / (f * f);
-    }
-    debug_assert!(is_positive(sum) || sum == 0.0);
-    sum.sqrt()
 }
 
 #[cfg(test)]
@@ -659,6 +856,115 @@ mod tests {
             result.camera
         );
         assert!((result.stage2.f_px - 600.0).abs() < 1e-6 * 600.0);
+    }
+
+    /// The block normal equations (focal length and `k1` shared) against `J^T J` and `J^T r`
+    /// of a central-difference Jacobian of the residuals.
+    #[test]
+    fn block_normal_equations_match_finite_differences() {
+        let (pose, points) = scene();
+        let truth = camera(Distortion::standard(-0.25, 0.05, 1e-3, -1e-3, 0.0));
+        let observed: Vec<Point2<f64>> = points[..5]
+            .iter()
+            .map(|x| truth.project(&pose.transform(x)).expect("projects") + Vector2::new(0.7, -0.4))
+            .collect();
+        let objects = [ObjectCorrespondences {
+            points_3d: &points[..5],
+            points_2d: &observed,
+            initial: pose,
+        }];
+        let problem = CameraProblem::<2> {
+            objects: &objects,
+            shared: Shared {
+                focal: true,
+                k1: true,
+                principal_point: false,
+            },
+            loss: Loss::Squared,
+            validate_steps: true,
+        };
+        let state = State {
+            poses: vec![pose],
+            camera: truth.with_f_px(630.0),
+        };
+        let residuals = |s: &State| -> Vec<f64> {
+            points[..5]
+                .iter()
+                .zip(&observed)
+                .flat_map(|(x, obs)| {
+                    let p = s
+                        .camera
+                        .project(&s.poses[0].transform(x))
+                        .expect("projects");
+                    [p.x - obs.x, p.y - obs.y]
+                })
+                .collect()
+        };
+        let h = 1e-6;
+        let mut jacobian = nalgebra::DMatrix::<f64>::zeros(10, 8);
+        for k in 0..8 {
+            let step = |sign: f64| {
+                let mut d = SVector::<f64, 8>::zeros();
+                d[k] = sign * h;
+                Step::<2> {
+                    objects: vec![d.fixed_rows::<6>(0).into()],
+                    shared: d.fixed_rows::<2>(6).into(),
+                }
+            };
+            let plus = problem.apply(&state, &step(1.0)).expect("valid");
+            let minus = problem.apply(&state, &step(-1.0)).expect("valid");
+            for (i, (a, b)) in residuals(&plus).iter().zip(residuals(&minus)).enumerate() {
+                jacobian[(i, k)] = (a - b) / (2.0 * h);
+            }
+        }
+        let r = nalgebra::DVector::from_vec(residuals(&state));
+        let jtj = jacobian.transpose() * &jacobian;
+        let jtr = jacobian.transpose() * r;
+        let lin = problem.linearize(&state).expect("projects");
+        let o = &lin.objects[0];
+        let mut blocks = nalgebra::DMatrix::<f64>::zeros(8, 8);
+        blocks.view_mut((0, 0), (6, 6)).copy_from(&o.pose);
+        blocks.view_mut((0, 6), (6, 2)).copy_from(&o.cross);
+        blocks
+            .view_mut((6, 0), (2, 6))
+            .copy_from(&o.cross.transpose());
+        blocks.view_mut((6, 6), (2, 2)).copy_from(&lin.shared);
+        let gradient = nalgebra::DVector::from_iterator(
+            8,
+            o.gradient.iter().chain(lin.shared_gradient.iter()).copied(),
+        );
+        let rel = (&jtj - &blocks).norm() / jtj.norm();
+        assert!(rel < 1e-7, "J^T J differs by {rel}");
+        let rel_g = (&jtr - &gradient).norm() / jtr.norm();
+        assert!(rel_g < 1e-7, "J^T r differs by {rel_g}");
+    }
+
+    #[test]
+    fn a_fixed_focal_length_through_a_lens_stays_fixed() {
+        let (pose, points) = scene();
+        let truth = camera(Distortion::fisheye(0.05, -0.01, 0.002, 0.0));
+        let observed: Vec<Point2<f64>> = points
+            .iter()
+            .map(|x| truth.project(&pose.transform(x)).expect("projects"))
+            .collect();
+        let start = Pose::new(
+            pose.rotation * Rotation3::new(Vector3::new(0.02, -0.01, 0.01)),
+            pose.translation * 1.05,
+        );
+        let objects = [ObjectCorrespondences {
+            points_3d: &points,
+            points_2d: &observed,
+            initial: start,
+        }];
+        let params = RefineParams {
+            refine_focal: false,
+            ..RefineParams::default()
+        };
+        let refined = refine_camera(&objects, &truth, &params, &CameraRefinement::default())
+            .expect("refines");
+        assert_eq!(refined.camera, truth);
+        assert!(refined.status.is_converged(), "{:?}", refined.status);
+        assert!((refined.poses[0].translation - pose.translation).norm() < 1e-9 * 3.0);
     }
 
     #[test]

@@ -43,7 +43,7 @@ const CONTINUATION_SCALES: [f64; 3] = [8.0, 4.0, 2.0];
 
 /// Floor of the damping diagonal relative to its largest entry, so that a parameter the data
 /// does not constrain still gets a finite step.
-const DAMPING_DIAGONAL_FLOOR: f64 = 1e-12;
+pub(super) const DAMPING_DIAGONAL_FLOOR: f64 = 1e-12;
 
 /// Settings of the Levenberg-Marquardt refinement.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -79,7 +79,7 @@ impl Default for RefineParams {
 }
 
 impl RefineParams {
-    fn validate(&self) -> Result<(), SolverError> {
+    pub(super) fn validate(&self) -> Result<(), SolverError> {
         if !self.loss.is_valid() {
             return Err(SolverError::InvalidParameter {
                 name: "loss scale",
@@ -288,6 +288,7 @@ struct Problem<'a, 'b> {
     loss: Loss,
     form: RobustForm,
     point_count: usize,
+    refine_focal: bool,
 }
 
 impl Problem<'_, '_> {
@@ -525,6 +526,152 @@ fn scaled_gradient(lin: &Linearization, refine_focal: bool) -> f64 {
     worst
 }
 
+/// A least-squares problem as the Levenberg-Marquardt schedule of [`levenberg_marquardt`]
+/// sees it: a state, its linearisation (which carries the cost), and damped steps.
+pub(super) trait LmProblem {
+    /// The parameters.
+    type State;
+    /// The normal equations and the cost at a state.
+    type Linearization;
+    /// A step of every parameter.
+    type Step;
+    /// The linearisation at a state; `None` when the cost is undefined there.
+    fn linearize(&self, state: &Self::State) -> Option<Self::Linearization>;
+    /// `sum rho` of a linearisation.
+    fn cost_sum(lin: &Self::Linearization) -> f64;
+    /// The largest scaled gradient entry, compared with `gradient_tolerance`.
+    fn scaled_gradient(&self, lin: &Self::Linearization) -> f64;
+    /// The step of the damped normal equations `(H + lambda D) d = -g` and the decrease of
+    /// `sum rho` its model predicts; `None` when the damped system is not positive definite.
+    fn damped_step(&self, lin: &Self::Linearization, lambda: f64) -> Option<(Self::Step, f64)>;
+    /// The state after a step; `None` when it is not a valid state.
+    fn apply(&self, state: &Self::State, step: &Self::Step) -> Option<Self::State>;
+    /// The scaled step norm compared with `step_tolerance`.
+    fn step_norm(&self, state: &Self::State, step: &Self::Step) -> f64;
+}
+
+/// Where [`levenberg_marquardt`] stopped.
+pub(super) struct LmOutcome<S, L> {
+    /// The last accepted state.
+    pub state: S,
+    /// Its linearisation.
+    pub lin: L,
+    /// Steps tried, accepted or not.
+    pub iterations: usize,
+    /// Why it stopped.
+    pub status: RefineStatus,
+}
+
+/// Levenberg-Marquardt from `state` (linearised as `lin`) with the stopping criteria of the
+/// module docs and Nielsen's damping rule, as `params` sets them.
+pub(super) fn levenberg_marquardt<P: LmProblem>(
+    problem: &P,
+    mut state: P::State,
+    mut lin: P::Linearization,
+    params: &RefineParams,
+) -> LmOutcome<P::State, P::Linearization> {
+    let mut lambda = params.initial_damping;
+    let mut nu = 2.0;
+    let mut iterations = 0;
+    let status = loop {
+        let cost_sum = P::cost_sum(&lin);
+        if cost_sum == 0.0 {
+            break RefineStatus::ZeroCost;
+        }
+        if problem.scaled_gradient(&lin) <= params.gradient_tolerance {
+            break RefineStatus::GradientTolerance;
+        }
+        if iterations >= params.max_iterations {
+            break RefineStatus::MaxIterations;
+        }
+        iterations += 1;
+        let Some((trial, step_norm, predicted)) =
+            problem
+                .damped_step(&lin, lambda)
+                .and_then(|(step, predicted)| {
+                    let trial = problem.apply(&state, &step)?;
+                    Some((trial, problem.step_norm(&state, &step), predicted))
+                })
+        else {
+            lambda *= nu;
+            nu *= 2.0;
+            if lambda > MAX_DAMPING {
+                break RefineStatus::NoDecrease;
+            }
+            continue;
+        };
+        // The trial's normal equations carry its cost; on acceptance they are the next
+        // iteration's, so an accepted step costs one pass over the points.
+        let accepted = problem
+            .linearize(&trial)
+            .filter(|t| P::cost_sum(t) < cost_sum);
+        if let Some(trial_lin) = accepted {
+            let trial_cost_sum = P::cost_sum(&trial_lin);
+            let relative_decrease = (cost_sum - trial_cost_sum) / cost_sum;
+            let gain = if predicted > 0.0 {
+                (cost_sum - trial_cost_sum) / predicted
+            } else {
+                0.0
+            };
+            state = trial;
+            lin = trial_lin;
+            lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * gain - 1.0).powi(3));
+            nu = 2.0;
+            if step_norm <= params.step_tolerance {
+                break RefineStatus::StepTolerance;
+            }
+            if relative_decrease <= params.cost_tolerance {
+                break RefineStatus::CostTolerance;
+            }
+        } else {
+            if step_norm <= params.step_tolerance {
+                break RefineStatus::StepTolerance;
+            }
+            lambda *= nu;
+            nu *= 2.0;
+            if lambda > MAX_DAMPING {
+                break RefineStatus::NoDecrease;
+            }
+        }
+    };
+    LmOutcome {
+        state,
+        lin,
+        iterations,
+        status,
+    }
+}
+
+impl LmProblem for Problem<'_, '_> {
+    type State = State;
+    type Linearization = Linearization;
+    type Step = Step;
+
+    fn linearize(&self, state: &State) -> Option<Linearization> {
+        Problem::linearize(self, state)
+    }
+
+    fn cost_sum(lin: &Linearization) -> f64 {
+        lin.cost_sum
+    }
+
+    fn scaled_gradient(&self, lin: &Linearization) -> f64 {
+        scaled_gradient(lin, self.refine_focal)
+    }
+
+    fn damped_step(&self, lin: &Linearization, lambda: f64) -> Option<(Step, f64)> {
+        damped_step(lin, lambda, self.refine_focal)
+    }
+
+    fn apply(&self, state: &State, step: &Step) -> Option<State> {
+        Some(apply(state, step))
+    }
+
+    fn step_norm(&self, state: &State, step: &Step) -> f64 {
+        scaled_step_norm(state, step)
+    }
+}
+
 /// The refinement on validated input. A robust loss is non-convex, and from a start far off
 /// (the focal length of a prediction) its Levenberg-Marquardt path can end in another valley
 /// than the one around the least-squares solution. So it runs twice: from the start, and by
@@ -602,6 +749,7 @@ fn run_from(
         loss: params.loss,
         form: params.loss.form(),
         point_count: objects.iter().map(|o| o.points_3d.len()).sum(),
+        refine_focal: params.refine_focal,
     };
     for (index, o) in objects.iter().enumerate() {
         if !o
@@ -640,76 +788,25 @@ fn run_from(
             });
         }
     }
-    let mut state = State {
+    let state = State {
         rotations: objects.iter().map(|o| o.initial.rotation).collect(),
         translations: objects.iter().map(|o| o.initial.translation).collect(),
         f_px: intrinsics.f_px,
     };
     let n = problem.point_count as f64;
-    let mut lin = problem
+    let lin = problem
         .linearize(&state)
         .ok_or(SolverError::PointsBehindCamera {
             count: 0,
             total: problem.point_count,
         })?;
     let initial_cost = lin.cost_sum / n;
-    let mut lambda = params.initial_damping;
-    let mut nu = 2.0;
-    let mut iterations = 0;
-    let status = loop {
-        if lin.cost_sum == 0.0 {
-            break RefineStatus::ZeroCost;
-        }
-        if scaled_gradient(&lin, params.refine_focal) <= params.gradient_tolerance {
-            break RefineStatus::GradientTolerance;
-        }
-        if iterations >= params.max_iterations {
-            break RefineStatus::MaxIterations;
-        }
-        iterations += 1;
-        let Some((step, predicted)) = damped_step(&lin, lambda, params.refine_focal) else {
-            lambda *= nu;
-            nu *= 2.0;
-            if lambda > MAX_DAMPING {
-                break RefineStatus::NoDecrease;
-            }
-            continue;
-        };
-        let trial = apply(&state, &step);
-        let step_norm = scaled_step_norm(&state, &step);
-        // The trial's normal equations carry its cost; on acceptance they are the next
-        // iteration's, so an accepted step costs one pass over the points.
-        let accepted = problem
-            .linearize(&trial)
-            .filter(|t| t.cost_sum < lin.cost_sum);
-        if let Some(trial_lin) = accepted {
-            let relative_decrease = (lin.cost_sum - trial_lin.cost_sum) / lin.cost_sum;
-            let gain = if predicted > 0.0 {
-                (lin.cost_sum - trial_lin.cost_sum) / predicted
-            } else {
-                0.0
-            };
-            state = trial;
-            lin = trial_lin;
-            lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * gain - 1.0).powi(3));
-            nu = 2.0;
-            if step_norm <= params.step_tolerance {
-                break RefineStatus::StepTolerance;
-            }
-            if relative_decrease <= params.cost_tolerance {
-                break RefineStatus::CostTolerance;
-            }
-        } else {
-            if step_norm <= params.step_tolerance {
-                break RefineStatus::StepTolerance;
-            }
-            lambda *= nu;
-            nu *= 2.0;
-            if lambda > MAX_DAMPING {
-                break RefineStatus::NoDecrease;
-            }
-        }
-    };
+    let LmOutcome {
+        state,
+        lin,
+        iterations,
+        status,
+    } = levenberg_marquardt(&problem, state, lin, params);
     let poses = state
         .rotations
         .iter()
@@ -771,6 +868,7 @@ mod tests {
             loss: Loss::Squared,
             form: RobustForm::ResidualNorm,
             point_count: 1,
+            refine_focal: true,
         };
         // With one point and zero residual offset, H = J^T J; recover J's columns via
         // residual differences instead: r(state + e_k h).
