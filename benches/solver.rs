@@ -399,6 +399,12 @@ fn bench_camera(c: &mut Criterion<ThreadTime>) {
             none,
         ),
         (
+            "standard_k1/8",
+            false,
+            Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
+            k1,
+        ),
+        (
             "standard_k1/784",
             true,
             Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),

@@ -3,14 +3,17 @@
 //!
 //! The observed pixels are first undistorted with the given camera into the square-pixel
 //! pinhole camera of focal length `fx` and the same principal point
-//! ([`CameraModel::to_square_undistorted`]), where the pinhole pipeline ([`solve`] or
-//! [`refine_multi`]: EPnP or RANSAC, then the joint refinement) runs unchanged. Its pose and
-//! focal length then start a Levenberg-Marquardt refinement in the observed (distorted) pixels
-//! through the full model ([`refine_camera`]): per object `R` (so3, right-multiplied) and `t`,
-//! shared by every object of the image `log f` (`fx`, `fy` and the skew scale together: aspect
-//! ratio and skew angle are given), and, when asked, `k1` and `(cx, cy)`. So the reprojection
-//! error is minimised where the noise is, not in the undistorted image whose local scale
-//! varies. The ideal camera without `k1` or principal-point refinement skips all of this: its
+//! ([`CameraModel::to_square_undistorted`]). There EPnP gives the initial pose (least
+//! squares), or the pinhole pipeline ([`solve`] or [`refine_multi`]: EPnP or RANSAC, then the
+//! joint refinement) runs unchanged (a robust loss or RANSAC). That pose and focal length then
+//! start a Levenberg-Marquardt refinement in the observed (distorted) pixels through the full
+//! model ([`refine_camera`]): per object `R` (so3, right-multiplied) and `t`, shared by every
+//! object of the image `log f` (`fx`, `fy` and the skew scale together: aspect ratio and skew
+//! angle are given), and, when asked, `k1` and `(cx, cy)`. So the reprojection error is
+//! minimised where the noise is, not in the undistorted image whose local scale varies. Its
+//! normal equations are kept by blocks (per object 6 x 6, the shared `m x m`, the 6 x `m` cross
+//! terms) and solved by the Schur complement on the shared block, in [`refine_multi`]'s damping
+//! schedule. The ideal camera without `k1` or principal-point refinement skips all of this: its
 //! results are [`solve`]'s, bit for bit.
 //!
 //! The principal point is ill-conditioned from one object: a shift of `(cx, cy)` is nearly the

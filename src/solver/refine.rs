@@ -25,6 +25,9 @@
 //! 6. `max_iterations` steps tried (accepted or not).
 //!
 //! A trial step that puts any point behind the camera is rejected.
+//!
+//! The loop itself (`LmProblem`, `levenberg_marquardt`) is shared with the full-camera
+//! refinement of `camera.rs`.
 
 use nalgebra::{Matrix6, Point2, Rotation3, SMatrix, SVector, Vector3, Vector6};
 
