@@ -242,10 +242,17 @@ pub fn object_errors_with_cameras(
     if gt.camera.is_ideal() && pred.camera.is_ideal() {
         return object_errors(model_points, &gt_pinhole, gt_box, &pred_pinhole, pred_box);
     }
+    // Where the full cameras' e_P is defined, so is the pinhole one (the same points in
+    // front), so computing it first keeps object_errors' errors and their order.
     let projection = camera_projection_error(model_points, gt, pred, gt_box)?;
-    let mut errors = object_errors(model_points, &gt_pinhole, gt_box, &pred_pinhole, pred_box)?;
-    errors.projection = projection;
-    Ok(errors)
+    errors_given_projection(
+        model_points,
+        &gt_pinhole,
+        gt_box,
+        &pred_pinhole,
+        pred_box,
+        Some(projection),
+    )
 }
 
 /// `x > 0`, false for NaN.
@@ -275,6 +282,18 @@ pub fn object_errors(
     pred: &ProjectionParams,
     pred_box: Option<&Box2>,
 ) -> Result<ObjectErrors, MetricsError> {
+    errors_given_projection(model_points, gt, gt_box, pred, pred_box, None)
+}
+
+/// [`object_errors`] with `e_P` given (`None`: the pinhole [`projection_error`]).
+fn errors_given_projection(
+    model_points: &[Vector3<f64>],
+    gt: &ProjectionParams,
+    gt_box: &Box2,
+    pred: &ProjectionParams,
+    pred_box: Option<&Box2>,
+    projection: Option<f64>,
+) -> Result<ObjectErrors, MetricsError> {
     let finite = |p: &ProjectionParams| {
         p.pose
             .rotation
@@ -300,7 +319,10 @@ pub fn object_errors(
         translation: translation_error(&gt.pose.translation, &pred.pose.translation)?,
         pose: pose_error(model_points, &gt.pose, &pred.pose, gt_box, &gt.intrinsics)?,
         focal: focal_error(gt.intrinsics.f_px, pred.intrinsics.f_px)?,
-        projection: projection_error(model_points, gt, pred, gt_box)?,
+        projection: match projection {
+            Some(e_p) => e_p,
+            None => projection_error(model_points, gt, pred, gt_box)?,
+        },
     })
 }
 
