@@ -425,6 +425,40 @@ fn exports_carry_the_camera(preset: &str, root: &std::path::Path, first: &serde_
         camera["distortion"], first["distortion"],
         "{preset}: BOP distortion"
     );
+    // One object and nothing in front of it: its full silhouette (`mask/`, ray cast through the
+    // camera for a lens) is its visible mask, pixel for pixel but for rays that graze an edge
+    // within rounding.
+    let scene = root.join("bop/train/000000");
+    let info = read_json(scene.join("scene_gt_info.json"));
+    let mut images = 0;
+    for (im_id, objects) in info.as_object().expect("images") {
+        if objects.as_array().map(Vec::len) != Some(1) {
+            continue;
+        }
+        let name = format!("{:06}_000000.png", im_id.parse::<u64>().expect("im_id"));
+        let read = |folder: &str| {
+            image::open(scene.join(folder).join(&name))
+                .expect("mask")
+                .to_luma8()
+        };
+        let (full, visible) = (read("mask"), read("mask_visib"));
+        let differ = full
+            .pixels()
+            .zip(visible.pixels())
+            .filter(|(a, b)| a != b)
+            .count();
+        let covered = visible.pixels().filter(|p| p.0[0] > 0).count();
+        eprintln!(
+            "{preset}: image {im_id}: mask/ and mask_visib/ differ at {differ} of {covered} px"
+        );
+        assert!(covered > 50, "{preset}: image {im_id} shows {covered} px");
+        assert!(
+            differ <= 2,
+            "{preset}: image {im_id}: mask/ and mask_visib/ differ at {differ} px"
+        );
+        images += 1;
+    }
+    assert!(images > 0, "{preset}: no single-object image");
 }
 
 #[test]

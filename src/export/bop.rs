@@ -13,7 +13,7 @@ use std::path::Path;
 use nalgebra::Vector3;
 use serde::{Serialize, Serializer, ser::SerializeMap as _};
 
-use super::raster::{PixelWindow, project_vertices, rasterise_silhouette};
+use super::raster::{PixelWindow, project_vertices, rasterise_silhouette, ray_cast_silhouette};
 use super::{ExportError, IfExists, MM_PER_M};
 use crate::category::Category;
 use crate::dataset::{Dataset, DatasetModel, outputs};
@@ -307,6 +307,17 @@ pub fn export(
         let scene_dir = out.join(SPLIT).join(format!("{scene_id:06}"));
         let (w, h) = (image.width, image.height);
         let intrinsics = image.intrinsics();
+        // Square pixels without skew or distortion project triangles as triangles; any other
+        // camera's silhouettes are ray cast.
+        let full_camera = if image.is_square_pinhole() {
+            None
+        } else {
+            Some(image.camera().map_err(|e| ExportError::Unsupported {
+                format: "BOP",
+                image_id: im_id,
+                reason: format!("its camera: {e}"),
+            })?)
+        };
 
         super::write_file(
             &scene_dir.join(format!("rgb/{im_id:06}.png")),
@@ -364,13 +375,22 @@ pub fn export(
             })?;
             let mesh = &models[&object.model.id].mesh;
             let pose = object.pose();
-            let points = project_vertices(mesh, &intrinsics, &pose);
             let visible = mask.select(object.instance_id);
-            // One rasterisation on the 3x canvas; the image's part of it is `mask/`. The stored
-            // mask is the truth for visible pixels: the silhouette contains it.
+            // One rasterisation on the 3x canvas; the image's part of it is `mask/`. Through a
+            // full camera, exact ray casts over the image alone. The stored mask is the truth
+            // for visible pixels: the silhouette contains it.
             let image_window = PixelWindow::image(w, h);
-            let margin = PixelWindow::image_with_margin(w, h);
-            let mut all = rasterise_silhouette(&points, &mesh.triangles, margin);
+            let (margin, mut all) = match &full_camera {
+                None => {
+                    let margin = PixelWindow::image_with_margin(w, h);
+                    let points = project_vertices(mesh, &intrinsics, &pose);
+                    (
+                        margin,
+                        rasterise_silhouette(&points, &mesh.triangles, margin),
+                    )
+                }
+                Some(camera) => (image_window, ray_cast_silhouette(camera, mesh, &pose)),
+            };
             for (x, y) in set_pixels(image_window, &visible) {
                 if let Some(i) = margin.index(x, y) {
                     all[i] = true;

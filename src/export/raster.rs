@@ -5,8 +5,16 @@
 //! the image size so that truncated parts count too. A pixel is covered when its centre
 //! `(i + 0.5, j + 0.5)` lies inside or on the edge of a projected triangle, the same sampling
 //! rule as the renderer (up to the renderer's tie-breaking on exact edges).
+//!
+//! Through a full camera (`fx != fy`, skew, lens distortion) a straight triangle edge is no
+//! longer straight in the image, so [`ray_cast_silhouette`] tests each pixel centre's exact ray
+//! (the camera's inverse) against the triangles in `f64` instead, as the renderer does for such
+//! cameras (docs/cameras.md); the distortion is only checked invertible inside the image, so
+//! that silhouette covers the image alone.
 
-use crate::camera::{Intrinsics, Pose};
+use nalgebra::Vector3;
+
+use crate::camera::{CameraModel, Intrinsics, Pose};
 use crate::mesh::Mesh;
 
 /// A rectangle of the pixel grid: columns `x0 .. x0 + width`, rows `y0 .. y0 + height`; it may
@@ -116,6 +124,109 @@ pub fn rasterise_silhouette(
         }
     }
     covered
+}
+
+/// Points sampled along each triangle edge to bound its curved image.
+const EDGE_SAMPLES: usize = 16;
+
+/// The pixel centres of the image (`camera`'s size) whose rays meet a triangle of `mesh` at
+/// `camera_from_object` in front of the camera, row-major. Each triangle's candidate pixels
+/// are the box of its edges' images (sampled, one pixel of margin); a triangle with a point
+/// that does not project (behind the camera, or past the distortion's valid radius) tests
+/// every pixel. A pixel whose ray cannot be found is not covered.
+pub fn ray_cast_silhouette(
+    camera: &CameraModel,
+    mesh: &Mesh,
+    camera_from_object: &Pose,
+) -> Vec<bool> {
+    let (width, height) = (camera.width() as usize, camera.height() as usize);
+    let mut covered = vec![false; width * height];
+    // Rays found on first use: most pixels are never a candidate.
+    let mut rays: Vec<Option<Option<Vector3<f64>>>> = vec![None; width * height];
+    let corners: Vec<Vector3<f64>> = mesh
+        .positions
+        .iter()
+        .map(|p| camera_from_object.transform(&Vector3::new(p[0].into(), p[1].into(), p[2].into())))
+        .collect();
+    for tri in &mesh.triangles {
+        let corner = |k: u32| corners.get(k as usize).copied();
+        let (Some(a), Some(b), Some(c)) = (corner(tri[0]), corner(tri[1]), corner(tri[2])) else {
+            continue;
+        };
+        if a.z <= 0.0 && b.z <= 0.0 && c.z <= 0.0 {
+            continue;
+        }
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        let mut bounded = true;
+        'edges: for (p, q) in [(a, b), (b, c), (c, a)] {
+            for k in 0..EDGE_SAMPLES {
+                let s = k as f64 / EDGE_SAMPLES as f64;
+                match camera.project(&(p + (q - p) * s)) {
+                    Some(px) => {
+                        lo = [lo[0].min(px.x), lo[1].min(px.y)];
+                        hi = [hi[0].max(px.x), hi[1].max(px.y)];
+                    }
+                    None => {
+                        bounded = false;
+                        break 'edges;
+                    }
+                }
+            }
+        }
+        let (cols, rows) = if bounded {
+            let span = |lo: f64, hi: f64, n: usize| {
+                let start = ((lo - 1.5).ceil().max(0.0) as usize).min(n);
+                let end = (((hi + 0.5).floor() + 1.0).max(0.0) as usize).min(n);
+                start..end
+            };
+            (span(lo[0], hi[0], width), span(lo[1], hi[1], height))
+        } else {
+            (0..width, 0..height)
+        };
+        for row in rows {
+            for col in cols.clone() {
+                let i = row * width + col;
+                if covered[i] {
+                    continue;
+                }
+                let ray = *rays[i]
+                    .get_or_insert_with(|| camera.ray(col as f64 + 0.5, row as f64 + 0.5).ok());
+                if ray.is_some_and(|d| ray_meets_triangle(&d, &a, &b, &c)) {
+                    covered[i] = true;
+                }
+            }
+        }
+    }
+    covered
+}
+
+/// Whether the ray from the camera centre along `d` meets the triangle `(a, b, c)` in front of
+/// the camera (Moller-Trumbore, edges included down to rounding).
+fn ray_meets_triangle(
+    d: &Vector3<f64>,
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    c: &Vector3<f64>,
+) -> bool {
+    const INSIDE: f64 = -1e-9;
+    let (e1, e2) = (b - a, c - a);
+    let p = d.cross(&e2);
+    let det = e1.dot(&p);
+    if det.abs() < 1e-300 {
+        return false;
+    }
+    let inv = 1.0 / det;
+    let s = -a;
+    let u = s.dot(&p) * inv;
+    if !(INSIDE..=1.0 - INSIDE).contains(&u) {
+        return false;
+    }
+    let q = s.cross(&e1);
+    let v = d.dot(&q) * inv;
+    if v < INSIDE || u + v > 1.0 - INSIDE {
+        return false;
+    }
+    e2.dot(&q) * inv > 0.0
 }
 
 /// Twice the signed area of the triangle `(a, b, p)`.

@@ -165,9 +165,62 @@ impl PixelRays {
     }
 }
 
+/// How many rings of neighbours around the seen triangles a ray that hits none of them tries.
+const SLIVER_RINGS: usize = 2;
+
+/// For each triangle of a model, the triangles that share a corner with it (by position), so
+/// that a ray through a sliver no visibility pixel centre sees (a face seen almost edge-on)
+/// still finds it beside the triangles that are seen.
+#[derive(Debug, Default)]
+pub(super) struct TriangleNeighbours {
+    /// Triangle `t`'s neighbours are `list[offsets[t]..offsets[t + 1]]`.
+    offsets: Vec<u32>,
+    list: Vec<u32>,
+}
+
+impl TriangleNeighbours {
+    /// The neighbours of every triangle of `corners`.
+    pub(super) fn of(corners: &[[[f32; 3]; 3]]) -> Self {
+        let mut by_corner: std::collections::HashMap<[u32; 3], Vec<u32>> =
+            std::collections::HashMap::new();
+        for (t, triangle) in corners.iter().enumerate() {
+            for corner in triangle {
+                by_corner
+                    .entry(corner.map(f32::to_bits))
+                    .or_default()
+                    .push(t as u32);
+            }
+        }
+        let mut offsets = Vec::with_capacity(corners.len() + 1);
+        let mut list = Vec::new();
+        offsets.push(0);
+        for (t, triangle) in corners.iter().enumerate() {
+            let start = list.len();
+            for corner in triangle {
+                for &n in &by_corner[&corner.map(f32::to_bits)] {
+                    if n != t as u32 && !list[start..].contains(&n) {
+                        list.push(n);
+                    }
+                }
+            }
+            offsets.push(list.len() as u32);
+        }
+        Self { offsets, list }
+    }
+
+    fn of_triangle(&self, triangle: u32) -> &[u32] {
+        let t = triangle as usize;
+        match (self.offsets.get(t), self.offsets.get(t + 1)) {
+            (Some(&a), Some(&b)) => &self.list[a as usize..b as usize],
+            _ => &[],
+        }
+    }
+}
+
 /// One object of a frame as the ray casts see it: its triangles and where the camera is.
 pub(super) struct CastObject<'a> {
     corners: &'a [[[f32; 3]; 3]],
+    neighbours: &'a TriangleNeighbours,
     object_from_camera: Matrix3<f64>,
     camera_centre_in_object: Vector3<f64>,
     instance_id: u32,
@@ -176,12 +229,14 @@ pub(super) struct CastObject<'a> {
 impl<'a> CastObject<'a> {
     pub(super) fn new(
         corners: &'a [[[f32; 3]; 3]],
+        neighbours: &'a TriangleNeighbours,
         camera_from_object: &Pose,
         instance_id: u32,
     ) -> Self {
         let object_from_camera = camera_from_object.rotation.inverse();
         Self {
             corners,
+            neighbours,
             object_from_camera: *object_from_camera.matrix(),
             camera_centre_in_object: -(object_from_camera * camera_from_object.translation),
             instance_id,
@@ -268,14 +323,39 @@ fn nearest_hit(
     let v = pinhole.f_px * ray[1] + pinhole.cy;
     ids.candidates(u, v, candidates);
     let mut best: Option<(f64, u32, Vector3<f64>)> = None;
-    for &(id, triangle) in candidates.iter() {
-        let Some(object) = objects.iter().find(|o| o.instance_id == id) else {
-            continue;
+    let consider =
+        |best: &mut Option<(f64, u32, Vector3<f64>)>, object: &CastObject<'_>, triangle: u32| {
+            if let Some((s, point)) = object.hit(triangle, ray)
+                && best.is_none_or(|(s_best, _, _)| s < s_best)
+            {
+                *best = Some((s, object.instance_id, point));
+            }
         };
-        if let Some((s, point)) = object.hit(triangle, ray)
-            && best.is_none_or(|(s_best, _, _)| s < s_best)
-        {
-            best = Some((s, id, point));
+    for &(id, triangle) in candidates.iter() {
+        if let Some(object) = objects.iter().find(|o| o.instance_id == id) {
+            consider(&mut best, object, triangle);
+        }
+    }
+    // A sliver beside the seen triangles (a face almost edge-on, thinner than a visibility
+    // pixel) may hold the hit: their neighbours are the candidates, then the neighbours'
+    // neighbours.
+    for ring in 1..=SLIVER_RINGS {
+        if best.is_some() {
+            break;
+        }
+        for &(id, triangle) in candidates.iter() {
+            let Some(object) = objects.iter().find(|o| o.instance_id == id) else {
+                continue;
+            };
+            for &n in object.neighbours.of_triangle(triangle) {
+                if ring == 1 {
+                    consider(&mut best, object, n);
+                } else {
+                    for &m in object.neighbours.of_triangle(n) {
+                        consider(&mut best, object, m);
+                    }
+                }
+            }
         }
     }
     best.map(|(_, id, point)| (id, point))
@@ -420,7 +500,8 @@ mod tests {
             nalgebra::Rotation3::from_euler_angles(0.2, -0.3, 0.1),
             Vector3::new(0.05, -0.02, 4.0),
         );
-        let object = CastObject::new(&corners, &pose, 1);
+        let neighbours = TriangleNeighbours::of(&corners);
+        let object = CastObject::new(&corners, &neighbours, &pose, 1);
         let ray = [0.01, 0.02];
         let (s, point) = object.hit(0, ray).expect("hits");
         let in_camera = pose.transform(&point);

@@ -336,6 +336,8 @@ struct GpuModel {
     /// The triangles' corners in vertex-buffer order (object coordinates), for the exact ray
     /// casts of cameras with lens distortion ([`Renderer::render_rays`]); empty for contexts.
     corners: std::sync::Arc<[[[f32; 3]; 3]]>,
+    /// Each triangle's neighbours in `corners`, built on the first ray cast.
+    neighbours: std::sync::OnceLock<std::sync::Arc<super::rays::TriangleNeighbours>>,
 }
 
 struct Targets {
@@ -1609,6 +1611,7 @@ impl Renderer {
             materials,
             radius_m,
             corners: triangle_corners.into(),
+            neighbours: std::sync::OnceLock::new(),
         }));
         Ok(ModelHandle(self.models.len() - 1))
     }
@@ -1939,21 +1942,35 @@ impl Renderer {
         let started = std::time::Instant::now();
         let visible = self.render_pinhole(&wide, context, true, rig)?;
         let mut timings = visible.timings;
-        let corners: Vec<std::sync::Arc<[[[f32; 3]; 3]]>> = spec
+        type Triangles = (
+            std::sync::Arc<[[[f32; 3]; 3]]>,
+            std::sync::Arc<super::rays::TriangleNeighbours>,
+        );
+        let triangles: Vec<Triangles> = spec
             .objects
             .iter()
             .map(|o| {
                 self.models
                     .get(o.model.0)
                     .and_then(Option::as_ref)
-                    .map_or_else(|| std::sync::Arc::from(Vec::new()), |m| m.corners.clone())
+                    .map_or_else(
+                        || (std::sync::Arc::from(Vec::new()), Default::default()),
+                        |m| {
+                            let neighbours = m.neighbours.get_or_init(|| {
+                                std::sync::Arc::new(super::rays::TriangleNeighbours::of(&m.corners))
+                            });
+                            (m.corners.clone(), neighbours.clone())
+                        },
+                    )
             })
             .collect();
         let objects: Vec<CastObject<'_>> = spec
             .objects
             .iter()
-            .zip(&corners)
-            .map(|(o, corners)| CastObject::new(corners, &o.camera_from_object, o.instance_id))
+            .zip(&triangles)
+            .map(|(o, (corners, neighbours))| {
+                CastObject::new(corners, neighbours, &o.camera_from_object, o.instance_id)
+            })
             .collect();
         let visible_ids = ReadBackIds {
             width: visible.width,
