@@ -393,3 +393,101 @@ fn folding_lenses_and_bad_camera_keys_are_refused_naming_the_key() {
         assert!(!out.exists(), "{body}: wrote {}", out.display());
     }
 }
+
+/// Casting only the pixels near an object ([`RayCasts::NearObjects`], what `synth generate`
+/// does) gives the same location field, mask and pixel counts, bit for bit, as casting every
+/// pixel's exact ray, through a barrel lens and a fisheye, with two overlapping objects.
+#[test]
+fn casting_near_objects_only_changes_no_bit_of_the_location_field_mask_or_counts() {
+    use synth::camera::{CameraModel, CameraParams, Distortion};
+    use synth::render::RayCasts;
+    let (width, height) = (200u32, 150u32);
+    let lenses = [
+        Distortion::standard(-0.1, 0.05, 0.002, -0.002, 0.0),
+        Distortion::fisheye(0.06, -0.01, 0.0, 0.0),
+    ];
+    let mut renderer = renderer();
+    let near_box = renderer.upload(&cuboid([0.5, 0.8, 0.4])).expect("upload");
+    let far_box = renderer.upload(&cuboid([0.9, 0.3, 0.6])).expect("upload");
+    let objects = [
+        ObjectInstance::new(
+            near_box,
+            Pose::new(
+                Rotation3::from_euler_angles(0.4, -0.7, 0.2),
+                Vector3::new(0.2, -0.05, 2.2),
+            ),
+            1,
+        ),
+        ObjectInstance::new(
+            far_box,
+            Pose::new(
+                Rotation3::from_euler_angles(-0.2, 0.5, 0.1),
+                Vector3::new(-0.45, 0.35, 2.8),
+            ),
+            2,
+        ),
+    ];
+    for distortion in lenses {
+        let camera = CameraModel::new(CameraParams {
+            fx: f64::from(width),
+            fy: f64::from(width),
+            cx: 0.52 * f64::from(width),
+            cy: 0.48 * f64::from(height),
+            skew: 0.0,
+            width,
+            height,
+            distortion,
+        })
+        .expect("a valid camera");
+        for count in [1, 2] {
+            let spec = FrameSpec {
+                intrinsics: Intrinsics::centred(100.0, width, height),
+                lighting: lighting(),
+                objects: &objects[..count],
+            };
+            let mut render = |casts| {
+                renderer
+                    .render_camera_lit(&spec, None, &camera, None, casts)
+                    .expect("render")
+            };
+            let near = render(RayCasts::NearObjects);
+            let every = render(RayCasts::Everywhere);
+            let name = format!("{} with {count} object(s)", distortion.model_name());
+            let foreground = every.instance_ids.iter().filter(|&&id| id != 0).count();
+            assert!(
+                foreground > 3000,
+                "{name}: only {foreground} foreground pixels"
+            );
+            assert_eq!(
+                near.instance_ids, every.instance_ids,
+                "{name}: masks differ"
+            );
+            let bits = |f: &RenderedFrame| -> Vec<u32> {
+                f.points_in_object
+                    .iter()
+                    .flatten()
+                    .map(|c| c.to_bits())
+                    .collect()
+            };
+            assert!(
+                bits(&near) == bits(&every),
+                "{name}: location fields differ"
+            );
+            assert_eq!(
+                near.px_count_all, every.px_count_all,
+                "{name}: pixel counts"
+            );
+            assert_eq!(near.px_count_all.len(), count);
+            // The colour of pixels left uncast is resampled at their approximate ray (within
+            // 1e-4 px of the exact one): at most a rounding step apart.
+            let most = near
+                .color_srgb
+                .iter()
+                .zip(&every.color_srgb)
+                .map(|(a, b)| a.abs_diff(*b))
+                .max()
+                .unwrap_or(0);
+            assert!(most <= 1, "{name}: colours differ by {most} levels");
+        }
+    }
+}

@@ -549,6 +549,36 @@ impl Distortion {
         self.undistort(distorted, range)
     }
 
+    /// One Newton step with the analytic Jacobian from `guess` towards the undistorted point
+    /// whose distortion is `distorted`: the stepped point and the residual
+    /// `distort(guess) - distorted` it started from. `None` where the Jacobian is singular or
+    /// not finite. Newton's method converges quadratically, so the stepped point is off by
+    /// about the square of the residual (times the lens's curvature).
+    pub fn newton_step(
+        &self,
+        distorted: Vector2<f64>,
+        guess: Vector2<f64>,
+    ) -> Option<(Vector2<f64>, Vector2<f64>)> {
+        if self.is_none() {
+            return Some((distorted, guess - distorted));
+        }
+        let (image, jacobian) = self.distort_with_jacobian(guess);
+        let residual = image - distorted;
+        let det = jacobian.m11 * jacobian.m22 - jacobian.m12 * jacobian.m21;
+        if !det.is_finite() || det == 0.0 {
+            return None;
+        }
+        let point = guess
+            - Vector2::new(
+                jacobian.m22 * residual.x - jacobian.m12 * residual.y,
+                jacobian.m11 * residual.y - jacobian.m21 * residual.x,
+            ) / det;
+        point
+            .iter()
+            .all(|c| c.is_finite())
+            .then_some((point, residual))
+    }
+
     /// The undistorted radius `r < range.undistorted_radius` with `radial(r) = rho`, by Newton
     /// steps kept inside a shrinking bracket (bisection where a step leaves it).
     fn invert_radial(&self, rho: f64, range: &ValidRange) -> Result<f64, CameraError> {
@@ -696,7 +726,7 @@ mod tests {
             let range = model.monotonic_radius();
             let limit = range.distorted_radius.min(3.0) * 0.9;
             // A row of pixels 1/500 apart across the valid domain, each started from its left
-            // neighbour's answer (as `PixelRays::from_fn_along_rows` does), then from far away.
+            // neighbour's answer, then from far away.
             let step = 1.0 / 500.0;
             let mut previous: Option<Vector2<f64>> = None;
             let mut x = -limit * 0.7;

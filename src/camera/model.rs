@@ -385,6 +385,29 @@ impl CameraModel {
             .undistort_near(self.pixel_to_distorted(u, v), guess, &self.range)
     }
 
+    /// One Newton step from `guess` towards the undistorted normalised point seen at pixel
+    /// `(u, v)` ([`Distortion::newton_step`]): the stepped point and the square of how far, in
+    /// pixels, `guess` projects from `(u, v)` (its distorted residual through `K`). The ideal
+    /// camera returns [`Self::undistort`]'s answer and 0. `None` where the step is undefined.
+    pub fn undistort_step(
+        &self,
+        u: f64,
+        v: f64,
+        guess: Vector2<f64>,
+    ) -> Option<(Vector2<f64>, f64)> {
+        if self.is_ideal() {
+            return self.undistort(u, v).ok().map(|p| (p, 0.0));
+        }
+        let (point, residual) = self
+            .params
+            .distortion
+            .newton_step(self.pixel_to_distorted(u, v), guess)?;
+        let CameraParams { fx, fy, skew, .. } = self.params;
+        let residual_px2 =
+            (fx * residual.x + skew * residual.y).powi(2) + (fy * residual.y).powi(2);
+        Some((point, residual_px2))
+    }
+
     /// The unit ray, in camera coordinates, through pixel position `(u, v)`. The ideal camera
     /// computes it as [`Intrinsics::ray`] does.
     pub fn ray(&self, u: f64, v: f64) -> Result<Vector3<f64>, CameraError> {

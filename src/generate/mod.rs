@@ -65,7 +65,7 @@ use crate::mesh::Mesh;
 use crate::render::ibl::{EnvironmentMap, Prefiltered, prefilter};
 use crate::render::{
     AmbientOcclusion, BackendChoice, ContextInstance, FrameSpec, LightRig, Lighting,
-    ObjectInstance, PixelRays, PunctualLight, RenderError, Renderer,
+    ObjectInstance, PunctualLight, RayCasts, RenderError, Renderer,
 };
 use crate::scene::layout::{compose, layout_on_ground};
 use crate::scene::{
@@ -452,19 +452,6 @@ struct Job {
 struct Done<R> {
     image_id: u64,
     receipt: R,
-}
-
-/// The ray through every pixel centre of `camera`'s image, by its exact inverse; a pixel
-/// without one (beyond the valid radius, which the scene check rules out) gets a NaN ray,
-/// which hits nothing.
-fn pixel_rays(camera: &CameraModel) -> PixelRays {
-    PixelRays::from_fn_along_rows(camera.width(), camera.height(), |u, v, previous| {
-        let ray = match previous {
-            Some([x, y]) => camera.undistort_near(u, v, nalgebra::Vector2::new(x, y)),
-            None => camera.undistort(u, v),
-        };
-        ray.map_or([f64::NAN; 2], |p| [p.x, p.y])
-    })
 }
 
 /// The light rig of a sample: its environment prefiltered (a map from the cache, or the
@@ -1366,9 +1353,6 @@ fn render_sample(
         lighting: lighting_of(&view),
         objects: &instances,
     };
-    // Cameras a pinhole rasteriser places exactly (the ideal one, or one with a moved
-    // principal point) render as always; the others through their per-pixel rays.
-    let rays = camera.pinhole().is_none().then(|| pixel_rays(&camera));
     let context_model = match &environment {
         None => None,
         Some(environment) => Some(renderer.upload_context(&environment.mesh)?),
@@ -1379,11 +1363,18 @@ fn render_sample(
     });
     let rig = sample_rig(config, seed, &view, environment.as_ref())?;
     let light_rig = rig.as_ref().map(|r| r.light_rig(config.scene.lighting()));
-    let frame = match &rays {
-        None => renderer.render_lit(&frame_spec, context.as_ref(), light_rig.as_ref()),
-        Some(rays) => {
-            renderer.render_rays_lit(&frame_spec, context.as_ref(), rays, light_rig.as_ref())
-        }
+    // Cameras a pinhole rasteriser places exactly (the ideal one, or one with a moved
+    // principal point) render as always; the others through their per-pixel rays.
+    let frame = if camera.pinhole().is_some() {
+        renderer.render_lit(&frame_spec, context.as_ref(), light_rig.as_ref())
+    } else {
+        renderer.render_camera_lit(
+            &frame_spec,
+            context.as_ref(),
+            &camera,
+            light_rig.as_ref(),
+            RayCasts::NearObjects,
+        )
     };
     if let Some(model) = context_model {
         renderer.remove(model);

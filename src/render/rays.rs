@@ -11,11 +11,18 @@
 //! So the location field, mask and depth describe the surface point on each pixel's own ray
 //! (docs/cameras.md gives the accuracy and the failure cases). The colour is the pinhole colour
 //! image resampled bilinearly at the rays.
+//!
+//! A camera model's rays ([`CameraRays`]) come in two grades: every pixel gets a ray accurate
+//! to far below a pixel, from a coarse grid of exact rays and Newton steps, which sizes the
+//! buffer, resamples the colour and finds the pixels near an object; only those get the exact
+//! ray and the casts. A pixel whose 5 x 5 visibility window around its approximate ray holds
+//! no object cannot see one through its exact ray's 3 x 3 window, so the rest stay background
+//! without it ([`RayCasts`]).
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 use rayon::prelude::*;
 
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::{CameraModel, Intrinsics, Pose};
 
 /// Pinhole pixels of margin around the rays' extent, so that every 3 x 3 neighbourhood lies
 /// inside the visibility buffer.
@@ -32,9 +39,41 @@ pub const MAX_PINHOLE_SCALE: f64 = 4.0;
 /// through an edge shared by two triangles hits at least one of them despite rounding.
 const INSIDE_BARYCENTRIC: f64 = -1e-9;
 
+/// Output pixels between the exact rays of a [`CameraRays`] grid.
+pub const RAY_GRID_STEP_PX: u32 = 8;
+
+/// A [`CameraRays`] approximate ray stands once the Newton step that produced it started from
+/// a point projecting within this many pixels of the pixel centre; Newton's quadratic
+/// convergence leaves it off by about the square of that times the lens's curvature
+/// (measured below 6e-5 px for lenses beyond the presets' strongest,
+/// `approximate_rays_lie_within_1e_4_px_of_the_exact_ones`).
+const APPROXIMATE_ACCEPT_PX: f64 = 0.1;
+
+/// Newton steps an approximate ray takes from its interpolated guess before it falls back to
+/// the exact solve.
+const APPROXIMATE_MAX_STEPS: usize = 4;
+
+/// Pinhole pixels around an approximate ray's pinhole pixel that are searched for an object
+/// before its exact ray is skipped: the exact ray lies within one pinhole pixel of it, so its
+/// 3 x 3 window lies inside this 5 x 5 one.
+const SKIP_WINDOW_RADIUS_PX: usize = 2;
+
 /// Rays with a determinant below this (relative to the triangle's edge lengths) run parallel
 /// to the triangle's plane and miss it.
 const PARALLEL_DETERMINANT: f64 = 1e-14;
+
+/// `x.floor()` as an index, without the libm call (`NaN` gives 0, as `x.floor() as i64` does).
+fn floor_index(x: f64) -> i64 {
+    let i = x as i64;
+    if (i as f64) > x { i - 1 } else { i }
+}
+
+/// `x.round().clamp(0.0, 255.0) as u8` (halves away from zero), without the libm call.
+fn round_to_u8(x: f32) -> u8 {
+    let x = x.clamp(0.0, 255.0);
+    let i = x as u8;
+    if x - f32::from(i) >= 0.5 { i + 1 } else { i }
+}
 
 /// The ray through every pixel centre of an image, as normalised camera coordinates
 /// `(x / z, y / z)`: the pixel centre `(i + 0.5, j + 0.5)` sees the points `z * (x, y, 1)`.
@@ -70,72 +109,50 @@ impl PixelRays {
         }
     }
 
-    /// [`Self::from_fn`] with a guess for each pixel's ray handed to `ray_at`, for solvers that
-    /// start from a nearby answer: the left neighbour's ray extrapolated linearly from the two
-    /// before it (the left neighbour's alone at the second pixel, `None` at the start of a row
-    /// and after a pixel without a ray). Rows in parallel, so each row's sequence, and the
-    /// result, does not depend on the thread count.
-    pub fn from_fn_along_rows(
-        width: u32,
-        height: u32,
-        ray_at: impl Fn(f64, f64, Option<[f64; 2]>) -> [f64; 2] + Sync,
-    ) -> Self {
-        let w = width as usize;
-        let mut rays = vec![[0.0; 2]; w * height as usize];
-        rays.par_chunks_mut(w.max(1))
-            .enumerate()
-            .for_each(|(row, out)| {
-                let v = row as f64 + 0.5;
-                let (mut last, mut before): (Option<[f64; 2]>, Option<[f64; 2]>) = (None, None);
-                for (col, ray) in out.iter_mut().enumerate() {
-                    let guess = match (last, before) {
-                        (Some(a), Some(b)) => Some([2.0 * a[0] - b[0], 2.0 * a[1] - b[1]]),
-                        (Some(a), None) => Some(a),
-                        _ => None,
-                    };
-                    *ray = ray_at(col as f64 + 0.5, v, guess);
-                    before = last;
-                    last = ray.iter().all(|c| c.is_finite()).then_some(*ray);
-                    if last.is_none() {
-                        before = None;
-                    }
-                }
-            });
-        Self {
-            width,
-            height,
-            rays,
-        }
-    }
-
     /// The pinhole camera of the visibility buffer: square pixels no larger (in normalised
     /// coordinates) than the closest two neighbouring rays, a principal point and size that
     /// hold every ray with 2 pixels to spare, each side at most `max_side_px` and
     /// [`MAX_PINHOLE_SCALE`] times the output's larger side (coarser focal length then).
     pub fn pinhole(&self, max_side_px: u32) -> Intrinsics {
-        let (w, h) = (self.width as usize, self.height as usize);
-        let mut lo = [f64::INFINITY; 2];
-        let mut hi = [f64::NEG_INFINITY; 2];
-        let mut spacing = f64::INFINITY;
-        for row in 0..h {
-            for col in 0..w {
-                let [x, y] = self.rays[row * w + col];
-                lo = [lo[0].min(x), lo[1].min(y)];
-                hi = [hi[0].max(x), hi[1].max(y)];
-                let mut neighbour = |other: [f64; 2]| {
-                    let d = (other[0] - x).hypot(other[1] - y);
-                    if d > 0.0 {
-                        spacing = spacing.min(d);
+        let w = (self.width as usize).max(1);
+        // Per row: extent and the smallest squared distance to the right and lower neighbours.
+        let rows: Vec<([f64; 2], [f64; 2], f64)> = self
+            .rays
+            .par_chunks(w)
+            .enumerate()
+            .map(|(row, rays)| {
+                let below = self.rays.get((row + 1) * w..(row + 2) * w);
+                let mut lo = [f64::INFINITY; 2];
+                let mut hi = [f64::NEG_INFINITY; 2];
+                let mut spacing2 = f64::INFINITY;
+                let mut neighbour = |a: [f64; 2], b: [f64; 2]| {
+                    let d2 = (b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2);
+                    if d2 > 0.0 {
+                        spacing2 = spacing2.min(d2);
                     }
                 };
-                if col + 1 < w {
-                    neighbour(self.rays[row * w + col + 1]);
+                for (col, &[x, y]) in rays.iter().enumerate() {
+                    lo = [lo[0].min(x), lo[1].min(y)];
+                    hi = [hi[0].max(x), hi[1].max(y)];
+                    if let Some(&right) = rays.get(col + 1) {
+                        neighbour([x, y], right);
+                    }
+                    if let Some(below) = below {
+                        neighbour([x, y], below[col]);
+                    }
                 }
-                if row + 1 < h {
-                    neighbour(self.rays[(row + 1) * w + col]);
-                }
-            }
+                (lo, hi, spacing2)
+            })
+            .collect();
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        let mut spacing2 = f64::INFINITY;
+        for (row_lo, row_hi, row_spacing2) in rows {
+            lo = [lo[0].min(row_lo[0]), lo[1].min(row_lo[1])];
+            hi = [hi[0].max(row_hi[0]), hi[1].max(row_hi[1])];
+            spacing2 = spacing2.min(row_spacing2);
         }
+        let mut spacing = spacing2.sqrt();
         if !spacing.is_finite() {
             spacing = 1.0;
         }
@@ -162,6 +179,251 @@ impl PixelRays {
             width: side(lo[0], hi[0]),
             height: side(lo[1], hi[1]),
         }
+    }
+}
+
+/// Which output pixels get their exact ray and the ray casts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum RayCasts {
+    /// Those whose 5 x 5 visibility window around the approximate ray holds an object; the
+    /// others are background (the result is the same as [`RayCasts::Everywhere`]'s).
+    #[default]
+    NearObjects,
+    /// Every pixel: the reference the default is checked against.
+    Everywhere,
+}
+
+/// The rays of a [`CameraModel`]'s pixels in two grades: an approximate ray for every pixel
+/// (accurate to far below a pixel: [`APPROXIMATE_ACCEPT_PX`]) and the exact one
+/// ([`CameraModel::undistort_near`] from the approximate ray, to `1e-12` in normalised
+/// coordinates) on demand. The approximate rays start from a bilinear interpolation of exact
+/// rays every [`RAY_GRID_STEP_PX`] pixels and take Newton steps from there, so each pixel's
+/// rays are a function of the camera and the pixel alone, whichever pixels are asked for and
+/// whatever the thread count.
+pub struct CameraRays<'a> {
+    camera: &'a CameraModel,
+    approximate: PixelRays,
+}
+
+impl<'a> CameraRays<'a> {
+    /// The grid and every pixel's approximate ray (rows in parallel).
+    pub fn new(camera: &'a CameraModel) -> Self {
+        let (width, height) = (camera.width(), camera.height());
+        let grid = RayGrid::new(camera);
+        let approximate = PixelRays::from_fn(width, height, |u, v| {
+            let (col, row) = ((u - 0.5) as u32, (v - 0.5) as u32);
+            approximate_ray(camera, u, v, grid.guess(col, row))
+        });
+        Self {
+            camera,
+            approximate,
+        }
+    }
+
+    /// The rays of `camera` from its approximate rays `approximate`, as [`Self::new`] made
+    /// them for a camera with the same parameters.
+    pub(super) fn with_approximate(camera: &'a CameraModel, approximate: PixelRays) -> Self {
+        Self {
+            camera,
+            approximate,
+        }
+    }
+
+    /// Gives back the approximate rays, to be kept for the next frame through the same camera.
+    pub(super) fn into_approximate(self) -> PixelRays {
+        self.approximate
+    }
+
+    /// Every pixel's approximate ray.
+    pub fn approximate(&self) -> &PixelRays {
+        &self.approximate
+    }
+
+    /// The exact ray of pixel `index` (row-major), NaN where the pixel has none.
+    pub fn exact(&self, index: usize) -> [f64; 2] {
+        let w = (self.approximate.width as usize).max(1);
+        let (u, v) = ((index % w) as f64 + 0.5, (index / w) as f64 + 0.5);
+        exact_ray(self.camera, u, v, self.approximate.rays[index])
+    }
+}
+
+/// The exact ray through `(u, v)`, from `near`, a ray close to it; NaN where there is none.
+fn exact_ray(camera: &CameraModel, u: f64, v: f64, near: [f64; 2]) -> [f64; 2] {
+    let ray = if near.iter().all(|c| c.is_finite()) {
+        camera.undistort_near(u, v, Vector2::new(near[0], near[1]))
+    } else {
+        camera.undistort(u, v)
+    };
+    ray.map_or([f64::NAN; 2], |p| [p.x, p.y])
+}
+
+/// Newton steps from `guess` until the point they start from projects within
+/// [`APPROXIMATE_ACCEPT_PX`] of `(u, v)`; the exact ray where they do not get there.
+fn approximate_ray(camera: &CameraModel, u: f64, v: f64, guess: Option<[f64; 2]>) -> [f64; 2] {
+    if let Some([x, y]) = guess {
+        let mut point = Vector2::new(x, y);
+        for _ in 0..APPROXIMATE_MAX_STEPS {
+            let Some((next, residual_px2)) = camera.undistort_step(u, v, point) else {
+                break;
+            };
+            point = next;
+            if residual_px2 <= APPROXIMATE_ACCEPT_PX * APPROXIMATE_ACCEPT_PX {
+                return [point.x, point.y];
+            }
+        }
+    }
+    exact_ray(camera, u, v, [f64::NAN; 2])
+}
+
+/// Exact rays at the pixel centres of every [`RAY_GRID_STEP_PX`]-th column and row and of the
+/// last ones.
+struct RayGrid {
+    cols: Vec<u32>,
+    rows: Vec<u32>,
+    /// `rows.len()` x `cols.len()`, row-major.
+    rays: Vec<[f64; 2]>,
+}
+
+impl RayGrid {
+    fn new(camera: &CameraModel) -> Self {
+        let nodes = |n: u32| -> Vec<u32> {
+            let last = n.saturating_sub(1);
+            let mut nodes: Vec<u32> = (0..last).step_by(RAY_GRID_STEP_PX as usize).collect();
+            nodes.push(last);
+            nodes
+        };
+        let (cols, rows) = (nodes(camera.width()), nodes(camera.height()));
+        let mut rays = vec![[0.0; 2]; cols.len() * rows.len()];
+        // Along each grid row, each node starts from its left neighbours' rays extrapolated.
+        rays.par_chunks_mut(cols.len())
+            .zip(&rows)
+            .for_each(|(out, &row)| {
+                let v = f64::from(row) + 0.5;
+                for k in 0..cols.len() {
+                    let u = f64::from(cols[k]) + 0.5;
+                    let near = match k {
+                        0 => [f64::NAN; 2],
+                        1 => out[0],
+                        _ => {
+                            let (a, b) = (out[k - 1], out[k - 2]);
+                            let t = f64::from(cols[k] - cols[k - 1])
+                                / f64::from(cols[k - 1] - cols[k - 2]);
+                            [a[0] + (a[0] - b[0]) * t, a[1] + (a[1] - b[1]) * t]
+                        }
+                    };
+                    out[k] = exact_ray(camera, u, v, near);
+                }
+            });
+        Self { cols, rows, rays }
+    }
+
+    /// The bilinear interpolation of the grid at pixel `(col, row)`; `None` next to a node
+    /// without a ray.
+    fn guess(&self, col: u32, row: u32) -> Option<[f64; 2]> {
+        let cell = |nodes: &[u32], at: u32| -> (usize, f64) {
+            if nodes.len() < 2 {
+                return (0, 0.0);
+            }
+            // Nodes are the multiples of the step, then the last pixel.
+            let k = ((at / RAY_GRID_STEP_PX) as usize).min(nodes.len() - 2);
+            let t = f64::from(at - nodes[k]) / f64::from(nodes[k + 1] - nodes[k]);
+            (k, t)
+        };
+        let ((i, s), (j, t)) = (cell(&self.cols, col), cell(&self.rows, row));
+        let n = self.cols.len();
+        let at = |i: usize, j: usize| self.rays[j.min(self.rows.len() - 1) * n + i.min(n - 1)];
+        let [a, b, c, d] = [at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)];
+        let mix = |c0: usize| {
+            let top = a[c0] + (b[c0] - a[c0]) * s;
+            let bottom = c[c0] + (d[c0] - c[c0]) * s;
+            top + (bottom - top) * t
+        };
+        let ray = [mix(0), mix(1)];
+        ray.iter().all(|c| c.is_finite()).then_some(ray)
+    }
+}
+
+/// Where the ray casts take each output pixel's ray from: an approximate ray for every pixel
+/// and the exact one on demand (the same for [`PixelRays`], whose rays are exact).
+pub(super) trait RaySource: Sync {
+    /// Every pixel's approximate ray, within a small fraction of a visibility pixel of its
+    /// exact ray.
+    fn approximate(&self) -> &PixelRays;
+    /// The exact ray of pixel `index`.
+    fn exact(&self, index: usize) -> [f64; 2];
+}
+
+impl RaySource for PixelRays {
+    fn approximate(&self) -> &PixelRays {
+        self
+    }
+
+    fn exact(&self, index: usize) -> [f64; 2] {
+        self.rays[index]
+    }
+}
+
+impl RaySource for CameraRays<'_> {
+    fn approximate(&self) -> &PixelRays {
+        &self.approximate
+    }
+
+    fn exact(&self, index: usize) -> [f64; 2] {
+        CameraRays::exact(self, index)
+    }
+}
+
+/// Per visibility pixel: whether an object is seen within [`SKIP_WINDOW_RADIUS_PX`] of it.
+pub(super) struct NearObjects {
+    width: usize,
+    height: usize,
+    near: Vec<bool>,
+}
+
+impl NearObjects {
+    /// The dilation of `ids`'s object pixels by a (2 r + 1)-square, rows in parallel.
+    pub(super) fn new(ids: &ReadBackIds<'_>) -> Self {
+        let width = (ids.width as usize).max(1);
+        let height = ids.instance_ids.len() / width;
+        let r = SKIP_WINDOW_RADIUS_PX;
+        let mut across = vec![false; width * height];
+        across
+            .par_chunks_mut(width)
+            .zip(ids.instance_ids.par_chunks(width))
+            .for_each(|(out, row)| {
+                for (i, near) in out.iter_mut().enumerate() {
+                    let (a, b) = (i.saturating_sub(r), (i + r + 1).min(width));
+                    *near = row[a..b].iter().any(|&id| id != 0);
+                }
+            });
+        let mut near = vec![false; width * height];
+        near.par_chunks_mut(width).enumerate().for_each(|(j, out)| {
+            for jj in j.saturating_sub(r)..(j + r + 1).min(height) {
+                for (o, &a) in out.iter_mut().zip(&across[jj * width..(jj + 1) * width]) {
+                    *o |= a;
+                }
+            }
+        });
+        Self {
+            width,
+            height,
+            near,
+        }
+    }
+
+    /// Whether the ray at visibility-buffer position `(u, v)` may see an object through a
+    /// ray within one pixel of it (true outside the buffer and for positions that are not
+    /// finite, which the casts decide).
+    fn may_see(&self, u: f64, v: f64) -> bool {
+        if !(u >= 0.0 && v >= 0.0) {
+            return true;
+        }
+        let (i, j) = (u as usize, v as usize);
+        if i >= self.width || j >= self.height {
+            return true;
+        }
+        self.near[j * self.width + i]
     }
 }
 
@@ -230,7 +492,7 @@ impl ReadBackIds<'_> {
     fn candidates(&self, u: f64, v: f64, out: &mut Vec<(u32, u32)>) {
         out.clear();
         let height = self.instance_ids.len() / self.width.max(1) as usize;
-        let (i, j) = (u.floor() as i64, v.floor() as i64);
+        let (i, j) = (floor_index(u), floor_index(v));
         for jj in (j - 1)..=(j + 1) {
             for ii in (i - 1)..=(i + 1) {
                 if ii < 0 || jj < 0 || ii >= i64::from(self.width) || jj >= height as i64 {
@@ -250,10 +512,14 @@ impl ReadBackIds<'_> {
     }
 }
 
-/// The location field and instance ids of the output image.
+/// The location field and instance ids of the output image, and the ray each pixel's colour
+/// is resampled at (exact where it was cast, approximate elsewhere).
 pub(super) struct Cast {
     pub(super) points_in_object: Vec<[f32; 3]>,
     pub(super) instance_ids: Vec<u32>,
+    pub(super) rays: Vec<[f64; 2]>,
+    /// Whether each pixel got its exact ray.
+    exact: Vec<bool>,
 }
 
 /// The nearest hit of `ray` among the candidates around it: instance id and object point.
@@ -281,84 +547,137 @@ fn nearest_hit(
     best.map(|(_, id, point)| (id, point))
 }
 
-/// Casts every output ray against the candidates the visibility buffer `ids` names.
+/// Whether the pixel with approximate ray `ray` needs its exact ray and the casts: always
+/// without `near`, else where its approximate ray may see an object.
+fn may_see(near: Option<&NearObjects>, pinhole: &Intrinsics, ray: [f64; 2]) -> bool {
+    near.is_none_or(|near| {
+        near.may_see(
+            pinhole.f_px * ray[0] + pinhole.cx,
+            pinhole.f_px * ray[1] + pinhole.cy,
+        )
+    })
+}
+
+/// Casts the exact ray of every output pixel that may see an object (every pixel without
+/// `near`) against the candidates the visibility buffer `ids` names.
 pub(super) fn cast_rays(
-    rays: &PixelRays,
+    rays: &dyn RaySource,
     pinhole: &Intrinsics,
     ids: &ReadBackIds<'_>,
     objects: &[CastObject<'_>],
+    near: Option<&NearObjects>,
 ) -> Cast {
-    let n = rays.rays.len();
+    let approximate = rays.approximate();
+    let n = approximate.rays.len();
     let mut points_in_object = vec![[0f32; 3]; n];
     let mut instance_ids = vec![0u32; n];
-    let w = (rays.width as usize).max(1);
+    let mut used = approximate.rays.clone();
+    let mut exact = vec![false; n];
+    let w = (approximate.width as usize).max(1);
     points_in_object
         .par_chunks_mut(w)
         .zip(instance_ids.par_chunks_mut(w))
-        .zip(rays.rays.par_chunks(w))
-        .for_each_init(Vec::new, |candidates, ((points, out_ids), row)| {
-            for ((point, id), &ray) in points.iter_mut().zip(out_ids).zip(row) {
-                if let Some((hit_id, p)) = nearest_hit(ray, pinhole, ids, objects, candidates) {
-                    *id = hit_id;
-                    *point = [p.x as f32, p.y as f32, p.z as f32];
+        .zip(used.par_chunks_mut(w).zip(exact.par_chunks_mut(w)))
+        .enumerate()
+        .for_each_init(
+            Vec::new,
+            |candidates, (row, ((points, out_ids), (used, exact)))| {
+                for (col, (((point, id), ray), exact)) in points
+                    .iter_mut()
+                    .zip(out_ids)
+                    .zip(used)
+                    .zip(exact)
+                    .enumerate()
+                {
+                    if !may_see(near, pinhole, *ray) {
+                        continue;
+                    }
+                    *ray = rays.exact(row * w + col);
+                    *exact = true;
+                    if let Some((hit_id, p)) = nearest_hit(*ray, pinhole, ids, objects, candidates)
+                    {
+                        *id = hit_id;
+                        *point = [p.x as f32, p.y as f32, p.z as f32];
+                    }
                 }
-            }
-        });
+            },
+        );
     Cast {
         points_in_object,
         instance_ids,
+        rays: used,
+        exact,
     }
 }
 
-/// The output pixels whose ray hits `object` when it is drawn alone (`alone` its visibility
-/// buffer).
+/// The output pixels whose exact ray hits `object` when it is drawn alone (`alone` its
+/// visibility buffer, `near` that buffer's [`NearObjects`] or `None` to cast every pixel),
+/// reusing the exact rays of `cast`.
 pub(super) fn count_hits(
-    rays: &PixelRays,
+    rays: &dyn RaySource,
+    cast: &Cast,
     pinhole: &Intrinsics,
     alone: &ReadBackIds<'_>,
+    near: Option<&NearObjects>,
     object: &CastObject<'_>,
 ) -> u64 {
-    let w = (rays.width as usize).max(1);
-    rays.rays
+    let approximate = rays.approximate();
+    let w = (approximate.width as usize).max(1);
+    approximate
+        .rays
         .par_chunks(w)
-        .map_init(Vec::new, |candidates, row| {
-            row.iter()
-                .filter(|&&ray| {
-                    nearest_hit(
-                        ray,
-                        pinhole,
-                        alone,
-                        std::slice::from_ref(object),
-                        candidates,
-                    )
-                    .is_some()
-                })
-                .count() as u64
+        .enumerate()
+        .map_init(Vec::new, |candidates, (row, approximate_row)| {
+            let mut count = 0u64;
+            for (col, &ray) in approximate_row.iter().enumerate() {
+                if !may_see(near, pinhole, ray) {
+                    continue;
+                }
+                let k = row * w + col;
+                let ray = if cast.exact[k] {
+                    cast.rays[k]
+                } else {
+                    rays.exact(k)
+                };
+                let hit = nearest_hit(
+                    ray,
+                    pinhole,
+                    alone,
+                    std::slice::from_ref(object),
+                    candidates,
+                );
+                count += u64::from(hit.is_some());
+            }
+            count
         })
         .sum()
 }
 
 /// The pinhole colour image `color_srgb` (sRGB8 RGBA, `pinhole`'s size) resampled bilinearly
-/// at every output ray.
-pub(super) fn resample_color(rays: &PixelRays, pinhole: &Intrinsics, color_srgb: &[u8]) -> Vec<u8> {
+/// at `rays`, an image `width` wide.
+pub(super) fn resample_color(
+    width: u32,
+    rays: &[[f64; 2]],
+    pinhole: &Intrinsics,
+    color_srgb: &[u8],
+) -> Vec<u8> {
     let (pw, ph) = (i64::from(pinhole.width), i64::from(pinhole.height));
     let texel = |i: i64, j: i64| -> [f32; 4] {
         let k = (j.clamp(0, ph - 1) * pw + i.clamp(0, pw - 1)) as usize * 4;
         let c = &color_srgb[k..k + 4];
         [c[0], c[1], c[2], c[3]].map(f32::from)
     };
-    let w = (rays.width as usize).max(1);
-    let mut color = vec![0u8; rays.rays.len() * 4];
+    let w = (width as usize).max(1);
+    let mut color = vec![0u8; rays.len() * 4];
     color
         .par_chunks_mut(w * 4)
-        .zip(rays.rays.par_chunks(w))
+        .zip(rays.par_chunks(w))
         .for_each(|(out, row)| {
             for (pixel, &[x, y]) in out.chunks_exact_mut(4).zip(row) {
                 let u = pinhole.f_px * x + pinhole.cx - 0.5;
                 let v = pinhole.f_px * y + pinhole.cy - 0.5;
-                let (i, j) = (u.floor(), v.floor());
-                let (fu, fv) = ((u - i) as f32, (v - j) as f32);
-                let (i, j) = (i as i64, j as i64);
+                let (i, j) = (floor_index(u), floor_index(v));
+                let (fu, fv) = ((u - i as f64) as f32, (v - j as f64) as f32);
                 let [t00, t10, t01, t11] = [
                     texel(i, j),
                     texel(i + 1, j),
@@ -368,7 +687,7 @@ pub(super) fn resample_color(rays: &PixelRays, pinhole: &Intrinsics, color_srgb:
                 for c in 0..4 {
                     let top = t00[c] + (t10[c] - t00[c]) * fu;
                     let bottom = t01[c] + (t11[c] - t01[c]) * fu;
-                    pixel[c] = (top + (bottom - top) * fv).round().clamp(0.0, 255.0) as u8;
+                    pixel[c] = round_to_u8(top + (bottom - top) * fv);
                 }
             }
         });
@@ -399,6 +718,145 @@ mod tests {
             let v = pinhole.f_px * y + pinhole.cy;
             assert!(u >= MARGIN_PX - 1e-9 && u <= f64::from(pinhole.width) - MARGIN_PX + 1e-9);
             assert!(v >= MARGIN_PX - 1e-9 && v <= f64::from(pinhole.height) - MARGIN_PX + 1e-9);
+        }
+    }
+
+    /// Cameras at and beyond the presets' extremes (`scenes/phone.toml`,
+    /// `scenes/action-camera.toml`), with `fx != fy`, skew and an off-centre principal point.
+    fn strong_cameras() -> Vec<(&'static str, CameraModel)> {
+        use crate::camera::{CameraParams, Distortion};
+        let camera = |fx: f64, aspect: f64, skew: f64, cx: f64, distortion| {
+            CameraModel::new(CameraParams {
+                fx,
+                fy: fx * aspect,
+                cx,
+                cy: 118.0,
+                skew,
+                width: 320,
+                height: 240,
+                distortion,
+            })
+            .expect("a valid camera")
+        };
+        vec![
+            // The phone preset's strongest barrel at its shortest focal length (22 mm).
+            (
+                "phone",
+                camera(
+                    220.0,
+                    1.0,
+                    0.0,
+                    163.0,
+                    Distortion::standard(-0.1, 0.05, 0.002, -0.002, 0.0),
+                ),
+            ),
+            (
+                "pincushion, skew, aspect",
+                camera(
+                    260.0,
+                    1.1,
+                    4.0,
+                    150.0,
+                    Distortion::standard(0.15, 0.02, -0.003, 0.002, 0.0),
+                ),
+            ),
+            (
+                "rational",
+                camera(
+                    240.0,
+                    1.0,
+                    0.0,
+                    160.0,
+                    Distortion::rational([-0.2, 0.05, 0.001, 0.001, 0.0, 0.1, 0.0, 0.0]),
+                ),
+            ),
+            // The action-camera preset's shortest focal length (20 mm), k1 beyond its range.
+            (
+                "fisheye",
+                camera(
+                    200.0,
+                    1.0,
+                    0.0,
+                    160.0,
+                    Distortion::fisheye(0.08, -0.01, 0.0, 0.0),
+                ),
+            ),
+        ]
+    }
+
+    #[test]
+    fn approximate_rays_lie_within_1e_4_px_of_the_exact_ones() {
+        for (name, camera) in strong_cameras() {
+            let rays = CameraRays::new(&camera);
+            let grid = RayGrid::new(&camera);
+            let (mut max_px, mut max_exact, mut max_guess_px) = (0.0f64, 0.0f64, 0.0f64);
+            for (k, &[x, y]) in rays.approximate().rays.iter().enumerate() {
+                let (col, row) = (k % 320, k / 320);
+                let (u, v) = (col as f64 + 0.5, row as f64 + 0.5);
+                // The interpolated guess alone, for comparison.
+                let [gx, gy] = grid.guess(col as u32, row as u32).expect("a guess");
+                let guessed = camera
+                    .project(&Vector3::new(gx, gy, 1.0))
+                    .expect("projects");
+                max_guess_px = max_guess_px.max((guessed.x - u).hypot(guessed.y - v));
+                // Where the approximate ray lands, against its pixel centre.
+                let landed = camera
+                    .project(&Vector3::new(x, y, 1.0))
+                    .unwrap_or_else(|| panic!("{name}: ray {k} beyond the valid range"));
+                max_px = max_px.max((landed.x - u).hypot(landed.y - v));
+                // The exact ray meets the full solve's tolerance.
+                let exact = rays.exact(k);
+                let full = camera.undistort(u, v).expect("undistorts");
+                max_exact = max_exact.max((exact[0] - full.x).hypot(exact[1] - full.y));
+            }
+            eprintln!(
+                "{name}: interpolated guesses within {max_guess_px:.1e} px, approximate rays \
+                 within {max_px:.1e} px, exact within {max_exact:.1e}"
+            );
+            assert!(max_px < 1e-4, "{name}: approximate rays {max_px} px off");
+            assert!(max_exact < 1e-11, "{name}: exact rays {max_exact} off");
+        }
+    }
+
+    #[test]
+    fn each_pixels_rays_do_not_depend_on_the_thread_count() {
+        let (_, camera) = strong_cameras().remove(0);
+        let many = CameraRays::new(&camera);
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("pool")
+            .install(|| CameraRays::new(&camera));
+        assert!(many.approximate() == one.approximate());
+        for k in (0..320 * 240).step_by(97) {
+            assert_eq!(
+                many.exact(k).map(f64::to_bits),
+                one.exact(k).map(f64::to_bits)
+            );
+        }
+    }
+
+    #[test]
+    fn the_integer_shortcuts_agree_with_floor_and_round() {
+        let mut values: Vec<f64> = (-2000..=2000).map(|k| f64::from(k) * 0.125).collect();
+        values.extend([
+            f64::NAN,
+            -0.0,
+            1e-300,
+            -1e-300,
+            0.49999999999999994,
+            254.5,
+            255.5,
+        ]);
+        for &x in &values {
+            assert_eq!(floor_index(x), x.floor() as i64, "floor of {x}");
+            for y in [x as f32, (x as f32).next_up(), (x as f32).next_down()] {
+                assert_eq!(
+                    round_to_u8(y),
+                    y.round().clamp(0.0, 255.0) as u8,
+                    "round of {y}"
+                );
+            }
         }
     }
 

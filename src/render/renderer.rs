@@ -8,10 +8,13 @@ use nalgebra::{Matrix4, Vector3};
 use super::context::{AdapterSummary, BackendChoice, GpuContext};
 use super::ibl::{BRDF_LUT_PX, SPECULAR_LEVELS, SPECULAR_WIDTH_PX};
 use super::options::Shading;
-use super::rays::{CastObject, PixelRays, ReadBackIds, cast_rays, count_hits, resample_color};
+use super::rays::{
+    CameraRays, CastObject, NearObjects, PixelRays, RayCasts, RaySource, ReadBackIds, cast_rays,
+    count_hits, resample_color,
+};
 use super::rig::{LightRig, LightShadow, MAX_PUNCTUAL_LIGHTS, RigUniform};
 use super::{RenderError, RenderOptions, mipmaps, shaders};
-use crate::camera::{Intrinsics, Pose};
+use crate::camera::{CameraModel, CameraParams, Intrinsics, Pose};
 use crate::mesh::{Material, MaterialClass, Mesh};
 
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
@@ -395,6 +398,9 @@ struct RigFrame {
     active: bool,
 }
 
+/// Target sets of other sizes a renderer keeps besides the current one.
+const SPARE_TARGETS: usize = 2;
+
 /// A headless renderer: one device, one pipeline, the uploaded models and reusable targets.
 pub struct Renderer {
     gpu: GpuContext,
@@ -430,8 +436,14 @@ pub struct Renderer {
     object_capacity: u64,
     models: Vec<Option<GpuModel>>,
     targets: Option<Targets>,
+    /// Targets of other sizes used lately (most recent last, at most [`SPARE_TARGETS`]):
+    /// frames through lenses size their visibility buffer per camera, among a few sizes.
+    spare_targets: Vec<Targets>,
     rig: RigResources,
     rig_frame: RigFrame,
+    /// The last camera [`Renderer::render_camera_lit`] rendered through and its approximate
+    /// rays, reused while the camera repeats.
+    last_camera_rays: Option<(CameraParams, PixelRays)>,
 }
 
 fn uniform_layout(
@@ -1282,8 +1294,10 @@ impl Renderer {
             object_capacity: 1,
             models: Vec::new(),
             targets: None,
+            spare_targets: Vec::new(),
             rig,
             rig_frame: RigFrame::default(),
+            last_camera_rays: None,
             gpu,
         })
     }
@@ -1628,6 +1642,18 @@ impl Renderer {
         {
             return Ok(());
         }
+        if let Some(k) = self
+            .spare_targets
+            .iter()
+            .position(|t| t.width == width && t.height == height)
+        {
+            let spare = self.spare_targets.remove(k);
+            if let Some(current) = self.targets.replace(spare) {
+                self.spare_targets.push(current);
+            }
+            self.rig.frame_group = None;
+            return Ok(());
+        }
         let max = self.gpu.device.limits().max_texture_dimension_2d;
         if width == 0 || height == 0 || width > max || height > max {
             return Err(RenderError::ImageTooLarge { width, height, max });
@@ -1679,7 +1705,7 @@ impl Renderer {
                 mapped_at_creation: false,
             })
         };
-        self.targets = Some(Targets {
+        let made = Targets {
             width,
             height,
             color: texture("color", COLOR_FORMAT, attachment),
@@ -1698,7 +1724,13 @@ impl Renderer {
                 wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
             )
             .create_view(&Default::default()),
-        });
+        };
+        if let Some(current) = self.targets.replace(made) {
+            self.spare_targets.push(current);
+            if self.spare_targets.len() > SPARE_TARGETS {
+                self.spare_targets.remove(0);
+            }
+        }
         self.rig.frame_group = None;
         Ok(())
     }
@@ -1930,8 +1962,45 @@ impl Renderer {
         rays: &PixelRays,
         rig: Option<&LightRig<'_>>,
     ) -> Result<RenderedFrame, RenderError> {
+        self.render_through(spec, context, rays, rig, RayCasts::NearObjects)
+    }
+
+    /// Renders a frame through `camera` (lens distortion, `fx != fy`, skew) as
+    /// [`Renderer::render_rays_lit`] does, with the rays of [`CameraRays`]: the visibility
+    /// buffer's size and the colour come from every pixel's approximate ray, and only the
+    /// pixels `casts` names get their exact ray and the ray casts. The location field,
+    /// instance ids and pixel counts are the same whichever `casts` is. `spec`'s intrinsics
+    /// are not used.
+    pub fn render_camera_lit(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        context: Option<&ContextInstance>,
+        camera: &CameraModel,
+        rig: Option<&LightRig<'_>>,
+        casts: RayCasts,
+    ) -> Result<RenderedFrame, RenderError> {
+        let rays = match self.last_camera_rays.take() {
+            Some((params, approximate)) if params == *camera.params() => {
+                CameraRays::with_approximate(camera, approximate)
+            }
+            _ => CameraRays::new(camera),
+        };
+        let frame = self.render_through(spec, context, &rays, rig, casts);
+        self.last_camera_rays = Some((*camera.params(), rays.into_approximate()));
+        frame
+    }
+
+    fn render_through(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        context: Option<&ContextInstance>,
+        rays: &dyn RaySource,
+        rig: Option<&LightRig<'_>>,
+        casts: RayCasts,
+    ) -> Result<RenderedFrame, RenderError> {
+        let approximate = rays.approximate();
         let max = self.gpu.device.limits().max_texture_dimension_2d;
-        let pinhole = rays.pinhole(max);
+        let pinhole = approximate.pinhole(max);
         let wide = FrameSpec {
             intrinsics: pinhole,
             ..spec.clone()
@@ -1960,8 +2029,19 @@ impl Renderer {
             points_in_object: &visible.points_in_object,
             instance_ids: &visible.instance_ids,
         };
-        let cast = cast_rays(rays, &pinhole, &visible_ids, &objects);
-        let color_srgb = resample_color(rays, &pinhole, &visible.color_srgb);
+        let near = |ids: &ReadBackIds<'_>| match casts {
+            RayCasts::NearObjects => Some(NearObjects::new(ids)),
+            RayCasts::Everywhere => None,
+        };
+        let cast = cast_rays(
+            rays,
+            &pinhole,
+            &visible_ids,
+            &objects,
+            near(&visible_ids).as_ref(),
+        );
+        let color_srgb =
+            resample_color(approximate.width, &cast.rays, &pinhole, &visible.color_srgb);
         let px_count_all = if spec.objects.len() == 1 {
             vec![cast.instance_ids.iter().filter(|&&id| id != 0).count() as u64]
         } else {
@@ -1975,14 +2055,21 @@ impl Renderer {
                     points_in_object: &points,
                     instance_ids: &ids,
                 };
-                counts.push(count_hits(rays, &pinhole, &alone, &objects[k]));
+                counts.push(count_hits(
+                    rays,
+                    &cast,
+                    &pinhole,
+                    &alone,
+                    near(&alone).as_ref(),
+                    &objects[k],
+                ));
             }
             counts
         };
         timings.render = started.elapsed() - timings.readback;
         Ok(RenderedFrame {
-            width: rays.width,
-            height: rays.height,
+            width: approximate.width,
+            height: approximate.height,
             color_srgb,
             points_in_object: cast.points_in_object,
             instance_ids: cast.instance_ids,
