@@ -458,10 +458,10 @@ fn casting_near_objects_only_changes_no_bit_of_the_location_field_mask_or_counts
                 foreground > 3000,
                 "{name}: only {foreground} foreground pixels"
             );
-            assert_eq!(
-                near.instance_ids, every.instance_ids,
-                "{name}: masks differ"
-            );
+            let mask_differs = (0..every.instance_ids.len())
+                .filter(|&k| near.instance_ids[k] != every.instance_ids[k])
+                .count();
+            assert_eq!(mask_differs, 0, "{name}: {mask_differs} mask pixels differ");
             let bits = |f: &RenderedFrame| -> Vec<u32> {
                 f.points_in_object
                     .iter()
