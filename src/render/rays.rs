@@ -247,7 +247,8 @@ pub enum RayCasts {
 }
 
 /// The rays of a [`CameraModel`]'s pixels in two grades: an approximate ray for every pixel
-/// (accurate to far below a pixel: [`APPROXIMATE_ACCEPT_PX`]) and the exact one
+/// (accurate to far below a pixel: Newton steps until the point a step starts from projects
+/// within 0.1 px of the pixel centre) and the exact one
 /// ([`CameraModel::undistort_near`] from the approximate ray, to `1e-12` in normalised
 /// coordinates) on demand. The approximate rays start from a bilinear interpolation of exact
 /// rays every [`RAY_GRID_STEP_PX`] pixels and take Newton steps from there, so each pixel's
