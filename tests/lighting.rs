@@ -489,81 +489,141 @@ fn sh_irradiance_of_a_linear_map_is_the_analytic_value() {
     }
 }
 
-#[test]
-fn two_lights_shadows_darken_the_floor_by_the_expected_ratio() {
-    // A box on a white floor under two lights and a uniform environment. Floor pixels inside
-    // the first light's geometric shadow only lose exactly that light; outside both shadows
-    // the floor is fully lit. Pixels within 6 cm of a shadow edge (the filter's reach) are
-    // left out.
-    let half = 0.3f32;
-    let floor_y = -half;
-    let object = cuboid([0.0, 0.0, 0.0], [half; 3], [0.5; 3]);
-    let floor = floor_and_wall(4.0, floor_y, None);
-    let (intrinsics, pose) = floor_camera(40.0, 3.5);
-    let towards = |azimuth_deg: f64, elevation_deg: f64| {
-        synth::scene::view_direction(azimuth_deg.to_radians(), elevation_deg.to_radians())
-    };
-    let (l1, l2) = (towards(210.0, 50.0), towards(120.0, 40.0));
-    let (r1, r2, ambient) = (0.45f64, 0.3f64, 0.2f64);
-    let lights = [
-        PunctualLight {
-            direction_in_camera: (pose.rotation * l1).map(|c| c as f32).into(),
-            radiance: [r1 as f32; 3],
-        },
-        PunctualLight {
-            direction_in_camera: (pose.rotation * l2).map(|c| c as f32).into(),
-            radiance: [r2 as f32; 3],
-        },
-    ];
-    let environment = prefilter(&EnvironmentMap::uniform([ambient as f32; 3]), false);
-    let rig = uniform_rig(&environment, &lights);
-    let frame = render_rig(
-        &object,
-        Some(&floor),
-        intrinsics,
-        pose,
-        &rig,
-        true,
-        Shading::Lambert,
-    );
+/// The shadow tests' scene: a box of half-side 0.3 m on a white floor, two lights of radiance
+/// 0.45 and 0.3, a uniform environment of 0.2.
+struct ShadowScene {
+    object: Mesh,
+    floor: Mesh,
+    floor_y: f32,
+    half: f32,
+    intrinsics: Intrinsics,
+    pose: Pose,
+    /// Unit directions towards the lights, object frame.
+    towards: [Vector3<f64>; 2],
+    radiance: [f64; 2],
+    ambient: f64,
+}
 
-    let lit = ambient + r1 * l1.y + r2 * l2.y;
-    let in_first_shadow = ambient + r2 * l2.y;
-    let margin = 0.06;
-    let (lo, hi) = (
-        Vector3::repeat(-f64::from(half)),
-        Vector3::repeat(f64::from(half)),
-    );
-    let shrunk = (lo + Vector3::repeat(margin), hi - Vector3::repeat(margin));
-    let grown = (lo - Vector3::repeat(margin), hi + Vector3::repeat(margin));
-    let (mut shadowed, mut open) = (Vec::new(), Vec::new());
-    for row in 0..intrinsics.height {
-        for col in 0..intrinsics.width {
-            let i = (row * intrinsics.width + col) as usize;
-            if frame.instance_ids[i] != 0 {
-                continue;
-            }
-            let Some(p) = floor_point(&intrinsics, &pose, col, row, f64::from(floor_y)) else {
-                continue;
-            };
-            if p.x.abs() > 3.5 || p.z.abs() > 3.5 {
-                continue;
-            }
-            let value = srgb_to_linear(frame.color_srgb[4 * i]);
-            let misses = |l: Vector3<f64>| !ray_meets_box(p, l, grown.0, grown.1);
-            if ray_meets_box(p, l1, shrunk.0, shrunk.1) && misses(l2) {
-                shadowed.push(value);
-            } else if misses(l1) && misses(l2) {
-                open.push(value);
-            }
+impl ShadowScene {
+    fn new() -> Self {
+        let half = 0.3f32;
+        let towards = |azimuth_deg: f64, elevation_deg: f64| {
+            synth::scene::view_direction(azimuth_deg.to_radians(), elevation_deg.to_radians())
+        };
+        let (intrinsics, pose) = floor_camera(40.0, 3.5);
+        Self {
+            object: cuboid([0.0, 0.0, 0.0], [half; 3], [0.5; 3]),
+            floor: floor_and_wall(4.0, -half, None),
+            floor_y: -half,
+            half,
+            intrinsics,
+            pose,
+            towards: [towards(210.0, 50.0), towards(120.0, 40.0)],
+            radiance: [0.45, 0.3],
+            ambient: 0.2,
         }
     }
-    assert!(
-        shadowed.len() > 30 && open.len() > 300,
-        "{} shadowed, {} open",
-        shadowed.len(),
-        open.len()
-    );
+
+    /// The rig's lights `which` (indices into `towards`), in camera coordinates.
+    fn lights(&self, which: &[usize]) -> Vec<PunctualLight> {
+        which
+            .iter()
+            .map(|&k| PunctualLight {
+                direction_in_camera: (self.pose.rotation * self.towards[k])
+                    .map(|c| c as f32)
+                    .into(),
+                radiance: [self.radiance[k] as f32; 3],
+            })
+            .collect()
+    }
+
+    fn render(
+        &self,
+        environment: &Prefiltered,
+        lights: &[usize],
+        shadows: bool,
+        shading: Shading,
+    ) -> RenderedFrame {
+        let lights = self.lights(lights);
+        render_rig(
+            &self.object,
+            Some(&self.floor),
+            self.intrinsics,
+            self.pose,
+            &uniform_rig(environment, &lights),
+            shadows,
+            shading,
+        )
+    }
+
+    /// The floor pixels (indices) inside the first light's geometric shadow and outside the
+    /// second's, and those outside both; pixels within 6 cm of a shadow edge (the filter's
+    /// reach) and the box's own pixels are left out.
+    fn floor_pixels(&self, frame: &RenderedFrame) -> (Vec<usize>, Vec<usize>) {
+        let margin = 0.06;
+        let (lo, hi) = (
+            Vector3::repeat(-f64::from(self.half)),
+            Vector3::repeat(f64::from(self.half)),
+        );
+        let shrunk = (lo + Vector3::repeat(margin), hi - Vector3::repeat(margin));
+        let grown = (lo - Vector3::repeat(margin), hi + Vector3::repeat(margin));
+        let [l1, l2] = self.towards;
+        let (mut shadowed, mut open) = (Vec::new(), Vec::new());
+        for row in 0..self.intrinsics.height {
+            for col in 0..self.intrinsics.width {
+                let i = (row * self.intrinsics.width + col) as usize;
+                if frame.instance_ids[i] != 0 {
+                    continue;
+                }
+                let Some(p) = floor_point(
+                    &self.intrinsics,
+                    &self.pose,
+                    col,
+                    row,
+                    f64::from(self.floor_y),
+                ) else {
+                    continue;
+                };
+                if p.x.abs() > 3.5 || p.z.abs() > 3.5 {
+                    continue;
+                }
+                let misses = |l: Vector3<f64>| !ray_meets_box(p, l, grown.0, grown.1);
+                if ray_meets_box(p, l1, shrunk.0, shrunk.1) && misses(l2) {
+                    shadowed.push(i);
+                } else if misses(l1) && misses(l2) {
+                    open.push(i);
+                }
+            }
+        }
+        assert!(
+            shadowed.len() > 30 && open.len() > 300,
+            "{} shadowed, {} open",
+            shadowed.len(),
+            open.len()
+        );
+        (shadowed, open)
+    }
+}
+
+/// Linear red of pixel `i`.
+fn linear_at(frame: &RenderedFrame, i: usize) -> f64 {
+    srgb_to_linear(frame.color_srgb[4 * i])
+}
+
+#[test]
+fn two_lights_shadows_darken_the_floor_by_the_expected_ratio() {
+    // Under Lambert shading, floor pixels inside the first light's geometric shadow only lose
+    // exactly that light; outside both shadows the floor is fully lit.
+    let scene = ShadowScene::new();
+    let environment = prefilter(&EnvironmentMap::uniform([scene.ambient as f32; 3]), false);
+    let frame = scene.render(&environment, &[0, 1], true, Shading::Lambert);
+    let [l1, l2] = scene.towards;
+    let [r1, r2] = scene.radiance;
+    let lit = scene.ambient + r1 * l1.y + r2 * l2.y;
+    let in_first_shadow = scene.ambient + r2 * l2.y;
+    let (shadowed, open) = scene.floor_pixels(&frame);
+    let shadowed: Vec<f64> = shadowed.iter().map(|&i| linear_at(&frame, i)).collect();
+    let open: Vec<f64> = open.iter().map(|&i| linear_at(&frame, i)).collect();
     for (name, values, want) in [
         ("shadowed", &shadowed, in_first_shadow),
         ("open", &open, lit),
@@ -593,103 +653,43 @@ fn two_lights_shadows_darken_the_floor_by_the_expected_ratio() {
 
 #[test]
 fn a_shadow_under_pbr_shading_removes_exactly_the_blocked_light() {
-    // The box on the white floor of the test above, shaded by the metallic-roughness BRDF
-    // (whose specular highlight varies across the floor, so no single value is expected).
-    // Light adds linearly: a floor pixel inside the first light's geometric shadow, outside
-    // the second's, must show what the second light and the environment alone give it; a
-    // pixel outside both shadows what both lights give it. Each is compared with a render
-    // without shadows of just those lights, within one 8-bit step; pixels within 6 cm of a
-    // shadow edge (the filter's reach) are left out.
-    let half = 0.3f32;
-    let floor_y = -half;
-    let object = cuboid([0.0, 0.0, 0.0], [half; 3], [0.5; 3]);
-    let floor = floor_and_wall(4.0, floor_y, None);
-    let (intrinsics, pose) = floor_camera(40.0, 3.5);
-    let towards = |azimuth_deg: f64, elevation_deg: f64| {
-        synth::scene::view_direction(azimuth_deg.to_radians(), elevation_deg.to_radians())
-    };
-    let (l1, l2) = (towards(210.0, 50.0), towards(120.0, 40.0));
-    let light = |l: Vector3<f64>, radiance: f32| PunctualLight {
-        direction_in_camera: (pose.rotation * l).map(|c| c as f32).into(),
-        radiance: [radiance; 3],
-    };
-    let both = [light(l1, 0.45), light(l2, 0.3)];
-    let second = [light(l2, 0.3)];
-    let environment = prefilter(&EnvironmentMap::uniform([0.2; 3]), true);
-    let render = |lights: &[PunctualLight], shadows: bool| {
-        render_rig(
-            &object,
-            Some(&floor),
-            intrinsics,
-            pose,
-            &uniform_rig(&environment, lights),
-            shadows,
-            Shading::Pbr,
-        )
-    };
-    let shadowed_frame = render(&both, true);
-    let unshadowed_both = render(&both, false);
-    let unshadowed_second = render(&second, false);
-
-    let margin = 0.06;
-    let (lo, hi) = (
-        Vector3::repeat(-f64::from(half)),
-        Vector3::repeat(f64::from(half)),
-    );
-    let shrunk = (lo + Vector3::repeat(margin), hi - Vector3::repeat(margin));
-    let grown = (lo - Vector3::repeat(margin), hi + Vector3::repeat(margin));
-    let linear = |frame: &RenderedFrame, i: usize| srgb_to_linear(frame.color_srgb[4 * i]);
-    let (mut shadowed, mut open) = (Vec::new(), Vec::new());
-    for row in 0..intrinsics.height {
-        for col in 0..intrinsics.width {
-            let i = (row * intrinsics.width + col) as usize;
-            if shadowed_frame.instance_ids[i] != 0 {
-                continue;
-            }
-            let Some(p) = floor_point(&intrinsics, &pose, col, row, f64::from(floor_y)) else {
-                continue;
-            };
-            if p.x.abs() > 3.5 || p.z.abs() > 3.5 {
-                continue;
-            }
-            let misses = |l: Vector3<f64>| !ray_meets_box(p, l, grown.0, grown.1);
-            if ray_meets_box(p, l1, shrunk.0, shrunk.1) && misses(l2) {
-                shadowed.push((
-                    linear(&shadowed_frame, i),
-                    linear(&unshadowed_second, i),
-                    linear(&unshadowed_both, i),
-                ));
-            } else if misses(l1) && misses(l2) {
-                open.push((linear(&shadowed_frame, i), linear(&unshadowed_both, i)));
-            }
-        }
-    }
-    assert!(
-        shadowed.len() > 30 && open.len() > 300,
-        "{} shadowed, {} open",
-        shadowed.len(),
-        open.len()
-    );
+    // The same scene shaded by the metallic-roughness BRDF, whose specular highlight varies
+    // across the floor, so no single value is expected. Light adds linearly: a floor pixel in
+    // the first light's shadow (outside the second's) must show what the second light and the
+    // environment alone give it, a pixel outside both shadows what both lights give it; each
+    // is compared with a render without shadows of just those lights, within one 8-bit step.
+    let scene = ShadowScene::new();
+    let environment = prefilter(&EnvironmentMap::uniform([scene.ambient as f32; 3]), true);
+    let shadowed_frame = scene.render(&environment, &[0, 1], true, Shading::Pbr);
+    let unshadowed_both = scene.render(&environment, &[0, 1], false, Shading::Pbr);
+    let unshadowed_second = scene.render(&environment, &[1], false, Shading::Pbr);
+    let (shadowed, open) = scene.floor_pixels(&shadowed_frame);
     let step = |want: f64| SRGB_STEP_RELATIVE * want.max(0.05);
-    for &(got, want, lit) in &shadowed {
+    for &i in &shadowed {
+        let (got, want) = (
+            linear_at(&shadowed_frame, i),
+            linear_at(&unshadowed_second, i),
+        );
         assert!(
             (got - want).abs() <= step(want),
-            "shadowed floor pixel {got} against {want} (lit {lit})"
+            "shadowed floor pixel {got} against {want}"
         );
     }
-    for &(got, want) in &open {
+    for &i in &open {
+        let (got, want) = (
+            linear_at(&shadowed_frame, i),
+            linear_at(&unshadowed_both, i),
+        );
         assert!(
             (got - want).abs() <= step(want),
             "open floor pixel {got} against {want}"
         );
     }
     // The blocked light matters there: without the shadow those pixels are brighter.
-    let mean = |v: &mut dyn Iterator<Item = f64>| {
-        let (sum, count) = v.fold((0.0, 0usize), |(s, c), x| (s + x, c + 1));
-        sum / count as f64
+    let mean = |frame: &RenderedFrame| {
+        shadowed.iter().map(|&i| linear_at(frame, i)).sum::<f64>() / shadowed.len() as f64
     };
-    let in_shadow = mean(&mut shadowed.iter().map(|s| s.0));
-    let unblocked = mean(&mut shadowed.iter().map(|s| s.2));
+    let (in_shadow, unblocked) = (mean(&shadowed_frame), mean(&unshadowed_both));
     eprintln!(
         "pbr shadow: {} shadowed and {} open floor pixels; shadowed mean {in_shadow:.4}, \
          {unblocked:.4} without the shadow",
