@@ -9,7 +9,7 @@ use serde_json::Value;
 
 use synth::check::{CheckOptions, check_dataset};
 
-use crate::util::{TempDir, png_bomb, stderr, synth};
+use crate::util::{TempDir, edit_manifest, png_bomb, stderr, synth};
 
 /// Samples of the test dataset.
 const SAMPLES: &str = "6";
@@ -343,15 +343,6 @@ fn assert_problem(code: i32, report: &Value, needles: &[&str]) {
             "{needle:?} not in {p:#?}"
         );
     }
-}
-
-/// Rewrites the manifest as JSON through `edit`.
-fn edit_manifest(root: &Path, edit: impl FnOnce(&mut Value)) {
-    let path = root.join("manifest.json");
-    let mut v: Value =
-        serde_json::from_str(&fs::read_to_string(&path).expect("manifest")).expect("json");
-    edit(&mut v);
-    fs::write(&path, serde_json::to_string_pretty(&v).expect("encode")).expect("write");
 }
 
 /// Rewrites the annotation lines through `edit`.

@@ -18,7 +18,7 @@ use synth::render::{
 };
 use synth::scene::{centred_rotation, pose_through_pixel};
 
-use crate::util::{TempDir, stderr, synth, tree, uv_sphere};
+use crate::util::{TempDir, interrupt_after, stderr, synth, tree, uv_sphere};
 
 /// One 8-bit sRGB step is at most this far apart in linear light near mid grey (0.5 linear is
 /// sRGB 188; the steps there are 0.0043 apart), relative.
@@ -990,24 +990,6 @@ fn rig_runs_are_deterministic_across_thread_counts_and_change_only_the_rgb() {
         );
     }
     assert_ne!(pick(&without, "rgb/"), pick(&with, "rgb/"));
-}
-
-/// Turns the finished run in `out` into one interrupted after `done` samples: the later
-/// annotation lines cut, the manifest provisional.
-fn interrupt_after(out: &Path, done: usize) {
-    let annotations = std::fs::read_to_string(out.join("annotations.jsonl")).expect("read");
-    let kept: String = annotations
-        .lines()
-        .take(done)
-        .map(|l| format!("{l}\n"))
-        .collect();
-    std::fs::write(out.join("annotations.jsonl"), kept).expect("write");
-    let path = out.join("manifest.json");
-    let mut manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
-    manifest["complete"] = false.into();
-    manifest["models"] = serde_json::Value::Array(Vec::new());
-    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
 }
 
 #[test]

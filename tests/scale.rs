@@ -6,7 +6,10 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use crate::util::{TempDir, TestCommand, assert_same_tree, stderr, synth, synth_ok, tree};
+use crate::util::{
+    TempDir, TestCommand, assert_same_tree, edit_manifest, interrupt_after, stderr, synth,
+    synth_ok, tree,
+};
 
 const RUN: [&str; 6] = ["--n", "12", "--size", "96x72", "--seed", "21"];
 
@@ -252,31 +255,6 @@ fn a_full_disk_stops_with_a_clear_error_and_a_resumable_dataset() {
         let a: synth::dataset::ImageAnnotation = serde_json::from_str(line).expect("record");
         synth::verify::check_sample(&out, &a).expect("annotated samples are complete");
     }
-}
-
-/// Turns the finished run in `out` into one interrupted after `done` samples: the later lines
-/// cut, the manifest provisional (`complete: false`, no models yet).
-fn interrupt_after(out: &Path, done: usize) {
-    let annotations = std::fs::read_to_string(out.join("annotations.jsonl")).expect("read");
-    let kept: String = annotations
-        .lines()
-        .take(done)
-        .map(|l| format!("{l}\n"))
-        .collect();
-    std::fs::write(out.join("annotations.jsonl"), kept).expect("write");
-    edit_manifest(out, |manifest| {
-        manifest["complete"] = false.into();
-        manifest["models"] = serde_json::Value::Array(Vec::new());
-    });
-}
-
-/// Rewrites `out`'s manifest after `edit`.
-fn edit_manifest(out: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
-    let path = out.join("manifest.json");
-    let mut manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
-    edit(&mut manifest);
-    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
 }
 
 fn resume_args(out: &Path) -> Vec<&str> {

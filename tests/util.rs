@@ -145,6 +145,31 @@ pub fn tree(root: &Path) -> Vec<(String, Vec<u8>)> {
     out
 }
 
+/// Rewrites `root`'s manifest through `edit`.
+pub fn edit_manifest(root: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
+    let path = root.join("manifest.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).expect("manifest")).expect("json");
+    edit(&mut manifest);
+    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
+}
+
+/// Turns the finished run in `out` into one interrupted after `done` samples: the later
+/// annotation lines cut, the manifest provisional (`complete: false`, no models yet).
+pub fn interrupt_after(out: &Path, done: usize) {
+    let annotations = std::fs::read_to_string(out.join("annotations.jsonl")).expect("read");
+    let kept: String = annotations
+        .lines()
+        .take(done)
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(out.join("annotations.jsonl"), kept).expect("write");
+    edit_manifest(out, |manifest| {
+        manifest["complete"] = false.into();
+        manifest["models"] = serde_json::Value::Array(Vec::new());
+    });
+}
+
 /// Runs `synth generate --out OUT --quiet EXTRA...`, asserting success.
 pub fn generate(out: &Path, extra: &[&str]) {
     TestCommand::new(&["generate", "--quiet", "--out"])

@@ -7,7 +7,9 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use crate::util::{TempDir, TestCommand, assert_same_tree, stderr, synth, synth_ok, tree};
+use crate::util::{
+    TempDir, TestCommand, assert_same_tree, edit_manifest, stderr, synth, synth_ok, tree,
+};
 
 const RUN: [&str; 10] = [
     "--n",
@@ -330,14 +332,6 @@ fn killed_runs_resume_at_the_first_incomplete_shard_into_the_same_bytes() {
         ),
         "{err}"
     );
-}
-
-fn edit_manifest(out: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
-    let path = out.join("manifest.json");
-    let mut manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&path).expect("manifest")).expect("json");
-    edit(&mut manifest);
-    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).expect("json")).expect("write");
 }
 
 #[test]

@@ -619,25 +619,12 @@ impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
 
     /// `max_k |g_k| / sqrt(H_kk * sum w z)`, as [`refine_multi`]'s criterion.
     fn scaled_gradient(&self, lin: &Linearization<M>) -> f64 {
-        let norm = lin.weighted_sum.sqrt();
-        if !is_positive(norm) {
-            return 0.0;
-        }
-        let mut worst = 0.0f64;
-        let mut check = |g: f64, h: f64| {
-            if h > 0.0 {
-                worst = worst.max(g.abs() / (h.sqrt() * norm));
-            }
-        };
-        for o in &lin.objects {
-            for i in 0..6 {
-                check(o.gradient[i], o.pose[(i, i)]);
-            }
-        }
-        for i in 0..M {
-            check(lin.shared_gradient[i], lin.shared[(i, i)]);
-        }
-        worst
+        let poses = lin
+            .objects
+            .iter()
+            .flat_map(|o| (0..6).map(|i| (o.gradient[i], o.pose[(i, i)])));
+        let shared = (0..M).map(|i| (lin.shared_gradient[i], lin.shared[(i, i)]));
+        super::refine::largest_scaled_gradient(lin.weighted_sum, poses.chain(shared))
     }
 
     /// Solves `(H + lambda diag(H)) d = -g` by eliminating the poses: per object a 6 x 6

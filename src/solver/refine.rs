@@ -502,31 +502,35 @@ fn scaled_step_norm(state: &State, step: &Step) -> f64 {
     sum.sqrt()
 }
 
-/// The largest scaled gradient entry `|g_k| / sqrt(H_kk * sum w z)`.
-fn scaled_gradient(lin: &Linearization, refine_focal: bool) -> f64 {
-    let norm = lin.weighted_sum.sqrt();
+/// The largest scaled gradient entry `|g_k| / sqrt(H_kk * sum w z)` over the parameters'
+/// `(g_k, H_kk)`, with `sum w z` = `weighted_sum`; entries with `H_kk <= 0` are skipped, and
+/// a zero weighted sum gives 0.
+pub(super) fn largest_scaled_gradient(
+    weighted_sum: f64,
+    entries: impl IntoIterator<Item = (f64, f64)>,
+) -> f64 {
+    let norm = weighted_sum.sqrt();
     if !is_positive(norm) {
         return 0.0;
     }
-    let mut worst = 0.0f64;
-    let mut check = |g: f64, h: f64| {
-        if h > 0.0 {
-            worst = worst.max(g.abs() / (h.sqrt() * norm));
-        }
-    };
-    let mut focal_gradient = 0.0;
-    let mut focal_diagonal = 0.0;
-    for o in &lin.objects {
-        for i in 0..6 {
-            check(o.gradient[i], o.diagonal[i]);
-        }
-        focal_gradient += o.gradient[6];
-        focal_diagonal += o.diagonal[6];
-    }
-    if refine_focal {
-        check(focal_gradient, focal_diagonal);
-    }
-    worst
+    entries
+        .into_iter()
+        .filter(|&(_, h)| h > 0.0)
+        .fold(0.0f64, |worst, (g, h)| {
+            worst.max(g.abs() / (h.sqrt() * norm))
+        })
+}
+
+/// The largest scaled gradient entry of the joint refinement's normal equations.
+fn scaled_gradient(lin: &Linearization, refine_focal: bool) -> f64 {
+    let focal = lin.objects.iter().fold((0.0, 0.0), |(g, h), o| {
+        (g + o.gradient[6], h + o.diagonal[6])
+    });
+    let poses = lin
+        .objects
+        .iter()
+        .flat_map(|o| (0..6).map(|i| (o.gradient[i], o.diagonal[i])));
+    largest_scaled_gradient(lin.weighted_sum, poses.chain(refine_focal.then_some(focal)))
 }
 
 /// A least-squares problem as the Levenberg-Marquardt schedule of [`levenberg_marquardt`]
