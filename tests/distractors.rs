@@ -12,10 +12,10 @@ use synth::dataset::{Dataset, DistractorAnnotation, ImageAnnotation, ObjectAnnot
 use crate::util::{TempDir, generate, stderr, synth};
 
 /// Rounding of poses composed in f64 and written as JSON, metres.
-const POSE_TOLERANCE_M: f64 = 1e-9;
+pub(crate) const POSE_TOLERANCE_M: f64 = 1e-9;
 /// Two footprints keep 5 cm (`FOOTPRINT_GAP_M`); boxes are therefore at least this far apart
 /// along some separating axis, metres.
-const MIN_SEPARATION_M: f64 = 0.049;
+pub(crate) const MIN_SEPARATION_M: f64 = 0.049;
 
 fn write_scene(dir: &Path, name: &str, text: &str) -> String {
     let path = dir.join(name);
@@ -28,7 +28,7 @@ const TARGETS: &str = "[objects]\ncategory = \"chair\"\nmin = 1\nmax = 2\n\
      [camera]\nfocal_mm = { distribution = \"log-uniform\", min = 20.0, max = 60.0 }\n";
 
 /// A box: centre, rotation (columns: its axes in camera coordinates), half sizes.
-struct Obb {
+pub(crate) struct Obb {
     centre: Vector3<f64>,
     axes: Matrix3<f64>,
     half: Vector3<f64>,
@@ -51,7 +51,7 @@ impl Obb {
 
     /// The largest gap between the two boxes' projections over the 15 separating axes of the
     /// separating-axis theorem (negative when they intersect).
-    fn separation(&self, other: &Self) -> f64 {
+    pub(crate) fn separation(&self, other: &Self) -> f64 {
         let mut axes: Vec<Vector3<f64>> = Vec::new();
         for k in 0..3 {
             axes.push(self.axes.column(k).into());
@@ -70,16 +70,16 @@ impl Obb {
     }
 }
 
-fn target_box(o: &ObjectAnnotation) -> Obb {
+pub(crate) fn target_box(o: &ObjectAnnotation) -> Obb {
     Obb::of(&o.rotation, &o.t, &o.dims)
 }
 
-fn distractor_box(d: &DistractorAnnotation) -> Obb {
+pub(crate) fn distractor_box(d: &DistractorAnnotation) -> Obb {
     Obb::of(&d.rotation, &d.t, &d.dims)
 }
 
 /// Up in camera coordinates and the floor's offset along it, from the first target.
-fn floor_of(image: &ImageAnnotation) -> (Vector3<f64>, f64) {
+pub(crate) fn floor_of(image: &ImageAnnotation) -> (Vector3<f64>, f64) {
     let o = &image.objects[0];
     let up: Vector3<f64> = Matrix3::from_fn(|r, c| o.rotation[r][c]).column(1).into();
     (up, up.dot(&Vector3::from(o.t)) - o.dims[1] / 2.0)

@@ -245,6 +245,7 @@ fn write_dataset(root: &Path, models: &[BoxModel], scenes: &[(f64, Vec<Placed>)]
         library: None,
         backgrounds: None,
         environments: None,
+        distractor_files: None,
         webdataset: None,
     };
     std::fs::write(

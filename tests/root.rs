@@ -11,6 +11,7 @@ mod distractors;
 mod environment;
 mod export;
 mod export_safety;
+mod file_distractors;
 mod generate;
 mod golden;
 mod library_generate;

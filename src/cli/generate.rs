@@ -18,8 +18,9 @@ use crate::dataset::webdataset::{DEFAULT_SHARD_SIZE, MAX_SHARD_SIZE, shard_count
 use crate::dataset::{DatasetError, MANIFEST_FILE, read_manifest};
 use crate::generate::{
     BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES, DEFAULT_ENVIRONMENT_CACHE_MAPS,
-    DEFAULT_MODEL_CACHE_BYTES, EnvironmentMaps, GenerateConfig, GenerateError, GenerateSummary,
-    LibrarySpec, ModelSource, ModelWeights, OutputFormat, RunLibrary, Shard, generate,
+    DEFAULT_MODEL_CACHE_BYTES, DistractorFiles, EnvironmentMaps, GenerateConfig, GenerateError,
+    GenerateSummary, LibrarySpec, ModelSource, ModelWeights, OutputFormat, RunLibrary, Shard,
+    generate,
 };
 use crate::mesh::library::{OnBadModel, ScaleFrom};
 use crate::mesh::normalise::AxisConvention;
@@ -160,6 +161,13 @@ pub struct GenerateArgs {
     /// be the same files).
     #[arg(long, value_name = "DIR")]
     pub environments: Option<PathBuf>,
+    /// Distractors from the OBJ, glTF and GLB files under DIR (searched recursively, like
+    /// --models): sets the scene's distractors.files_dir = DIR; distractors.files gives their
+    /// weight beside procedural and primitives (docs/scene.md). Every file is loaded when the
+    /// run starts (a bad one stops it, nothing written). A resumed run reopens the folder its
+    /// manifest names, or DIR if the files moved (they must be the same files).
+    #[arg(long, value_name = "DIR")]
+    pub distractor_models: Option<PathBuf>,
 }
 
 /// The output format `--format` and `--shard-size` ask for.
@@ -255,6 +263,12 @@ fn resolve_scene(args: &GenerateArgs) -> anyhow::Result<SceneSpec> {
             .to_str()
             .with_context(|| format!("--environments {}: not UTF-8", dir.display()))?;
         scene = scene.with_environments(dir);
+    }
+    if let Some(dir) = &args.distractor_models {
+        let dir = dir
+            .to_str()
+            .with_context(|| format!("--distractor-models {}: not UTF-8", dir.display()))?;
+        scene = scene.with_distractor_files(dir);
     }
     Ok(scene)
 }
@@ -471,6 +485,15 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
                 .with_context(|| format!("--environments {}: not UTF-8", dir.display()))?;
             config.scene = config.scene.with_environments(dir);
         }
+        if let Some(dir) = &args.distractor_models {
+            if !config.scene.distractors().draws_files() {
+                bail!("--resume --distractor-models: the run in --out has no file distractors");
+            }
+            let dir = dir
+                .to_str()
+                .with_context(|| format!("--distractor-models {}: not UTF-8", dir.display()))?;
+            config.scene = config.scene.with_distractor_files(dir);
+        }
         return Ok(Plan {
             config,
             library: spec,
@@ -526,6 +549,12 @@ fn plan(args: &GenerateArgs) -> anyhow::Result<Plan> {
         }
     }
     let scene = resolve_scene(args)?;
+    if args.distractor_models.is_some() && !scene.distractors().draws_files() {
+        bail!(
+            "--distractor-models: the scene draws no distractors from files; set \
+             distractors.files > 0 and distractors.max > 0 in [distractors]"
+        );
+    }
     let spec = library_spec(args, scene.objects().category)?;
     if spec.is_some() && !scene.objects().mix.is_empty() {
         bail!(
@@ -591,6 +620,7 @@ pub fn configure(args: &GenerateArgs) -> anyhow::Result<GenerateConfig> {
     if let Some(dir) = &backgrounds {
         load_backgrounds(&mut config, dir)?;
     }
+    load_distractor_files(&mut config)?;
     Ok(config)
 }
 
@@ -624,6 +654,22 @@ pub fn load_environments(config: &mut GenerateConfig) -> anyhow::Result<()> {
     let maps = EnvironmentMaps::open(&dir, DEFAULT_ENVIRONMENT_CACHE_MAPS, specular)
         .with_context(|| format!("environment maps {}", dir.display()))?;
     config.environments = Some(Arc::new(maps));
+    Ok(())
+}
+
+/// Loads the distractor model files of a scene with `distractors.files > 0` (every file
+/// loaded) into `config`.
+pub fn load_distractor_files(config: &mut GenerateConfig) -> anyhow::Result<()> {
+    let distractors = config.scene.distractors();
+    if !distractors.draws_files() {
+        return Ok(());
+    }
+    if distractors.files_dir.is_empty() {
+        bail!("{}", GenerateError::NoDistractorFiles);
+    }
+    let dir = PathBuf::from(&distractors.files_dir);
+    let files = DistractorFiles::open(&dir)?;
+    config.distractor_files = Some(Arc::new(files));
     Ok(())
 }
 
@@ -761,11 +807,20 @@ fn resume_differences(args: &GenerateArgs, manifest: &Manifest) -> anyhow::Resul
         serde_json::from_value(manifest.scene.clone()).context("--resume: the manifest's scene")?;
     if let Some(path) = &args.scene {
         let mut given = serde_json::to_value(resolve_scene(args)?)?;
-        // The maps' folder may move between runs; the check of their files compares them.
+        // The maps' and the distractor models' folders may move between runs; the checks of
+        // their files compare them.
         if args.environments.is_some()
             && let (Some(then), Some(now)) = (
                 manifest.scene.pointer("/lighting/environments"),
                 given.pointer_mut("/lighting/environments"),
+            )
+        {
+            *now = then.clone();
+        }
+        if args.distractor_models.is_some()
+            && let (Some(then), Some(now)) = (
+                manifest.scene.pointer("/distractors/files_dir"),
+                given.pointer_mut("/distractors/files_dir"),
             )
         {
             *now = then.clone();
@@ -986,6 +1041,14 @@ pub fn run(args: GenerateArgs) -> anyhow::Result<ExitCode> {
         )?;
     } else {
         load_environments(&mut config)?;
+    }
+    if config.resume && args.distractor_models.is_none() {
+        load_distractor_files(&mut config).context(
+            "--resume: the run's distractor model files (pass --distractor-models DIR if they \
+             moved)",
+        )?;
+    } else {
+        load_distractor_files(&mut config)?;
     }
     if config.resume {
         check_not_dangling(&config.out_dir)?;

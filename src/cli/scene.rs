@@ -2,7 +2,9 @@
 //!
 //! The scene is drawn again from the dataset exactly as `synth generate` drew it
 //! ([`crate::generate::draw_scene`] with the manifest's scene, seed and model source): the
-//! targets' meshes from `models/`, the distractors and the room rebuilt from the run seed.
+//! targets' meshes from `models/`, the distractors and the room rebuilt from the run seed
+//! (file distractors read again from the folder the manifest records, or
+//! `--distractor-models DIR` where it moved; the files must be the ones the run used).
 //! The drawn poses are compared with the annotation before anything is written.
 
 use std::collections::BTreeMap;
@@ -19,9 +21,10 @@ use crate::category::Category;
 use crate::dataset::atomic::{self, IfExists};
 use crate::dataset::{Dataset, DatasetModel, ModelRef};
 use crate::export::scene::{FillLight, SceneDescription, SceneLight, SceneNode, scene_glb_bytes};
+use crate::generate::distractors::distractor_mesh;
 use crate::generate::{
-    GenerateConfig, GenerateError, LibrarySpec, ModelSource, RunLibrary, SceneModels, draw_scene,
-    target_model_id,
+    DistractorFiles, GenerateConfig, GenerateError, LibrarySpec, ModelSource, RunLibrary,
+    SceneModels, draw_scene, target_model_id,
 };
 use crate::mesh::Mesh;
 use crate::procedural::primitive::DistractorModel;
@@ -56,6 +59,10 @@ pub struct SceneExportArgs {
     /// The `.glb` file to write (outside the dataset).
     #[arg(long)]
     pub out: PathBuf,
+    /// Where the run's distractor model files are now, if they moved [default: the folder the
+    /// manifest records]; they must be the files the run used.
+    #[arg(long, value_name = "DIR")]
+    pub distractor_models: Option<PathBuf>,
     /// Replace an existing file.
     #[arg(long)]
     pub overwrite: bool,
@@ -105,10 +112,7 @@ impl SceneModels for DatasetModels<'_> {
     }
 
     fn distractor(&mut self, model: DistractorModel) -> Result<Arc<Mesh>, GenerateError> {
-        let size = self.config.scene.distractors().primitive_size_m;
-        Ok(Arc::new(
-            model.build(self.config.seed, [size.min, size.max]),
-        ))
+        distractor_mesh(self.config, model)
     }
 }
 
@@ -130,6 +134,26 @@ fn export(args: SceneExportArgs) -> anyhow::Result<ExitCode> {
         let library = RunLibrary::load(&spec, config.model_cache_bytes)
             .with_context(|| format!("{}: the run's model library", args.dataset.display()))?;
         config.models = ModelSource::Library(Arc::new(library));
+    }
+    match (&manifest.distractor_files, &args.distractor_models) {
+        (Some(record), given) => {
+            let dir = given.clone().unwrap_or_else(|| PathBuf::from(&record.dir));
+            let files = DistractorFiles::open(&dir)
+                .and_then(|files| files.check_matches(record).map(|()| files))
+                .with_context(|| {
+                    format!(
+                        "{}: the run's distractor model files (pass --distractor-models DIR \
+                         if they moved)",
+                        args.dataset.display()
+                    )
+                })?;
+            config.distractor_files = Some(Arc::new(files));
+        }
+        (None, Some(_)) => bail!(
+            "--distractor-models: {} has no distractors from model files",
+            args.dataset.display()
+        ),
+        (None, None) => {}
     }
     let photo_count = manifest.backgrounds.as_ref().map_or(0, |b| b.files.len());
     let models = dataset.models()?;
@@ -183,14 +207,11 @@ fn export(args: SceneExportArgs) -> anyhow::Result<ExitCode> {
             image.image_id
         );
     }
-    let distractor_meshes: Vec<Mesh> = scene
+    let distractor_meshes = scene
         .distractors
         .iter()
-        .map(|d| {
-            let size = config.scene.distractors().primitive_size_m;
-            d.model.build(config.seed, [size.min, size.max])
-        })
-        .collect();
+        .map(|d| distractor_mesh(&config, d.model))
+        .collect::<Result<Vec<Arc<Mesh>>, _>>()?;
     let mut nodes = Vec::new();
     for o in &scene.objects {
         nodes.push(SceneNode {

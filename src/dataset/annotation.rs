@@ -81,7 +81,8 @@ pub struct DistractorAnnotation {
     pub instance_id: u32,
     /// Always true: tells a distractor record from a target's where both are mixed.
     pub distractor: bool,
-    /// `procedural` (another category's procedural model) or `primitive`.
+    /// `procedural` (another category's procedural model), `primitive`, or `file` (one of the
+    /// run's distractor model files, `distractors.files_dir`).
     pub kind: String,
     /// The category of a procedural distractor; absent for primitives.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -89,8 +90,10 @@ pub struct DistractorAnnotation {
     /// The shape of a primitive (`box`, `cylinder`, `sphere`); absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shape: Option<String>,
-    /// The model: `{id, source}`, e.g. `{car-0003, procedural}`, `{box-0012, primitive}`. Not
-    /// written to `models/`: rebuilt from the run seed and the scene (`synth scene export`).
+    /// The model: `{id, source}`, e.g. `{car-0003, procedural}`, `{box-0012, primitive}`,
+    /// `{shelf/lamp.obj, file}` (the file's path relative to `distractors.files_dir`). Not
+    /// written to `models/`: rebuilt from the run seed and the scene, or read from the file
+    /// again (`synth scene export`).
     pub model: ModelRef,
     /// Rotation, object to camera, as three rows.
     #[serde(rename = "R")]

@@ -171,7 +171,7 @@ pub struct SkippedModelRecord {
 }
 
 /// A folder of input files a run draws from (its background photos, `--backgrounds`; its
-/// environment maps, `--environments`): the folder, its files and a fingerprint of their
+/// environment maps, `--environments`; its distractor models, `--distractor-models`): the folder, its files and a fingerprint of their
 /// relative paths and sizes, so a resumed run or a shard can tell whether it sees the same
 /// files.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -258,6 +258,10 @@ pub struct Manifest {
     /// `--environments`); absent without them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub environments: Option<FileSetRecord>,
+    /// The model files the run's distractors drew from (`distractors.files_dir`,
+    /// `--distractor-models`); absent without them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distractor_files: Option<FileSetRecord>,
     /// Where the samples are when they are not in the directory layout: the `.tar` shards of
     /// `synth generate --format webdataset`; absent for the directory layout.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -131,13 +131,15 @@ pub fn merged_manifest(shards: &[PathBuf]) -> Result<Manifest, MergeError> {
                 == first.backgrounds.as_ref().map(|b| &b.fingerprint)
             && m.environments.as_ref().map(|e| &e.fingerprint)
                 == first.environments.as_ref().map(|e| &e.fingerprint)
+            && m.distractor_files.as_ref().map(|d| &d.fingerprint)
+                == first.distractor_files.as_ref().map(|d| &d.fingerprint)
             && m.webdataset.as_ref().map(|w| w.shard_size)
                 == first.webdataset.as_ref().map(|w| w.shard_size);
         if !same_run {
             return Err(MergeError::Mismatch(format!(
                 "{} is shard {index} of another run (seed, n, scene, compression, synth \
-                 version, shard count, model library, background photos, environment maps \
-                 and format must agree)",
+                 version, shard count, model library, background photos, environment maps, \
+                 distractor files and format must agree)",
                 root.display()
             )));
         }

@@ -4,13 +4,16 @@
 //! Every draw comes from the sample's own distractor stream
 //! (`derive_seed(sample seed, Stream::Distractors)`), so distractors leave the targets, the
 //! view, the randomisation and the environment exactly as without them. Draw order: the count
-//! (only when `min < max`); per distractor its source (procedural or primitive, by weight),
-//! then its category and pool index (procedural) or its shape and pool index (primitive), then
-//! whether it stands in front and its spread; then the placement
-//! ([`crate::scene::layout::place_distractors`]). A procedural distractor is model `index` of
-//! its category's pool (`procedural::pool_model`, the same model a run of that category
-//! renders under the same id); a primitive is `procedural::primitive::primitive_model`. Neither
-//! is written to `models/`: both are rebuilt from the run seed and the scene.
+//! (only when `min < max`); per distractor its source (procedural, primitive or file, by
+//! weight), then its category and pool index (procedural), its shape and pool index
+//! (primitive) or its file index (file), then whether it stands in front and its spread; then
+//! the placement ([`crate::scene::layout::place_distractors`]). A procedural distractor is
+//! model `index` of its category's pool (`procedural::pool_model`, the same model a run of that
+//! category renders under the same id); a primitive is `procedural::primitive::primitive_model`;
+//! a file distractor is one of the run's [`super::DistractorFiles`]. None is written to
+//! `models/`: procedural and primitive ones are rebuilt from the run seed and the scene, file
+//! ones read from their folder. With `files = 0` (the default) the draws are those of a run
+//! without file distractors, draw for draw.
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -72,11 +75,10 @@ impl DistractorCache {
         config: &GenerateConfig,
         renderer: &mut Renderer,
         model: DistractorModel,
-    ) -> Result<(Arc<Mesh>, ModelHandle), RenderError> {
+    ) -> Result<(Arc<Mesh>, ModelHandle), GenerateError> {
         self.clock += 1;
         if !self.entries.contains_key(&model) {
-            let size = config.scene.distractors().primitive_size_m;
-            let mesh = Arc::new(model.build(config.seed, [size.min, size.max]));
+            let mesh = distractor_mesh(config, model)?;
             let bytes =
                 super::model_library::mesh_cpu_bytes(&mesh) + crate::render::device_bytes(&mesh);
             while self.used_bytes + bytes > self.budget_bytes {
@@ -117,6 +119,26 @@ impl DistractorCache {
     }
 }
 
+/// The mesh of a distractor's model: built from the run seed and the scene (procedural,
+/// primitive) or the run's loaded file.
+pub fn distractor_mesh(
+    config: &GenerateConfig,
+    model: DistractorModel,
+) -> Result<Arc<Mesh>, GenerateError> {
+    if let DistractorModel::File(index) = model {
+        let files = config
+            .distractor_files
+            .as_deref()
+            .ok_or(GenerateError::NoDistractorFiles)?;
+        return Ok(files.mesh(index)?);
+    }
+    let size = config.scene.distractors().primitive_size_m;
+    model
+        .build(config.seed, [size.min, size.max])
+        .map(Arc::new)
+        .ok_or(GenerateError::NoDistractorFiles)
+}
+
 /// A placed distractor and its model.
 #[derive(Clone, Debug)]
 pub struct DrawnDistractor {
@@ -128,13 +150,38 @@ pub struct DrawnDistractor {
     pub group_from_object: Pose,
 }
 
-/// Draws one distractor's model (2 or 3 draws: source, then category or shape, then index).
+/// Draws one distractor's model (2 or 3 draws: source, then category or shape, then index;
+/// file distractors: source, then file index). `file_count` is the number of distractor model
+/// files; with none, or `files = 0`, the draws are exactly those of procedural and primitive
+/// distractors alone.
 fn draw_model(
     rng: &mut SynthRng,
     spec: &DistractorsSpec,
     categories: &[Category],
     procedural_models: u32,
+    file_count: usize,
 ) -> DistractorModel {
+    if spec.files > 0.0 && file_count > 0 {
+        let procedural = if categories.is_empty() {
+            0.0
+        } else {
+            spec.procedural
+        };
+        let u = rng.random::<f64>() * (procedural + spec.primitives + spec.files);
+        if u >= procedural + spec.primitives {
+            let index = rng.random_range(0..file_count);
+            return DistractorModel::File(u32::try_from(index).unwrap_or(u32::MAX));
+        }
+        if u < procedural {
+            let category = categories[rng.random_range(0..categories.len())];
+            return DistractorModel::Procedural(
+                category,
+                rng.random_range(0..u64::from(procedural_models.max(1))),
+            );
+        }
+        let shape = PrimitiveShape::ALL[rng.random_range(0..PrimitiveShape::ALL.len())];
+        return DistractorModel::Primitive(shape, rng.random_range(0..PRIMITIVE_POOL));
+    }
     let total = spec.procedural + spec.primitives;
     let procedural = !categories.is_empty() && rng.random::<f64>() * total < spec.procedural;
     if procedural {
@@ -174,9 +221,20 @@ pub(super) fn draw_distractors(
     };
     let categories = spec.categories_for(&config.scene.target_categories());
     let procedural_models = config.scene.objects().procedural_models;
+    let files = config.distractor_files.as_deref();
+    if spec.draws_files() && files.is_none() {
+        return Err(GenerateError::NoDistractorFiles);
+    }
+    let file_ids = files.map_or(&[][..], |f| f.ids());
     let mut chosen = Vec::with_capacity(count as usize);
     for _ in 0..count {
-        let model = draw_model(&mut rng, spec, &categories, procedural_models);
+        let model = draw_model(
+            &mut rng,
+            spec,
+            &categories,
+            procedural_models,
+            file_ids.len(),
+        );
         let in_front = rng.random::<f64>() < spec.in_front_probability;
         let spread_m = spec.spread_m.sample(&mut rng);
         chosen.push((model, in_front, spread_m));
@@ -198,11 +256,13 @@ pub(super) fn draw_distractors(
         let Some(group_from_object) = group_from_object else {
             continue;
         };
-        let (kind, category, shape) = match model {
-            DistractorModel::Procedural(category, _) => ("procedural", Some(category), None),
-            DistractorModel::Primitive(shape, _) => ("primitive", None, Some(shape.name())),
+        let (category, shape) = match model {
+            DistractorModel::Procedural(category, _) => (Some(category), None),
+            DistractorModel::Primitive(shape, _) => (None, Some(shape.name())),
+            DistractorModel::File(_) => (None, None),
         };
-        let (id, source) = model.id_and_source();
+        let kind = model.kind();
+        let (id, source) = model.id_and_source(file_ids);
         out.push(DrawnDistractor {
             placed: PlacedDistractor {
                 instance_id: first_instance_id + out.len() as u32,

@@ -10,6 +10,7 @@
 //! ([`GenerateConfig::draw_key`]).
 
 mod backgrounds;
+mod distractor_files;
 pub mod distractors;
 pub mod effects;
 mod environments;
@@ -28,6 +29,7 @@ pub use backgrounds::{
     BACKGROUND_EXTENSIONS, BackgroundError, BackgroundPhotos, DEFAULT_BACKGROUND_CACHE_BYTES,
     MAX_BACKGROUND_DEPTH,
 };
+pub use distractor_files::{DistractorFiles, DistractorFilesError};
 pub use environments::{
     DEFAULT_ENVIRONMENT_CACHE_MAPS, ENVIRONMENT_EXTENSIONS, EnvironmentError, EnvironmentMaps,
     MAX_ENVIRONMENT_DEPTH, read_environment_map,
@@ -194,6 +196,9 @@ pub struct GenerateConfig {
     /// The environment maps of `[lighting] environment = "maps"`, opened from the scene's
     /// `lighting.environments` folder (see [`EnvironmentMaps::open`]).
     pub environments: Option<Arc<EnvironmentMaps>>,
+    /// The distractor model files of `distractors.files`, opened from the scene's
+    /// `distractors.files_dir` folder (see [`DistractorFiles::open`]).
+    pub distractor_files: Option<Arc<DistractorFiles>>,
 }
 
 impl GenerateConfig {
@@ -221,6 +226,7 @@ impl GenerateConfig {
             backgrounds: None,
             format: OutputFormat::Directory,
             environments: None,
+            distractor_files: None,
         }
     }
 
@@ -425,6 +431,15 @@ pub enum GenerateError {
          lighting.environments in the scene or pass --environments DIR"
     )]
     NoEnvironmentMaps,
+    /// A distractor model file could not be used.
+    #[error(transparent)]
+    DistractorFiles(#[from] DistractorFilesError),
+    /// The scene draws distractors from model files but none were opened.
+    #[error(
+        "distractors.files > 0 needs a folder of distractor models: set distractors.files_dir \
+         in the scene or pass --distractor-models DIR"
+    )]
+    NoDistractorFiles,
     /// A [`SampleSink`] could not take a sample or a model.
     #[error("sample sink: {0}")]
     Sink(Box<dyn std::error::Error + Send + Sync>),
@@ -670,6 +685,7 @@ fn manifest_of(
         library: config.models.record(),
         backgrounds: config.backgrounds.as_ref().map(|b| b.record().clone()),
         environments: config.environments.as_ref().map(|e| e.record().clone()),
+        distractor_files: config.distractor_files.as_ref().map(|d| d.record().clone()),
         webdataset: match config.format {
             OutputFormat::Directory => None,
             OutputFormat::Webdataset { shard_size } => Some(WebdatasetInfo { shard_size, shards }),

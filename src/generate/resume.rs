@@ -72,6 +72,15 @@ pub(super) fn check_sources(config: &GenerateConfig) -> Result<(), GenerateError
     if let (Some(recorded), Some(maps)) = (&manifest.environments, &config.environments) {
         maps.check_matches(recorded)?;
     }
+    check_presence(
+        "distractor model files",
+        manifest.distractor_files.as_ref(),
+        config.distractor_files.as_ref().map(|d| d.record()),
+        &mismatch,
+    )?;
+    if let (Some(recorded), Some(files)) = (&manifest.distractor_files, &config.distractor_files) {
+        files.check_matches(recorded)?;
+    }
     match (&manifest.library, config.models.library()) {
         (None, None) => {}
         (Some(recorded), Some(library)) => library.check_matches(recorded)?,

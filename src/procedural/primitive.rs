@@ -1,7 +1,8 @@
 //! Primitive clutter: boxes, cylinders and spheres of one colour, the shapes `[distractors]`
 //! places around the targets. Like the families, a primitive is a pure function of its shape,
 //! its seed and the size range it is drawn from, in the canonical object frame (centred on its
-//! 3D box, +y up), metres.
+//! 3D box, +y up), metres. [`DistractorModel`] names any distractor's model: procedural,
+//! primitive, or one of the run's distractor model files.
 
 use super::palette;
 use super::params::Sampler;
@@ -112,6 +113,9 @@ pub fn primitive_model(shape: PrimitiveShape, run_seed: u64, index: u64, size_m:
     builder.finish().0
 }
 
+/// The `source` recorded for distractors from model files in annotations.
+pub const FILE_SOURCE: &str = "file";
+
 /// Which model a distractor shows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum DistractorModel {
@@ -119,23 +123,48 @@ pub enum DistractorModel {
     Procedural(Category, u64),
     /// Primitive `index` of a shape's pool.
     Primitive(PrimitiveShape, u64),
+    /// File `index` of the run's distractor model files (`distractors.files_dir`), in the
+    /// order of their relative paths.
+    File(u32),
 }
 
 impl DistractorModel {
-    /// The model's id and source as annotations record them (`model.id`, `model.source`).
-    pub fn id_and_source(self) -> (String, String) {
+    /// The annotations' `kind` of the model: `procedural`, `primitive` or `file`.
+    pub fn kind(self) -> &'static str {
+        match self {
+            Self::Procedural(..) => "procedural",
+            Self::Primitive(..) => "primitive",
+            Self::File(_) => "file",
+        }
+    }
+
+    /// The model's id and source as annotations record them (`model.id`, `model.source`);
+    /// `file_ids` holds the relative path of each distractor model file, in index order (a
+    /// file's id is its path).
+    pub fn id_and_source(self, file_ids: &[String]) -> (String, String) {
         match self {
             Self::Procedural(category, index) => (
                 crate::procedural::model_id(category, index),
                 crate::procedural::SOURCE.to_owned(),
             ),
             Self::Primitive(shape, index) => (primitive_id(shape, index), SOURCE.to_owned()),
+            Self::File(index) => (
+                file_ids
+                    .get(index as usize)
+                    .cloned()
+                    .unwrap_or_else(|| format!("file-{index}")),
+                FILE_SOURCE.to_owned(),
+            ),
         }
     }
 
     /// The model behind an annotation's `kind`, `model.id`: the inverse of
-    /// [`DistractorModel::id_and_source`].
-    pub fn from_record(kind: &str, id: &str) -> Option<Self> {
+    /// [`DistractorModel::id_and_source`] with the same `file_ids`.
+    pub fn from_record(kind: &str, id: &str, file_ids: &[String]) -> Option<Self> {
+        if kind == "file" {
+            let index = file_ids.iter().position(|f| f == id)?;
+            return Some(Self::File(u32::try_from(index).ok()?));
+        }
         let (prefix, index) = id.rsplit_once('-')?;
         let index: u64 = index.parse().ok()?;
         match kind {
@@ -146,15 +175,17 @@ impl DistractorModel {
     }
 
     /// Builds the model's mesh for a run with seed `run_seed` whose primitives' longest sides
-    /// are drawn from `primitive_size_m` (`distractors.primitive_size_m`).
-    pub fn build(self, run_seed: u64, primitive_size_m: [f64; 2]) -> Mesh {
+    /// are drawn from `primitive_size_m` (`distractors.primitive_size_m`); `None` for a
+    /// [`DistractorModel::File`], whose mesh the run loaded from its file.
+    pub fn build(self, run_seed: u64, primitive_size_m: [f64; 2]) -> Option<Mesh> {
         match self {
             Self::Procedural(category, index) => {
-                crate::procedural::pool_model(category, run_seed, index).mesh
+                Some(crate::procedural::pool_model(category, run_seed, index).mesh)
             }
             Self::Primitive(shape, index) => {
-                primitive_model(shape, run_seed, index, primitive_size_m)
+                Some(primitive_model(shape, run_seed, index, primitive_size_m))
             }
+            Self::File(_) => None,
         }
     }
 }
@@ -202,18 +233,34 @@ mod tests {
 
     #[test]
     fn model_records_round_trip() {
+        let files = ["a/lamp.obj".to_owned(), "vase-0001.glb".to_owned()];
         for model in [
             DistractorModel::Procedural(Category::Car, 12),
             DistractorModel::Primitive(PrimitiveShape::Cylinder, 3),
+            DistractorModel::File(0),
+            DistractorModel::File(1),
         ] {
-            let (id, _) = model.id_and_source();
-            let kind = match model {
-                DistractorModel::Procedural(..) => "procedural",
-                DistractorModel::Primitive(..) => "primitive",
-            };
-            assert_eq!(DistractorModel::from_record(kind, &id), Some(model));
+            let (id, _) = model.id_and_source(&files);
+            assert_eq!(
+                DistractorModel::from_record(model.kind(), &id, &files),
+                Some(model)
+            );
         }
-        assert_eq!(DistractorModel::from_record("primitive", "cone-0001"), None);
-        assert_eq!(DistractorModel::from_record("file", "box-0001"), None);
+        assert_eq!(
+            DistractorModel::File(1).id_and_source(&files),
+            ("vase-0001.glb".to_owned(), FILE_SOURCE.to_owned())
+        );
+        assert_eq!(
+            DistractorModel::from_record("primitive", "cone-0001", &files),
+            None
+        );
+        assert_eq!(
+            DistractorModel::from_record("file", "box-0001", &files),
+            None
+        );
+        assert_eq!(
+            DistractorModel::from_record("primitive", "vase-0001.glb", &files),
+            None
+        );
     }
 }

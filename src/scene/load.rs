@@ -108,6 +108,13 @@ impl SceneSpec {
         self
     }
 
+    /// The scene whose file distractors come from the models under `dir` (e.g. from
+    /// `--distractor-models DIR`): `distractors.files_dir = dir`.
+    pub fn with_distractor_files(mut self, dir: &str) -> Self {
+        self.distractors.files_dir = dir.to_owned();
+        self
+    }
+
     /// The scene with another model pool size, validated like a file value.
     pub fn with_procedural_models(mut self, count: u32, origin: &str) -> Result<Self, SceneError> {
         self.objects.procedural_models = count;

@@ -760,6 +760,14 @@ pub struct DistractorsSpec {
     pub procedural: f64,
     /// Relative weight of primitives (box, cylinder, sphere).
     pub primitives: f64,
+    /// Relative weight of the model files under `files_dir` (`--distractor-models DIR`); 0
+    /// (the default) draws none.
+    #[serde(skip_serializing_if = "DistractorsSpec::is_zero")]
+    pub files: f64,
+    /// The folder of OBJ / glTF / GLB distractor models (searched like `--models`; relative
+    /// paths from the working directory); `--distractor-models DIR` overrides it.
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub files_dir: String,
     /// The categories procedural distractors are drawn from; empty (the default): every
     /// category the targets are not drawn from. A target category is refused.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -780,6 +788,8 @@ impl Default for DistractorsSpec {
             max: 0,
             procedural: 1.0,
             primitives: 1.0,
+            files: 0.0,
+            files_dir: String::new(),
             categories: Vec::new(),
             primitive_size_m: Interval::new(0.15, 0.6),
             in_front_probability: 0.3,
@@ -792,6 +802,15 @@ impl DistractorsSpec {
     /// Whether every key holds its default.
     pub fn is_default(&self) -> bool {
         *self == Self::default()
+    }
+
+    fn is_zero(weight: &f64) -> bool {
+        *weight == 0.0
+    }
+
+    /// Whether samples may show distractors from model files (`max > 0`, `files > 0`).
+    pub fn draws_files(&self) -> bool {
+        self.max > 0 && self.files > 0.0
     }
 
     /// The categories procedural distractors of a scene whose targets are drawn from

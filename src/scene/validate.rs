@@ -82,7 +82,8 @@ pub const JPEG_QUALITY: Interval = Interval::new(1.0, 100.0);
 pub const MAX_DISTRACTORS_PER_IMAGE: u32 = 16;
 /// Allowed distractors per image (`distractors.min`, `distractors.max`).
 pub const DISTRACTORS_PER_IMAGE: Interval = Interval::new(0.0, MAX_DISTRACTORS_PER_IMAGE as f64);
-/// Allowed distractor source weights (`distractors.procedural`, `distractors.primitives`).
+/// Allowed distractor source weights (`distractors.procedural`, `distractors.primitives`,
+/// `distractors.files`).
 pub const DISTRACTOR_WEIGHT: Interval = Interval::new(0.0, 1.0e6);
 /// Allowed `distractors.primitive_size_m` bounds, metres.
 pub const PRIMITIVE_SIZE_M: Interval = Interval::new(0.02, 3.0);
@@ -424,6 +425,7 @@ fn validate_distractors(spec: &SceneSpec, check: &Checker<'_>) -> Result<(), Sce
         distractors.primitives,
         DISTRACTOR_WEIGHT,
     )?;
+    check.value("distractors.files", distractors.files, DISTRACTOR_WEIGHT)?;
     check.interval(
         "distractors.primitive_size_m",
         distractors.primitive_size_m,
@@ -450,10 +452,10 @@ fn validate_distractors(spec: &SceneSpec, check: &Checker<'_>) -> Result<(), Sce
         });
     }
     if distractors.max > 0 {
-        if distractors.procedural + distractors.primitives <= 0.0 {
+        if distractors.procedural + distractors.primitives + distractors.files <= 0.0 {
             return Err(SceneError::DistractorCategory {
                 origin: check.origin.to_owned(),
-                detail: "at least one of procedural, primitives must be above 0".to_owned(),
+                detail: "at least one of procedural, primitives, files must be above 0".to_owned(),
             });
         }
         if distractors.procedural > 0.0 && distractors.categories_for(&targets).is_empty() {
