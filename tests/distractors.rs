@@ -324,6 +324,7 @@ fn bad_distractor_keys_are_refused_naming_the_file_and_key() {
             "distractors.in_front_probability",
         ),
         ("[distractors]\ncategories = [\"lamp\"]\n", "lamp"),
+        ("[distractors]\nfiles = -1.0\n", "distractors.files"),
     ] {
         let scene = write_scene(dir.path(), "bad.toml", &format!("{TARGETS}{section}"));
         let out = dir.path().join("out");

@@ -8,7 +8,12 @@
 
 use std::path::{Path, PathBuf};
 
+use std::sync::{Arc, Mutex};
+
 use synth::dataset::Dataset;
+use synth::generate::{
+    DistractorFiles, GenerateConfig, GenerateError, Sample, SampleGenerator, SampleSink,
+};
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -78,6 +83,19 @@ fn write_scene(dir: &Path, name: &str, text: &str) -> String {
 
 fn utf8(path: &Path) -> &str {
     path.to_str().expect("utf-8")
+}
+
+/// Keeps each sample's annotation line and mask.
+struct Keep(Mutex<Vec<(String, Vec<u32>)>>);
+
+impl SampleSink for Keep {
+    type Receipt = ();
+    fn sample(&self, sample: Sample<'_>) -> Result<(), GenerateError> {
+        let line = serde_json::to_string(&sample.annotation).expect("json");
+        let mut kept = self.0.lock().expect("not poisoned");
+        kept.push((line, sample.instance_ids.to_vec()));
+        Ok(())
+    }
 }
 
 #[test]
@@ -215,6 +233,29 @@ fn file_distractors_are_annotated_masked_occlude_and_are_deterministic() {
         String::from_utf8_lossy(&check.stdout),
         stderr(&check)
     );
+
+    // On demand, in another order: the run's samples.
+    let mut config = GenerateConfig::from_manifest(b.manifest(), &one).expect("config");
+    config.distractor_files = Some(Arc::new(DistractorFiles::open(&models).expect("open")));
+    let mut generator = SampleGenerator::new(config).expect("generator");
+    let sink = Keep(Mutex::new(Vec::new()));
+    for image_id in [4, 1] {
+        generator.sample(image_id, &sink).expect("sample");
+    }
+    let lines: Vec<String> = std::fs::read_to_string(one.join("annotations.jsonl"))
+        .expect("annotations")
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    let kept = sink.0.into_inner().expect("not poisoned");
+    for ((line, ids), image_id) in kept.iter().zip([4usize, 1]) {
+        assert_eq!(
+            *line, lines[image_id],
+            "image {image_id}: on-demand annotation"
+        );
+        let mask = b.mask(&b.images()[image_id]).expect("mask");
+        assert!(*ids == mask.ids, "image {image_id}: on-demand mask");
+    }
 }
 
 #[test]
@@ -402,4 +443,93 @@ fn bad_distractor_folders_and_files_are_refused_before_anything_is_written() {
         assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
         assert!(!out.exists(), "{args:?}: the output was created");
     }
+}
+
+/// The real models shared with the project, or `None` (with a message) where they are absent.
+fn shared_models() -> Option<PathBuf> {
+    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/models"));
+    if dir.join("catalog.json").is_file() {
+        Some(dir)
+    } else {
+        eprintln!("skipping: no real models at {}", dir.display());
+        None
+    }
+}
+
+#[test]
+fn real_models_as_distractors_take_the_catalog_size_and_shards_merge_into_the_run() {
+    let Some(models) = shared_models() else {
+        return;
+    };
+    // The catalog's sizes, centimetres along x (width), y (height), z (depth), by path.
+    let catalog: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(models.join("catalog.json")).expect("catalog"))
+            .expect("json");
+    let size_m = |path: &str| -> Option<[f64; 3]> {
+        let entry = catalog["models"]
+            .as_array()?
+            .iter()
+            .find(|m| m["path"].as_str() == Some(path))?;
+        let cm = |key: &str| entry[key].as_f64().map(|v| v / 100.0);
+        Some([cm("width_cm")?, cm("height_cm")?, cm("depth_cm")?])
+    };
+    let dir = TempDir::new("file-distractors-real");
+    let scene = write_scene(
+        dir.path(),
+        "scene.toml",
+        &format!(
+            "{TARGETS}[distractors]\nmin = 3\nmax = 3\nprocedural = 0.0\nprimitives = 0.0\n\
+             files = 1.0\n"
+        ),
+    );
+    let run = |out: &Path, extra: &[&str]| {
+        let args = [
+            "--scene",
+            scene.as_str(),
+            "--distractor-models",
+            utf8(&models),
+            "--n",
+            "6",
+            "--size",
+            "64x48",
+        ];
+        generate(out, &[&args[..], extra].concat());
+    };
+    let full = dir.path().join("full");
+    run(&full, &[]);
+    let dataset = Dataset::open(&full).expect("open");
+    let mut distractors = 0;
+    for image in dataset.images() {
+        for d in &image.distractors {
+            distractors += 1;
+            let size = size_m(&d.model.id)
+                .unwrap_or_else(|| panic!("{} is not in the catalog", d.model.id));
+            for axis in 0..3 {
+                assert!(
+                    (d.dims[axis] - size[axis]).abs() < DIMS_TOLERANCE_M,
+                    "{}: dims {:?}, the catalog's {size:?}",
+                    d.model.id,
+                    d.dims
+                );
+            }
+        }
+    }
+    assert!(distractors >= 9, "{distractors} distractors in 6 images");
+    let mut shards = Vec::new();
+    for k in 0..2 {
+        let out = dir.path().join(format!("shard{k}"));
+        run(&out, &["--shard", &format!("{k}/2"), "--threads", "1"]);
+        shards.push(out);
+    }
+    let merged = dir.path().join("merged");
+    let output = synth(&[
+        "merge",
+        "--quiet",
+        "--out",
+        utf8(&merged),
+        utf8(&shards[0]),
+        utf8(&shards[1]),
+    ]);
+    assert!(output.status.success(), "merge: {}", stderr(&output));
+    assert_same_tree(&full, &merged);
 }

@@ -232,9 +232,10 @@ impl GenerateConfig {
 
     /// The configuration that resumes the run `manifest` describes in `out_dir`: its scene
     /// (validated again), n, seed, encodings and shard, with `resume` set and the other fields
-    /// at [`GenerateConfig::new`]'s defaults. The run's model library and background photos
-    /// are not loaded here: set [`GenerateConfig::models`] and
-    /// [`GenerateConfig::backgrounds`] from `manifest.library` and `manifest.backgrounds`.
+    /// at [`GenerateConfig::new`]'s defaults. The run's model library, background photos and
+    /// distractor model files are not loaded here: set [`GenerateConfig::models`],
+    /// [`GenerateConfig::backgrounds`] and [`GenerateConfig::distractor_files`] from
+    /// `manifest.library`, `manifest.backgrounds` and `manifest.distractor_files`.
     pub fn from_manifest(
         manifest: &Manifest,
         out_dir: impl Into<PathBuf>,

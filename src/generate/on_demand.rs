@@ -14,7 +14,7 @@ use crate::render::Renderer;
 /// Renders samples of one run configuration one at a time, in any order.
 ///
 /// Only what draws a sample matters: the scene, the seed, the model source, the background
-/// photos and the backend. `config.n`, `shard`, `out_dir`, `resume`, `overwrite` and the
+/// photos, the environment maps, the distractor model files and the backend. `config.n`, `shard`, `out_dir`, `resume`, `overwrite` and the
 /// encodings are not used (a sink decides what to store), and no file is written unless the
 /// sink writes it.
 ///
