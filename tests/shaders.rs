@@ -1,4 +1,5 @@
-//! Every shader module (its WGSL files from shaders/ joined) parses and validates with naga,
+//! Every shader module (its WGSL files from shaders/ joined), and the object pass's storage
+//! form, parses and validates with naga,
 //! and every file on disk is one the renderer embeds (no shader on disk that synth does not
 //! use, none used that is absent).
 
@@ -9,9 +10,20 @@ fn every_shader_validates() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
     let mut names = Vec::new();
     let mut failures = Vec::new();
-    for (name, files) in synth::render::shaders::MODULES {
-        let source = synth::render::shaders::module_source(files).expect("known files");
-        match naga::front::wgsl::parse_str(&source) {
+    let mut sources: Vec<(String, String)> = synth::render::shaders::MODULES
+        .iter()
+        .map(|(name, files)| {
+            let source = synth::render::shaders::module_source(files).expect("known files");
+            ((*name).to_owned(), source)
+        })
+        .collect();
+    // The object pass as lavapipe gets it: material parameters in a storage buffer.
+    sources.push((
+        "object (material in storage)".to_owned(),
+        synth::render::shaders::object_module_for(synth::render::shaders::MaterialBuffer::Storage),
+    ));
+    for (name, source) in &sources {
+        match naga::front::wgsl::parse_str(source) {
             Ok(module) => {
                 let mut validator = naga::valid::Validator::new(
                     naga::valid::ValidationFlags::all(),
@@ -21,7 +33,7 @@ fn every_shader_validates() {
                     failures.push(format!("{name}: {e:?}"));
                 }
             }
-            Err(e) => failures.push(format!("{name}: {}", e.emit_to_string(&source))),
+            Err(e) => failures.push(format!("{name}: {}", e.emit_to_string(source))),
         }
     }
     for entry in std::fs::read_dir(&dir).expect("shaders/") {

@@ -4,6 +4,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use super::RenderError;
+use super::shaders::MaterialBuffer;
 
 /// Which graphics backend to render with.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -97,6 +98,9 @@ pub(crate) struct GpuContext {
     pub summary: AdapterSummary,
     /// Whether samplers may filter anisotropically.
     pub anisotropic_filtering: bool,
+    /// Where the object pass reads material parameters from: a storage buffer on lavapipe
+    /// (Vulkan on a CPU; see [`super::shaders::object_module_for`]), else a uniform buffer.
+    pub material_buffer: MaterialBuffer,
 }
 
 /// Ranks adapters: hardware first (Vulkan, Metal or DX12 before GL), then CPU rasterisers with
@@ -172,11 +176,19 @@ impl GpuContext {
                         .get_downlevel_capabilities()
                         .flags
                         .contains(wgpu::DownlevelFlags::ANISOTROPIC_FILTERING);
+                    let lavapipe = info.backend == wgpu::Backend::Vulkan
+                        && info.device_type == wgpu::DeviceType::Cpu;
+                    let material_buffer = if lavapipe {
+                        MaterialBuffer::Storage
+                    } else {
+                        MaterialBuffer::Uniform
+                    };
                     return Ok(Self {
                         device,
                         queue,
                         summary,
                         anisotropic_filtering,
+                        material_buffer,
                     });
                 }
                 Err(err) => last_error = Some(format!("{}: {err}", info.name)),

@@ -763,9 +763,14 @@ pub fn device_bytes(mesh: &Mesh) -> u64 {
     (vertices + uniforms) as u64 + texels
 }
 
-/// The material group: uniform, colour texture, the sampler, then the metallic-roughness,
-/// normal and occlusion textures.
-fn material_layout(device: &wgpu::Device, uniform_size: u64) -> wgpu::BindGroupLayout {
+/// The material group: the parameters (a uniform or, on lavapipe, a read-only storage
+/// buffer: [`shaders::object_module_for`]), colour texture, the sampler, then the
+/// metallic-roughness, normal and occlusion textures.
+fn material_layout(
+    device: &wgpu::Device,
+    uniform_size: u64,
+    buffer: shaders::MaterialBuffer,
+) -> wgpu::BindGroupLayout {
     let texture = |binding| wgpu::BindGroupLayoutEntry {
         binding,
         visibility: wgpu::ShaderStages::FRAGMENT,
@@ -783,7 +788,12 @@ fn material_layout(device: &wgpu::Device, uniform_size: u64) -> wgpu::BindGroupL
                 binding: 0,
                 visibility: wgpu::ShaderStages::FRAGMENT,
                 ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
+                    ty: match buffer {
+                        shaders::MaterialBuffer::Uniform => wgpu::BufferBindingType::Uniform,
+                        shaders::MaterialBuffer::Storage => {
+                            wgpu::BufferBindingType::Storage { read_only: true }
+                        }
+                    },
                     has_dynamic_offset: false,
                     min_binding_size: NonZeroU64::new(uniform_size),
                 },
@@ -1166,11 +1176,13 @@ impl Renderer {
         let material_size = std::mem::size_of::<MaterialUniform>() as u64;
         let frame_layout = frame_layout(device, frame_size);
         let object_layout = uniform_layout(device, "object", true, object_size);
-        let material_layout = material_layout(device, material_size);
+        let material_layout = material_layout(device, material_size, gpu.material_buffer);
         let rig_layout = rig_layout(device);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("object.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(shaders::object_module().into()),
+            source: wgpu::ShaderSource::Wgsl(
+                shaders::object_module_for(gpu.material_buffer).into(),
+            ),
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("object"),
@@ -1561,7 +1573,11 @@ impl Renderer {
             material_bytes[start..start + std::mem::size_of::<MaterialUniform>()]
                 .copy_from_slice(bytemuck::bytes_of(&uniform));
         }
-        let material_buffer = create("materials", &material_bytes, wgpu::BufferUsages::UNIFORM);
+        let material_usage = match self.gpu.material_buffer {
+            shaders::MaterialBuffer::Uniform => wgpu::BufferUsages::UNIFORM,
+            shaders::MaterialBuffer::Storage => wgpu::BufferUsages::STORAGE,
+        };
+        let material_buffer = create("materials", &material_bytes, material_usage);
         // Each image is uploaded once per encoding (colour or data), however many maps share it.
         let mut views: Vec<((*const image::RgbaImage, bool), wgpu::TextureView)> = Vec::new();
         let mut view_index = |texture: Option<&crate::mesh::Texture>, srgb: bool| {

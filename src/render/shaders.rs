@@ -50,13 +50,46 @@ pub fn module_source(files: &[&str]) -> Option<String> {
     texts.map(|texts| texts.join("\n"))
 }
 
-/// The object pass's module source.
+/// The object pass's module source, with the material parameters in a uniform buffer.
 pub fn object_module() -> String {
     let files = MODULES
         .iter()
         .find(|(name, _)| *name == "object")
         .map_or(&[][..], |(_, files)| *files);
     module_source(files).unwrap_or_default()
+}
+
+/// `material.wgsl`'s declaration of the material parameters (group 2, binding 0).
+pub const MATERIAL_UNIFORM_DECLARATION: &str =
+    "@group(2) @binding(0) var<uniform> material: Material;";
+/// The same parameters read from a read-only storage buffer.
+pub const MATERIAL_STORAGE_DECLARATION: &str =
+    "@group(2) @binding(0) var<storage, read> material: Material;";
+
+/// The object pass's module source with the material parameters declared as `buffer` says.
+/// The storage form is for lavapipe, Mesa's Vulkan rasteriser, which folds the values of
+/// uniform buffers that branches read into the shader and compiles (and keeps) one variant
+/// per set of values it meets: every new material cost it a compilation and about 60 MB.
+/// Storage buffers it leaves alone; elsewhere the uniform form is as fast or faster.
+pub fn object_module_for(buffer: MaterialBuffer) -> String {
+    let source = object_module();
+    match buffer {
+        MaterialBuffer::Uniform => source,
+        MaterialBuffer::Storage => source.replacen(
+            MATERIAL_UNIFORM_DECLARATION,
+            MATERIAL_STORAGE_DECLARATION,
+            1,
+        ),
+    }
+}
+
+/// Where the object pass reads the material parameters from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MaterialBuffer {
+    /// A uniform buffer (every adapter but lavapipe).
+    Uniform,
+    /// A read-only storage buffer (lavapipe).
+    Storage,
 }
 
 #[cfg(test)]
@@ -75,5 +108,19 @@ mod tests {
             );
         }
         assert!(object_module().contains("fn brdf_punctual"));
+    }
+
+    #[test]
+    fn the_storage_form_replaces_exactly_the_material_declaration() {
+        let uniform = object_module();
+        assert_eq!(uniform.matches(MATERIAL_UNIFORM_DECLARATION).count(), 1);
+        let storage = object_module_for(MaterialBuffer::Storage);
+        assert!(!storage.contains(MATERIAL_UNIFORM_DECLARATION));
+        assert_eq!(storage.matches(MATERIAL_STORAGE_DECLARATION).count(), 1);
+        assert_eq!(
+            storage.replace(MATERIAL_STORAGE_DECLARATION, MATERIAL_UNIFORM_DECLARATION),
+            uniform
+        );
+        assert_eq!(object_module_for(MaterialBuffer::Uniform), uniform);
     }
 }
