@@ -587,7 +587,7 @@ fn casting_near_objects_only_changes_no_bit_of_the_location_field_mask_or_counts
             );
             assert_eq!(near.px_count_all.len(), count);
             // The colour of pixels left uncast is resampled at their approximate ray (within
-            // 1e-4 px of the exact one): at most a rounding step apart.
+            // 0.01 px of the exact one): at most a rounding step apart.
             let most = near
                 .color_srgb
                 .iter()

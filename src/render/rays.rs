@@ -13,7 +13,8 @@
 //! image resampled bilinearly at the rays.
 //!
 //! A camera model's rays ([`CameraRays`]) come in two grades: every pixel gets a ray accurate
-//! to far below a pixel, from a coarse grid of exact rays and Newton steps, which sizes the
+//! to a hundredth of a pixel, interpolated from a grid of exact rays (with Newton steps where
+//! the interpolation alone is not certified that close), which sizes the
 //! buffer, resamples the colour and finds the pixels near an object; only those get the exact
 //! ray and the casts. A pixel whose 5 x 5 visibility window around its approximate ray holds
 //! no object cannot see one through its exact ray's 3 x 3 window, so the rest stay background
@@ -40,13 +41,23 @@ pub const MAX_PINHOLE_SCALE: f64 = 4.0;
 const INSIDE_BARYCENTRIC: f64 = -1e-9;
 
 /// Output pixels between the exact rays of a [`CameraRays`] grid.
-pub const RAY_GRID_STEP_PX: u32 = 8;
+pub const RAY_GRID_STEP_PX: u32 = 4;
 
-/// A [`CameraRays`] approximate ray stands once the Newton step that produced it started from
-/// a point projecting within this many pixels of the pixel centre; Newton's quadratic
-/// convergence leaves it off by about the square of that times the lens's curvature
-/// (measured below 6e-5 px for lenses beyond the presets' strongest,
-/// `approximate_rays_lie_within_1e_4_px_of_the_exact_ones`).
+/// A [`CameraRays`] approximate ray lands within this many output pixels of its pixel centre:
+/// far below what resampling the colour or finding the pixels near an object can tell
+/// (`approximate_rays_lie_within_a_hundredth_of_a_pixel_of_the_exact_ones`).
+pub const APPROXIMATE_TOLERANCE_PX: f64 = 0.01;
+
+/// A grid cell's pixels take the bilinear interpolation of its corner rays as they are when
+/// the interpolation lands within this many pixels at the cell's centre and at the middles of
+/// its four sides, where a smooth lens's interpolation error peaks: half the tolerance, for
+/// what the five points do not see.
+const CERTIFIED_CELL_PX: f64 = 0.5 * APPROXIMATE_TOLERANCE_PX;
+
+/// Elsewhere a [`CameraRays`] approximate ray stands once the Newton step that produced it
+/// started from a point projecting within this many pixels of the pixel centre; Newton's
+/// quadratic convergence leaves it off by about the square of that times the lens's curvature
+/// (measured below 6e-5 px for lenses beyond the presets' strongest).
 const APPROXIMATE_ACCEPT_PX: f64 = 0.1;
 
 /// Newton steps an approximate ray takes from its interpolated guess before it falls back to
@@ -247,13 +258,13 @@ pub enum RayCasts {
 }
 
 /// The rays of a [`CameraModel`]'s pixels in two grades: an approximate ray for every pixel
-/// (accurate to far below a pixel: Newton steps until the point a step starts from projects
-/// within 0.1 px of the pixel centre) and the exact one
+/// (within [`APPROXIMATE_TOLERANCE_PX`] of the pixel centre) and the exact one
 /// ([`CameraModel::undistort_near`] from the approximate ray, to `1e-12` in normalised
-/// coordinates) on demand. The approximate rays start from a bilinear interpolation of exact
-/// rays every [`RAY_GRID_STEP_PX`] pixels and take Newton steps from there, so each pixel's
-/// rays are a function of the camera and the pixel alone, whichever pixels are asked for and
-/// whatever the thread count.
+/// coordinates) on demand. The approximate rays are the bilinear interpolation of exact rays
+/// every [`RAY_GRID_STEP_PX`] pixels, as they are in the grid cells where that interpolation
+/// is certified within tolerance ([`CERTIFIED_CELL_PX`]) and improved by Newton steps in the
+/// others, so each pixel's rays are a function of the camera and the pixel alone, whichever
+/// pixels are asked for and whatever the thread count.
 pub struct CameraRays<'a> {
     camera: &'a CameraModel,
     approximate: PixelRays,
@@ -266,7 +277,11 @@ impl<'a> CameraRays<'a> {
         let grid = RayGrid::new(camera);
         let approximate = PixelRays::from_fn(width, height, |u, v| {
             let (col, row) = ((u - 0.5) as u32, (v - 0.5) as u32);
-            approximate_ray(camera, u, v, grid.guess(col, row))
+            let guess = grid.guess(col, row);
+            match guess {
+                Some(ray) if grid.certified(col, row) => ray,
+                _ => approximate_ray(camera, u, v, guess),
+            }
         });
         Self {
             camera,
@@ -336,6 +351,9 @@ struct RayGrid {
     rows: Vec<u32>,
     /// `rows.len()` x `cols.len()`, row-major.
     rays: Vec<[f64; 2]>,
+    /// Per cell, `(rows.len() - 1)` x `(cols.len() - 1)`, row-major: whether its bilinear
+    /// interpolation is within [`CERTIFIED_CELL_PX`] at its five test points.
+    certified: Vec<bool>,
 }
 
 impl RayGrid {
@@ -368,22 +386,78 @@ impl RayGrid {
                     out[k] = exact_ray(camera, u, v, near);
                 }
             });
-        Self { cols, rows, rays }
+        let mut grid = Self {
+            cols,
+            rows,
+            rays,
+            certified: Vec::new(),
+        };
+        grid.certified = grid.certify(camera);
+        grid
+    }
+
+    /// [`Self::certified`] of every cell, rows of cells in parallel.
+    fn certify(&self, camera: &CameraModel) -> Vec<bool> {
+        let cells = |nodes: &[u32]| nodes.len().saturating_sub(1);
+        let (nc, nr) = (cells(&self.cols), cells(&self.rows));
+        let lands_within = |col: u32, row: u32| -> bool {
+            let Some([x, y]) = self.guess(col, row) else {
+                return false;
+            };
+            let Some(landed) = camera.project(&Vector3::new(x, y, 1.0)) else {
+                return false;
+            };
+            let (u, v) = (f64::from(col) + 0.5, f64::from(row) + 0.5);
+            (landed.x - u).hypot(landed.y - v) <= CERTIFIED_CELL_PX
+        };
+        let mut certified = vec![false; nc * nr];
+        certified
+            .par_chunks_mut(nc.max(1))
+            .enumerate()
+            .for_each(|(j, out)| {
+                let (top, bottom) = (self.rows[j], self.rows[j + 1]);
+                let middle_row = top + (bottom - top) / 2;
+                for (i, ok) in out.iter_mut().enumerate() {
+                    let (left, right) = (self.cols[i], self.cols[i + 1]);
+                    let middle_col = left + (right - left) / 2;
+                    *ok = [
+                        (middle_col, middle_row),
+                        (middle_col, top),
+                        (middle_col, bottom),
+                        (left, middle_row),
+                        (right, middle_row),
+                    ]
+                    .into_iter()
+                    .all(|(col, row)| lands_within(col, row));
+                }
+            });
+        certified
+    }
+
+    /// The cell of pixel `at` among `nodes` (the multiples of the step, then the last pixel)
+    /// and its position across the cell in `[0, 1]`.
+    fn cell(nodes: &[u32], at: u32) -> (usize, f64) {
+        if nodes.len() < 2 {
+            return (0, 0.0);
+        }
+        let k = ((at / RAY_GRID_STEP_PX) as usize).min(nodes.len() - 2);
+        let t = f64::from(at - nodes[k]) / f64::from(nodes[k + 1] - nodes[k]);
+        (k, t)
+    }
+
+    /// Whether the cell of pixel `(col, row)` takes its interpolated rays as they are.
+    fn certified(&self, col: u32, row: u32) -> bool {
+        if self.cols.len() < 2 || self.rows.len() < 2 {
+            return false;
+        }
+        let ((i, _), (j, _)) = (Self::cell(&self.cols, col), Self::cell(&self.rows, row));
+        self.certified[j * (self.cols.len() - 1) + i]
     }
 
     /// The bilinear interpolation of the grid at pixel `(col, row)`; `None` next to a node
     /// without a ray.
     fn guess(&self, col: u32, row: u32) -> Option<[f64; 2]> {
-        let cell = |nodes: &[u32], at: u32| -> (usize, f64) {
-            if nodes.len() < 2 {
-                return (0, 0.0);
-            }
-            // Nodes are the multiples of the step, then the last pixel.
-            let k = ((at / RAY_GRID_STEP_PX) as usize).min(nodes.len() - 2);
-            let t = f64::from(at - nodes[k]) / f64::from(nodes[k + 1] - nodes[k]);
-            (k, t)
-        };
-        let ((i, s), (j, t)) = (cell(&self.cols, col), cell(&self.rows, row));
+        let ((i, s), (j, t)) = (Self::cell(&self.cols, col), Self::cell(&self.rows, row));
         let n = self.cols.len();
         let at = |i: usize, j: usize| self.rays[j.min(self.rows.len() - 1) * n + i.min(n - 1)];
         let [a, b, c, d] = [at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)];
@@ -508,29 +582,52 @@ impl<'a> CastObject<'a> {
 
     /// The ray parameter `s` (the hit's camera z) and the object-frame hit point of the ray
     /// `s * (x, y, 1)` with triangle `triangle`, if it hits it in front of the camera.
+    #[cfg(test)]
     fn hit(&self, triangle: u32, ray: [f64; 2]) -> Option<(f64, Vector3<f64>)> {
+        self.hit_along(triangle, &self.direction(ray))
+    }
+
+    /// The object-frame direction of the camera ray `(x, y, 1)`.
+    fn direction(&self, ray: [f64; 2]) -> Vector3<f64> {
+        self.object_from_camera * Vector3::new(ray[0], ray[1], 1.0)
+    }
+
+    /// [`Self::hit`] for the ray whose object-frame direction is `direction`
+    /// ([`Self::direction`]). Moller-Trumbore, leaving as soon as one barycentric coordinate
+    /// is outside (most candidates of a sliver search are missed); the parallel-ray test, which
+    /// only ever rejects, comes last, so the answer is that of testing it first.
+    fn hit_along(&self, triangle: u32, direction: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
         let [a, b, c] = self
             .corners
             .get(triangle as usize)?
             .map(|p| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])));
         let origin = self.camera_centre_in_object;
-        let direction = self.object_from_camera * Vector3::new(ray[0], ray[1], 1.0);
         let e1 = b - a;
         let e2 = c - a;
         let p = direction.cross(&e2);
         let det = e1.dot(&p);
-        let scale = e1.norm() * e2.norm() * direction.norm();
-        if det.abs() <= PARALLEL_DETERMINANT * scale {
+        if det == 0.0 {
             return None;
         }
         let to_origin = origin - a;
         let u = to_origin.dot(&p) / det;
+        if u.is_nan() || u < INSIDE_BARYCENTRIC {
+            return None;
+        }
         let q = to_origin.cross(&e1);
         let v = direction.dot(&q) / det;
+        if !(v >= INSIDE_BARYCENTRIC && 1.0 - u - v >= INSIDE_BARYCENTRIC) {
+            return None;
+        }
         let s = e2.dot(&q) / det;
-        let inside =
-            u >= INSIDE_BARYCENTRIC && v >= INSIDE_BARYCENTRIC && 1.0 - u - v >= INSIDE_BARYCENTRIC;
-        (inside && s > 0.0).then(|| (s, origin + direction * s))
+        if s.is_nan() || s <= 0.0 {
+            return None;
+        }
+        let scale = e1.norm() * e2.norm() * direction.norm();
+        if det.abs() <= PARALLEL_DETERMINANT * scale {
+            return None;
+        }
+        Some((s, origin + direction * s))
     }
 }
 
@@ -590,17 +687,19 @@ fn nearest_hit(
     let v = pinhole.f_px * ray[1] + pinhole.cy;
     ids.candidates(u, v, candidates);
     let mut best: Option<(f64, u32, Vector3<f64>)> = None;
-    let consider =
-        |best: &mut Option<(f64, u32, Vector3<f64>)>, object: &CastObject<'_>, triangle: u32| {
-            if let Some((s, point)) = object.hit(triangle, ray)
-                && best.is_none_or(|(s_best, _, _)| s < s_best)
-            {
-                *best = Some((s, object.instance_id, point));
-            }
-        };
+    let consider = |best: &mut Option<(f64, u32, Vector3<f64>)>,
+                    object: &CastObject<'_>,
+                    direction: &Vector3<f64>,
+                    triangle: u32| {
+        if let Some((s, point)) = object.hit_along(triangle, direction)
+            && best.is_none_or(|(s_best, _, _)| s < s_best)
+        {
+            *best = Some((s, object.instance_id, point));
+        }
+    };
     for &(id, triangle) in candidates.iter() {
         if let Some(object) = objects.iter().find(|o| o.instance_id == id) {
-            consider(&mut best, object, triangle);
+            consider(&mut best, object, &object.direction(ray), triangle);
         }
     }
     // A sliver beside the seen triangles (a face almost edge-on, thinner than a visibility
@@ -614,12 +713,13 @@ fn nearest_hit(
             let Some(object) = objects.iter().find(|o| o.instance_id == id) else {
                 continue;
             };
+            let direction = object.direction(ray);
             for &n in object.neighbours.of_triangle(triangle) {
                 if ring == 1 {
-                    consider(&mut best, object, n);
+                    consider(&mut best, object, &direction, n);
                 } else {
                     for &m in object.neighbours.of_triangle(n) {
-                        consider(&mut best, object, m);
+                        consider(&mut best, object, &direction, m);
                     }
                 }
             }
@@ -759,12 +859,23 @@ pub(super) fn resample_color(
                 let v = pinhole.f_px * y + pinhole.cy - 0.5;
                 let (i, j) = (floor_index(u), floor_index(v));
                 let (fu, fv) = ((u - i as f64) as f32, (v - j as f64) as f32);
-                let [t00, t10, t01, t11] = [
-                    texel(i, j),
-                    texel(i + 1, j),
-                    texel(i, j + 1),
-                    texel(i + 1, j + 1),
-                ];
+                // Inside the image the four texels are read without clamping (the same texels).
+                let [t00, t10, t01, t11] = if i >= 0 && j >= 0 && i + 1 < pw && j + 1 < ph {
+                    let k = (j * pw + i) as usize * 4;
+                    let row_bytes = pw as usize * 4;
+                    let at = |k: usize| -> [f32; 4] {
+                        let c: &[u8; 4] = color_srgb[k..k + 4].try_into().expect("4 bytes");
+                        c.map(f32::from)
+                    };
+                    [at(k), at(k + 4), at(k + row_bytes), at(k + row_bytes + 4)]
+                } else {
+                    [
+                        texel(i, j),
+                        texel(i + 1, j),
+                        texel(i, j + 1),
+                        texel(i + 1, j + 1),
+                    ]
+                };
                 for c in 0..4 {
                     let top = t00[c] + (t10[c] - t00[c]) * fu;
                     let bottom = t01[c] + (t11[c] - t01[c]) * fu;
@@ -866,7 +977,7 @@ mod tests {
     }
 
     #[test]
-    fn approximate_rays_lie_within_1e_4_px_of_the_exact_ones() {
+    fn approximate_rays_lie_within_a_hundredth_of_a_pixel_of_the_exact_ones() {
         for (name, camera) in strong_cameras() {
             let rays = CameraRays::new(&camera);
             let grid = RayGrid::new(&camera);
@@ -890,11 +1001,17 @@ mod tests {
                 let full = camera.undistort(u, v).expect("undistorts");
                 max_exact = max_exact.max((exact[0] - full.x).hypot(exact[1] - full.y));
             }
+            let certified = grid.certified.iter().filter(|&&c| c).count();
             eprintln!(
                 "{name}: interpolated guesses within {max_guess_px:.1e} px, approximate rays \
-                 within {max_px:.1e} px, exact within {max_exact:.1e}"
+                 within {max_px:.1e} px ({certified} of {} cells interpolated alone), exact \
+                 within {max_exact:.1e}",
+                grid.certified.len()
             );
-            assert!(max_px < 1e-4, "{name}: approximate rays {max_px} px off");
+            assert!(
+                max_px < APPROXIMATE_TOLERANCE_PX,
+                "{name}: approximate rays {max_px} px off"
+            );
             assert!(max_exact < 1e-11, "{name}: exact rays {max_exact} off");
         }
     }
