@@ -354,6 +354,9 @@ struct RayGrid {
     /// Per cell, `(rows.len() - 1)` x `(cols.len() - 1)`, row-major: whether its bilinear
     /// interpolation is within [`CERTIFIED_CELL_PX`] at its five test points.
     certified: Vec<bool>,
+    /// [`RayGrid::cell`] of every column, then of every row.
+    col_cells: Vec<(usize, f64)>,
+    row_cells: Vec<(usize, f64)>,
 }
 
 impl RayGrid {
@@ -386,11 +389,20 @@ impl RayGrid {
                     out[k] = exact_ray(camera, u, v, near);
                 }
             });
+        let cells_of = |nodes: &[u32], n: u32| -> Vec<(usize, f64)> {
+            (0..n).map(|at| Self::cell(nodes, at)).collect()
+        };
+        let (col_cells, row_cells) = (
+            cells_of(&cols, camera.width()),
+            cells_of(&rows, camera.height()),
+        );
         let mut grid = Self {
             cols,
             rows,
             rays,
             certified: Vec::new(),
+            col_cells,
+            row_cells,
         };
         grid.certified = grid.certify(camera);
         grid
@@ -445,19 +457,35 @@ impl RayGrid {
         (k, t)
     }
 
+    /// [`RayGrid::cell`] of column `col`.
+    fn cell_of_col(&self, col: u32) -> (usize, f64) {
+        self.col_cells
+            .get(col as usize)
+            .copied()
+            .unwrap_or_else(|| Self::cell(&self.cols, col))
+    }
+
+    /// [`RayGrid::cell`] of row `row`.
+    fn cell_of_row(&self, row: u32) -> (usize, f64) {
+        self.row_cells
+            .get(row as usize)
+            .copied()
+            .unwrap_or_else(|| Self::cell(&self.rows, row))
+    }
+
     /// Whether the cell of pixel `(col, row)` takes its interpolated rays as they are.
     fn certified(&self, col: u32, row: u32) -> bool {
         if self.cols.len() < 2 || self.rows.len() < 2 {
             return false;
         }
-        let ((i, _), (j, _)) = (Self::cell(&self.cols, col), Self::cell(&self.rows, row));
+        let ((i, _), (j, _)) = (self.cell_of_col(col), self.cell_of_row(row));
         self.certified[j * (self.cols.len() - 1) + i]
     }
 
     /// The bilinear interpolation of the grid at pixel `(col, row)`; `None` next to a node
     /// without a ray.
     fn guess(&self, col: u32, row: u32) -> Option<[f64; 2]> {
-        let ((i, s), (j, t)) = (Self::cell(&self.cols, col), Self::cell(&self.rows, row));
+        let ((i, s), (j, t)) = (self.cell_of_col(col), self.cell_of_row(row));
         let n = self.cols.len();
         let at = |i: usize, j: usize| self.rays[j.min(self.rows.len() - 1) * n + i.min(n - 1)];
         let [a, b, c, d] = [at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)];
