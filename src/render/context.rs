@@ -104,9 +104,12 @@ pub(crate) struct GpuContext {
 }
 
 /// Ranks adapters: hardware first (Vulkan, Metal or DX12 before GL), then CPU rasterisers with
-/// GL (llvmpipe) before Vulkan (lavapipe): on a 2-core machine llvmpipe renders synth's frames in
-/// about 9 ms against lavapipe's 15 and runs `generate` at ~79 against ~50 samples/s
-/// (`cargo bench --bench generate`). Anything else last.
+/// GL (llvmpipe) before Vulkan (lavapipe). Which rasteriser draws a frame is part of what its
+/// bytes depend on, so this order is what keeps datasets made with `--backend auto` on a CPU
+/// machine byte-identical across versions of synth. (It was chosen when lavapipe was the
+/// slower of the two; since lavapipe reads material parameters from a storage buffer
+/// ([`super::shaders::object_module_for`]) it runs the plain chair preset on about 15 % less
+/// CPU time than llvmpipe: `--backend vulkan` is the faster choice there.) Anything else last.
 fn adapter_rank(info: &wgpu::AdapterInfo) -> u32 {
     let type_rank = match info.device_type {
         wgpu::DeviceType::DiscreteGpu => 0,
