@@ -208,57 +208,81 @@ impl Distortion {
     /// The distorted point and the Jacobian `d distorted / d undistorted` (2 x 2).
     #[inline]
     pub fn distort_with_jacobian(&self, point: Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
-        let (x, y) = (point.x, point.y);
         match *self {
             Self::None => (point, Matrix2::identity()),
-            Self::Standard {
-                k1,
-                k2,
-                p1,
-                p2,
-                k3,
-                rational,
-            } => {
-                let s = x * x + y * y;
-                let n = 1.0 + s * (k1 + s * (k2 + s * k3));
-                let dn = k1 + s * (2.0 * k2 + s * 3.0 * k3);
-                // Without the rational terms `d = 1` and `dd = 0`: the same values, no division.
-                let (c, dc) = match rational {
-                    None => (n, dn),
-                    Some([k4, k5, k6]) => {
-                        let d = 1.0 + s * (k4 + s * (k5 + s * k6));
-                        let dd = k4 + s * (2.0 * k5 + s * 3.0 * k6);
-                        (n / d, (dn * d - n * dd) / (d * d))
-                    }
-                };
-                let distorted = Vector2::new(
-                    x * c + 2.0 * p1 * x * y + p2 * (s + 2.0 * x * x),
-                    y * c + p1 * (s + 2.0 * y * y) + 2.0 * p2 * x * y,
-                );
-                let cross = 2.0 * x * y * dc + 2.0 * p1 * x + 2.0 * p2 * y;
-                let jacobian = Matrix2::new(
-                    c + 2.0 * x * x * dc + 2.0 * p1 * y + 6.0 * p2 * x,
-                    cross,
-                    cross,
-                    c + 2.0 * y * y * dc + 6.0 * p1 * y + 2.0 * p2 * x,
-                );
-                (distorted, jacobian)
-            }
-            Self::Fisheye { .. } => {
-                let r = x.hypot(y);
-                if r < FISHEYE_TINY_RADIUS {
-                    return (point, Matrix2::identity());
-                }
-                let theta = r.atan();
-                let (theta_d, d_theta_d) = self.fisheye_theta_d(theta);
-                let h = theta_d / r;
-                // d h / d r, with d theta / d r = 1 / (1 + r^2).
-                let dh = (d_theta_d / (1.0 + r * r) - h) / r;
-                let g = dh / r;
-                let jacobian = Matrix2::new(h + g * x * x, g * x * y, g * x * y, h + g * y * y);
-                (point * h, jacobian)
-            }
+            Self::Standard { .. } => self.standard_with_jacobian(point),
+            Self::Fisheye { .. } => self.fisheye_with_jacobian(point),
         }
+    }
+
+    /// [`Self::distort_with_jacobian`] of the standard model (the identity for another
+    /// model), inlined: a loop over many points matches on the model once and calls this.
+    #[inline(always)]
+    pub(crate) fn standard_with_jacobian(
+        &self,
+        point: Vector2<f64>,
+    ) -> (Vector2<f64>, Matrix2<f64>) {
+        let Self::Standard {
+            k1,
+            k2,
+            p1,
+            p2,
+            k3,
+            rational,
+        } = *self
+        else {
+            return (point, Matrix2::identity());
+        };
+        let (x, y) = (point.x, point.y);
+        let s = x * x + y * y;
+        let n = 1.0 + s * (k1 + s * (k2 + s * k3));
+        let dn = k1 + s * (2.0 * k2 + s * 3.0 * k3);
+        // Without the rational terms `d = 1` and `dd = 0`: the same values, no division.
+        let (c, dc) = match rational {
+            None => (n, dn),
+            Some([k4, k5, k6]) => {
+                let d = 1.0 + s * (k4 + s * (k5 + s * k6));
+                let dd = k4 + s * (2.0 * k5 + s * 3.0 * k6);
+                (n / d, (dn * d - n * dd) / (d * d))
+            }
+        };
+        let distorted = Vector2::new(
+            x * c + 2.0 * p1 * x * y + p2 * (s + 2.0 * x * x),
+            y * c + p1 * (s + 2.0 * y * y) + 2.0 * p2 * x * y,
+        );
+        let cross = 2.0 * x * y * dc + 2.0 * p1 * x + 2.0 * p2 * y;
+        let jacobian = Matrix2::new(
+            c + 2.0 * x * x * dc + 2.0 * p1 * y + 6.0 * p2 * x,
+            cross,
+            cross,
+            c + 2.0 * y * y * dc + 6.0 * p1 * y + 2.0 * p2 * x,
+        );
+        (distorted, jacobian)
+    }
+
+    /// [`Self::distort_with_jacobian`] of the fisheye model (the identity for another model),
+    /// inlined as [`Self::standard_with_jacobian`].
+    #[inline(always)]
+    pub(crate) fn fisheye_with_jacobian(
+        &self,
+        point: Vector2<f64>,
+    ) -> (Vector2<f64>, Matrix2<f64>) {
+        let Self::Fisheye { .. } = *self else {
+            return (point, Matrix2::identity());
+        };
+        let (x, y) = (point.x, point.y);
+        let r = x.hypot(y);
+        if r < FISHEYE_TINY_RADIUS {
+            return (point, Matrix2::identity());
+        }
+        let theta = r.atan();
+        let (theta_d, d_theta_d) = self.fisheye_theta_d(theta);
+        let h = theta_d / r;
+        // d h / d r, with d theta / d r = 1 / (1 + r^2).
+        let dh = (d_theta_d / (1.0 + r * r) - h) / r;
+        let g = dh / r;
+        let jacobian = Matrix2::new(h + g * x * x, g * x * y, g * x * y, h + g * y * y);
+        (point * h, jacobian)
     }
 
     /// The derivative of each distorted coordinate with respect to `k1` at an undistorted
@@ -315,6 +339,7 @@ impl Distortion {
     }
 
     /// `theta_d(theta)` of the fisheye model and its derivative.
+    #[inline(always)]
     fn fisheye_theta_d(&self, theta: f64) -> (f64, f64) {
         let Self::Fisheye { k1, k2, k3, k4 } = *self else {
             return (theta, 1.0);

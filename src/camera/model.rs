@@ -499,22 +499,23 @@ impl CameraModel {
             }
         }
         let n = BORDER_SAMPLES_PER_EDGE as f64;
+        let distortion = &self.params.distortion;
+        // Each edge's samples after the first start from the previous sample's answer
+        // ([`Distortion::undistort_near`], the full solve where that does not converge).
+        let mut previous: [Option<Vector2<f64>>; 4] = [None; 4];
         for i in 0..=BORDER_SAMPLES_PER_EDGE {
             let a = i as f64 / n;
-            for (u, v) in [(a * w, 0.0), (a * w, h), (0.0, a * h), (w, a * h)] {
+            let samples = [(a * w, 0.0), (a * w, h), (0.0, a * h), (w, a * h)];
+            for ((u, v), last) in samples.into_iter().zip(&mut previous) {
                 let distorted = self.pixel_to_distorted(u, v);
-                let ok = self
-                    .params
-                    .distortion
-                    .undistort(distorted, &self.range)
-                    .is_ok_and(|n| {
-                        self.params
-                            .distortion
-                            .distort_with_jacobian(n)
-                            .1
-                            .determinant()
-                            > 0.0
-                    });
+                let undistorted = match *last {
+                    Some(guess) => distortion.undistort_near(distorted, guess, &self.range),
+                    None => distortion.undistort(distorted, &self.range),
+                };
+                let ok = undistorted.is_ok_and(|n| {
+                    *last = Some(n);
+                    distortion.distort_with_jacobian(n).1.determinant() > 0.0
+                });
                 if !ok {
                     return Err(fold(u, v, distorted.norm()));
                 }

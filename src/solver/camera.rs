@@ -21,7 +21,10 @@
 //! affine limit of a small, far object), so it is only determined by perspective and
 //! distortion; see docs/solver.md.
 
-use nalgebra::{Matrix6, Point2, Rotation3, SMatrix, SVector, Vector2, Vector3, Vector6};
+use nalgebra::{
+    DMatrixView, Dyn, Matrix2, Matrix6, MatrixView, Point2, Rotation3, SMatrix, SVector, Vector2,
+    Vector3, Vector6,
+};
 
 use super::refine::{DAMPING_DIAGONAL_FLOOR, LmOutcome, LmProblem, levenberg_marquardt};
 use super::{
@@ -127,41 +130,69 @@ fn undistort_points_roughly(
     camera: &CameraModel,
     points_2d: &[Point2<f64>],
 ) -> Result<Vec<Point2<f64>>, SolverError> {
+    // The match on the model once, not per point, as in the refinement's linearisation.
     let distortion = camera.distortion();
+    match distortion {
+        Distortion::Standard { .. } => undistort_points_roughly_through(camera, points_2d, |n| {
+            distortion.standard_with_jacobian(n)
+        }),
+        Distortion::Fisheye { .. } => undistort_points_roughly_through(camera, points_2d, |n| {
+            distortion.fisheye_with_jacobian(n)
+        }),
+        _ => undistort_points_roughly_through(camera, points_2d, |n| {
+            distortion.distort_with_jacobian(n)
+        }),
+    }
+}
+
+/// [`undistort_points_roughly`] through `lens`, the camera's
+/// [`Distortion::distort_with_jacobian`].
+#[inline(always)]
+fn undistort_points_roughly_through(
+    camera: &CameraModel,
+    points_2d: &[Point2<f64>],
+    lens: impl Fn(Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>),
+) -> Result<Vec<Point2<f64>>, SolverError> {
     let range = camera.valid_range();
     let (f, cx, cy) = (camera.fx(), camera.cx(), camera.cy());
-    points_2d
-        .iter()
-        .enumerate()
-        .map(|(index, p)| {
-            if !(p.x.is_finite() && p.y.is_finite()) {
-                return Err(SolverError::NonFinite {
-                    what: "2D point",
-                    index,
-                });
-            }
-            let distorted = camera.pixel_to_distorted(p.x, p.y);
-            let radius = distorted.norm();
-            if radius >= range.distorted_radius {
-                return Err(SolverError::Undistort {
-                    index,
-                    source: CameraError::BeyondValidRange {
-                        radius,
-                        valid_radius: range.distorted_radius,
-                    },
-                });
-            }
-            let guess = distorted * 2.0 - distortion.distort(distorted);
-            let (image, jacobian) = distortion.distort_with_jacobian(guess);
-            let n = jacobian
-                .try_inverse()
-                .map(|inverse| guess - inverse * (image - distorted))
-                .filter(|n| n.x.is_finite() && n.y.is_finite())
-                .map_or_else(|| camera.undistort(p.x, p.y), Ok)
-                .map_err(|source| SolverError::Undistort { index, source })?;
-            Ok(Point2::new(f * n.x + cx, f * n.y + cy))
-        })
-        .collect()
+    let mut undistorted = Vec::with_capacity(points_2d.len());
+    for (index, p) in points_2d.iter().enumerate() {
+        if !(p.x.is_finite() && p.y.is_finite()) {
+            return Err(SolverError::NonFinite {
+                what: "2D point",
+                index,
+            });
+        }
+        let distorted = camera.pixel_to_distorted(p.x, p.y);
+        let radius = distorted.norm();
+        if radius >= range.distorted_radius {
+            return Err(SolverError::Undistort {
+                index,
+                source: CameraError::BeyondValidRange {
+                    radius,
+                    valid_radius: range.distorted_radius,
+                },
+            });
+        }
+        let guess = distorted * 2.0 - lens(distorted).0;
+        let (image, jacobian) = lens(guess);
+        let residual = image - distorted;
+        let det = jacobian.m11 * jacobian.m22 - jacobian.m12 * jacobian.m21;
+        let newton = guess
+            - Vector2::new(
+                jacobian.m22 * residual.x - jacobian.m12 * residual.y,
+                jacobian.m11 * residual.y - jacobian.m21 * residual.x,
+            ) / det;
+        let n = if det != 0.0 && newton.x.is_finite() && newton.y.is_finite() {
+            newton
+        } else {
+            camera
+                .undistort(p.x, p.y)
+                .map_err(|source| SolverError::Undistort { index, source })?
+        };
+        undistorted.push(Point2::new(f * n.x + cx, f * n.y + cy));
+    }
+    Ok(undistorted)
 }
 
 /// Stage 2 of one object through `camera` (its `fx` is the initial focal length).
@@ -344,6 +375,8 @@ struct ObjectBlocks<const M: usize> {
     pose: Matrix6<f64>,
     cross: SMatrix<f64, 6, M>,
     gradient: Vector6<f64>,
+    /// `sum |r|^2` over the object's points, unweighted (its RMSE).
+    squared_sum: f64,
 }
 
 /// The IRLS-weighted normal equations `H = sum w J^T J`, `g = sum w J^T r` at a state, by
@@ -478,13 +511,11 @@ fn run<const M: usize>(
         iterations,
         status,
     } = outcome;
+    // The last accepted state's normal equations carry each object's squared residuals.
     let reproj_rmse_px = objects
         .iter()
-        .zip(&state.poses)
-        .map(|(o, pose)| {
-            let used = vec![true; o.points_3d.len()];
-            rmse_px(o.points_3d, o.points_2d, &state.camera, pose, &used)
-        })
+        .zip(&lin.objects)
+        .map(|(o, blocks)| (blocks.squared_sum / o.points_3d.len() as f64).sqrt())
         .collect();
     Ok(CameraRefineResult {
         poses: state.poses,
@@ -497,14 +528,24 @@ fn run<const M: usize>(
     })
 }
 
-impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
-    type State = State;
-    type Linearization = Linearization<M>;
-    type Step = Step<M>;
+/// The largest `6 + M`: six pose parameters and at most four shared ones.
+const MAX_PARAMETERS: usize = 10;
 
-    /// The normal equations over every object's points; `None` when a point does not project
-    /// ([`CameraModel::project`]'s conditions).
-    fn linearize(&self, state: &State) -> Option<Linearization<M>> {
+impl<const M: usize> CameraProblem<'_, '_, M> {
+    /// The normal equations over every object's points through `lens` (the distortion's
+    /// [`Distortion::distort_with_jacobian`]); `None` when a point does not project
+    /// ([`CameraModel::project`]'s conditions). Per object the weighted Jacobian rows
+    /// `sqrt(w) [J, r]` (`6 + M` parameters and the residual, one column per pixel
+    /// coordinate) are stored, and one matrix product `[J, r]^T W [J, r]` gives `H`, `g` and
+    /// `sum w z` together (a blocked kernel instead of a rank-one update per coordinate).
+    #[inline(always)]
+    fn linearize_through(
+        &self,
+        state: &State,
+        lens: impl Fn(Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>),
+    ) -> Option<Linearization<M>> {
+        let n_parameters = 6 + M;
+        let rows = n_parameters + 1;
         let camera = &state.camera;
         let CameraParams {
             fx,
@@ -517,7 +558,6 @@ impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
         } = *camera.params();
         let valid_radius = camera.valid_range().undistorted_radius;
         let valid_radius_squared = valid_radius * valid_radius;
-        let pixel_matrix = camera.pixel_matrix();
         let form = self.loss.form();
         let mut shared = SMatrix::<f64, M, M>::zeros();
         let mut shared_gradient = SVector::<f64, M>::zeros();
@@ -526,12 +566,15 @@ impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
         let mut blocks = Vec::with_capacity(self.objects.len());
         for (o, pose) in self.objects.iter().zip(&state.poses) {
             let r = pose.rotation.matrix();
-            let r_transpose = r.transpose();
-            let mut pose_block = Matrix6::<f64>::zeros();
-            let mut cross = SMatrix::<f64, 6, M>::zeros();
-            let mut gradient = Vector6::<f64>::zeros();
+            let t = pose.translation;
+            let row0 = Vector3::new(r[(0, 0)], r[(0, 1)], r[(0, 2)]);
+            let row1 = Vector3::new(r[(1, 0)], r[(1, 1)], r[(1, 2)]);
+            let row2 = Vector3::new(r[(2, 0)], r[(2, 1)], r[(2, 2)]);
+            // Column-major `rows x 2N`: per pixel coordinate `sqrt(w) (J, r)`.
+            let mut columns: Vec<f64> = Vec::with_capacity(rows * 2 * o.points_3d.len());
+            let mut squared_sum = 0.0;
             for (x, obs) in o.points_3d.iter().zip(o.points_2d) {
-                let pc = r * x + pose.translation;
+                let pc = r * x + t;
                 if pc.z.is_nan() || pc.z <= 0.0 {
                     return None;
                 }
@@ -541,67 +584,90 @@ impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
                 if radius_squared.is_nan() || radius_squared >= valid_radius_squared {
                     return None;
                 }
-                let (distorted, d_distorted) = distortion.distort_with_jacobian(normalised);
+                let (distorted, d_distorted) = lens(normalised);
                 let pixel_x = fx * distorted.x + skew * distorted.y + cx;
                 let pixel_y = fy * distorted.y + cy;
-                let residual = Vector2::new(pixel_x - obs.x, pixel_y - obs.y);
-                // d pixel / d pc = P [[1, 0, -x], [0, 1, -y]] / z, with P = K2 d distorted /
-                // d normalised; d(pc)/d(w) = -R [X]x, so d(pixel)/d(w) = X x (R^T d pixel / d pc).
-                let p = pixel_matrix * d_distorted;
-                let row = |axis: usize| {
-                    let (a, b) = (p[(axis, 0)] * inv_z, p[(axis, 1)] * inv_z);
-                    let d_pixel = Vector3::new(a, b, -(a * normalised.x + b * normalised.y));
-                    let w = x.cross(&(r_transpose * d_pixel));
-                    Vector6::new(w.x, w.y, w.z, d_pixel.x, d_pixel.y, d_pixel.z)
-                };
-                let j_pose = [row(0), row(1)];
-                let mut j_shared = [SVector::<f64, M>::zeros(); 2];
-                let mut column = 0;
+                let residual = [pixel_x - obs.x, pixel_y - obs.y];
+                // d normalised / d pc = [[1, 0, -x], [0, 1, -y]] / z; d(pc)/d(w) = -R [X]x,
+                // so with a = R^T (d normalised_k / d pc), d normalised_k / d w = X x a.
+                // d pixel / d normalised = P = K2 d distorted / d normalised.
+                let a0 = (row0 - row2 * normalised.x) * inv_z;
+                let a1 = (row1 - row2 * normalised.y) * inv_z;
+                let w0 = x.cross(&a0);
+                let w1 = x.cross(&a1);
+                let basis = [
+                    [w0.x, w0.y, w0.z, inv_z, 0.0, -normalised.x * inv_z],
+                    [w1.x, w1.y, w1.z, 0.0, inv_z, -normalised.y * inv_z],
+                ];
+                let p = [
+                    [
+                        fx * d_distorted.m11 + skew * d_distorted.m21,
+                        fx * d_distorted.m12 + skew * d_distorted.m22,
+                    ],
+                    [fy * d_distorted.m21, fy * d_distorted.m22],
+                ];
+                let mut j = [[0.0f64; MAX_PARAMETERS + 1]; 2];
+                for axis in 0..2 {
+                    for k in 0..6 {
+                        j[axis][k] = p[axis][0] * basis[0][k] + p[axis][1] * basis[1][k];
+                    }
+                }
+                let mut column = 6;
                 if self.shared.focal {
-                    j_shared[0][column] = pixel_x - cx;
-                    j_shared[1][column] = pixel_y - cy;
+                    j[0][column] = pixel_x - cx;
+                    j[1][column] = pixel_y - cy;
                     column += 1;
                 }
                 if self.shared.k1 {
-                    let d_k1 = pixel_matrix * distortion.d_distorted_d_k1(normalised);
-                    j_shared[0][column] = d_k1.x;
-                    j_shared[1][column] = d_k1.y;
+                    let d_k1 = distortion.d_distorted_d_k1(normalised);
+                    j[0][column] = fx * d_k1.x + skew * d_k1.y;
+                    j[1][column] = fy * d_k1.y;
                     column += 1;
                 }
                 if self.shared.principal_point {
-                    j_shared[0][column] = 1.0;
-                    j_shared[1][column + 1] = 1.0;
+                    j[0][column] = 1.0;
+                    j[1][column + 1] = 1.0;
                 }
                 let weights = match form {
                     RobustForm::PerCoordinate => {
-                        let (zu, zv) = (residual.x * residual.x, residual.y * residual.y);
+                        let (zu, zv) = (residual[0] * residual[0], residual[1] * residual[1]);
                         cost_sum += self.loss.rho(zu) + self.loss.rho(zv);
                         [self.loss.weight(zu), self.loss.weight(zv)]
                     }
                     _ => {
-                        let z = residual.norm_squared();
+                        let z = residual[0] * residual[0] + residual[1] * residual[1];
                         cost_sum += self.loss.rho(z);
                         let w = self.loss.weight(z);
                         [w, w]
                     }
                 };
-                weighted_sum +=
-                    weights[0] * residual.x * residual.x + weights[1] * residual.y * residual.y;
+                squared_sum += residual[0] * residual[0] + residual[1] * residual[1];
                 for axis in 0..2 {
-                    let (weight, j, js) = (weights[axis], &j_pose[axis], &j_shared[axis]);
-                    // Full (not triangular) rank-one updates: fixed sizes the compiler unrolls.
-                    let wj = j * weight;
-                    pose_block.ger(1.0, &wj, j, 1.0);
-                    cross.ger(1.0, &wj, js, 1.0);
-                    shared.ger(weight, js, js, 1.0);
-                    gradient.axpy(residual[axis], &wj, 1.0);
-                    shared_gradient.axpy(weight * residual[axis], js, 1.0);
+                    j[axis][n_parameters] = residual[axis];
+                    let scale = weights[axis].sqrt();
+                    columns.extend(j[axis][..rows].iter().map(|v| v * scale));
                 }
             }
+            let count = columns.len() / rows;
+            let jacobian_transpose = DMatrixView::from_slice(&columns, rows, count);
+            let jacobian = MatrixView::<f64, Dyn, Dyn, Dyn, Dyn>::from_slice_with_strides(
+                &columns, count, rows, rows, 1,
+            );
+            let gram = jacobian_transpose * jacobian;
+            // The lower triangle, so that the blocks are exactly symmetric.
+            let lower = |i: usize, k: usize| gram[(i.max(k), i.min(k))];
+            for m in 0..M {
+                for k in 0..M {
+                    shared[(m, k)] += lower(6 + m, 6 + k);
+                }
+                shared_gradient[m] += lower(6 + m, n_parameters);
+            }
+            weighted_sum += gram[(n_parameters, n_parameters)];
             blocks.push(ObjectBlocks {
-                pose: pose_block,
-                cross,
-                gradient,
+                pose: Matrix6::from_fn(|i, k| lower(i, k)),
+                cross: SMatrix::<f64, 6, M>::from_fn(|i, m| lower(6 + m, i)),
+                gradient: Vector6::from_fn(|i, _| lower(i, n_parameters)),
+                squared_sum,
             });
         }
         Some(Linearization {
@@ -611,6 +677,28 @@ impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
             cost_sum,
             weighted_sum,
         })
+    }
+}
+
+impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
+    type State = State;
+    type Linearization = Linearization<M>;
+    type Step = Step<M>;
+
+    /// The normal equations over every object's points; `None` when a point does not project
+    /// ([`CameraModel::project`]'s conditions).
+    fn linearize(&self, state: &State) -> Option<Linearization<M>> {
+        // The match on the model once, not per point: each arm's loop inlines its lens.
+        let distortion = state.camera.distortion();
+        match distortion {
+            Distortion::Standard { .. } => {
+                self.linearize_through(state, |n| distortion.standard_with_jacobian(n))
+            }
+            Distortion::Fisheye { .. } => {
+                self.linearize_through(state, |n| distortion.fisheye_with_jacobian(n))
+            }
+            _ => self.linearize_through(state, |n| distortion.distort_with_jacobian(n)),
+        }
     }
 
     fn cost_sum(lin: &Linearization<M>) -> f64 {
