@@ -271,7 +271,7 @@ impl Distortion {
             return (point, Matrix2::identity());
         };
         let (x, y) = (point.x, point.y);
-        let r = x.hypot(y);
+        let r = (x * x + y * y).sqrt();
         if r < FISHEYE_TINY_RADIUS {
             return (point, Matrix2::identity());
         }
@@ -283,6 +283,33 @@ impl Distortion {
         let g = dh / r;
         let jacobian = Matrix2::new(h + g * x * x, g * x * y, g * x * y, h + g * y * y);
         (point * h, jacobian)
+    }
+
+    /// The fisheye model's undistorted point of `distorted` after `steps` Newton steps on
+    /// `theta_d(theta) = |distorted|` from `theta = |distorted|` (the identity for another
+    /// model): a polynomial per step and one `tan`, for a start rather than a solution (three
+    /// steps reach about `1e-12` for the coefficients of real lenses). `None` where the result
+    /// is not finite or `theta` leaves `[0, 90)` degrees.
+    #[inline(always)]
+    pub(crate) fn fisheye_undistort_newton(
+        &self,
+        distorted: Vector2<f64>,
+        steps: usize,
+    ) -> Option<Vector2<f64>> {
+        let Self::Fisheye { .. } = *self else {
+            return Some(distorted);
+        };
+        let rho = distorted.norm();
+        if rho < FISHEYE_TINY_RADIUS {
+            return Some(distorted);
+        }
+        let mut theta = rho;
+        for _ in 0..steps {
+            let (theta_d, d_theta_d) = self.fisheye_theta_d(theta);
+            theta -= (theta_d - rho) / d_theta_d;
+        }
+        let valid = (0.0..std::f64::consts::FRAC_PI_2).contains(&theta);
+        valid.then(|| distorted * (theta.tan() / rho))
     }
 
     /// The derivative of each distorted coordinate with respect to `k1` at an undistorted
@@ -401,8 +428,22 @@ impl Distortion {
                 undistorted_radius: f64::INFINITY,
                 distorted_radius: f64::INFINITY,
             },
-            Self::Standard { .. } => {
+            Self::Standard {
+                k1,
+                k2,
+                k3,
+                rational,
+                ..
+            } => {
                 let bad = |r: f64| {
+                    if rational.is_none() {
+                        // `standard_radial` without its divisions by `D = 1` (the same bits
+                        // while `N` is finite, where it is not its derivative is NaN: bad).
+                        let s = r * r;
+                        let n = 1.0 + s * (k1 + s * (k2 + s * k3));
+                        let dn = k1 + s * (2.0 * k2 + s * 3.0 * k3);
+                        return !(n.is_finite() && n + 2.0 * s * dn > 0.0);
+                    }
                     let (_, dg, d) = self.standard_radial(r);
                     !(dg > 0.0 && d > 0.0)
                 };

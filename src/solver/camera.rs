@@ -21,6 +21,8 @@
 //! affine limit of a small, far object), so it is only determined by perspective and
 //! distortion; see docs/solver.md.
 
+use std::cell::RefCell;
+
 use nalgebra::{
     DMatrixView, Dyn, Matrix2, Matrix6, MatrixView, Point2, Rotation3, SMatrix, SVector, Vector2,
     Vector3, Vector6,
@@ -125,34 +127,66 @@ fn starts_from_epnp(params: &Stage2Params) -> bool {
 
 /// The observed pixels moved into the square-pixel undistorted camera to about `1e-8` in
 /// normalised coordinates (for a start, not a solution): one fixed-point step and one Newton
-/// step. An error names the first point that is not finite or lies beyond the valid range.
+/// step (the fisheye model: Newton steps on the angle alone). An error names the first point
+/// that is not finite or lies beyond the valid range.
 fn undistort_points_roughly(
     camera: &CameraModel,
     points_2d: &[Point2<f64>],
 ) -> Result<Vec<Point2<f64>>, SolverError> {
-    // The match on the model once, not per point, as in the refinement's linearisation.
-    let distortion = camera.distortion();
-    match distortion {
-        Distortion::Standard { .. } => undistort_points_roughly_through(camera, points_2d, |n| {
-            distortion.standard_with_jacobian(n)
-        }),
-        Distortion::Fisheye { .. } => undistort_points_roughly_through(camera, points_2d, |n| {
-            distortion.fisheye_with_jacobian(n)
-        }),
-        _ => undistort_points_roughly_through(camera, points_2d, |n| {
-            distortion.distort_with_jacobian(n)
+    // The match on the model once, not per point, as in the refinement's linearisation (fn
+    // items, not closures, so that each loop inlines its lens).
+    match camera.distortion() {
+        Distortion::Standard { .. } => {
+            undistort_points_roughly_through(camera, points_2d, |distortion, d| {
+                newton_from_fixed_point(distortion, d, Distortion::standard_with_jacobian)
+            })
+        }
+        // Purely radial: Newton on the angle alone, no arctangent per step.
+        Distortion::Fisheye { .. } => {
+            undistort_points_roughly_through(camera, points_2d, |distortion, d| {
+                distortion.fisheye_undistort_newton(d, ROUGH_FISHEYE_STEPS)
+            })
+        }
+        _ => undistort_points_roughly_through(camera, points_2d, |distortion, d| {
+            newton_from_fixed_point(distortion, d, Distortion::distort_with_jacobian)
         }),
     }
 }
 
-/// [`undistort_points_roughly`] through `lens`, the camera's
-/// [`Distortion::distort_with_jacobian`].
+/// Newton steps of the fisheye model's rough undistortion.
+const ROUGH_FISHEYE_STEPS: usize = 3;
+
+/// One fixed-point step (`x = d - (distort(d) - d)`, exact to second order in the distortion)
+/// and one Newton step through `lens` ([`Distortion::distort_with_jacobian`]) towards the
+/// undistorted point of `distorted`; `None` where the Jacobian is singular or the result not
+/// finite.
+#[inline(always)]
+fn newton_from_fixed_point(
+    distortion: &Distortion,
+    distorted: Vector2<f64>,
+    lens: impl Fn(&Distortion, Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>),
+) -> Option<Vector2<f64>> {
+    let guess = distorted * 2.0 - lens(distortion, distorted).0;
+    let (image, jacobian) = lens(distortion, guess);
+    let residual = image - distorted;
+    let det = jacobian.m11 * jacobian.m22 - jacobian.m12 * jacobian.m21;
+    let newton = guess
+        - Vector2::new(
+            jacobian.m22 * residual.x - jacobian.m12 * residual.y,
+            jacobian.m11 * residual.y - jacobian.m21 * residual.x,
+        ) / det;
+    (det != 0.0 && newton.x.is_finite() && newton.y.is_finite()).then_some(newton)
+}
+
+/// [`undistort_points_roughly`] through `rough`, the undistorted normalised point of a
+/// distorted one (`None`: the full solve of [`CameraModel::undistort`]).
 #[inline(always)]
 fn undistort_points_roughly_through(
     camera: &CameraModel,
     points_2d: &[Point2<f64>],
-    lens: impl Fn(Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>),
+    rough: impl Fn(&Distortion, Vector2<f64>) -> Option<Vector2<f64>>,
 ) -> Result<Vec<Point2<f64>>, SolverError> {
+    let distortion = camera.distortion();
     let range = camera.valid_range();
     let (f, cx, cy) = (camera.fx(), camera.cx(), camera.cy());
     let mut undistorted = Vec::with_capacity(points_2d.len());
@@ -174,21 +208,11 @@ fn undistort_points_roughly_through(
                 },
             });
         }
-        let guess = distorted * 2.0 - lens(distorted).0;
-        let (image, jacobian) = lens(guess);
-        let residual = image - distorted;
-        let det = jacobian.m11 * jacobian.m22 - jacobian.m12 * jacobian.m21;
-        let newton = guess
-            - Vector2::new(
-                jacobian.m22 * residual.x - jacobian.m12 * residual.y,
-                jacobian.m11 * residual.y - jacobian.m21 * residual.x,
-            ) / det;
-        let n = if det != 0.0 && newton.x.is_finite() && newton.y.is_finite() {
-            newton
-        } else {
-            camera
+        let n = match rough(distortion, distorted) {
+            Some(n) => n,
+            None => camera
                 .undistort(p.x, p.y)
-                .map_err(|source| SolverError::Undistort { index, source })?
+                .map_err(|source| SolverError::Undistort { index, source })?,
         };
         undistorted.push(Point2::new(f * n.x + cx, f * n.y + cy));
     }
@@ -404,6 +428,9 @@ struct CameraProblem<'a, 'b, const M: usize> {
     loss: Loss,
     /// Whether [`LmProblem::apply`] validates each trial camera with [`CameraModel::new`].
     validate_steps: bool,
+    /// The weighted Jacobian rows of [`Self::linearize_through`], kept from one
+    /// linearisation to the next (in cache, no allocation).
+    columns: RefCell<Vec<f64>>,
 }
 
 /// Levenberg-Marquardt in the observed pixels through the full camera, from the objects'
@@ -479,6 +506,7 @@ fn run<const M: usize>(
         shared,
         loss: params.loss,
         validate_steps: false,
+        columns: RefCell::default(),
     };
     let point_count: usize = objects.iter().map(|o| o.points_3d.len()).sum();
     let n = point_count as f64;
@@ -559,6 +587,7 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
         let valid_radius = camera.valid_range().undistorted_radius;
         let valid_radius_squared = valid_radius * valid_radius;
         let form = self.loss.form();
+        let unit_weights = self.loss == Loss::Squared;
         let mut shared = SMatrix::<f64, M, M>::zeros();
         let mut shared_gradient = SVector::<f64, M>::zeros();
         let mut cost_sum = 0.0;
@@ -571,9 +600,12 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
             let row1 = Vector3::new(r[(1, 0)], r[(1, 1)], r[(1, 2)]);
             let row2 = Vector3::new(r[(2, 0)], r[(2, 1)], r[(2, 2)]);
             // Column-major `rows x 2N`: per pixel coordinate `sqrt(w) (J, r)`.
-            let mut columns: Vec<f64> = Vec::with_capacity(rows * 2 * o.points_3d.len());
+            let mut columns = self.columns.borrow_mut();
+            // Every entry is written below: resized, not cleared.
+            columns.resize(rows * 2 * o.points_3d.len(), 0.0);
             let mut squared_sum = 0.0;
-            for (x, obs) in o.points_3d.iter().zip(o.points_2d) {
+            let points = o.points_3d.iter().zip(o.points_2d);
+            for ((x, obs), out) in points.zip(columns.chunks_exact_mut(2 * rows)) {
                 let pc = r * x + t;
                 if pc.z.is_nan() || pc.z <= 0.0 {
                     return None;
@@ -644,14 +676,25 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
                 squared_sum += residual[0] * residual[0] + residual[1] * residual[1];
                 for axis in 0..2 {
                     j[axis][n_parameters] = residual[axis];
-                    let scale = weights[axis].sqrt();
-                    columns.extend(j[axis][..rows].iter().map(|v| v * scale));
+                    let column = &mut out[axis * rows..(axis + 1) * rows];
+                    if unit_weights {
+                        column.copy_from_slice(&j[axis][..rows]);
+                    } else {
+                        let scale = weights[axis].sqrt();
+                        for (c, v) in column.iter_mut().zip(&j[axis][..rows]) {
+                            *c = v * scale;
+                        }
+                    }
                 }
             }
             let count = columns.len() / rows;
-            let jacobian_transpose = DMatrixView::from_slice(&columns, rows, count);
+            let jacobian_transpose = DMatrixView::from_slice(&columns[..], rows, count);
             let jacobian = MatrixView::<f64, Dyn, Dyn, Dyn, Dyn>::from_slice_with_strides(
-                &columns, count, rows, rows, 1,
+                &columns[..],
+                count,
+                rows,
+                rows,
+                1,
             );
             let gram = jacobian_transpose * jacobian;
             // The lower triangle, so that the blocks are exactly symmetric.
@@ -664,7 +707,7 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
             }
             weighted_sum += gram[(n_parameters, n_parameters)];
             blocks.push(ObjectBlocks {
-                pose: Matrix6::from_fn(|i, k| lower(i, k)),
+                pose: Matrix6::from_fn(lower),
                 cross: SMatrix::<f64, 6, M>::from_fn(|i, m| lower(6 + m, i)),
                 gradient: Vector6::from_fn(|i, _| lower(i, n_parameters)),
                 squared_sum,
@@ -960,6 +1003,7 @@ mod tests {
             },
             loss: Loss::Squared,
             validate_steps: true,
+            columns: RefCell::default(),
         };
         let state = State {
             poses: vec![pose],
