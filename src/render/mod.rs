@@ -27,7 +27,9 @@ pub mod shaders;
 pub use context::{AdapterSummary, BackendChoice};
 pub use mipmaps::{srgb_decode_table, srgb_encode};
 pub use options::{RenderOptions, Shading};
-pub use rays::{CameraRays, MAX_PINHOLE_SCALE, PixelRays, RAY_GRID_STEP_PX, RayCasts};
+pub use rays::{
+    APPROXIMATE_TOLERANCE_PX, CameraRays, MAX_PINHOLE_SCALE, PixelRays, RAY_GRID_STEP_PX, RayCasts,
+};
 pub use renderer::{
     CONTEXT_NEAR_M, ContextInstance, FrameSpec, Lighting, ModelHandle, ObjectInstance,
     RenderTimings, RenderedFrame, Renderer, SHADOW_MAP_PX, clip_from_camera, device_bytes,

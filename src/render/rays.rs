@@ -262,9 +262,9 @@ pub enum RayCasts {
 /// ([`CameraModel::undistort_near`] from the approximate ray, to `1e-12` in normalised
 /// coordinates) on demand. The approximate rays are the bilinear interpolation of exact rays
 /// every [`RAY_GRID_STEP_PX`] pixels, as they are in the grid cells where that interpolation
-/// is certified within tolerance ([`CERTIFIED_CELL_PX`]) and improved by Newton steps in the
-/// others, so each pixel's rays are a function of the camera and the pixel alone, whichever
-/// pixels are asked for and whatever the thread count.
+/// is certified (within half the tolerance at five points of the cell) and improved by Newton
+/// steps in the others, so each pixel's rays are a function of the camera and the pixel alone,
+/// whichever pixels are asked for and whatever the thread count.
 pub struct CameraRays<'a> {
     camera: &'a CameraModel,
     approximate: PixelRays,
