@@ -195,6 +195,15 @@ impl Distortion {
         matches!(self, Self::None)
     }
 
+    /// Whether the distortion moves each point along its radius only (no tangential terms):
+    /// the fisheye model, and the standard and rational models with `p1 = p2 = 0`.
+    pub fn is_radial(&self) -> bool {
+        match *self {
+            Self::None | Self::Fisheye { .. } => true,
+            Self::Standard { p1, p2, .. } => p1 == 0.0 && p2 == 0.0,
+        }
+    }
+
     /// Whether every coefficient is finite.
     pub fn is_finite(&self) -> bool {
         self.coefficients().iter().all(|c| c.is_finite())

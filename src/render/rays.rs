@@ -60,6 +60,12 @@ const CERTIFIED_CELL_PX: f64 = 0.5 * APPROXIMATE_TOLERANCE_PX;
 /// (measured below 6e-5 px for lenses beyond the presets' strongest).
 const APPROXIMATE_ACCEPT_PX: f64 = 0.1;
 
+/// A [`RadialTable`]'s nodes lie this many pixels apart (at most) along the radius.
+const RADIAL_TABLE_STEP_PX: f64 = 0.25;
+
+/// A [`RadialTable`] has at most this many intervals (an image 2^16 pixels across).
+const RADIAL_TABLE_MAX_INTERVALS: usize = 1 << 18;
+
 /// Newton steps an approximate ray takes from its interpolated guess before it falls back to
 /// the exact solve.
 const APPROXIMATE_MAX_STEPS: usize = 4;
@@ -274,6 +280,17 @@ impl<'a> CameraRays<'a> {
     /// The grid and every pixel's approximate ray (rows in parallel).
     pub fn new(camera: &'a CameraModel) -> Self {
         let (width, height) = (camera.width(), camera.height());
+        if let Some(table) = RadialTable::new(camera) {
+            let approximate = PixelRays::from_fn(width, height, |u, v| {
+                table
+                    .ray(camera, u, v)
+                    .unwrap_or_else(|| approximate_ray(camera, u, v, None))
+            });
+            return Self {
+                camera,
+                approximate,
+            };
+        }
         let grid = RayGrid::new(camera);
         let approximate = PixelRays::from_fn(width, height, |u, v| {
             let (col, row) = ((u - 0.5) as u32, (v - 0.5) as u32);
@@ -342,6 +359,107 @@ fn approximate_ray(camera: &CameraModel, u: f64, v: f64, guess: Option<[f64; 2]>
         }
     }
     exact_ray(camera, u, v, [f64::NAN; 2])
+}
+
+/// `f(i, j)` for every `i < width`, `j < height`, row-major, rows in parallel.
+fn grid_of(width: usize, height: usize, f: impl Fn(usize, usize) -> bool + Sync) -> Vec<bool> {
+    let mut out = vec![false; width * height];
+    out.par_chunks_mut(width.max(1))
+        .enumerate()
+        .for_each(|(j, row)| {
+            for (i, value) in row.iter_mut().enumerate() {
+                *value = f(i, j);
+            }
+        });
+    out
+}
+
+/// A lens without tangential terms (the fisheye model, the standard and rational models with
+/// `p1 = p2 = 0`) moves each point along its radius: the undistorted point of the distorted
+/// normalised point `d` is `d * scale(|d|)`. This table holds `scale` at radii `k * step` up
+/// to the image's farthest corner, each node exact, and interpolates it linearly in between;
+/// an interval is certified when its interpolation lands within [`CERTIFIED_CELL_PX`] at its
+/// middle, where a smooth scale's linear interpolation error peaks.
+struct RadialTable {
+    step: f64,
+    /// `scale` at each node; `NaN` beyond the valid range.
+    scales: Vec<f64>,
+    /// Per interval between nodes `k` and `k + 1`.
+    certified: Vec<bool>,
+}
+
+impl RadialTable {
+    /// The table of `camera`'s lens, or `None` when it has tangential terms or an interval
+    /// inside the valid range is not certified (then the grid of [`RayGrid`] serves).
+    fn new(camera: &CameraModel) -> Option<Self> {
+        let distortion = camera.distortion();
+        if !distortion.is_radial() || distortion.is_none() {
+            return None;
+        }
+        let (w, h) = (f64::from(camera.width()), f64::from(camera.height()));
+        let farthest = [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
+            .into_iter()
+            .map(|(u, v)| camera.pixel_to_distorted(u, v).norm())
+            .fold(0.0, f64::max);
+        let params = camera.params();
+        // An upper bound of how far a distorted normalised offset moves in pixels: the
+        // Frobenius norm of K's 2 x 2 part.
+        let px_per_unit = (params.fx.powi(2) + params.fy.powi(2) + params.skew.powi(2)).sqrt();
+        if !(farthest.is_finite() && px_per_unit.is_finite() && px_per_unit > 0.0) {
+            return None;
+        }
+        let intervals = ((farthest * px_per_unit / RADIAL_TABLE_STEP_PX).ceil() as usize)
+            .clamp(1, RADIAL_TABLE_MAX_INTERVALS);
+        let step = farthest / intervals as f64;
+        let range = camera.valid_range();
+        let scale_at = |rho: f64| -> f64 {
+            if rho == 0.0 {
+                return 1.0;
+            }
+            distortion
+                .undistort(Vector2::new(rho, 0.0), range)
+                .map_or(f64::NAN, |p| p.x / rho)
+        };
+        let scales: Vec<f64> = (0..=intervals)
+            .into_par_iter()
+            .map(|k| scale_at(k as f64 * step))
+            .collect();
+        let certified: Vec<bool> = (0..intervals)
+            .into_par_iter()
+            .map(|k| {
+                let rho = (k as f64 + 0.5) * step;
+                let scale = 0.5 * (scales[k] + scales[k + 1]);
+                let r = rho * scale;
+                if !(r.is_finite() && r < range.undistorted_radius) {
+                    return false;
+                }
+                let landed = distortion.distort(Vector2::new(r, 0.0)).x;
+                (landed - rho).abs() * px_per_unit <= CERTIFIED_CELL_PX
+            })
+            .collect();
+        // Inside the valid range every interval must hold; beyond it pixels have no ray.
+        let inside = |k: usize| (k as f64 + 1.0) * step < range.distorted_radius;
+        (0..intervals)
+            .all(|k| certified[k] || !inside(k))
+            .then_some(Self {
+                step,
+                scales,
+                certified,
+            })
+    }
+
+    /// The interpolated ray at pixel `(u, v)`; `None` in an interval not certified.
+    fn ray(&self, camera: &CameraModel, u: f64, v: f64) -> Option<[f64; 2]> {
+        let distorted = camera.pixel_to_distorted(u, v);
+        let t = distorted.norm() / self.step;
+        let k = t as usize;
+        if t.is_nan() || !*self.certified.get(k)? {
+            return None;
+        }
+        let (a, b) = (self.scales[k], self.scales[k + 1]);
+        let scale = a + (b - a) * (t - k as f64);
+        Some([distorted.x * scale, distorted.y * scale])
+    }
 }
 
 /// Exact rays at the pixel centres of every [`RAY_GRID_STEP_PX`]-th column and row and of the
@@ -420,30 +538,29 @@ impl RayGrid {
                 return false;
             };
             let (u, v) = (f64::from(col) + 0.5, f64::from(row) + 0.5);
-            (landed.x - u).hypot(landed.y - v) <= CERTIFIED_CELL_PX
+            (landed.x - u).powi(2) + (landed.y - v).powi(2) <= CERTIFIED_CELL_PX.powi(2)
         };
-        let mut certified = vec![false; nc * nr];
-        certified
-            .par_chunks_mut(nc.max(1))
-            .enumerate()
-            .for_each(|(j, out)| {
-                let (top, bottom) = (self.rows[j], self.rows[j + 1]);
-                let middle_row = top + (bottom - top) / 2;
-                for (i, ok) in out.iter_mut().enumerate() {
-                    let (left, right) = (self.cols[i], self.cols[i + 1]);
-                    let middle_col = left + (right - left) / 2;
-                    *ok = [
-                        (middle_col, middle_row),
-                        (middle_col, top),
-                        (middle_col, bottom),
-                        (left, middle_row),
-                        (right, middle_row),
-                    ]
-                    .into_iter()
-                    .all(|(col, row)| lands_within(col, row));
-                }
-            });
-        certified
+        let middle = |nodes: &[u32], k: usize| nodes[k] + (nodes[k + 1] - nodes[k]) / 2;
+        // The five points of a cell: its centre, then the middles of its sides, each side
+        // shared with the neighbouring cell and tested only beside a centre that lands.
+        let centres = grid_of(nc, nr, |i, j| {
+            lands_within(middle(&self.cols, i), middle(&self.rows, j))
+        });
+        let horizontal = grid_of(nc, nr + 1, |i, j| {
+            let beside = (j > 0 && centres[(j - 1) * nc + i]) || (j < nr && centres[j * nc + i]);
+            beside && lands_within(middle(&self.cols, i), self.rows[j])
+        });
+        let vertical = grid_of(nc + 1, nr, |i, j| {
+            let beside = (i > 0 && centres[j * nc + i - 1]) || (i < nc && centres[j * nc + i]);
+            beside && lands_within(self.cols[i], middle(&self.rows, j))
+        });
+        grid_of(nc, nr, |i, j| {
+            centres[j * nc + i]
+                && horizontal[j * nc + i]
+                && horizontal[(j + 1) * nc + i]
+                && vertical[j * (nc + 1) + i]
+                && vertical[j * (nc + 1) + i + 1]
+        })
     }
 
     /// The cell of pixel `at` among `nodes` (the multiples of the step, then the last pixel)
@@ -703,6 +820,46 @@ pub(super) struct Cast {
     exact: Vec<bool>,
 }
 
+/// Which triangles the current ray's sliver search has tested: triangle `t` of the call's
+/// `k`-th object (at index `t` plus the triangles of the objects before it) holds the ray's
+/// stamp once tested. Kept per thread between rays and frames, so a ray costs no clearing.
+#[derive(Default)]
+struct Tested {
+    stamp: u32,
+    marks: Vec<u32>,
+}
+
+impl Tested {
+    /// Starts a new ray over `triangles` triangles in all.
+    fn next_ray(&mut self, triangles: usize) {
+        if self.marks.len() < triangles {
+            self.marks.resize(triangles, 0);
+        }
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            self.marks.fill(0);
+            self.stamp = 1;
+        }
+    }
+
+    /// Marks triangle `index` as tested; whether it was untested for this ray.
+    fn first(&mut self, index: usize) -> bool {
+        match self.marks.get_mut(index) {
+            Some(mark) if *mark != self.stamp => {
+                *mark = self.stamp;
+                true
+            }
+            Some(_) => false,
+            // Not a triangle of the objects: `hit_along` misses it.
+            None => true,
+        }
+    }
+}
+
+thread_local! {
+    static TESTED: std::cell::RefCell<Tested> = std::cell::RefCell::default();
+}
+
 /// The nearest hit of `ray` among the candidates around it: instance id and object point.
 fn nearest_hit(
     ray: [f64; 2],
@@ -732,27 +889,52 @@ fn nearest_hit(
     }
     // A sliver beside the seen triangles (a face almost edge-on, thinner than a visibility
     // pixel) may hold the hit: their neighbours are the candidates, then the neighbours'
-    // neighbours.
-    for ring in 1..=SLIVER_RINGS {
-        if best.is_some() {
-            break;
-        }
+    // neighbours, each triangle tested once (a repeat cannot be nearer than its first test).
+    if best.is_some() {
+        return best.map(|(_, id, point)| (id, point));
+    }
+    let triangles: usize = objects.iter().map(|o| o.corners.len()).sum();
+    TESTED.with_borrow_mut(|tested| {
+        tested.next_ray(triangles);
+        let first_of = |object: &CastObject<'_>| -> usize {
+            objects
+                .iter()
+                .take_while(|o| !std::ptr::eq(*o, object))
+                .map(|o| o.corners.len())
+                .sum()
+        };
         for &(id, triangle) in candidates.iter() {
-            let Some(object) = objects.iter().find(|o| o.instance_id == id) else {
-                continue;
-            };
-            let direction = object.direction(ray);
-            for &n in object.neighbours.of_triangle(triangle) {
-                if ring == 1 {
-                    consider(&mut best, object, &direction, n);
-                } else {
-                    for &m in object.neighbours.of_triangle(n) {
-                        consider(&mut best, object, &direction, m);
+            if let Some(object) = objects.iter().find(|o| o.instance_id == id) {
+                tested.first(first_of(object) + triangle as usize);
+            }
+        }
+        for ring in 1..=SLIVER_RINGS {
+            if best.is_some() {
+                break;
+            }
+            for &(id, triangle) in candidates.iter() {
+                let Some(object) = objects.iter().find(|o| o.instance_id == id) else {
+                    continue;
+                };
+                let first = first_of(object);
+                let direction = object.direction(ray);
+                let mut test = |t: u32| {
+                    if tested.first(first + t as usize) {
+                        consider(&mut best, object, &direction, t);
+                    }
+                };
+                for &n in object.neighbours.of_triangle(triangle) {
+                    if ring == 1 {
+                        test(n);
+                    } else {
+                        for &m in object.neighbours.of_triangle(n) {
+                            test(m);
+                        }
                     }
                 }
             }
         }
-    }
+    });
     best.map(|(_, id, point)| (id, point))
 }
 
@@ -990,6 +1172,17 @@ mod tests {
                     Distortion::rational([-0.2, 0.05, 0.001, 0.001, 0.0, 0.1, 0.0, 0.0]),
                 ),
             ),
+            // Radial terms only, with skew and aspect: the radial table's rays.
+            (
+                "barrel without tangential terms",
+                camera(
+                    210.0,
+                    0.9,
+                    3.0,
+                    166.0,
+                    Distortion::standard(-0.25, 0.08, 0.0, 0.0, 0.0),
+                ),
+            ),
             // The action-camera preset's shortest focal length (20 mm), k1 beyond its range.
             (
                 "fisheye",
@@ -1030,12 +1223,15 @@ mod tests {
                 max_exact = max_exact.max((exact[0] - full.x).hypot(exact[1] - full.y));
             }
             let certified = grid.certified.iter().filter(|&&c| c).count();
+            let table = RadialTable::new(&camera).map(|t| t.certified.len());
             eprintln!(
                 "{name}: interpolated guesses within {max_guess_px:.1e} px, approximate rays \
-                 within {max_px:.1e} px ({certified} of {} cells interpolated alone), exact \
-                 within {max_exact:.1e}",
+                 within {max_px:.1e} px ({certified} of {} cells interpolated alone; radial \
+                 table intervals: {table:?}), exact within {max_exact:.1e}",
                 grid.certified.len()
             );
+            // Every lens without tangential terms takes the radial table.
+            assert_eq!(table.is_some(), camera.distortion().is_radial(), "{name}");
             assert!(
                 max_px < APPROXIMATE_TOLERANCE_PX,
                 "{name}: approximate rays {max_px} px off"
