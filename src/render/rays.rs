@@ -13,10 +13,10 @@
 //! image resampled bilinearly at the rays.
 //!
 //! A camera model's rays ([`CameraRays`]) come in two grades: every pixel gets a ray accurate
-//! to a hundredth of a pixel, interpolated from a grid of exact rays (with Newton steps where
-//! the interpolation alone is not certified that close), which sizes the
-//! buffer, resamples the colour and finds the pixels near an object; only those get the exact
-//! ray and the casts. A pixel whose 5 x 5 visibility window around its approximate ray holds
+//! to a hundredth of a pixel, interpolated from a table of exact rays along the radius (a lens
+//! without tangential terms) or from a grid of exact rays (with Newton steps where the
+//! interpolation alone is not certified that close), which sizes the buffer, resamples the
+//! colour and finds the pixels near an object; only those get the exact ray and the casts. A pixel whose 5 x 5 visibility window around its approximate ray holds
 //! no object cannot see one through its exact ray's 3 x 3 window, so the rest stay background
 //! without it ([`RayCasts`]).
 
@@ -266,11 +266,13 @@ pub enum RayCasts {
 /// The rays of a [`CameraModel`]'s pixels in two grades: an approximate ray for every pixel
 /// (within [`APPROXIMATE_TOLERANCE_PX`] of the pixel centre) and the exact one
 /// ([`CameraModel::undistort_near`] from the approximate ray, to `1e-12` in normalised
-/// coordinates) on demand. The approximate rays are the bilinear interpolation of exact rays
-/// every [`RAY_GRID_STEP_PX`] pixels, as they are in the grid cells where that interpolation
-/// is certified (within half the tolerance at five points of the cell) and improved by Newton
-/// steps in the others, so each pixel's rays are a function of the camera and the pixel alone,
-/// whichever pixels are asked for and whatever the thread count.
+/// coordinates) on demand. For a lens without tangential terms the approximate rays come from
+/// a table of exact rays along the radius, interpolated linearly (every interval certified
+/// within half the tolerance). For any other lens they are the bilinear interpolation of exact
+/// rays every [`RAY_GRID_STEP_PX`] pixels, as they are in the grid cells where that
+/// interpolation is certified (within half the tolerance at five points of the cell) and
+/// improved by Newton steps in the others. So each pixel's rays are a function of the camera
+/// and the pixel alone, whichever pixels are asked for and whatever the thread count.
 pub struct CameraRays<'a> {
     camera: &'a CameraModel,
     approximate: PixelRays,
@@ -377,9 +379,10 @@ fn grid_of(width: usize, height: usize, f: impl Fn(usize, usize) -> bool + Sync)
 /// A lens without tangential terms (the fisheye model, the standard and rational models with
 /// `p1 = p2 = 0`) moves each point along its radius: the undistorted point of the distorted
 /// normalised point `d` is `d * scale(|d|)`. This table holds `scale` at radii `k * step` up
-/// to the image's farthest corner, each node exact, and interpolates it linearly in between;
-/// an interval is certified when its interpolation lands within [`CERTIFIED_CELL_PX`] at its
-/// middle, where a smooth scale's linear interpolation error peaks.
+/// to the image's farthest corner (or the valid range's edge, if nearer), each node exact,
+/// and interpolates it linearly in between; an interval is certified when its interpolation
+/// lands within [`CERTIFIED_CELL_PX`] at its middle, where a smooth scale's linear
+/// interpolation error peaks.
 struct RadialTable {
     step: f64,
     /// `scale` at each node; `NaN` beyond the valid range.
@@ -408,10 +411,12 @@ impl RadialTable {
         if !(farthest.is_finite() && px_per_unit.is_finite() && px_per_unit > 0.0) {
             return None;
         }
-        let intervals = ((farthest * px_per_unit / RADIAL_TABLE_STEP_PX).ceil() as usize)
-            .clamp(1, RADIAL_TABLE_MAX_INTERVALS);
-        let step = farthest / intervals as f64;
+        // Pixels beyond the valid range have no ray: the table stops there.
         let range = camera.valid_range();
+        let extent = farthest.min(range.distorted_radius);
+        let intervals = ((extent * px_per_unit / RADIAL_TABLE_STEP_PX).ceil() as usize)
+            .clamp(1, RADIAL_TABLE_MAX_INTERVALS);
+        let step = extent / intervals as f64;
         let scale_at = |rho: f64| -> f64 {
             if rho == 0.0 {
                 return 1.0;
@@ -448,7 +453,8 @@ impl RadialTable {
             })
     }
 
-    /// The interpolated ray at pixel `(u, v)`; `None` in an interval not certified.
+    /// The interpolated ray at pixel `(u, v)`; `None` in an interval not certified and beyond
+    /// the table.
     fn ray(&self, camera: &CameraModel, u: f64, v: f64) -> Option<[f64; 2]> {
         let distorted = camera.pixel_to_distorted(u, v);
         let t = distorted.norm() / self.step;
