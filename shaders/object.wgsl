@@ -158,6 +158,12 @@ fn light_reaching(point_in_camera: vec3<f32>, normal: vec3<f32>) -> f32 {
     return lit / 9.0;
 }
 
+// Whether the pipeline can shade through the light rig. The renderer builds its colour
+// pipelines with this off and, once a frame uses the rig, again with it on: a software
+// rasteriser runs both sides of a branch on a uniform (llvmpipe masks the lanes), so a frame
+// without the rig would otherwise pay for the rig's environment, lights and occlusion.
+override rig_lighting: bool = true;
+
 struct FragmentOutput {
     @location(0) color: vec4<f32>,
     @location(1) xyz_and_id: vec4<u32>,
@@ -172,14 +178,14 @@ fn shade(in: VertexOutput, front_facing: bool) -> vec4<f32> {
         normal = -normal;
     }
     if (shading_is_pbr()) {
-        if (rig.mode.x != 0.0) {
+        if (rig_lighting && rig.mode.x != 0.0) {
             return shade_pbr_rig(in, normal);
         }
         return shade_pbr(in, normal);
     }
     let texel = textureSample(base_color_texture, base_color_sampler, in.uv).rgb;
     let albedo = material.base_color.rgb * texel * object.albedo_scale.rgb;
-    if (rig.mode.x != 0.0) {
+    if (rig_lighting && rig.mode.x != 0.0) {
         // The light rig of lighting.wgsl: environment, punctual lights, ambient occlusion.
         let light = rig_diffuse(in.point_in_camera, normal, in.clip_position.xy, frame.intrinsics);
         return vec4<f32>(albedo * light, 1.0);

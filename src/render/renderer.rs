@@ -407,12 +407,15 @@ const SPARE_TARGETS: usize = 2;
 pub struct Renderer {
     gpu: GpuContext,
     options: RenderOptions,
-    /// Colour and XYZ + id in one single-sample pass.
-    pipeline: wgpu::RenderPipeline,
-    /// Present when the colour is anti-aliased.
-    antialias: Option<AntialiasPipelines>,
-    /// Colour alone at the colour pass's sample count, for [`ContextInstance`]s.
-    context_pipeline: wgpu::RenderPipeline,
+    /// The colour pipelines without the light rig's code, for frames without a rig.
+    colour: ColourPipelines,
+    /// The colour pipelines with it, built for the first frame with a rig.
+    rig_colour: Option<ColourPipelines>,
+    /// XYZ + id alone at one sample, when the colour is anti-aliased.
+    antialias_ids: Option<wgpu::RenderPipeline>,
+    /// The object module and the layout its pipelines share, for the rig's pipelines.
+    object_module: wgpu::ShaderModule,
+    object_pipeline_layout: wgpu::PipelineLayout,
     frame_buffer: wgpu::Buffer,
     frame_group: wgpu::BindGroup,
     /// The frame uniform of the context pass (its own depth range).
@@ -1016,7 +1019,8 @@ fn object_uniform(
 }
 
 /// The object pipeline with fragment entry point `entry`, writing `formats` (one per colour
-/// attachment) at `samples` samples per pixel.
+/// attachment) at `samples` samples per pixel, its fragment stage with the light rig's code
+/// where `rig_lighting` (object.wgsl's override of that name).
 fn object_pipeline(
     device: &wgpu::Device,
     layout: &wgpu::PipelineLayout,
@@ -1024,7 +1028,9 @@ fn object_pipeline(
     entry: &str,
     formats: &[Option<wgpu::TextureFormat>],
     samples: u32,
+    rig_lighting: bool,
 ) -> wgpu::RenderPipeline {
+    let constants = [("rig_lighting", f64::from(u8::from(rig_lighting)))];
     let attributes = wgpu::vertex_attr_array![
         0 => Float32x3, 1 => Float32x3, 2 => Float32x2,
         3 => Float32x3, 4 => Float32x3, 5 => Float32x3, 6 => Float32x4
@@ -1068,7 +1074,10 @@ fn object_pipeline(
         fragment: Some(wgpu::FragmentState {
             module,
             entry_point: Some(entry),
-            compilation_options: Default::default(),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants: &constants,
+                ..Default::default()
+            },
             targets: &targets,
         }),
         multiview_mask: None,
@@ -1148,12 +1157,50 @@ fn shadow_pipeline(
     })
 }
 
-/// The pipelines of an anti-aliased frame.
-struct AntialiasPipelines {
-    /// XYZ + id at one sample per pixel (`fs_ids`).
-    ids: wgpu::RenderPipeline,
-    /// Colour, multisampled (`fs_color`).
-    color: wgpu::RenderPipeline,
+/// The pipelines that shade colour, all built with or all without the light rig's code.
+struct ColourPipelines {
+    /// Colour and XYZ + id in one single-sample pass (`fs_main`).
+    main: wgpu::RenderPipeline,
+    /// Colour alone, multisampled (`fs_color`), when the colour is anti-aliased.
+    antialiased: Option<wgpu::RenderPipeline>,
+    /// Colour alone at the colour pass's sample count (`fs_color`), for [`ContextInstance`]s.
+    context: wgpu::RenderPipeline,
+}
+
+impl ColourPipelines {
+    fn new(
+        device: &wgpu::Device,
+        layout: &wgpu::PipelineLayout,
+        module: &wgpu::ShaderModule,
+        options: RenderOptions,
+        rig_lighting: bool,
+    ) -> Self {
+        let main = object_pipeline(
+            device,
+            layout,
+            module,
+            "fs_main",
+            &[Some(COLOR_FORMAT), Some(ID_FORMAT)],
+            1,
+            rig_lighting,
+        );
+        let color_only = || {
+            object_pipeline(
+                device,
+                layout,
+                module,
+                "fs_color",
+                &[Some(COLOR_FORMAT)],
+                options.antialias_samples,
+                rig_lighting,
+            )
+        };
+        Self {
+            main,
+            antialiased: options.antialiased().then(color_only),
+            context: color_only(),
+        }
+    }
 }
 
 impl Renderer {
@@ -1194,32 +1241,20 @@ impl Renderer {
             ],
             immediate_size: 0,
         });
-        let pipeline = object_pipeline(
-            device,
-            &layout,
-            &module,
-            "fs_main",
-            &[Some(COLOR_FORMAT), Some(ID_FORMAT)],
-            1,
-        );
+        // The rig's colour pipelines wait for the first frame with a rig.
+        let colour = ColourPipelines::new(device, &layout, &module, options, false);
         // With anti-aliasing: XYZ + id alone at one sample, colour alone multisampled.
-        // Colour alone at the colour pass's sample count: the anti-aliased objects' pass and
-        // the context pass.
-        let color_only = || {
+        let antialias_ids = options.antialiased().then(|| {
             object_pipeline(
                 device,
                 &layout,
                 &module,
-                "fs_color",
-                &[Some(COLOR_FORMAT)],
-                options.antialias_samples,
+                "fs_ids",
+                &[Some(ID_FORMAT)],
+                1,
+                false,
             )
-        };
-        let antialias = options.antialiased().then(|| AntialiasPipelines {
-            ids: object_pipeline(device, &layout, &module, "fs_ids", &[Some(ID_FORMAT)], 1),
-            color: color_only(),
         });
-        let context_pipeline = color_only();
         let shadow_side = if options.shadows { SHADOW_MAP_PX } else { 1 };
         let depth_texture = |label, side, usage| {
             device
@@ -1300,6 +1335,7 @@ impl Renderer {
                 "fs_view_depth",
                 &[Some(VIEW_DEPTH_FORMAT)],
                 1,
+                false,
             ),
         );
         let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
@@ -1310,9 +1346,11 @@ impl Renderer {
         let context_sampler = base_colour_sampler(device, options, false);
         Ok(Self {
             options,
-            pipeline,
-            antialias,
-            context_pipeline,
+            colour,
+            rig_colour: None,
+            antialias_ids,
+            object_module: module,
+            object_pipeline_layout: layout,
             frame_buffer,
             frame_group: frame_bind_group,
             context_frame_buffer,
@@ -1936,6 +1974,15 @@ impl Renderer {
                 &half_texels(map.texels().iter().copied()),
             );
         }
+        if self.rig_colour.is_none() {
+            self.rig_colour = Some(ColourPipelines::new(
+                &self.gpu.device,
+                &self.object_pipeline_layout,
+                &self.object_module,
+                self.options,
+                true,
+            ));
+        }
         if self.rig.frame_group.is_none() {
             let targets = self.targets.as_ref().ok_or(RenderError::NoTargets)?;
             self.rig.frame_group = Some(rig_group(
@@ -2313,6 +2360,12 @@ impl Renderer {
             (Some(group), true) => group,
             _ => &self.rig.pass_group,
         };
+        // A rig frame shades through the pipelines with the rig's code; every other frame
+        // through those without it, which shade the same where the rig is off.
+        let colour = match (&self.rig_colour, rig_frame.active) {
+            (Some(pipelines), true) => pipelines,
+            _ => &self.colour,
+        };
         for layer in 0..rig_frame.shadow_layers {
             let view = self
                 .rig
@@ -2396,13 +2449,13 @@ impl Renderer {
             });
             self.record(
                 &mut pass,
-                &self.context_pipeline,
+                &colour.context,
                 (&self.context_frame_group, color_rig),
                 &[context],
             );
         }
-        match &self.antialias {
-            None => {
+        match (&self.antialias_ids, &colour.antialiased) {
+            (None, _) | (_, None) => {
                 let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                     label: Some("object pass"),
                     color_attachments: &[
@@ -2421,12 +2474,12 @@ impl Renderer {
                 });
                 self.record(
                     &mut pass,
-                    &self.pipeline,
+                    &colour.main,
                     (&self.frame_group, color_rig),
                     objects,
                 );
             }
-            Some(antialias) => {
+            (Some(antialias_ids), Some(antialiased)) => {
                 {
                     let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                         label: Some("location pass"),
@@ -2438,7 +2491,7 @@ impl Renderer {
                     });
                     self.record(
                         &mut pass,
-                        &antialias.ids,
+                        antialias_ids,
                         (&self.frame_group, &self.rig.pass_group),
                         objects,
                     );
@@ -2464,7 +2517,7 @@ impl Renderer {
                     });
                     self.record(
                         &mut pass,
-                        &antialias.color,
+                        antialiased,
                         (&self.frame_group, color_rig),
                         objects,
                     );
