@@ -20,7 +20,10 @@ use nalgebra::{Matrix3, Vector3};
 use crate::distractors::{
     MIN_SEPARATION_M, POSE_TOLERANCE_M, distractor_box, floor_of, target_box,
 };
-use crate::util::{TempDir, assert_same_tree, generate, interrupt_after, stderr, synth, tree};
+use crate::util::{
+    TempDir, assert_same_tree, generate, interrupt_after, recorded_file_set, stderr, synth,
+    synth_ok, tree,
+};
 
 /// OBJ coordinates are written with 6 decimals and stored as f32, metres.
 const DIMS_TOLERANCE_M: f64 = 1e-5;
@@ -135,16 +138,7 @@ fn file_distractors_are_annotated_masked_occlude_and_are_deterministic() {
         Dataset::open(&plain_out).expect("open"),
         Dataset::open(&one).expect("open"),
     );
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(one.join("manifest.json")).expect("manifest"))
-            .expect("json");
-    let recorded = &manifest["distractor_files"];
-    let files: Vec<&str> = recorded["files"]
-        .as_array()
-        .expect("files")
-        .iter()
-        .map(|f| f["path"].as_str().expect("path"))
-        .collect();
+    let (recorded, files) = recorded_file_set(&one, "distractor_files");
     assert_eq!(files, ["crate.obj", "shelf/post.obj"], "{recorded}");
     assert_eq!(recorded["dir"].as_str(), Some(utf8(&models)));
 
@@ -522,7 +516,7 @@ fn real_models_as_distractors_take_the_catalog_size_and_shards_merge_into_the_ru
         shards.push(out);
     }
     let merged = dir.path().join("merged");
-    let output = synth(&[
+    synth_ok(&[
         "merge",
         "--quiet",
         "--out",
@@ -530,6 +524,5 @@ fn real_models_as_distractors_take_the_catalog_size_and_shards_merge_into_the_ru
         utf8(&shards[0]),
         utf8(&shards[1]),
     ]);
-    assert!(output.status.success(), "merge: {}", stderr(&output));
     assert_same_tree(&full, &merged);
 }

@@ -18,7 +18,7 @@ use synth::render::{
 };
 use synth::scene::{centred_rotation, pose_through_pixel};
 
-use crate::util::{TempDir, interrupt_after, stderr, synth, tree, uv_sphere};
+use crate::util::{TempDir, interrupt_after, recorded_file_set, stderr, synth, tree, uv_sphere};
 
 /// One 8-bit sRGB step is at most this far apart in linear light near mid grey (0.5 linear is
 /// sRGB 188; the steps there are 0.0043 apart), relative.
@@ -1031,16 +1031,7 @@ fn environment_map_runs_resume_from_the_recorded_or_a_moved_folder_and_refuse_ch
         out
     };
     let full = run("full");
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(full.join("manifest.json")).expect("read"))
-            .expect("json");
-    let recorded = &manifest["environments"];
-    let files: Vec<&str> = recorded["files"]
-        .as_array()
-        .expect("files")
-        .iter()
-        .map(|f| f["path"].as_str().expect("path"))
-        .collect();
+    let (recorded, files) = recorded_file_set(&full, "environments");
     assert_eq!(files, ["outdoor/dusk.hdr", "sky.hdr"], "{recorded}");
     assert_eq!(recorded["dir"].as_str(), Some(maps_arg.as_str()));
     assert_eq!(recorded["fingerprint"].as_str().map(str::len), Some(16));

@@ -145,6 +145,22 @@ pub fn tree(root: &Path) -> Vec<(String, Vec<u8>)> {
     out
 }
 
+/// The file set `root`'s manifest records under `key` (`environments`, `distractor_files`):
+/// the record itself and the relative paths of its files, in the recorded order.
+pub fn recorded_file_set(root: &Path, key: &str) -> (serde_json::Value, Vec<String>) {
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(root.join("manifest.json")).expect("manifest"))
+            .expect("json");
+    let recorded = manifest[key].clone();
+    let files = recorded["files"]
+        .as_array()
+        .expect("files")
+        .iter()
+        .map(|f| f["path"].as_str().expect("path").to_owned())
+        .collect();
+    (recorded, files)
+}
+
 /// Rewrites `root`'s manifest through `edit`.
 pub fn edit_manifest(root: &Path, edit: impl FnOnce(&mut serde_json::Value)) {
     let path = root.join("manifest.json");
