@@ -3,8 +3,8 @@
 // patterns of the built-in families' material classes. Concatenated after brdf.wgsl and ahead
 // of object.wgsl (src/render/shaders.rs).
 //
-// Lambert shading (`flags.x == 0`) reads only `base_color` and `base_color_texture`, exactly as
-// before PBR existed; everything else here is read under PBR shading alone.
+// Lambert shading (`pbr_shading` off) reads only `base_color` and `base_color_texture`, exactly
+// as before PBR existed; everything else here is read under PBR shading alone.
 
 struct Material {
     // Base colour, linear RGB (w unused); multiplies the texel.
@@ -15,8 +15,7 @@ struct Material {
     pattern: vec4<f32>,
     // The pattern's direction (grain, brushing) in object coordinates, unit (w unused).
     pattern_axis: vec4<f32>,
-    // (shading: 0 Lambert, 1 PBR; which maps are attached (MAP_* bits); material class
-    // (CLASS_*); pattern seed).
+    // (unused; which maps are attached (MAP_* bits); material class (CLASS_*); pattern seed).
     flags: vec4<u32>,
 };
 
@@ -31,7 +30,6 @@ struct Material {
 @group(2) @binding(4) var normal_texture: texture_2d<f32>;
 @group(2) @binding(5) var occlusion_texture: texture_2d<f32>;
 
-const SHADING_PBR: u32 = 1u;
 const MAP_METALLIC_ROUGHNESS: u32 = 1u;
 const MAP_NORMAL: u32 = 2u;
 const MAP_OCCLUSION: u32 = 4u;
@@ -42,10 +40,11 @@ const CLASS_LEATHER: u32 = 3u;
 const CLASS_METAL: u32 = 4u;
 const CLASS_PLASTIC: u32 = 5u;
 
-// Whether this material is shaded physically (`[render] shading = "pbr"`).
-fn shading_is_pbr() -> bool {
-    return material.flags.x == SHADING_PBR;
-}
+// Whether materials are shaded physically (`[render] shading = "pbr"`), else by Lambert's law.
+// A pipeline constant rather than a uniform for the reason object.wgsl's `rig_lighting` gives:
+// a software rasteriser runs both sides of a branch on a uniform, so Lambert frames would pay
+// for the PBR code. The renderer's shading is fixed when it is built.
+override pbr_shading: bool = false;
 
 // What the lights see of a surface point.
 struct Surface {

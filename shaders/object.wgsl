@@ -177,7 +177,7 @@ fn shade(in: VertexOutput, front_facing: bool) -> vec4<f32> {
     if (!front_facing) {
         normal = -normal;
     }
-    if (shading_is_pbr()) {
+    if (pbr_shading) {
         if (rig_lighting && rig.mode.x != 0.0) {
             return shade_pbr_rig(in, normal);
         }

@@ -117,7 +117,7 @@ struct MaterialUniform {
     pattern: [f32; 4],
     /// The pattern's unit direction in object coordinates.
     pattern_axis: [f32; 4],
-    /// Shading (0 Lambert, 1 PBR), maps attached (`MAP_*` bits), class code, pattern seed.
+    /// Unused, maps attached (`MAP_*` bits), class code, pattern seed.
     flags: [u32; 4],
 }
 
@@ -137,8 +137,9 @@ fn class_code(class: MaterialClass) -> u32 {
     }
 }
 
-/// The uniform of `material` under `shading`. Lambert shading reads only the base colour.
-fn material_uniform(material: &Material, shading: Shading, textured: bool) -> MaterialUniform {
+/// The uniform of `material`. Lambert shading reads only the base colour; whether a pipeline
+/// shades by PBR is its constant `pbr_shading` ([`ObjectShaderSwitches`]).
+fn material_uniform(material: &Material, textured: bool) -> MaterialUniform {
     let [r, g, b] = material.base_color;
     let mut maps = 0;
     if textured {
@@ -171,15 +172,7 @@ fn material_uniform(material: &Material, shading: Shading, textured: bool) -> Ma
         ],
         pattern,
         pattern_axis: axis,
-        flags: [
-            match shading {
-                Shading::Lambert => 0,
-                Shading::Pbr => 1,
-            },
-            maps,
-            class,
-            seed,
-        ],
+        flags: [0, maps, class, seed],
     }
 }
 
@@ -1018,9 +1011,39 @@ fn object_uniform(
     }
 }
 
+/// The values of the object pass's pipeline-overridable constants, which leave code out of a
+/// pipeline instead of branching on a uniform: a software rasteriser (llvmpipe, lavapipe) runs
+/// both sides of a branch on a uniform with the lanes masked, so every fragment would pay for
+/// the code a frame does not use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct ObjectShaderSwitches {
+    /// object.wgsl's `rig_lighting`: the light rig's environment, lights and occlusion.
+    rig_lighting: bool,
+    /// material.wgsl's `pbr_shading`: metallic-roughness shading instead of Lambert's.
+    pbr_shading: bool,
+}
+
+impl ObjectShaderSwitches {
+    /// The switches of a pipeline that shades as `options` say, with the light rig or without.
+    fn new(options: RenderOptions, rig_lighting: bool) -> Self {
+        Self {
+            rig_lighting,
+            pbr_shading: options.shading == Shading::Pbr,
+        }
+    }
+
+    /// The constants as wgpu takes them (a bool is 0 or 1).
+    fn constants(self) -> [(&'static str, f64); 2] {
+        let value = |on: bool| f64::from(u8::from(on));
+        [
+            ("rig_lighting", value(self.rig_lighting)),
+            ("pbr_shading", value(self.pbr_shading)),
+        ]
+    }
+}
+
 /// The object pipeline with fragment entry point `entry`, writing `formats` (one per colour
-/// attachment) at `samples` samples per pixel, its fragment stage with the light rig's code
-/// where `rig_lighting` (object.wgsl's override of that name).
+/// attachment) at `samples` samples per pixel, its fragment stage built with `switches`.
 fn object_pipeline(
     device: &wgpu::Device,
     layout: &wgpu::PipelineLayout,
@@ -1028,9 +1051,9 @@ fn object_pipeline(
     entry: &str,
     formats: &[Option<wgpu::TextureFormat>],
     samples: u32,
-    rig_lighting: bool,
+    switches: ObjectShaderSwitches,
 ) -> wgpu::RenderPipeline {
-    let constants = [("rig_lighting", f64::from(u8::from(rig_lighting)))];
+    let constants = switches.constants();
     let attributes = wgpu::vertex_attr_array![
         0 => Float32x3, 1 => Float32x3, 2 => Float32x2,
         3 => Float32x3, 4 => Float32x3, 5 => Float32x3, 6 => Float32x4
@@ -1175,6 +1198,7 @@ impl ColourPipelines {
         options: RenderOptions,
         rig_lighting: bool,
     ) -> Self {
+        let switches = ObjectShaderSwitches::new(options, rig_lighting);
         let main = object_pipeline(
             device,
             layout,
@@ -1182,7 +1206,7 @@ impl ColourPipelines {
             "fs_main",
             &[Some(COLOR_FORMAT), Some(ID_FORMAT)],
             1,
-            rig_lighting,
+            switches,
         );
         let color_only = || {
             object_pipeline(
@@ -1192,7 +1216,7 @@ impl ColourPipelines {
                 "fs_color",
                 &[Some(COLOR_FORMAT)],
                 options.antialias_samples,
-                rig_lighting,
+                switches,
             )
         };
         Self {
@@ -1252,7 +1276,7 @@ impl Renderer {
                 "fs_ids",
                 &[Some(ID_FORMAT)],
                 1,
-                false,
+                ObjectShaderSwitches::new(options, false),
             )
         });
         let shadow_side = if options.shadows { SHADOW_MAP_PX } else { 1 };
@@ -1335,7 +1359,7 @@ impl Renderer {
                 "fs_view_depth",
                 &[Some(VIEW_DEPTH_FORMAT)],
                 1,
-                false,
+                ObjectShaderSwitches::new(options, false),
             ),
         );
         let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
@@ -1606,7 +1630,7 @@ impl Renderer {
         let textured = !mesh.uvs.is_empty();
         let mut material_bytes = vec![0u8; slots * UNIFORM_STRIDE as usize];
         for (slot, material) in mesh.materials.iter().enumerate() {
-            let uniform = material_uniform(material, self.options.shading, textured);
+            let uniform = material_uniform(material, textured);
             let start = slot * UNIFORM_STRIDE as usize;
             material_bytes[start..start + std::mem::size_of::<MaterialUniform>()]
                 .copy_from_slice(bytemuck::bytes_of(&uniform));
