@@ -128,12 +128,17 @@ fn vs_shadow(
     return frame.light_clip_from_camera * point_in_camera;
 }
 
+// Whether the renderer draws the directional light's shadows (`[render] shadows`); a frame
+// may still have them off (`frame.shadow.x`). A pipeline constant for the reason of
+// `rig_lighting` below: without it every fragment would pay for the 3 x 3 shadow-map lookups.
+override shadows: bool = false;
+
 // The fraction of the directional light reaching `point_in_camera` (camera coordinates, with
 // the unit shading `normal`): 1 while shadows are off or outside the shadow map, else the mean
 // of 3 x 3 filtered depth comparisons around it, from a point moved off the surface along the
 // normal against self-shadowing.
 fn light_reaching(point_in_camera: vec3<f32>, normal: vec3<f32>) -> f32 {
-    if (frame.shadow.x == 0.0) {
+    if (!shadows || frame.shadow.x == 0.0) {
         return 1.0;
     }
     let p = point_in_camera + normal * frame.shadow.w;

@@ -1021,6 +1021,8 @@ struct ObjectShaderSwitches {
     rig_lighting: bool,
     /// material.wgsl's `pbr_shading`: metallic-roughness shading instead of Lambert's.
     pbr_shading: bool,
+    /// object.wgsl's `shadows`: the directional light's shadow-map lookups.
+    shadows: bool,
 }
 
 impl ObjectShaderSwitches {
@@ -1029,15 +1031,17 @@ impl ObjectShaderSwitches {
         Self {
             rig_lighting,
             pbr_shading: options.shading == Shading::Pbr,
+            shadows: options.shadows,
         }
     }
 
     /// The constants as wgpu takes them (a bool is 0 or 1).
-    fn constants(self) -> [(&'static str, f64); 2] {
+    fn constants(self) -> [(&'static str, f64); 3] {
         let value = |on: bool| f64::from(u8::from(on));
         [
             ("rig_lighting", value(self.rig_lighting)),
             ("pbr_shading", value(self.pbr_shading)),
+            ("shadows", value(self.shadows)),
         ]
     }
 }
