@@ -167,7 +167,7 @@ fn light_reaching(point_in_camera: vec3<f32>, normal: vec3<f32>) -> f32 {
 // pipelines with this off and, once a frame uses the rig, again with it on: a software
 // rasteriser runs both sides of a branch on a uniform (llvmpipe masks the lanes), so a frame
 // without the rig would otherwise pay for the rig's environment, lights and occlusion.
-override rig_lighting: bool = true;
+override rig_lighting: bool = false;
 
 struct FragmentOutput {
     @location(0) color: vec4<f32>,

@@ -1269,8 +1269,10 @@ impl Renderer {
             ],
             immediate_size: 0,
         });
-        // The rig's colour pipelines wait for the first frame with a rig.
+        // The rig's colour pipelines wait for the first frame with a rig; the passes that
+        // shade no colour never take its code.
         let colour = ColourPipelines::new(device, &layout, &module, options, false);
+        let without_rig = ObjectShaderSwitches::new(options, false);
         // With anti-aliasing: XYZ + id alone at one sample, colour alone multisampled.
         let antialias_ids = options.antialiased().then(|| {
             object_pipeline(
@@ -1280,7 +1282,7 @@ impl Renderer {
                 "fs_ids",
                 &[Some(ID_FORMAT)],
                 1,
-                ObjectShaderSwitches::new(options, false),
+                without_rig,
             )
         });
         let shadow_side = if options.shadows { SHADOW_MAP_PX } else { 1 };
@@ -1363,7 +1365,7 @@ impl Renderer {
                 "fs_view_depth",
                 &[Some(VIEW_DEPTH_FORMAT)],
                 1,
-                ObjectShaderSwitches::new(options, false),
+                without_rig,
             ),
         );
         let (object_buffer, object_group) = Self::object_uniforms(device, &object_layout, 1);
