@@ -410,6 +410,12 @@ fn bench_camera(c: &mut Criterion<ThreadTime>) {
             Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
             k1,
         ),
+        (
+            "fisheye_k1/784",
+            true,
+            Distortion::fisheye(0.05, -0.01, 0.002, 0.0),
+            k1,
+        ),
     ] {
         let (case, start) = if distortion.is_none() {
             let ideal = case(dense, 0.0, 2);

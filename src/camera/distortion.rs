@@ -9,6 +9,8 @@
 //! radius up to which the radial part is monotonic: beyond it the model folds over (two rays
 //! meet at one pixel) and has no inverse.
 
+use std::sync::OnceLock;
+
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -42,6 +44,77 @@ const FOLD_SCAN_MIN_R2: f64 = 1e-10;
 /// Below this normalised radius the fisheye mapping is the identity to within `r^2 / 3`, i.e.
 /// to machine precision.
 const FISHEYE_TINY_RADIUS: f64 = 1e-9;
+
+/// Cephes' `atan(x) = x + x^3 P(x^2) / Q(x^2)` for `0 <= x <= 0.66`, peak relative error
+/// `2.6e-18`: `P`'s coefficients from the highest power down.
+const ATAN_P: [f64; 5] = [
+    -0.875_060_860_003_190_4,
+    -16.157_537_187_333_652,
+    -75.008_557_923_147_05,
+    -122.886_668_449_013_61,
+    -64.850_219_049_420_25,
+];
+
+/// `Q`'s coefficients below its leading 1, from the highest power down.
+const ATAN_Q: [f64; 5] = [
+    24.858_464_901_423_062,
+    165.027_009_831_698_85,
+    432.881_060_491_290_27,
+    485.390_399_635_913_7,
+    194.550_657_148_261_4,
+];
+
+/// The largest `x` of the rational approximation without range reduction.
+const ATAN_DIRECT_MAX: f64 = 0.66;
+
+/// `tan(3 pi / 8)`: above it the arctangent is reduced through `pi / 2 - atan(1 / x)`.
+const TAN_3_PI_8: f64 = 2.414_213_562_373_095;
+
+/// The part of `pi / 2` below `FRAC_PI_2`'s last bit.
+const PI_2_LOW_BITS: f64 = 6.123_233_995_736_766e-17;
+
+/// `P(z) / Q(z)` of [`ATAN_P`] and [`ATAN_Q`], with its derivative in `z` where `derivative`.
+#[inline(always)]
+fn atan_rational(z: f64, derivative: bool) -> (f64, f64) {
+    let [p0, p1, p2, p3, p4] = ATAN_P;
+    let [q0, q1, q2, q3, q4] = ATAN_Q;
+    let p = (((p0 * z + p1) * z + p2) * z + p3) * z + p4;
+    let q = ((((z + q0) * z + q1) * z + q2) * z + q3) * z + q4;
+    let inv_q = 1.0 / q;
+    let ratio = p * inv_q;
+    if !derivative {
+        return (ratio, 0.0);
+    }
+    let dp = ((4.0 * p0 * z + 3.0 * p1) * z + 2.0 * p2) * z + p3;
+    let dq = (((5.0 * z + 4.0 * q0) * z + 3.0 * q1) * z + 2.0 * q2) * z + q3;
+    (ratio, (dp - ratio * dq) * inv_q)
+}
+
+/// `A(s) = atan(r) / r` of `s = r^2 >= 0` and `dA / ds`: near the axis (`r <= 0.66`)
+/// `A = 1 + s P(s) / Q(s)` with no square root and one division; farther out Cephes' range
+/// reduction of `atan(r)` and `dA / ds = (1 / (1 + s) - A) / (2 s)`. Within a few units in the
+/// last place of `r.atan() / r`.
+#[inline(always)]
+fn atan_over_radius(s: f64) -> (f64, f64) {
+    if s <= ATAN_DIRECT_MAX * ATAN_DIRECT_MAX {
+        let (ratio, d_ratio) = atan_rational(s, true);
+        return (1.0 + s * ratio, ratio + s * d_ratio);
+    }
+    let r = s.sqrt();
+    let (base, low_bits, reduced) = if r > TAN_3_PI_8 {
+        (std::f64::consts::FRAC_PI_2, PI_2_LOW_BITS, -1.0 / r)
+    } else {
+        (
+            std::f64::consts::FRAC_PI_4,
+            0.5 * PI_2_LOW_BITS,
+            (r - 1.0) / (r + 1.0),
+        )
+    };
+    let z = reduced * reduced;
+    let atan_reduced = reduced + reduced * z * atan_rational(z, false).0;
+    let a = (base + (atan_reduced + low_bits)) / r;
+    (a, (1.0 / (1.0 + s) - a) / (2.0 * s))
+}
 
 /// A lens distortion model and its coefficients.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -294,6 +367,35 @@ impl Distortion {
         (point * h, jacobian)
     }
 
+    /// [`Self::fisheye_with_jacobian`] for a refinement's many evaluations: from
+    /// `atan(r) / r` as a rational function of `r^2` ([`atan_over_radius`]), without the square
+    /// root, the arctangent and the divisions by `r`. With `s = r^2`, `A(s) = atan(r) / r` and
+    /// `theta^2 = A^2 s`, the distorted point is `h(s) (x, y)` with
+    /// `h = A (1 + k1 theta^2 + ... + k4 theta^8)` and its Jacobian is
+    /// `h I + 2 h'(s) (x, y)^T (x, y)`. It agrees with [`Self::fisheye_with_jacobian`] to a few
+    /// units in the last place; projections (annotations, the renderer's rays) keep that one, so
+    /// their bits do not depend on this. The identity for another model.
+    #[inline(always)]
+    pub(crate) fn fisheye_with_jacobian_of_square_radius(
+        &self,
+        point: Vector2<f64>,
+    ) -> (Vector2<f64>, Matrix2<f64>) {
+        let Self::Fisheye { k1, k2, k3, k4 } = *self else {
+            return (point, Matrix2::identity());
+        };
+        let (x, y) = (point.x, point.y);
+        let s = x * x + y * y;
+        let (a, da) = atan_over_radius(s);
+        let t2 = a * a * s;
+        let poly = 1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)));
+        let d_poly = k1 + t2 * (2.0 * k2 + t2 * (3.0 * k3 + t2 * 4.0 * k4));
+        let h = a * poly;
+        // d h / d s, with d theta^2 / d s = A^2 + 2 A A' s.
+        let g = 2.0 * (da * poly + a * d_poly * (a * (a + 2.0 * da * s)));
+        let jacobian = Matrix2::new(h + g * x * x, g * x * y, g * x * y, h + g * y * y);
+        (point * h, jacobian)
+    }
+
     /// The fisheye model's undistorted point of `distorted` after `steps` Newton steps on
     /// `theta_d(theta) = |distorted|` from `theta = |distorted|` (the identity for another
     /// model): a polynomial per step and one `tan`, for a start rather than a solution (three
@@ -322,23 +424,22 @@ impl Distortion {
     }
 
     /// The derivative of each distorted coordinate with respect to `k1` at an undistorted
-    /// normalised point (zero without distortion).
+    /// normalised point (zero without distortion): `(x, y) r^2 / D(r^2)` for the standard model
+    /// (`D = 1` without the rational terms), `(x, y) theta^3 / r` for the fisheye model
+    /// (`theta^3 / r = A^3 r^2` with `A = atan(r) / r`, evaluated without `atan`).
+    #[inline(always)]
     pub fn d_distorted_d_k1(&self, point: Vector2<f64>) -> Vector2<f64> {
+        let s = point.x * point.x + point.y * point.y;
         match *self {
             Self::None => Vector2::zeros(),
-            Self::Standard { rational, .. } => {
-                let [k4, k5, k6] = rational.unwrap_or([0.0; 3]);
-                let s = point.norm_squared();
-                let d = 1.0 + s * (k4 + s * (k5 + s * k6));
-                point * (s / d)
-            }
+            Self::Standard { rational: None, .. } => point * s,
+            Self::Standard {
+                rational: Some([k4, k5, k6]),
+                ..
+            } => point * (s / (1.0 + s * (k4 + s * (k5 + s * k6)))),
             Self::Fisheye { .. } => {
-                let r = point.norm();
-                if r < FISHEYE_TINY_RADIUS {
-                    return Vector2::zeros();
-                }
-                let theta = r.atan();
-                point * (theta * theta * theta / r)
+                let a = atan_over_radius(s).0;
+                point * (a * a * a * s)
             }
         }
     }
@@ -446,30 +547,25 @@ impl Distortion {
             } => {
                 let bad = |r: f64| {
                     if rational.is_none() {
-                        // `standard_radial` without its divisions by `D = 1` (the same bits
-                        // while `N` is finite, where it is not its derivative is NaN: bad).
-                        let s = r * r;
-                        let n = 1.0 + s * (k1 + s * (k2 + s * k3));
-                        let dn = k1 + s * (2.0 * k2 + s * 3.0 * k3);
-                        return !(n.is_finite() && n + 2.0 * s * dn > 0.0);
+                        return polynomial_folds_at(*k1, *k2, *k3, r);
                     }
                     let (_, dg, d) = self.standard_radial(r);
                     !(dg > 0.0 && d > 0.0)
                 };
-                let max_r2 = MAX_SEARCHED_RADIUS * MAX_SEARCHED_RADIUS;
-                let ratio = (max_r2 / FOLD_SCAN_MIN_R2).powf(1.0 / FOLD_SCAN_POINTS as f64);
-                let mut previous = 0.0;
-                let mut s = FOLD_SCAN_MIN_R2;
-                let mut fold = None;
-                for _ in 0..=FOLD_SCAN_POINTS {
-                    let r = s.min(max_r2).sqrt();
-                    if bad(r) {
-                        fold = Some(bisect_first(previous, r, bad));
-                        break;
-                    }
-                    previous = r;
-                    s *= ratio;
-                }
+                // The first bad scan point: without the rational terms a loop of its own, so
+                // that the polynomial is inlined.
+                let radii = fold_scan_radii();
+                let first_bad = if rational.is_none() {
+                    radii
+                        .iter()
+                        .position(|&r| polynomial_folds_at(*k1, *k2, *k3, r))
+                } else {
+                    radii.iter().position(|&r| bad(r))
+                };
+                let fold = first_bad.map(|i| {
+                    let previous = if i == 0 { 0.0 } else { radii[i - 1] };
+                    bisect_first(previous, radii[i], bad)
+                });
                 let undistorted_radius = fold.unwrap_or(MAX_SEARCHED_RADIUS);
                 ValidRange {
                     undistorted_radius,
@@ -707,6 +803,38 @@ impl Distortion {
 }
 
 /// The first point of `(good, bad]` where `bad` holds, to the last bit (`bad(good)` is false,
+/// Whether the standard model without rational terms has stopped increasing at radius `r`:
+/// `standard_radial`'s derivative without its divisions by `D = 1` (the same bits while `N` is
+/// finite; where it is not, its derivative is NaN: folded).
+#[inline(always)]
+fn polynomial_folds_at(k1: f64, k2: f64, k3: f64, r: f64) -> bool {
+    let s = r * r;
+    let n = 1.0 + s * (k1 + s * (k2 + s * k3));
+    let dn = k1 + s * (2.0 * k2 + s * 3.0 * k3);
+    !(n.is_finite() && n + 2.0 * s * dn > 0.0)
+}
+
+/// The radii of the standard model's fold-over scan ([`Distortion::monotonic_radius`]):
+/// `r_i = sqrt(min(s_i, MAX_SEARCHED_RADIUS^2))` for `i = 0..=FOLD_SCAN_POINTS`, with
+/// `s_0 = FOLD_SCAN_MIN_R2` and each `s` the previous one times a constant ratio. They are the
+/// same for every lens, so they are computed once (a square root per scan point was most of a
+/// scan's time, and a refinement of `k1` validates its result with one).
+fn fold_scan_radii() -> &'static [f64] {
+    static RADII: OnceLock<Vec<f64>> = OnceLock::new();
+    RADII.get_or_init(|| {
+        let max_r2 = MAX_SEARCHED_RADIUS * MAX_SEARCHED_RADIUS;
+        let ratio = (max_r2 / FOLD_SCAN_MIN_R2).powf(1.0 / FOLD_SCAN_POINTS as f64);
+        let mut s = FOLD_SCAN_MIN_R2;
+        (0..=FOLD_SCAN_POINTS)
+            .map(|_| {
+                let r = s.min(max_r2).sqrt();
+                s *= ratio;
+                r
+            })
+            .collect()
+    })
+}
+
 /// `bad(bad_at)` true).
 fn bisect_first(mut good: f64, mut bad_at: f64, bad: impl Fn(f64) -> bool) -> f64 {
     for _ in 0..200 {
@@ -836,6 +964,60 @@ mod tests {
                     model
                         .undistort_near(outside, Vector2::zeros(), &range)
                         .is_err()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn atan_over_radius_is_within_a_few_ulps_of_the_arctangent() {
+        // Radii from 1e-8 to 1e4, across both reductions' boundaries (0.66 and tan(3 pi / 8)).
+        let mut worst = (0.0f64, 0.0f64);
+        let mut worst_derivative = (0.0f64, 0.0f64);
+        for i in 0..=24_000 {
+            let r = 10f64.powf(-8.0 + 12.0 * f64::from(i) / 24_000.0);
+            let s = r * r;
+            let (a, da) = atan_over_radius(s);
+            let exact = r.atan() / r;
+            let error = (a - exact).abs() / exact;
+            if error > worst.0 {
+                worst = (error, r);
+            }
+            // d A / d s by the quotient rule in r, away from r = 0 where it cancels.
+            if r > 1e-2 {
+                let exact_derivative = (1.0 / (1.0 + s) - exact) / (2.0 * s);
+                let error = (da - exact_derivative).abs() / exact_derivative.abs();
+                if error > worst_derivative.0 {
+                    worst_derivative = (error, r);
+                }
+            }
+        }
+        assert!(worst.0 < 8.0 * f64::EPSILON, "A: {worst:?}");
+        assert!(worst_derivative.0 < 1e-9, "dA/ds: {worst_derivative:?}");
+        let (a, da) = atan_over_radius(0.0);
+        assert_eq!(a, 1.0);
+        // The rational form's own slope at the axis: -1/3 to its 2.6e-18 (relative) on atan.
+        assert!((da + 1.0 / 3.0).abs() < 1e-14, "{da}");
+    }
+
+    #[test]
+    fn the_fisheye_square_radius_form_agrees_with_the_arctangent_form() {
+        let models = [
+            Distortion::fisheye(0.05, -0.01, 0.002, 0.0),
+            Distortion::fisheye(-0.02, 0.003, -0.0005, 0.0001),
+            Distortion::fisheye(0.3, -0.1, 0.02, -0.001),
+        ];
+        for model in models {
+            for i in 0..400 {
+                let angle = f64::from(i) * 0.37;
+                let radius = 10f64.powf(-6.0 + 7.0 * f64::from(i) / 400.0);
+                let p = Vector2::new(angle.cos(), angle.sin()) * radius;
+                let (d, j) = model.fisheye_with_jacobian(p);
+                let (d2, j2) = model.fisheye_with_jacobian_of_square_radius(p);
+                assert!((d - d2).norm() <= 8.0 * f64::EPSILON * d.norm(), "{p:?}");
+                assert!(
+                    (j - j2).norm() <= 1e-12 * j.norm(),
+                    "{p:?}: {j:?} vs {j2:?}"
                 );
             }
         }

@@ -430,7 +430,7 @@ struct CameraProblem<'a, 'b, const M: usize> {
     validate_steps: bool,
     /// The weighted Jacobian rows of [`Self::linearize_through`], kept from one
     /// linearisation to the next (in cache, no allocation).
-    columns: RefCell<Vec<f64>>,
+    columns: RefCell<Vec<[f64; GEMM_ROWS]>>,
 }
 
 /// Levenberg-Marquardt in the observed pixels through the full camera, from the objects'
@@ -559,13 +559,21 @@ fn run<const M: usize>(
 /// The largest `6 + M`: six pose parameters and at most four shared ones.
 const MAX_PARAMETERS: usize = 10;
 
+/// The rows of `[J, r]` in the matrix product of [`CameraProblem::linearize_through`]: the
+/// height of matrixmultiply's `f64` register tile.
+const GEMM_ROWS: usize = 8;
+
 impl<const M: usize> CameraProblem<'_, '_, M> {
     /// The normal equations over every object's points through `lens` (the distortion's
     /// [`Distortion::distort_with_jacobian`]); `None` when a point does not project
     /// ([`CameraModel::project`]'s conditions). Per object the weighted Jacobian rows
-    /// `sqrt(w) [J, r]` (`6 + M` parameters and the residual, one column per pixel
-    /// coordinate) are stored, and one matrix product `[J, r]^T W [J, r]` gives `H`, `g` and
-    /// `sum w z` together (a blocked kernel instead of a rank-one update per coordinate).
+    /// `sqrt(w) [J, r]` of the pose, the first shared parameter and the residual (at most
+    /// [`GEMM_ROWS`], one column per pixel coordinate) are stored, and one matrix product
+    /// `[J, r]^T W [J, r]` gives their part of `H`, `g` and `sum w z` together (a blocked
+    /// kernel instead of a rank-one update per coordinate). The rows of the other shared
+    /// parameters (`k1` after `log f`, the principal point) are accumulated per coordinate
+    /// against every row: a ninth row in the product would double the kernel's work, whose
+    /// register tiles are 8 rows tall.
     #[inline(always)]
     fn linearize_through(
         &self,
@@ -574,6 +582,21 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
     ) -> Option<Linearization<M>> {
         let n_parameters = 6 + M;
         let rows = n_parameters + 1;
+        // A coordinate's row of `[J, r]` is held in slots: the parameters of the product, the
+        // residual, then the other (`extra`) parameters, so that the product's rows come first.
+        // Without shared parameters the product's last slot stays zero.
+        let gemm_parameters = n_parameters.min(GEMM_ROWS - 1);
+        let extras = n_parameters - gemm_parameters;
+        // The slot of parameter `i` (`n_parameters`: the residual).
+        let slot = |i: usize| {
+            if i == n_parameters {
+                gemm_parameters
+            } else if i < gemm_parameters {
+                i
+            } else {
+                i + 1
+            }
+        };
         let camera = &state.camera;
         let CameraParams {
             fx,
@@ -599,13 +622,16 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
             let row0 = Vector3::new(r[(0, 0)], r[(0, 1)], r[(0, 2)]);
             let row1 = Vector3::new(r[(1, 0)], r[(1, 1)], r[(1, 2)]);
             let row2 = Vector3::new(r[(2, 0)], r[(2, 1)], r[(2, 2)]);
-            // Column-major `rows x 2N`: per pixel coordinate `sqrt(w) (J, r)`.
+            // Column-major `GEMM_ROWS x 2N`: per pixel coordinate the product's slots of
+            // `sqrt(w) (J, r)`.
             let mut columns = self.columns.borrow_mut();
             // Every entry is written below: resized, not cleared.
-            columns.resize(rows * 2 * o.points_3d.len(), 0.0);
+            columns.resize(2 * o.points_3d.len(), [0.0; GEMM_ROWS]);
+            // Per extra parameter, its weighted row's products with every slot.
+            let mut extra = [[0.0f64; MAX_PARAMETERS + 1]; MAX_PARAMETERS + 1 - GEMM_ROWS];
             let mut squared_sum = 0.0;
             let points = o.points_3d.iter().zip(o.points_2d);
-            for ((x, obs), out) in points.zip(columns.chunks_exact_mut(2 * rows)) {
+            for ((x, obs), out) in points.zip(columns.chunks_exact_mut(2)) {
                 let pc = r * x + t;
                 if pc.z.is_nan() || pc.z <= 0.0 {
                     return None;
@@ -644,21 +670,21 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
                         j[axis][k] = p[axis][0] * basis[0][k] + p[axis][1] * basis[1][k];
                     }
                 }
-                let mut column = 6;
+                let mut parameter = 6;
                 if self.shared.focal {
-                    j[0][column] = pixel_x - cx;
-                    j[1][column] = pixel_y - cy;
-                    column += 1;
+                    j[0][slot(parameter)] = pixel_x - cx;
+                    j[1][slot(parameter)] = pixel_y - cy;
+                    parameter += 1;
                 }
                 if self.shared.k1 {
                     let d_k1 = distortion.d_distorted_d_k1(normalised);
-                    j[0][column] = fx * d_k1.x + skew * d_k1.y;
-                    j[1][column] = fy * d_k1.y;
-                    column += 1;
+                    j[0][slot(parameter)] = fx * d_k1.x + skew * d_k1.y;
+                    j[1][slot(parameter)] = fy * d_k1.y;
+                    parameter += 1;
                 }
                 if self.shared.principal_point {
-                    j[0][column] = 1.0;
-                    j[1][column + 1] = 1.0;
+                    j[0][slot(parameter)] = 1.0;
+                    j[1][slot(parameter + 1)] = 1.0;
                 }
                 let weights = match form {
                     RobustForm::PerCoordinate => {
@@ -675,37 +701,53 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
                 };
                 squared_sum += residual[0] * residual[0] + residual[1] * residual[1];
                 for axis in 0..2 {
-                    j[axis][n_parameters] = residual[axis];
-                    let column = &mut out[axis * rows..(axis + 1) * rows];
-                    if unit_weights {
-                        column.copy_from_slice(&j[axis][..rows]);
+                    j[axis][slot(n_parameters)] = residual[axis];
+                    // Into a fixed-size array: a copy of runtime length calls `memcpy`.
+                    let scale = if unit_weights {
+                        out[axis].copy_from_slice(&j[axis][..GEMM_ROWS]);
+                        1.0
                     } else {
                         let scale = weights[axis].sqrt();
-                        for (c, v) in column.iter_mut().zip(&j[axis][..rows]) {
+                        for (c, v) in out[axis].iter_mut().zip(&j[axis]) {
                             *c = v * scale;
+                        }
+                        scale
+                    };
+                    for (e, sums) in extra.iter_mut().enumerate().take(extras) {
+                        let v = j[axis][GEMM_ROWS + e] * scale * scale;
+                        for (sum, w) in sums.iter_mut().zip(&j[axis][..rows]) {
+                            *sum += v * w;
                         }
                     }
                 }
             }
-            let count = columns.len() / rows;
-            let jacobian_transpose = DMatrixView::from_slice(&columns[..], rows, count);
+            let count = columns.len();
+            let flat = columns.as_flattened();
+            let jacobian_transpose = DMatrixView::from_slice(flat, GEMM_ROWS, count);
             let jacobian = MatrixView::<f64, Dyn, Dyn, Dyn, Dyn>::from_slice_with_strides(
-                &columns[..],
-                count,
-                rows,
-                rows,
-                1,
+                flat, count, GEMM_ROWS, GEMM_ROWS, 1,
             );
             let gram = jacobian_transpose * jacobian;
-            // The lower triangle, so that the blocks are exactly symmetric.
-            let lower = |i: usize, k: usize| gram[(i.max(k), i.min(k))];
+            // The product's lower triangle, so that the blocks are exactly symmetric; an extra
+            // parameter's entries from its own sums (the same products in the same order
+            // either way round).
+            let lower = |i: usize, k: usize| {
+                let (i, k) = (slot(i), slot(k));
+                if i >= GEMM_ROWS {
+                    extra[i - GEMM_ROWS][k]
+                } else if k >= GEMM_ROWS {
+                    extra[k - GEMM_ROWS][i]
+                } else {
+                    gram[(i.max(k), i.min(k))]
+                }
+            };
             for m in 0..M {
                 for k in 0..M {
                     shared[(m, k)] += lower(6 + m, 6 + k);
                 }
                 shared_gradient[m] += lower(6 + m, n_parameters);
             }
-            weighted_sum += gram[(n_parameters, n_parameters)];
+            weighted_sum += lower(n_parameters, n_parameters);
             blocks.push(ObjectBlocks {
                 pose: Matrix6::from_fn(lower),
                 cross: SMatrix::<f64, 6, M>::from_fn(|i, m| lower(6 + m, i)),
@@ -737,9 +779,9 @@ impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
             Distortion::Standard { .. } => {
                 self.linearize_through(state, |n| distortion.standard_with_jacobian(n))
             }
-            Distortion::Fisheye { .. } => {
-                self.linearize_through(state, |n| distortion.fisheye_with_jacobian(n))
-            }
+            Distortion::Fisheye { .. } => self.linearize_through(state, |n| {
+                distortion.fisheye_with_jacobian_of_square_radius(n)
+            }),
             _ => self.linearize_through(state, |n| distortion.distort_with_jacobian(n)),
         }
     }
