@@ -1021,30 +1021,34 @@ mod tests {
         assert!((result.stage2.f_px - 600.0).abs() < 1e-6 * 600.0);
     }
 
-    /// The block normal equations (focal length and `k1` shared) against `J^T J` and `J^T r`
-    /// of a central-difference Jacobian of the residuals.
-    #[test]
-    fn block_normal_equations_match_finite_differences() {
+    /// The block normal equations of `M` shared parameters against `sum w J^T J` and
+    /// `sum w J^T r` of a central-difference Jacobian of the residuals, with the IRLS weights
+    /// of `loss` at the state's residuals.
+    fn check_block_normal_equations<const M: usize>(
+        distortion: Distortion,
+        shared: Shared,
+        loss: Loss,
+    ) {
         let (pose, points) = scene();
-        let truth = camera(Distortion::standard(-0.25, 0.05, 1e-3, -1e-3, 0.0));
+        let truth = camera(distortion);
         let observed: Vec<Point2<f64>> = points[..5]
             .iter()
-            .map(|x| truth.project(&pose.transform(x)).expect("projects") + Vector2::new(0.7, -0.4))
+            .enumerate()
+            .map(|(i, x)| {
+                let noise = Vector2::new(0.7, -0.4) * (1.0 + i as f64);
+                truth.project(&pose.transform(x)).expect("projects") + noise
+            })
             .collect();
         let objects = [ObjectCorrespondences {
             points_3d: &points[..5],
             points_2d: &observed,
             initial: pose,
         }];
-        let problem = CameraProblem::<2> {
+        let problem = CameraProblem::<M> {
             objects: &objects,
-            shared: Shared {
-                focal: true,
-                k1: true,
-                principal_point: false,
-            },
-            loss: Loss::Squared,
-            validate_steps: true,
+            shared,
+            loss,
+            validate_steps: false,
             columns: RefCell::default(),
         };
         let state = State {
@@ -1064,15 +1068,16 @@ mod tests {
                 })
                 .collect()
         };
+        let n = 6 + M;
         let h = 1e-6;
-        let mut jacobian = nalgebra::DMatrix::<f64>::zeros(10, 8);
-        for k in 0..8 {
+        let mut jacobian = nalgebra::DMatrix::<f64>::zeros(10, n);
+        for k in 0..n {
             let step = |sign: f64| {
-                let mut d = SVector::<f64, 8>::zeros();
+                let mut d = nalgebra::DVector::<f64>::zeros(n);
                 d[k] = sign * h;
-                Step::<2> {
-                    objects: vec![d.fixed_rows::<6>(0).into()],
-                    shared: d.fixed_rows::<2>(6).into(),
+                Step::<M> {
+                    objects: vec![Vector6::from_fn(|i, _| d[i])],
+                    shared: SVector::<f64, M>::from_fn(|i, _| d[6 + i]),
                 }
             };
             let plus = problem.apply(&state, &step(1.0)).expect("valid");
@@ -1082,25 +1087,59 @@ mod tests {
             }
         }
         let r = nalgebra::DVector::from_vec(residuals(&state));
-        let jtj = jacobian.transpose() * &jacobian;
-        let jtr = jacobian.transpose() * r;
+        let weights = nalgebra::DVector::from_iterator(
+            10,
+            r.as_slice().chunks(2).flat_map(|uv| match loss.form() {
+                RobustForm::PerCoordinate => {
+                    [loss.weight(uv[0] * uv[0]), loss.weight(uv[1] * uv[1])]
+                }
+                _ => [loss.weight(uv[0] * uv[0] + uv[1] * uv[1]); 2],
+            }),
+        );
+        let weighted = nalgebra::DMatrix::from_diagonal(&weights);
+        let jtj = jacobian.transpose() * &weighted * &jacobian;
+        let jtr = jacobian.transpose() * &weighted * r;
         let lin = problem.linearize(&state).expect("projects");
         let o = &lin.objects[0];
-        let mut blocks = nalgebra::DMatrix::<f64>::zeros(8, 8);
+        let mut blocks = nalgebra::DMatrix::<f64>::zeros(n, n);
         blocks.view_mut((0, 0), (6, 6)).copy_from(&o.pose);
-        blocks.view_mut((0, 6), (6, 2)).copy_from(&o.cross);
+        blocks.view_mut((0, 6), (6, M)).copy_from(&o.cross);
         blocks
-            .view_mut((6, 0), (2, 6))
+            .view_mut((6, 0), (M, 6))
             .copy_from(&o.cross.transpose());
-        blocks.view_mut((6, 6), (2, 2)).copy_from(&lin.shared);
+        blocks.view_mut((6, 6), (M, M)).copy_from(&lin.shared);
         let gradient = nalgebra::DVector::from_iterator(
-            8,
+            n,
             o.gradient.iter().chain(lin.shared_gradient.iter()).copied(),
         );
+        let name = format!("{} with {M} shared, {loss:?}", distortion.model_name());
         let rel = (&jtj - &blocks).norm() / jtj.norm();
-        assert!(rel < 1e-7, "J^T J differs by {rel}");
+        assert!(rel < 1e-7, "{name}: J^T J differs by {rel}");
         let rel_g = (&jtr - &gradient).norm() / jtr.norm();
-        assert!(rel_g < 1e-7, "J^T r differs by {rel_g}");
+        assert!(rel_g < 1e-7, "{name}: J^T r differs by {rel_g}");
+        assert_eq!(blocks, blocks.transpose(), "{name}: not symmetric");
+    }
+
+    /// Every count of shared parameters: those in the matrix product (`log f`) and those
+    /// summed beside it (`k1`, the principal point), unit and IRLS weights, both lens models.
+    #[test]
+    fn block_normal_equations_match_finite_differences() {
+        let standard = Distortion::standard(-0.25, 0.05, 1e-3, -1e-3, 0.0);
+        let fisheye = Distortion::fisheye(0.05, -0.01, 0.002, 0.0);
+        let shared = |focal, k1, principal_point| Shared {
+            focal,
+            k1,
+            principal_point,
+        };
+        for distortion in [standard, fisheye] {
+            for loss in [Loss::Squared, Loss::cauchy(1.0)] {
+                check_block_normal_equations::<0>(distortion, shared(false, false, false), loss);
+                check_block_normal_equations::<1>(distortion, shared(true, false, false), loss);
+                check_block_normal_equations::<2>(distortion, shared(true, true, false), loss);
+                check_block_normal_equations::<3>(distortion, shared(true, false, true), loss);
+                check_block_normal_equations::<4>(distortion, shared(true, true, true), loss);
+            }
+        }
     }
 
     #[test]
