@@ -1079,11 +1079,25 @@ pub(super) fn resample_color(
                 let [t00, t10, t01, t11] = if i >= 0 && j >= 0 && i + 1 < pw && j + 1 < ph {
                     let k = (j * pw + i) as usize * 4;
                     let row_bytes = pw as usize * 4;
-                    let at = |k: usize| -> [f32; 4] {
-                        let c: &[u8; 4] = color_srgb[k..k + 4].try_into().expect("4 bytes");
-                        c.map(f32::from)
-                    };
-                    [at(k), at(k + 4), at(k + row_bytes), at(k + row_bytes + 4)]
+                    let bytes =
+                        |k: usize| -> [u8; 4] { color_srgb[k..k + 4].try_into().expect("4 bytes") };
+                    let texels = [
+                        bytes(k),
+                        bytes(k + 4),
+                        bytes(k + row_bytes),
+                        bytes(k + row_bytes + 4),
+                    ];
+                    // Four equal texels (the background, flat colour) interpolate to
+                    // themselves exactly at any finite weights: the same bytes, without the
+                    // arithmetic.
+                    if texels[1..].iter().all(|t| *t == texels[0])
+                        && fu.is_finite()
+                        && fv.is_finite()
+                    {
+                        pixel.copy_from_slice(&texels[0]);
+                        continue;
+                    }
+                    texels.map(|t| t.map(f32::from))
                 } else {
                     [
                         texel(i, j),
