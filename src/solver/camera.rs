@@ -615,6 +615,13 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
         let mut shared_gradient = SVector::<f64, M>::zeros();
         let mut cost_sum = 0.0;
         let mut weighted_sum = 0.0;
+        // The shared parameters' slots, in the order `log f`, `k1`, `(cx, cy)`.
+        let focal_slot = slot(6);
+        let k1 = 6 + usize::from(self.shared.focal);
+        let k1_slot = slot(k1);
+        let principal_point = k1 + usize::from(self.shared.k1);
+        let (principal_point_x_slot, principal_point_y_slot) =
+            (slot(principal_point), slot(principal_point + 1));
         let mut blocks = Vec::with_capacity(self.objects.len());
         for (o, pose) in self.objects.iter().zip(&state.poses) {
             let r = pose.rotation.matrix();
@@ -670,21 +677,18 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
                         j[axis][k] = p[axis][0] * basis[0][k] + p[axis][1] * basis[1][k];
                     }
                 }
-                let mut parameter = 6;
                 if self.shared.focal {
-                    j[0][slot(parameter)] = pixel_x - cx;
-                    j[1][slot(parameter)] = pixel_y - cy;
-                    parameter += 1;
+                    j[0][focal_slot] = pixel_x - cx;
+                    j[1][focal_slot] = pixel_y - cy;
                 }
                 if self.shared.k1 {
                     let d_k1 = distortion.d_distorted_d_k1(normalised);
-                    j[0][slot(parameter)] = fx * d_k1.x + skew * d_k1.y;
-                    j[1][slot(parameter)] = fy * d_k1.y;
-                    parameter += 1;
+                    j[0][k1_slot] = fx * d_k1.x + skew * d_k1.y;
+                    j[1][k1_slot] = fy * d_k1.y;
                 }
                 if self.shared.principal_point {
-                    j[0][slot(parameter)] = 1.0;
-                    j[1][slot(parameter + 1)] = 1.0;
+                    j[0][principal_point_x_slot] = 1.0;
+                    j[1][principal_point_y_slot] = 1.0;
                 }
                 let weights = match form {
                     RobustForm::PerCoordinate => {
@@ -1138,6 +1142,9 @@ mod tests {
                 check_block_normal_equations::<2>(distortion, shared(true, true, false), loss);
                 check_block_normal_equations::<3>(distortion, shared(true, false, true), loss);
                 check_block_normal_equations::<4>(distortion, shared(true, true, true), loss);
+                // Without `log f`: `k1` or `cx` joins the product, `cy` is summed beside it.
+                check_block_normal_equations::<2>(distortion, shared(false, false, true), loss);
+                check_block_normal_equations::<3>(distortion, shared(false, true, true), loss);
             }
         }
     }
