@@ -802,7 +802,6 @@ impl Distortion {
     }
 }
 
-/// The first point of `(good, bad]` where `bad` holds, to the last bit (`bad(good)` is false,
 /// Whether the standard model without rational terms has stopped increasing at radius `r`:
 /// `standard_radial`'s derivative without its divisions by `D = 1` (the same bits while `N` is
 /// finite; where it is not, its derivative is NaN: folded).
@@ -835,6 +834,7 @@ fn fold_scan_radii() -> &'static [f64] {
     })
 }
 
+/// The first point of `(good, bad]` where `bad` holds, to the last bit (`bad(good)` is false,
 /// `bad(bad_at)` true).
 fn bisect_first(mut good: f64, mut bad_at: f64, bad: impl Fn(f64) -> bool) -> f64 {
     for _ in 0..200 {
