@@ -556,9 +556,14 @@ impl Distortion {
                 // that the polynomial is inlined.
                 let radii = fold_scan_radii();
                 let first_bad = if rational.is_none() {
-                    radii
+                    // The scan points where the derivative is certified positive are not bad:
+                    // the scan starts after them (the same first bad point).
+                    let derivative = [3.0 * k1, 5.0 * k2, 7.0 * k3];
+                    let start = radii.partition_point(|&r| certified_positive(&derivative, r * r));
+                    radii[start..]
                         .iter()
                         .position(|&r| polynomial_folds_at(*k1, *k2, *k3, r))
+                        .map(|i| i + start)
                 } else {
                     radii.iter().position(|&r| bad(r))
                 };
@@ -572,13 +577,28 @@ impl Distortion {
                     distorted_radius: self.standard_radial(undistorted_radius).0,
                 }
             }
-            Self::Fisheye { .. } => {
+            Self::Fisheye { k1, k2, k3, k4 } => {
                 let bad = |theta: f64| self.fisheye_theta_d(theta).1 <= 0.0;
                 let max_theta = std::f64::consts::FRAC_PI_2;
-                let mut previous = 0.0;
+                let theta_at = |i: usize| max_theta * i as f64 / FOLD_SCAN_POINTS as f64;
+                // The scan points where the derivative is certified positive are not bad: the
+                // scan starts after them (the same first bad point). The certified ones are a
+                // prefix of `1..=FOLD_SCAN_POINTS`, found by bisection.
+                let derivative = [3.0 * k1, 5.0 * k2, 7.0 * k3, 9.0 * k4];
+                let certified = |i: usize| certified_positive(&derivative, theta_at(i).powi(2));
+                let (mut low, mut high) = (1, FOLD_SCAN_POINTS + 1);
+                while low < high {
+                    let middle = low + (high - low) / 2;
+                    if certified(middle) {
+                        low = middle + 1;
+                    } else {
+                        high = middle;
+                    }
+                }
+                let mut previous = if low > 1 { theta_at(low - 1) } else { 0.0 };
                 let mut fold = None;
-                for i in 1..=FOLD_SCAN_POINTS {
-                    let theta = max_theta * i as f64 / FOLD_SCAN_POINTS as f64;
+                for i in low..=FOLD_SCAN_POINTS {
+                    let theta = theta_at(i);
                     if bad(theta) {
                         fold = Some(bisect_first(previous, theta, bad));
                         break;
@@ -686,8 +706,20 @@ impl Distortion {
         guess: Vector2<f64>,
         range: &ValidRange,
     ) -> Result<Vector2<f64>, CameraError> {
+        self.undistort_near_with_jacobian(distorted, guess, range)
+            .map(|(point, _)| point)
+    }
+
+    /// [`Self::undistort_near`] and the Jacobian `d distorted / d undistorted` at its answer
+    /// (the last Newton step's, where the steps reach the answer).
+    pub(crate) fn undistort_near_with_jacobian(
+        &self,
+        distorted: Vector2<f64>,
+        guess: Vector2<f64>,
+        range: &ValidRange,
+    ) -> Result<(Vector2<f64>, Matrix2<f64>), CameraError> {
         if self.is_none() {
-            return Ok(distorted);
+            return Ok((distorted, Matrix2::identity()));
         }
         let rho = distorted.norm();
         if rho >= range.distorted_radius {
@@ -705,7 +737,7 @@ impl Distortion {
             // the last bits, so the point stands (a hundredth of the tolerance).
             if error <= NEAR_ACCEPT * UNDISTORT_TOLERANCE {
                 if point.norm() < range.undistorted_radius {
-                    return Ok(point);
+                    return Ok((point, jacobian));
                 }
                 break;
             }
@@ -718,11 +750,13 @@ impl Distortion {
                 jacobian.m11 * residual.y - jacobian.m21 * residual.x,
             ) / det;
         }
-        let error = (self.distort(point) - distorted).norm();
+        let (image, jacobian) = self.distort_with_jacobian(point);
+        let error = (image - distorted).norm();
         if error <= UNDISTORT_TOLERANCE && point.norm() < range.undistorted_radius {
-            return Ok(point);
+            return Ok((point, jacobian));
         }
-        self.undistort(distorted, range)
+        let point = self.undistort(distorted, range)?;
+        Ok((point, self.distort_with_jacobian(point).1))
     }
 
     /// One Newton step with the analytic Jacobian from `guess` towards the undistorted point
@@ -813,6 +847,20 @@ fn polynomial_folds_at(k1: f64, k2: f64, k3: f64, r: f64) -> bool {
     !(n.is_finite() && n + 2.0 * s * dn > 0.0)
 }
 
+/// Whether `1 + sum_i c_i u^i` (`c_i = coefficients[i - 1]`) is certainly positive, evaluated
+/// in floating point, at every point of `[0, u]`: its negative terms at `u` leave at least a
+/// half (the others are not negative there), and its terms are small enough that rounding
+/// cannot take that half away. False for coefficients that are not finite.
+fn certified_positive(coefficients: &[f64], u: f64) -> bool {
+    let (mut power, mut lowest, mut magnitude) = (1.0, 1.0, 1.0);
+    for &c in coefficients {
+        power *= u;
+        lowest += c.min(0.0) * power;
+        magnitude += c.abs() * power;
+    }
+    lowest >= 0.5 && magnitude < 1e12
+}
+
 /// The radii of the standard model's fold-over scan ([`Distortion::monotonic_radius`]):
 /// `r_i = sqrt(min(s_i, MAX_SEARCHED_RADIUS^2))` for `i = 0..=FOLD_SCAN_POINTS`, with
 /// `s_0 = FOLD_SCAN_MIN_R2` and each `s` the previous one times a constant ratio. They are the
@@ -897,6 +945,111 @@ mod tests {
             ),
             ("fisheye", Distortion::fisheye(-0.05, 0.01, -0.003, 0.0005)),
         ]
+    }
+
+    /// [`Distortion::monotonic_radius`] by the scan from its first point, without skipping
+    /// the points where the derivative is certified positive.
+    fn monotonic_radius_by_the_whole_scan(model: &Distortion) -> ValidRange {
+        match *model {
+            Distortion::Standard {
+                k1,
+                k2,
+                k3,
+                rational: None,
+                ..
+            } => {
+                let bad = |r: f64| polynomial_folds_at(k1, k2, k3, r);
+                let radii = fold_scan_radii();
+                let fold = radii.iter().position(|&r| bad(r)).map(|i| {
+                    let previous = if i == 0 { 0.0 } else { radii[i - 1] };
+                    bisect_first(previous, radii[i], bad)
+                });
+                let undistorted_radius = fold.unwrap_or(MAX_SEARCHED_RADIUS);
+                ValidRange {
+                    undistorted_radius,
+                    distorted_radius: model.standard_radial(undistorted_radius).0,
+                }
+            }
+            Distortion::Fisheye { .. } => {
+                let bad = |theta: f64| model.fisheye_theta_d(theta).1 <= 0.0;
+                let max_theta = std::f64::consts::FRAC_PI_2;
+                let mut previous = 0.0;
+                let mut fold = None;
+                for i in 1..=FOLD_SCAN_POINTS {
+                    let theta = max_theta * i as f64 / FOLD_SCAN_POINTS as f64;
+                    if bad(theta) {
+                        fold = Some(bisect_first(previous, theta, bad));
+                        break;
+                    }
+                    previous = theta;
+                }
+                let theta = fold.unwrap_or(max_theta);
+                ValidRange {
+                    undistorted_radius: fold.map_or(f64::INFINITY, f64::tan),
+                    distorted_radius: model.fisheye_theta_d(theta).0,
+                }
+            }
+            _ => model.monotonic_radius(),
+        }
+    }
+
+    #[test]
+    fn the_valid_range_is_the_whole_scans_to_the_bit() {
+        // Coefficients of every sign and size, folding early, late and never, and the
+        // boundaries of the certified prefix (derivatives near a half).
+        let mut rng = 0x2545_f491_4f6c_dd1d_u64;
+        let mut uniform = |scale: f64| {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            scale * ((rng >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0)
+        };
+        let mut models = vec![
+            Distortion::standard(0.0, 0.0, 0.0, 0.0, 0.0),
+            Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
+            Distortion::standard(-1.0 / 6.0, 0.0, 0.0, 0.0, 0.0),
+            Distortion::standard(1e-12, -1e-13, 1e-14, 0.0, 0.0),
+            Distortion::fisheye(0.0, 0.0, 0.0, 0.0),
+            Distortion::fisheye(0.05, -0.01, 0.002, 0.0),
+            Distortion::fisheye(-0.2, 0.0, 0.0, 0.0),
+        ];
+        for _ in 0..400 {
+            let scale = 10f64.powf(uniform(3.0) - 1.0);
+            let (a, b, c, d) = (
+                uniform(scale),
+                uniform(scale),
+                uniform(scale),
+                uniform(scale),
+            );
+            models.push(Distortion::standard(a, b, 0.0, 0.0, c));
+            models.push(Distortion::fisheye(a, b, c, d));
+        }
+        for model in models {
+            let whole = monotonic_radius_by_the_whole_scan(&model);
+            let skipping = model.monotonic_radius();
+            assert_eq!(
+                (
+                    whole.undistorted_radius.to_bits(),
+                    whole.distorted_radius.to_bits()
+                ),
+                (
+                    skipping.undistorted_radius.to_bits(),
+                    skipping.distorted_radius.to_bits()
+                ),
+                "{model:?}: {whole:?} vs {skipping:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_derivative_is_certified_positive_only_where_it_is() {
+        // 1 - 3 u: positive below u = 1/3, certified (at least a half) up to 1/6.
+        assert!(certified_positive(&[-3.0], 1.0 / 6.0 - 1e-12));
+        assert!(!certified_positive(&[-3.0], 1.0 / 6.0 + 1e-12));
+        // Positive terms never lower the bound; huge or non-finite ones void it.
+        assert!(certified_positive(&[3.0, 5.0], 100.0));
+        assert!(!certified_positive(&[1e20], 1.0));
+        assert!(!certified_positive(&[f64::NAN], 0.1));
     }
 
     #[test]

@@ -476,8 +476,9 @@ impl CameraModel {
 
     /// Checks that the distortion has an inverse over the whole image: the corners (where the
     /// distorted radius is largest, the image being a parallelogram in normalised coordinates)
-    /// lie inside the valid radius, and every border sample undistorts with a Jacobian of
-    /// positive determinant (tangential terms can fold a radially valid point over).
+    /// lie inside the valid radius, and, for a lens with tangential terms (which can fold a
+    /// radially valid point over), every border sample undistorts with a Jacobian of positive
+    /// determinant.
     fn check_inverse_over_the_image(&self) -> Result<(), CameraError> {
         if self.params.distortion.is_none() {
             return Ok(());
@@ -498,23 +499,38 @@ impl CameraModel {
                 return Err(fold(u, v, radius));
             }
         }
-        let n = BORDER_SAMPLES_PER_EDGE as f64;
         let distortion = &self.params.distortion;
-        // Each edge's samples after the first start from the previous sample's answer
+        // A radial lens moves each point along its radius by the increasing map of the valid
+        // range: its Jacobian's determinant is `(rho / r) * d rho / d r > 0` at every radius
+        // inside it, where the corners put the whole image. Only tangential terms can fold a
+        // point over inside the radius.
+        if distortion.is_radial() {
+            return Ok(());
+        }
+        let n = BORDER_SAMPLES_PER_EDGE as f64;
+        // Each edge's samples after the first start from the previous answers extrapolated
         // ([`Distortion::undistort_near`], the full solve where that does not converge).
-        let mut previous: [Option<Vector2<f64>>; 4] = [None; 4];
+        let mut previous: [[Option<Vector2<f64>>; 2]; 4] = [[None; 2]; 4];
         for i in 0..=BORDER_SAMPLES_PER_EDGE {
             let a = i as f64 / n;
             let samples = [(a * w, 0.0), (a * w, h), (0.0, a * h), (w, a * h)];
             for ((u, v), last) in samples.into_iter().zip(&mut previous) {
                 let distorted = self.pixel_to_distorted(u, v);
-                let undistorted = match *last {
-                    Some(guess) => distortion.undistort_near(distorted, guess, &self.range),
-                    None => distortion.undistort(distorted, &self.range),
+                let guess = match *last {
+                    [Some(last), Some(before)] => Some(last * 2.0 - before),
+                    [last, _] => last,
                 };
-                let ok = undistorted.is_ok_and(|n| {
-                    *last = Some(n);
-                    distortion.distort_with_jacobian(n).1.determinant() > 0.0
+                let undistorted = match guess {
+                    Some(guess) => {
+                        distortion.undistort_near_with_jacobian(distorted, guess, &self.range)
+                    }
+                    None => distortion
+                        .undistort(distorted, &self.range)
+                        .map(|n| (n, distortion.distort_with_jacobian(n).1)),
+                };
+                let ok = undistorted.is_ok_and(|(n, jacobian)| {
+                    *last = [Some(n), last[0]];
+                    jacobian.determinant() > 0.0
                 });
                 if !ok {
                     return Err(fold(u, v, distorted.norm()));
@@ -632,6 +648,49 @@ mod tests {
             let numeric = (plus - minus) / (2.0 * h);
             assert!((numeric - j.column(axis)).norm() < 1e-5, "axis {axis}");
         }
+    }
+
+    #[test]
+    fn a_radial_lens_accepted_at_its_corners_inverts_everywhere_in_the_image() {
+        // Radial lenses skip the border samples: every pixel of an accepted camera must then
+        // undistort, with a Jacobian of positive determinant there.
+        let lenses = [
+            Distortion::standard(-0.3, 0.08, 0.0, 0.0, 0.0),
+            Distortion::standard(-0.45, 0.0, 0.0, 0.0, 0.0),
+            Distortion::standard(0.4, 0.2, 0.0, 0.0, 0.1),
+            Distortion::rational([1.5, 0.5, 0.0, 0.0, 0.02, 1.8, 0.9, 0.1]),
+            Distortion::fisheye(0.06, 0.01, 0.0, 0.0),
+            Distortion::fisheye(-0.08, 0.004, 0.0, 0.0),
+        ];
+        let mut accepted = 0;
+        for distortion in lenses {
+            for f_px in [250.0, 400.0, 700.0] {
+                let Ok(camera) = CameraModel::new(CameraParams {
+                    fx: f_px,
+                    fy: f_px * 1.1,
+                    cx: 300.0,
+                    cy: 260.0,
+                    skew: 0.0,
+                    width: 640,
+                    height: 480,
+                    distortion,
+                }) else {
+                    continue;
+                };
+                accepted += 1;
+                for j in 0..=48 {
+                    for i in 0..=64 {
+                        let (u, v) = (f64::from(i) * 10.0, f64::from(j) * 10.0);
+                        let n = camera
+                            .undistort(u, v)
+                            .unwrap_or_else(|e| panic!("{distortion:?} at ({u}, {v}): {e}"));
+                        let det = distortion.distort_with_jacobian(n).1.determinant();
+                        assert!(det > 0.0, "{distortion:?} at ({u}, {v}): {det}");
+                    }
+                }
+            }
+        }
+        assert!(accepted >= 12, "only {accepted} cameras accepted");
     }
 
     #[test]
