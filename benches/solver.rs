@@ -7,11 +7,14 @@
 //! on a core), so that a machine shared with other builds does not inflate them; where that file
 //! cannot be read they fall back to wall-clock time. Set `SYNTH_BENCH_WALL_TIME=1` to force
 //! wall-clock time.
+//!
+//! `SYNTH_BENCH_RATIOS=1 cargo bench --bench solver` measures instead the full-camera cases of
+//! 784 points as ratios to the ideal camera's, interleaved ([`camera_ratios`]).
 
 use std::hint::black_box;
 
 use criterion::measurement::{Measurement, ValueFormatter};
-use criterion::{Criterion, SamplingMode, Throughput, criterion_group, criterion_main};
+use criterion::{Criterion, SamplingMode, Throughput, criterion_group};
 use nalgebra::{Point2, Rotation3, Vector3};
 use rand::RngExt as _;
 use rand::SeedableRng as _;
@@ -370,60 +373,45 @@ fn camera_case(dense: bool, distortion: Distortion, seed: u64) -> (Case, CameraM
     (Case { points_2d, ..ideal }, start)
 }
 
-fn bench_camera(c: &mut Criterion<ThreadTime>) {
-    let mut g = group(c, "stage2_camera");
+/// A full-camera case of `stage2_camera`: name, dense correspondences, the lens and what the
+/// refinement frees beside the pose and the focal length.
+type CameraCase = (&'static str, bool, Distortion, CameraRefinement);
+
+fn camera_cases() -> Vec<CameraCase> {
     let none = CameraRefinement::default();
     let k1 = CameraRefinement {
         k1: true,
         principal_point: false,
     };
-    for (name, dense, distortion, refinement) in [
+    let standard = Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0);
+    let fisheye = Distortion::fisheye(0.05, -0.01, 0.002, 0.0);
+    vec![
         ("ideal/8", false, Distortion::None, none),
         ("ideal/784", true, Distortion::None, none),
-        (
-            "standard/8",
-            false,
-            Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
-            none,
-        ),
-        (
-            "standard/784",
-            true,
-            Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
-            none,
-        ),
-        (
-            "fisheye/784",
-            true,
-            Distortion::fisheye(0.05, -0.01, 0.002, 0.0),
-            none,
-        ),
-        (
-            "standard_k1/8",
-            false,
-            Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
-            k1,
-        ),
-        (
-            "standard_k1/784",
-            true,
-            Distortion::standard(-0.2, 0.05, 1e-3, -1e-3, 0.0),
-            k1,
-        ),
-        (
-            "fisheye_k1/784",
-            true,
-            Distortion::fisheye(0.05, -0.01, 0.002, 0.0),
-            k1,
-        ),
-    ] {
-        let (case, start) = if distortion.is_none() {
-            let ideal = case(dense, 0.0, 2);
-            let start = CameraModel::ideal(&ideal.start);
-            (ideal, start)
-        } else {
-            camera_case(dense, distortion, 2)
-        };
+        ("standard/8", false, standard, none),
+        ("standard/784", true, standard, none),
+        ("fisheye/784", true, fisheye, none),
+        ("standard_k1/8", false, standard, k1),
+        ("standard_k1/784", true, standard, k1),
+        ("fisheye_k1/784", true, fisheye, k1),
+    ]
+}
+
+/// The correspondences and the starting camera of a [`CameraCase`].
+fn camera_case_input(dense: bool, distortion: Distortion) -> (Case, CameraModel) {
+    if distortion.is_none() {
+        let ideal = case(dense, 0.0, 2);
+        let start = CameraModel::ideal(&ideal.start);
+        (ideal, start)
+    } else {
+        camera_case(dense, distortion, 2)
+    }
+}
+
+fn bench_camera(c: &mut Criterion<ThreadTime>) {
+    let mut g = group(c, "stage2_camera");
+    for (name, dense, distortion, refinement) in camera_cases() {
+        let (case, start) = camera_case_input(dense, distortion);
         g.bench_function(name, |b| {
             b.iter(|| {
                 solver::solve_with_camera(
@@ -439,9 +427,70 @@ fn bench_camera(c: &mut Criterion<ThreadTime>) {
     g.finish();
 }
 
+/// Rounds of [`camera_ratios`].
+const RATIO_ROUNDS: usize = 300;
+/// Solves per case and round.
+const RATIO_SOLVES: usize = 10;
+
+/// `SYNTH_BENCH_RATIOS=1 cargo bench --bench solver`: each full-camera case of 784 points
+/// against the ideal camera's, as the ratio of their fastest rounds (wall-clock time). The
+/// cases take turns round by round, so that a machine whose speed drifts within seconds moves
+/// them alike, and the fastest round of each is the one least disturbed.
+fn camera_ratios() {
+    let cases: Vec<(&str, Case, CameraModel, CameraRefinement)> = camera_cases()
+        .into_iter()
+        .filter(|(_, dense, _, _)| *dense)
+        .map(|(name, dense, distortion, refinement)| {
+            let (case, start) = camera_case_input(dense, distortion);
+            (name, case, start, refinement)
+        })
+        .collect();
+    let mut fastest_us = vec![f64::INFINITY; cases.len()];
+    let mut rounds_us = vec![Vec::with_capacity(RATIO_ROUNDS); cases.len()];
+    for _ in 0..RATIO_ROUNDS {
+        for (k, (_, case, start, refinement)) in cases.iter().enumerate() {
+            let started = std::time::Instant::now();
+            for _ in 0..RATIO_SOLVES {
+                black_box(solver::solve_with_camera(
+                    black_box(&case.points_3d),
+                    black_box(&case.points_2d),
+                    start,
+                    &Stage2Params::default(),
+                    refinement,
+                ))
+                .expect("solves");
+            }
+            let us = started.elapsed().as_secs_f64() * 1e6 / RATIO_SOLVES as f64;
+            fastest_us[k] = fastest_us[k].min(us);
+            rounds_us[k].push(us);
+        }
+    }
+    println!(
+        "Stage 2 through full cameras, 784 points, {RATIO_ROUNDS} interleaved rounds of \
+         {RATIO_SOLVES} solves"
+    );
+    println!("case\tfastest us\tof ideal\tmedian us");
+    for (k, (name, ..)) in cases.iter().enumerate() {
+        rounds_us[k].sort_by(f64::total_cmp);
+        println!(
+            "{name}\t{:.1}\t{:.3}x\t{:.1}",
+            fastest_us[k],
+            fastest_us[k] / fastest_us[0],
+            rounds_us[k][RATIO_ROUNDS / 2]
+        );
+    }
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().with_measurement(ThreadTime::new());
     targets = bench_epnp, bench_stage2, bench_ransac, bench_multi, bench_camera
 }
-criterion_main!(benches);
+fn main() {
+    if std::env::var_os("SYNTH_BENCH_RATIOS").is_some() {
+        camera_ratios();
+        return;
+    }
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+}

@@ -125,9 +125,9 @@ fn starts_from_epnp(params: &Stage2Params) -> bool {
     params.ransac.is_none() && params.refine.loss == Loss::Squared
 }
 
-/// The observed pixels moved into the square-pixel undistorted camera to about `1e-8` in
-/// normalised coordinates (for a start, not a solution): one fixed-point step and one Newton
-/// step (the fisheye model: Newton steps on the angle alone). An error names the first point
+/// The observed pixels moved into the square-pixel undistorted camera roughly (for a start,
+/// not a solution): one fixed-point step and one Newton step, about `1e-8` in normalised
+/// coordinates; the fisheye model: [`ROUGH_FISHEYE_STEPS`] Newton steps on the angle alone. An error names the first point
 /// that is not finite or lies beyond the valid range.
 fn undistort_points_roughly(
     camera: &CameraModel,
@@ -153,8 +153,11 @@ fn undistort_points_roughly(
     }
 }
 
-/// Newton steps of the fisheye model's rough undistortion.
-const ROUGH_FISHEYE_STEPS: usize = 3;
+/// Newton steps of the fisheye model's rough undistortion: from `theta = |distorted|` they
+/// reach about `5e-5` in normalised coordinates at 70 degrees off the axis through the action
+/// camera's strongest lens (`k1 = 0.06`, `k2 = 0.01`: a few hundredths of a pixel), `1e-9` for
+/// milder lenses; the refinement in the observed pixels starts from EPnP's pose on them.
+const ROUGH_FISHEYE_STEPS: usize = 2;
 
 /// One fixed-point step (`x = d - (distort(d) - d)`, exact to second order in the distortion)
 /// and one Newton step through `lens` ([`Distortion::distort_with_jacobian`]) towards the
@@ -431,6 +434,20 @@ struct CameraProblem<'a, 'b, const M: usize> {
     /// The weighted Jacobian rows of [`Self::linearize_through`], kept from one
     /// linearisation to the next (in cache, no allocation).
     columns: RefCell<Vec<[f64; GEMM_ROWS]>>,
+    /// Each point of the object being linearised through the pose and the lens.
+    lensed: RefCell<Vec<LensedPoint>>,
+}
+
+/// A point of [`CameraProblem::linearize_through`] in the camera: its normalised coordinates,
+/// `1 / z`, and its distorted point with the lens's derivatives there.
+#[derive(Clone, Copy)]
+struct LensedPoint {
+    normalised: Vector2<f64>,
+    inv_z: f64,
+    distorted: Vector2<f64>,
+    d_distorted: Matrix2<f64>,
+    /// The distorted point's derivative with respect to `k1` (zero unless `k1` is free).
+    d_k1: Vector2<f64>,
 }
 
 /// Levenberg-Marquardt in the observed pixels through the full camera, from the objects'
@@ -507,6 +524,7 @@ fn run<const M: usize>(
         loss: params.loss,
         validate_steps: false,
         columns: RefCell::default(),
+        lensed: RefCell::default(),
     };
     let point_count: usize = objects.iter().map(|o| o.points_3d.len()).sum();
     let n = point_count as f64;
@@ -556,8 +574,20 @@ fn run<const M: usize>(
     })
 }
 
+/// The most shared parameters: `log f`, `k1`, `cx` and `cy`.
+const MAX_SHARED: usize = 4;
+
 /// The largest `6 + M`: six pose parameters and at most four shared ones.
-const MAX_PARAMETERS: usize = 10;
+const MAX_PARAMETERS: usize = 6 + MAX_SHARED;
+
+/// One shared parameter's column of the Jacobian.
+#[derive(Clone, Copy)]
+enum SharedParameter {
+    Focal,
+    K1,
+    PrincipalX,
+    PrincipalY,
+}
 
 /// The rows of `[J, r]` in the matrix product of [`CameraProblem::linearize_through`]: the
 /// height of matrixmultiply's `f64` register tile.
@@ -581,12 +611,10 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
         lens: impl Fn(Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>),
     ) -> Option<Linearization<M>> {
         let n_parameters = 6 + M;
-        let rows = n_parameters + 1;
         // A coordinate's row of `[J, r]` is held in slots: the parameters of the product, the
         // residual, then the other (`extra`) parameters, so that the product's rows come first.
         // Without shared parameters the product's last slot stays zero.
         let gemm_parameters = n_parameters.min(GEMM_ROWS - 1);
-        let extras = n_parameters - gemm_parameters;
         // The slot of parameter `i` (`n_parameters`: the residual).
         let slot = |i: usize| {
             if i == n_parameters {
@@ -615,13 +643,21 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
         let mut shared_gradient = SVector::<f64, M>::zeros();
         let mut cost_sum = 0.0;
         let mut weighted_sum = 0.0;
-        // The shared parameters' slots, in the order `log f`, `k1`, `(cx, cy)`.
-        let focal_slot = slot(6);
-        let k1 = 6 + usize::from(self.shared.focal);
-        let k1_slot = slot(k1);
-        let principal_point = k1 + usize::from(self.shared.k1);
-        let (principal_point_x_slot, principal_point_y_slot) =
-            (slot(principal_point), slot(principal_point + 1));
+        // The free shared parameters in their order: `log f`, `k1`, `(cx, cy)`.
+        let mut order = [SharedParameter::Focal; MAX_SHARED];
+        let mut free = 0;
+        for (is_free, parameter) in [
+            (self.shared.focal, SharedParameter::Focal),
+            (self.shared.k1, SharedParameter::K1),
+            (self.shared.principal_point, SharedParameter::PrincipalX),
+            (self.shared.principal_point, SharedParameter::PrincipalY),
+        ] {
+            if is_free {
+                order[free] = parameter;
+                free += 1;
+            }
+        }
+        debug_assert_eq!(free, M);
         let mut blocks = Vec::with_capacity(self.objects.len());
         for (o, pose) in self.objects.iter().zip(&state.poses) {
             let r = pose.rotation.matrix();
@@ -637,8 +673,13 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
             // Per extra parameter, its weighted row's products with every slot.
             let mut extra = [[0.0f64; MAX_PARAMETERS + 1]; MAX_PARAMETERS + 1 - GEMM_ROWS];
             let mut squared_sum = 0.0;
-            let points = o.points_3d.iter().zip(o.points_2d);
-            for ((x, obs), out) in points.zip(columns.chunks_exact_mut(2)) {
+            // Three passes over the points: through the pose, through the lens, then the
+            // Jacobian rows. The first two are short loops of independent iterations, whose
+            // long chains of dependent operations (a division each, the lens's polynomials)
+            // overlap from one point to the next, as they did not in one loop with the rest.
+            let mut lensed = self.lensed.borrow_mut();
+            lensed.clear();
+            for x in o.points_3d {
                 let pc = r * x + t;
                 if pc.z.is_nan() || pc.z <= 0.0 {
                     return None;
@@ -649,7 +690,31 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
                 if radius_squared.is_nan() || radius_squared >= valid_radius_squared {
                     return None;
                 }
-                let (distorted, d_distorted) = lens(normalised);
+                lensed.push(LensedPoint {
+                    normalised,
+                    inv_z,
+                    distorted: Vector2::zeros(),
+                    d_distorted: Matrix2::zeros(),
+                    d_k1: Vector2::zeros(),
+                });
+            }
+            for point in lensed.iter_mut() {
+                let normalised = point.normalised;
+                (point.distorted, point.d_distorted) = lens(normalised);
+                // Beside the lens, whose terms it shares (the fisheye model's `atan(r) / r`).
+                if self.shared.k1 {
+                    point.d_k1 = distortion.d_distorted_d_k1(normalised);
+                }
+            }
+            let points = o.points_3d.iter().zip(o.points_2d).zip(lensed.iter());
+            for (((x, obs), lensed), out) in points.zip(columns.chunks_exact_mut(2)) {
+                let LensedPoint {
+                    normalised,
+                    inv_z,
+                    distorted,
+                    d_distorted,
+                    d_k1,
+                } = *lensed;
                 let pixel_x = fx * distorted.x + skew * distorted.y + cx;
                 let pixel_y = fy * distorted.y + cy;
                 let residual = [pixel_x - obs.x, pixel_y - obs.y];
@@ -671,25 +736,17 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
                     ],
                     [fy * d_distorted.m21, fy * d_distorted.m22],
                 ];
-                let mut j = [[0.0f64; MAX_PARAMETERS + 1]; 2];
-                for axis in 0..2 {
-                    for k in 0..6 {
-                        j[axis][k] = p[axis][0] * basis[0][k] + p[axis][1] * basis[1][k];
-                    }
-                }
-                if self.shared.focal {
-                    j[0][focal_slot] = pixel_x - cx;
-                    j[1][focal_slot] = pixel_y - cy;
-                }
-                if self.shared.k1 {
-                    let d_k1 = distortion.d_distorted_d_k1(normalised);
-                    j[0][k1_slot] = fx * d_k1.x + skew * d_k1.y;
-                    j[1][k1_slot] = fy * d_k1.y;
-                }
-                if self.shared.principal_point {
-                    j[0][principal_point_x_slot] = 1.0;
-                    j[1][principal_point_y_slot] = 1.0;
-                }
+                // The shared parameters' Jacobian entries in their order, per pixel coordinate.
+                let shared_row = |axis: usize| -> [f64; M] {
+                    std::array::from_fn(|m| match (order[m], axis) {
+                        (SharedParameter::Focal, 0) => pixel_x - cx,
+                        (SharedParameter::Focal, _) => pixel_y - cy,
+                        (SharedParameter::K1, 0) => fx * d_k1.x + skew * d_k1.y,
+                        (SharedParameter::K1, _) => fy * d_k1.y,
+                        (SharedParameter::PrincipalX, axis) => f64::from(u8::from(axis == 0)),
+                        (SharedParameter::PrincipalY, axis) => f64::from(u8::from(axis == 1)),
+                    })
+                };
                 let weights = match form {
                     RobustForm::PerCoordinate => {
                         let (zu, zv) = (residual[0] * residual[0], residual[1] * residual[1]);
@@ -705,21 +762,37 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
                 };
                 squared_sum += residual[0] * residual[0] + residual[1] * residual[1];
                 for axis in 0..2 {
-                    j[axis][slot(n_parameters)] = residual[axis];
-                    // Into a fixed-size array: a copy of runtime length calls `memcpy`.
+                    let shared_j = shared_row(axis);
+                    // The product's slots, built in registers and stored whole: entries
+                    // written one by one into an array that is then read in pairs stall on
+                    // store forwarding.
+                    let mut row = [0.0f64; GEMM_ROWS];
+                    for (k, entry) in row.iter_mut().take(6).enumerate() {
+                        *entry = p[axis][0] * basis[0][k] + p[axis][1] * basis[1][k];
+                    }
+                    if M == 0 {
+                        row[6] = residual[axis];
+                    } else {
+                        row[6] = shared_j[0];
+                        row[7] = residual[axis];
+                    }
                     let scale = if unit_weights {
-                        out[axis].copy_from_slice(&j[axis][..GEMM_ROWS]);
+                        out[axis] = row;
                         1.0
                     } else {
                         let scale = weights[axis].sqrt();
-                        for (c, v) in out[axis].iter_mut().zip(&j[axis]) {
-                            *c = v * scale;
-                        }
+                        out[axis] = row.map(|v| v * scale);
                         scale
                     };
-                    for (e, sums) in extra.iter_mut().enumerate().take(extras) {
-                        let v = j[axis][GEMM_ROWS + e] * scale * scale;
-                        for (sum, w) in sums.iter_mut().zip(&j[axis][..rows]) {
+                    // Each extra's products with the whole row in slot order: the product's
+                    // slots, then the extras.
+                    for (sums, &value) in extra.iter_mut().zip(&shared_j[1.min(M)..]) {
+                        let v = value * scale * scale;
+                        let (product, extras) = sums.split_at_mut(GEMM_ROWS);
+                        for (sum, w) in product.iter_mut().zip(&row) {
+                            *sum += v * w;
+                        }
+                        for (sum, w) in extras.iter_mut().zip(&shared_j[1.min(M)..]) {
                             *sum += v * w;
                         }
                     }
@@ -1054,6 +1127,7 @@ mod tests {
             loss,
             validate_steps: false,
             columns: RefCell::default(),
+            lensed: RefCell::default(),
         };
         let state = State {
             poses: vec![pose],
