@@ -533,6 +533,13 @@ impl Distortion {
     /// and bisected to the last bit. The standard model is searched up to
     /// [`MAX_SEARCHED_RADIUS`], the fisheye model up to `theta = 90` degrees.
     pub fn monotonic_radius(&self) -> ValidRange {
+        self.monotonic_radius_scanning(true)
+    }
+
+    /// [`Self::monotonic_radius`]; where `skip_certified`, the scan starts after its points
+    /// where the radial derivative is certified positive ([`certified_positive`]), which
+    /// cannot be bad: the same first bad point.
+    fn monotonic_radius_scanning(&self, skip_certified: bool) -> ValidRange {
         match self {
             Self::None => ValidRange {
                 undistorted_radius: f64::INFINITY,
@@ -556,10 +563,12 @@ impl Distortion {
                 // that the polynomial is inlined.
                 let radii = fold_scan_radii();
                 let first_bad = if rational.is_none() {
-                    // The scan points where the derivative is certified positive are not bad:
-                    // the scan starts after them (the same first bad point).
                     let derivative = [3.0 * k1, 5.0 * k2, 7.0 * k3];
-                    let start = radii.partition_point(|&r| certified_positive(&derivative, r * r));
+                    let start = if skip_certified {
+                        radii.partition_point(|&r| certified_positive(&derivative, r * r))
+                    } else {
+                        0
+                    };
                     radii[start..]
                         .iter()
                         .position(|&r| polynomial_folds_at(*k1, *k2, *k3, r))
@@ -581,13 +590,12 @@ impl Distortion {
                 let bad = |theta: f64| self.fisheye_theta_d(theta).1 <= 0.0;
                 let max_theta = std::f64::consts::FRAC_PI_2;
                 let theta_at = |i: usize| max_theta * i as f64 / FOLD_SCAN_POINTS as f64;
-                // The scan points where the derivative is certified positive are not bad: the
-                // scan starts after them (the same first bad point). The certified ones are a
-                // prefix of `1..=FOLD_SCAN_POINTS`, found by bisection.
+                // The certified scan points are a prefix of `1..=FOLD_SCAN_POINTS`, found by
+                // bisection.
                 let derivative = [3.0 * k1, 5.0 * k2, 7.0 * k3, 9.0 * k4];
                 let certified = |i: usize| certified_positive(&derivative, theta_at(i).powi(2));
                 let (mut low, mut high) = (1, FOLD_SCAN_POINTS + 1);
-                while low < high {
+                while skip_certified && low < high {
                     let middle = low + (high - low) / 2;
                     if certified(middle) {
                         low = middle + 1;
@@ -947,52 +955,6 @@ mod tests {
         ]
     }
 
-    /// [`Distortion::monotonic_radius`] by the scan from its first point, without skipping
-    /// the points where the derivative is certified positive.
-    fn monotonic_radius_by_the_whole_scan(model: &Distortion) -> ValidRange {
-        match *model {
-            Distortion::Standard {
-                k1,
-                k2,
-                k3,
-                rational: None,
-                ..
-            } => {
-                let bad = |r: f64| polynomial_folds_at(k1, k2, k3, r);
-                let radii = fold_scan_radii();
-                let fold = radii.iter().position(|&r| bad(r)).map(|i| {
-                    let previous = if i == 0 { 0.0 } else { radii[i - 1] };
-                    bisect_first(previous, radii[i], bad)
-                });
-                let undistorted_radius = fold.unwrap_or(MAX_SEARCHED_RADIUS);
-                ValidRange {
-                    undistorted_radius,
-                    distorted_radius: model.standard_radial(undistorted_radius).0,
-                }
-            }
-            Distortion::Fisheye { .. } => {
-                let bad = |theta: f64| model.fisheye_theta_d(theta).1 <= 0.0;
-                let max_theta = std::f64::consts::FRAC_PI_2;
-                let mut previous = 0.0;
-                let mut fold = None;
-                for i in 1..=FOLD_SCAN_POINTS {
-                    let theta = max_theta * i as f64 / FOLD_SCAN_POINTS as f64;
-                    if bad(theta) {
-                        fold = Some(bisect_first(previous, theta, bad));
-                        break;
-                    }
-                    previous = theta;
-                }
-                let theta = fold.unwrap_or(max_theta);
-                ValidRange {
-                    undistorted_radius: fold.map_or(f64::INFINITY, f64::tan),
-                    distorted_radius: model.fisheye_theta_d(theta).0,
-                }
-            }
-            _ => model.monotonic_radius(),
-        }
-    }
-
     #[test]
     fn the_valid_range_is_the_whole_scans_to_the_bit() {
         // Coefficients of every sign and size, folding early, late and never, and the
@@ -1025,7 +987,7 @@ mod tests {
             models.push(Distortion::fisheye(a, b, c, d));
         }
         for model in models {
-            let whole = monotonic_radius_by_the_whole_scan(&model);
+            let whole = model.monotonic_radius_scanning(false);
             let skipping = model.monotonic_radius();
             assert_eq!(
                 (
