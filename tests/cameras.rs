@@ -599,3 +599,34 @@ fn casting_near_objects_only_changes_no_bit_of_the_location_field_mask_or_counts
         }
     }
 }
+
+#[test]
+fn frames_through_a_lens_give_the_same_bytes_whatever_the_encoder_count() {
+    // One encoder casts each frame's rays on every core; several cast frames side by side, each
+    // on a thread of its own, while the next frame renders. Two to three objects, so that the
+    // pixel counts come from each object's own buffer as well.
+    let dir = crate::util::TempDir::new("camera-encoders");
+    let phone =
+        std::fs::read_to_string(format!("{}/scenes/phone.toml", env!("CARGO_MANIFEST_DIR")))
+            .expect("the phone preset");
+    let several = phone.replace("min = 1\nmax = 1\n", "min = 2\nmax = 3\n");
+    assert_ne!(several, phone, "the preset draws one object");
+    let scene = dir.path().join("scene.toml");
+    std::fs::write(&scene, several).expect("scene");
+    let scene = scene.to_str().expect("utf-8");
+    let common = [
+        "--scene", scene, "--n", "5", "--size", "128x96", "--seed", "5",
+    ];
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    crate::util::generate(&a, &[&common[..], &["--threads", "1"]].concat());
+    crate::util::generate(&b, &[&common[..], &["--threads", "3"]].concat());
+    let lines = std::fs::read_to_string(a.join("annotations.jsonl")).expect("annotations");
+    assert!(lines.contains("\"standard\""), "the lens is drawn");
+    assert!(
+        lines
+            .lines()
+            .any(|l| l.matches("\"px_count_all\"").count() > 1),
+        "some image holds several objects"
+    );
+    crate::util::assert_same_tree(&a, &b);
+}

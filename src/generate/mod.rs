@@ -104,19 +104,41 @@ const FRAME_BYTES_PER_PX: u64 = 20;
 /// encoder's working copies.
 const ENCODE_BYTES_PER_PX: u64 = 64;
 
+/// Bytes per output pixel a frame through per-pixel rays holds at most before its ray casts
+/// ([`crate::render::PendingCast`]), for a `width x height` image with up to `instances`
+/// objects and distractors: the visibility buffer (colour, triangle bits and ids, 20 bytes a
+/// pixel, its side at most [`crate::render::MAX_PINHOLE_SCALE`] times the image's larger
+/// one), each instance's own buffer when there are several (16 bytes a pixel) and the
+/// approximate rays (16 bytes an output pixel).
+pub fn pending_bytes_per_px(width: u32, height: u32, instances: u32) -> u64 {
+    let px = (u64::from(width) * u64::from(height)).max(1);
+    let side = u64::from(width.max(height));
+    let scale = crate::render::MAX_PINHOLE_SCALE as u64;
+    let visibility_px = (scale * side).pow(2);
+    let alone = if instances > 1 {
+        u64::from(instances)
+    } else {
+        0
+    };
+    (visibility_px * (20 + 16 * alone)).div_ceil(px) + 16
+}
+
 /// Encoder threads and queue length for frames of `width x height` within `budget_bytes`:
 /// at most `threads` encoders, each holding a frame and its encoding; then up to
-/// two queued frames per encoder in what is left. At least one encoder
-/// always runs (a frame larger than the budget is encoded alone, the queue empty).
+/// two queued frames per encoder in what is left. A frame through per-pixel rays reaches its
+/// encoder before its ray casts, `pending_bytes_per_px` per pixel ([`pending_bytes_per_px`];
+/// 0 for scenes whose frames all come ready). At least one encoder always runs (a frame
+/// larger than the budget is encoded alone, the queue empty).
 pub fn frames_in_flight(
     width: u32,
     height: u32,
     threads: usize,
+    pending_bytes_per_px: u64,
     budget_bytes: u64,
 ) -> (usize, usize) {
     let px = u64::from(width) * u64::from(height);
-    let per_encoder = px * (FRAME_BYTES_PER_PX + ENCODE_BYTES_PER_PX);
-    let per_queued = px * FRAME_BYTES_PER_PX;
+    let per_encoder = px * (FRAME_BYTES_PER_PX + ENCODE_BYTES_PER_PX + pending_bytes_per_px);
+    let per_queued = px * FRAME_BYTES_PER_PX.max(pending_bytes_per_px);
     let encoders = (budget_bytes / per_encoder.max(1)).clamp(1, threads.max(1) as u64);
     let left = budget_bytes.saturating_sub(encoders * per_encoder);
     let queue = (left / per_queued.max(1)).min(encoders * QUEUE_FRAMES_PER_ENCODER as u64);
@@ -456,13 +478,29 @@ struct Job {
     view: SampledView,
     /// The image's camera: the view's ideal camera unless `[camera]` draws more.
     camera: CameraModel,
-    frame: crate::render::RenderedFrame,
     objects: Vec<PlacedObject>,
     distractors: Vec<PlacedDistractor>,
     randomisation: SampledRandomisation,
     environment: Option<Environment>,
     /// The light rig drawn for the sample, if the scene has one.
     lighting: Option<SampledLighting>,
+}
+
+/// A sample's rendered frame as the render thread hands it on: ready, or through a camera
+/// whose exact rays, ray casts and colour resampling the encoder thread finishes (so that the
+/// render thread draws the next frame meanwhile; the bytes are the same).
+enum JobFrame {
+    Ready(crate::render::RenderedFrame),
+    Pending(Box<crate::render::PendingCast>),
+}
+
+impl JobFrame {
+    fn finish(self) -> crate::render::RenderedFrame {
+        match self {
+            Self::Ready(frame) => frame,
+            Self::Pending(pending) => pending.finish(),
+        }
+    }
 }
 
 /// A sample the sink received, on its way to be committed in order.
@@ -784,12 +822,19 @@ fn run<S: SampleSink>(
     progress(done_before);
 
     let image = config.scene.image();
+    let pending_per_px = if config.scene.camera().is_ideal() {
+        0
+    } else {
+        let instances = config.scene.objects().max + config.scene.distractors().max;
+        pending_bytes_per_px(image.width, image.height, instances)
+    };
     let (encoder_threads, queue_frames) = frames_in_flight(
         image.width,
         image.height,
         config
             .encoder_threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+        pending_per_px,
         FRAME_MEMORY_BUDGET_BYTES,
     );
     let sampler = config
@@ -809,7 +854,7 @@ fn run<S: SampleSink>(
         }
     };
 
-    let (job_tx, job_rx) = mpsc::sync_channel::<Job>(queue_frames);
+    let (job_tx, job_rx) = mpsc::sync_channel::<(Job, JobFrame)>(queue_frames);
     let job_rx = Mutex::new(job_rx);
     let (done_tx, done_rx) = mpsc::channel::<Done<S::Receipt>>();
     let encode_time = Mutex::new(Duration::ZERO);
@@ -827,17 +872,27 @@ fn run<S: SampleSink>(
             let (job_rx, stop, encode_time, record_error) =
                 (&job_rx, &stop, &encode_time, &record_error);
             scope.spawn(move || {
+                // With several encoders each finishes its frames' ray casts on a thread of
+                // its own: frames then overlap, and the render thread's pool stays free for the
+                // next frame's rays. A lone encoder uses every core for them.
+                let own = (encoder_threads > 1)
+                    .then(|| rayon::ThreadPoolBuilder::new().num_threads(1).build().ok())
+                    .flatten();
                 loop {
                     let job = {
                         let rx = job_rx.lock().unwrap_or_else(|e| e.into_inner());
                         rx.recv()
                     };
-                    let Ok(job) = job else { break };
+                    let Ok((job, frame)) = job else { break };
                     if stop.load(Ordering::SeqCst) {
                         continue;
                     }
                     let t0 = Instant::now();
-                    match assemble_and_sink(config, &job, sink) {
+                    let frame = match &own {
+                        Some(pool) => pool.install(|| frame.finish()),
+                        None => frame.finish(),
+                    };
+                    match assemble_and_sink(config, &job, &frame, sink) {
                         Ok(done) => {
                             let _ = done_tx.send(done);
                         }
@@ -874,10 +929,10 @@ fn run<S: SampleSink>(
             }
             let pools = (&mut pool, &mut distractor_pool);
             match render_sample(config, &mut renderer, pools, image_id, &sampler, sink) {
-                Ok((job, render, readback)) => {
+                Ok((job, frame, render, readback)) => {
                     render_time += render;
                     readback_time += readback;
-                    if job_tx.send(job).is_err() {
+                    if job_tx.send((job, frame)).is_err() {
                         record_error(image_id, GenerateError::EncoderLost);
                         break;
                     }
@@ -1314,7 +1369,7 @@ fn render_sample(
     image_id: u64,
     sampler: &ModelSampler,
     sink: &impl SampleSink,
-) -> Result<(Job, Duration, Duration), GenerateError> {
+) -> Result<(Job, JobFrame, Duration, Duration), GenerateError> {
     pool.begin_sample();
     distractor_pool.begin_sample();
     let photo_count = config.backgrounds.as_ref().map_or(0, |b| b.len());
@@ -1384,37 +1439,45 @@ fn render_sample(
     let light_rig = rig.as_ref().map(|r| r.light_rig(config.scene.lighting()));
     // Cameras a pinhole rasteriser places exactly (the ideal one, or one with a moved
     // principal point) render as always; the others through their per-pixel rays.
+    // The others through their per-pixel rays, the CPU's part left to the encoder thread.
     let frame = if camera.pinhole().is_some() {
-        renderer.render_lit(&frame_spec, context.as_ref(), light_rig.as_ref())
+        renderer
+            .render_lit(&frame_spec, context.as_ref(), light_rig.as_ref())
+            .map(JobFrame::Ready)
     } else {
-        renderer.render_camera_lit(
-            &frame_spec,
-            context.as_ref(),
-            &camera,
-            light_rig.as_ref(),
-            RayCasts::NearObjects,
-        )
+        renderer
+            .render_camera_pending(
+                &frame_spec,
+                context.as_ref(),
+                &camera,
+                light_rig.as_ref(),
+                RayCasts::NearObjects,
+            )
+            .map(|pending| JobFrame::Pending(Box::new(pending)))
     };
     if let Some(model) = context_model {
         renderer.remove(model);
     }
     let frame = frame?;
-    let (render, readback) = (frame.timings.render, frame.timings.readback);
+    let timings = match &frame {
+        JobFrame::Ready(frame) => frame.timings,
+        JobFrame::Pending(pending) => pending.timings(),
+    };
     Ok((
         Job {
             image_id,
             seed,
             view,
             camera,
-            frame,
             objects,
             distractors: placed_distractors,
             randomisation,
             environment,
             lighting: rig.map(|r| r.sampled),
         },
-        render,
-        readback,
+        frame,
+        timings.render,
+        timings.readback,
     ))
 }
 
@@ -1422,9 +1485,10 @@ fn render_sample(
 fn assemble_and_sink<S: SampleSink>(
     config: &GenerateConfig,
     job: &Job,
+    frame: &crate::render::RenderedFrame,
     sink: &S,
 ) -> Result<Done<S::Receipt>, GenerateError> {
-    let (width, height) = (job.frame.width, job.frame.height);
+    let (width, height) = (frame.width, frame.height);
     let drawn = &job.randomisation;
     let mut record = RandomisationRecord {
         blur_sigma_px: drawn.blur_sigma_px,
@@ -1467,7 +1531,7 @@ fn assemble_and_sink<S: SampleSink>(
             image_id: job.image_id,
             seed: job.seed,
             camera: job.camera,
-            frame: &job.frame,
+            frame,
             background_rgb: background.as_raw(),
             objects: &job.objects,
             distractors: &job.distractors,
@@ -1481,8 +1545,8 @@ fn assemble_and_sink<S: SampleSink>(
         height,
         annotation,
         rgb: assembled.rgb,
-        points_in_object: &job.frame.points_in_object,
-        instance_ids: &job.frame.instance_ids,
+        points_in_object: &frame.points_in_object,
+        instance_ids: &frame.instance_ids,
         depth_m: assembled.depth_m,
     })?;
     Ok(Done {
@@ -1499,25 +1563,56 @@ mod tests {
     fn frames_in_flight_fit_the_budget_and_leave_small_images_alone() {
         // 512 x 512: every thread and the full queue.
         assert_eq!(
-            frames_in_flight(512, 512, 16, FRAME_MEMORY_BUDGET_BYTES),
+            frames_in_flight(512, 512, 16, 0, FRAME_MEMORY_BUDGET_BYTES),
             (16, 32)
         );
         for side in [2048u32, 4096, 8192] {
-            let (encoders, queue) = frames_in_flight(side, side, 16, FRAME_MEMORY_BUDGET_BYTES);
-            let px = u64::from(side) * u64::from(side);
-            let used = encoders as u64 * px * (FRAME_BYTES_PER_PX + ENCODE_BYTES_PER_PX)
-                + queue as u64 * px * FRAME_BYTES_PER_PX;
-            assert!(encoders >= 1);
-            assert!(
-                used <= FRAME_MEMORY_BUDGET_BYTES || (encoders, queue) == (1, 0),
-                "{side}: {encoders} encoders, {queue} queued take {used} bytes"
-            );
+            for pending in [0, pending_bytes_per_px(side, side, 1)] {
+                let (encoders, queue) =
+                    frames_in_flight(side, side, 16, pending, FRAME_MEMORY_BUDGET_BYTES);
+                let px = u64::from(side) * u64::from(side);
+                let used =
+                    encoders as u64 * px * (FRAME_BYTES_PER_PX + ENCODE_BYTES_PER_PX + pending)
+                        + queue as u64 * px * FRAME_BYTES_PER_PX.max(pending);
+                assert!(encoders >= 1);
+                assert!(
+                    used <= FRAME_MEMORY_BUDGET_BYTES || (encoders, queue) == (1, 0),
+                    "{side}: {encoders} encoders, {queue} queued take {used} bytes"
+                );
+            }
         }
         // The largest image: one frame encoded at a time, none queued.
         assert_eq!(
-            frames_in_flight(8192, 8192, 16, FRAME_MEMORY_BUDGET_BYTES),
+            frames_in_flight(8192, 8192, 16, 0, FRAME_MEMORY_BUDGET_BYTES),
             (1, 0)
         );
-        assert_eq!(frames_in_flight(64, 64, 0, FRAME_MEMORY_BUDGET_BYTES).0, 1);
+        assert_eq!(
+            frames_in_flight(64, 64, 0, 0, FRAME_MEMORY_BUDGET_BYTES).0,
+            1
+        );
+    }
+
+    #[test]
+    fn a_pending_frame_is_bounded_by_the_largest_visibility_buffer() {
+        // One object at 512 x 512: a buffer of at most 2048 x 2048 (20 bytes a pixel) and
+        // the rays.
+        assert_eq!(pending_bytes_per_px(512, 512, 1), 16 * 20 + 16);
+        // Several instances add their own buffers; a wide image's buffer is set by its
+        // larger side.
+        assert_eq!(pending_bytes_per_px(512, 512, 3), 16 * (20 + 3 * 16) + 16);
+        assert_eq!(pending_bytes_per_px(1024, 512, 1), 32 * 20 + 16);
+        // Queued pending frames take their share of the budget: fewer fit than ready ones.
+        let ready = frames_in_flight(2048, 2048, 2, 0, FRAME_MEMORY_BUDGET_BYTES);
+        let pending = frames_in_flight(
+            2048,
+            2048,
+            2,
+            pending_bytes_per_px(2048, 2048, 1),
+            FRAME_MEMORY_BUDGET_BYTES,
+        );
+        assert!(
+            pending.0 + pending.1 < ready.0 + ready.1,
+            "{pending:?} vs {ready:?}"
+        );
     }
 }

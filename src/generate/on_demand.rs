@@ -105,7 +105,7 @@ impl SampleGenerator {
             ..
         } = self;
         let pools = (pool, distractor_pool);
-        let (job, _, _) = render_sample(config, renderer, pools, image_id, sampler, sink)?;
-        Ok(assemble_and_sink(config, &job, sink)?.receipt)
+        let (job, frame, _, _) = render_sample(config, renderer, pools, image_id, sampler, sink)?;
+        Ok(assemble_and_sink(config, &job, &frame.finish(), sink)?.receipt)
     }
 }

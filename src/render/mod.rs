@@ -31,7 +31,7 @@ pub use rays::{
     APPROXIMATE_TOLERANCE_PX, CameraRays, MAX_PINHOLE_SCALE, PixelRays, RAY_GRID_STEP_PX, RayCasts,
 };
 pub use renderer::{
-    CONTEXT_NEAR_M, ContextInstance, FrameSpec, Lighting, ModelHandle, ObjectInstance,
+    CONTEXT_NEAR_M, ContextInstance, FrameSpec, Lighting, ModelHandle, ObjectInstance, PendingCast,
     RenderTimings, RenderedFrame, Renderer, SHADOW_MAP_PX, clip_from_camera, device_bytes,
 };
 pub use rig::{

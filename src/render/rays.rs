@@ -275,7 +275,7 @@ pub enum RayCasts {
 /// and the pixel alone, whichever pixels are asked for and whatever the thread count.
 pub struct CameraRays<'a> {
     camera: &'a CameraModel,
-    approximate: PixelRays,
+    approximate: std::borrow::Cow<'a, PixelRays>,
 }
 
 impl<'a> CameraRays<'a> {
@@ -290,7 +290,7 @@ impl<'a> CameraRays<'a> {
             });
             return Self {
                 camera,
-                approximate,
+                approximate: std::borrow::Cow::Owned(approximate),
             };
         }
         let grid = RayGrid::new(camera);
@@ -304,22 +304,22 @@ impl<'a> CameraRays<'a> {
         });
         Self {
             camera,
-            approximate,
+            approximate: std::borrow::Cow::Owned(approximate),
         }
     }
 
     /// The rays of `camera` from its approximate rays `approximate`, as [`Self::new`] made
     /// them for a camera with the same parameters.
-    pub(super) fn with_approximate(camera: &'a CameraModel, approximate: PixelRays) -> Self {
+    pub(super) fn with_approximate(camera: &'a CameraModel, approximate: &'a PixelRays) -> Self {
         Self {
             camera,
-            approximate,
+            approximate: std::borrow::Cow::Borrowed(approximate),
         }
     }
 
     /// Gives back the approximate rays, to be kept for the next frame through the same camera.
     pub(super) fn into_approximate(self) -> PixelRays {
-        self.approximate
+        self.approximate.into_owned()
     }
 
     /// Every pixel's approximate ray.

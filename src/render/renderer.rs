@@ -321,6 +321,118 @@ pub struct RenderTimings {
     pub readback: std::time::Duration,
 }
 
+/// One object of a [`Visibility`]: its triangles and pose, for the ray casts.
+struct VisibleObject {
+    corners: std::sync::Arc<[[[f32; 3]; 3]]>,
+    neighbours: std::sync::Arc<super::rays::TriangleNeighbours>,
+    camera_from_object: Pose,
+    instance_id: u32,
+}
+
+/// The device's part of a frame through per-pixel rays, read back ([`Renderer::visibility`]).
+struct Visibility {
+    /// The visibility buffer's camera.
+    pinhole: Intrinsics,
+    /// The visibility buffer: colour, and per pixel the instance id and the triangle index
+    /// (the bits of the location field's X channel).
+    visible: RenderedFrame,
+    objects: Vec<VisibleObject>,
+    /// With several objects, each one's own visibility buffer (triangle bits, instance ids).
+    alone: Vec<(Vec<[f32; 3]>, Vec<u32>)>,
+    timings: RenderTimings,
+}
+
+impl Visibility {
+    /// The frame seen through `rays`: exact ray casts where `casts` says, the colour
+    /// resampled at the rays, the pixel counts.
+    fn cast(self, rays: &dyn RaySource, casts: RayCasts) -> RenderedFrame {
+        let approximate = rays.approximate();
+        let pinhole = self.pinhole;
+        let objects: Vec<CastObject<'_>> = self
+            .objects
+            .iter()
+            .map(|o| {
+                CastObject::new(
+                    &o.corners,
+                    &o.neighbours,
+                    &o.camera_from_object,
+                    o.instance_id,
+                )
+            })
+            .collect();
+        let visible_ids = ReadBackIds {
+            width: self.visible.width,
+            points_in_object: &self.visible.points_in_object,
+            instance_ids: &self.visible.instance_ids,
+        };
+        let near = |ids: &ReadBackIds<'_>| match casts {
+            RayCasts::NearObjects => Some(NearObjects::new(ids)),
+            RayCasts::Everywhere => None,
+        };
+        let cast = cast_rays(
+            rays,
+            &pinhole,
+            &visible_ids,
+            &objects,
+            near(&visible_ids).as_ref(),
+        );
+        let color_srgb = resample_color(
+            approximate.width,
+            &cast.rays,
+            &pinhole,
+            &self.visible.color_srgb,
+        );
+        let px_count_all = if objects.len() == 1 {
+            vec![cast.instance_ids.iter().filter(|&&id| id != 0).count() as u64]
+        } else {
+            self.alone
+                .iter()
+                .zip(&objects)
+                .map(|((points, ids), object)| {
+                    let alone = ReadBackIds {
+                        width: pinhole.width,
+                        points_in_object: points,
+                        instance_ids: ids,
+                    };
+                    count_hits(rays, &cast, &pinhole, &alone, near(&alone).as_ref(), object)
+                })
+                .collect()
+        };
+        RenderedFrame {
+            width: approximate.width,
+            height: approximate.height,
+            color_srgb,
+            points_in_object: cast.points_in_object,
+            instance_ids: cast.instance_ids,
+            px_count_all,
+            timings: self.timings,
+        }
+    }
+}
+
+/// A frame through a [`CameraModel`] whose device work is done
+/// ([`Renderer::render_camera_pending`]): what is left needs no renderer.
+pub struct PendingCast {
+    camera: CameraModel,
+    approximate: std::sync::Arc<PixelRays>,
+    visibility: Visibility,
+    casts: RayCasts,
+}
+
+impl PendingCast {
+    /// The exact rays, the ray casts and the colour's resampling (rows in parallel): the
+    /// frame [`Renderer::render_camera_lit`] gives. Its timings are those of the device work.
+    pub fn finish(self) -> RenderedFrame {
+        let rays = CameraRays::with_approximate(&self.camera, &self.approximate);
+        self.visibility.cast(&rays, self.casts)
+    }
+
+    /// The time the device work took.
+    pub fn timings(&self) -> RenderTimings {
+        self.visibility.timings
+    }
+}
+
 struct GpuModel {
     /// Three vertices per triangle, triangles sorted by material.
     vertices: wgpu::Buffer,
@@ -441,7 +553,7 @@ pub struct Renderer {
     rig_frame: RigFrame,
     /// The last camera [`Renderer::render_camera_lit`] rendered through and its approximate
     /// rays, reused while the camera repeats.
-    last_camera_rays: Option<(CameraParams, PixelRays)>,
+    last_camera_rays: Option<(CameraParams, std::sync::Arc<PixelRays>)>,
 }
 
 fn uniform_layout(
@@ -2098,15 +2210,36 @@ impl Renderer {
         rig: Option<&LightRig<'_>>,
         casts: RayCasts,
     ) -> Result<RenderedFrame, RenderError> {
-        let rays = match self.last_camera_rays.take() {
-            Some((params, approximate)) if params == *camera.params() => {
-                CameraRays::with_approximate(camera, approximate)
-            }
-            _ => CameraRays::new(camera),
+        Ok(self
+            .render_camera_pending(spec, context, camera, rig, casts)?
+            .finish())
+    }
+
+    /// [`Renderer::render_camera_lit`] up to the end of its device work: the approximate rays
+    /// and the visibility buffers, read back. The exact rays, the ray casts and the colour's
+    /// resampling are left to [`PendingCast::finish`], which needs no renderer, so that
+    /// another thread can run them while this one renders the next frame. The frame it gives
+    /// is the one `render_camera_lit` gives, bit for bit.
+    pub fn render_camera_pending(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        context: Option<&ContextInstance>,
+        camera: &CameraModel,
+        rig: Option<&LightRig<'_>>,
+        casts: RayCasts,
+    ) -> Result<PendingCast, RenderError> {
+        let approximate = match self.last_camera_rays.take() {
+            Some((params, approximate)) if params == *camera.params() => approximate,
+            _ => std::sync::Arc::new(CameraRays::new(camera).into_approximate()),
         };
-        let frame = self.render_through(spec, context, &rays, rig, casts);
-        self.last_camera_rays = Some((*camera.params(), rays.into_approximate()));
-        frame
+        self.last_camera_rays = Some((*camera.params(), approximate.clone()));
+        let visibility = self.visibility(spec, context, &approximate, rig)?;
+        Ok(PendingCast {
+            camera: *camera,
+            approximate,
+            visibility,
+            casts,
+        })
     }
 
     fn render_through(
@@ -2117,7 +2250,20 @@ impl Renderer {
         rig: Option<&LightRig<'_>>,
         casts: RayCasts,
     ) -> Result<RenderedFrame, RenderError> {
-        let approximate = rays.approximate();
+        let visibility = self.visibility(spec, context, rays.approximate(), rig)?;
+        Ok(visibility.cast(rays, casts))
+    }
+
+    /// The device's part of a frame through per-pixel rays: the wider pinhole visibility
+    /// buffer holding every approximate ray, rendered and read back with triangle ids, and,
+    /// with several objects, each object's own buffer for its pixel count.
+    fn visibility(
+        &mut self,
+        spec: &FrameSpec<'_>,
+        context: Option<&ContextInstance>,
+        approximate: &PixelRays,
+        rig: Option<&LightRig<'_>>,
+    ) -> Result<Visibility, RenderError> {
         let max = self.gpu.device.limits().max_texture_dimension_2d;
         let pinhole = approximate.pinhole(max);
         let wide = FrameSpec {
@@ -2127,15 +2273,12 @@ impl Renderer {
         let started = std::time::Instant::now();
         let visible = self.render_pinhole(&wide, context, true, rig)?;
         let mut timings = visible.timings;
-        type Triangles = (
-            std::sync::Arc<[[[f32; 3]; 3]]>,
-            std::sync::Arc<super::rays::TriangleNeighbours>,
-        );
-        let triangles: Vec<Triangles> = spec
+        let objects: Vec<VisibleObject> = spec
             .objects
             .iter()
             .map(|o| {
-                self.models
+                let (corners, neighbours) = self
+                    .models
                     .get(o.model.0)
                     .and_then(Option::as_ref)
                     .map_or_else(
@@ -2146,67 +2289,30 @@ impl Renderer {
                             });
                             (m.corners.clone(), neighbours.clone())
                         },
-                    )
+                    );
+                VisibleObject {
+                    corners,
+                    neighbours,
+                    camera_from_object: o.camera_from_object,
+                    instance_id: o.instance_id,
+                }
             })
             .collect();
-        let objects: Vec<CastObject<'_>> = spec
-            .objects
-            .iter()
-            .zip(&triangles)
-            .map(|(o, (corners, neighbours))| {
-                CastObject::new(corners, neighbours, &o.camera_from_object, o.instance_id)
-            })
-            .collect();
-        let visible_ids = ReadBackIds {
-            width: visible.width,
-            points_in_object: &visible.points_in_object,
-            instance_ids: &visible.instance_ids,
-        };
-        let near = |ids: &ReadBackIds<'_>| match casts {
-            RayCasts::NearObjects => Some(NearObjects::new(ids)),
-            RayCasts::Everywhere => None,
-        };
-        let cast = cast_rays(
-            rays,
-            &pinhole,
-            &visible_ids,
-            &objects,
-            near(&visible_ids).as_ref(),
-        );
-        let color_srgb =
-            resample_color(approximate.width, &cast.rays, &pinhole, &visible.color_srgb);
-        let px_count_all = if spec.objects.len() == 1 {
-            vec![cast.instance_ids.iter().filter(|&&id| id != 0).count() as u64]
-        } else {
-            let mut counts = Vec::with_capacity(spec.objects.len());
+        let mut alone = Vec::new();
+        if spec.objects.len() > 1 {
             for (k, object) in spec.objects.iter().enumerate() {
                 self.draw(&[(k, object.model)], false, None)?;
                 let ((_, points, ids), readback) = self.read_back(false)?;
                 timings.readback += readback;
-                let alone = ReadBackIds {
-                    width: pinhole.width,
-                    points_in_object: &points,
-                    instance_ids: &ids,
-                };
-                counts.push(count_hits(
-                    rays,
-                    &cast,
-                    &pinhole,
-                    &alone,
-                    near(&alone).as_ref(),
-                    &objects[k],
-                ));
+                alone.push((points, ids));
             }
-            counts
-        };
+        }
         timings.render = started.elapsed() - timings.readback;
-        Ok(RenderedFrame {
-            width: approximate.width,
-            height: approximate.height,
-            color_srgb,
-            points_in_object: cast.points_in_object,
-            instance_ids: cast.instance_ids,
-            px_count_all,
+        Ok(Visibility {
+            pinhole,
+            visible,
+            objects,
+            alone,
             timings,
         })
     }
