@@ -816,14 +816,17 @@ impl ReadBackIds<'_> {
     }
 }
 
-/// The location field and instance ids of the output image, and the ray each pixel's colour
-/// is resampled at (exact where it was cast, approximate elsewhere).
+/// The location field, instance ids and colour of the output image, and, when asked for, the
+/// exact rays that were cast.
 pub(super) struct Cast {
     pub(super) points_in_object: Vec<[f32; 3]>,
     pub(super) instance_ids: Vec<u32>,
-    pub(super) rays: Vec<[f64; 2]>,
-    /// Whether each pixel got its exact ray.
-    exact: Vec<bool>,
+    /// sRGB8 RGBA: the visibility buffer's colour resampled at each pixel's ray (the exact one
+    /// where it was cast, the approximate one elsewhere).
+    pub(super) color_srgb: Vec<u8>,
+    /// Per pixel, its exact ray where it was cast (`None` elsewhere); kept for
+    /// [`count_hits`] when [`cast_rays`] is asked to.
+    exact: Option<Vec<Option<[f64; 2]>>>,
 }
 
 /// Which triangles the current ray's sliver search has tested: triangle `t` of the call's
@@ -956,53 +959,68 @@ fn may_see(near: Option<&NearObjects>, pinhole: &Intrinsics, ray: [f64; 2]) -> b
 }
 
 /// Casts the exact ray of every output pixel that may see an object (every pixel without
-/// `near`) against the candidates the visibility buffer `ids` names.
+/// `near`) against the candidates the visibility buffer `ids` names, and resamples the
+/// buffer's colour `color_srgb` at each pixel's ray. Keeps the exact rays when `keep_rays`.
 pub(super) fn cast_rays(
     rays: &dyn RaySource,
     pinhole: &Intrinsics,
     ids: &ReadBackIds<'_>,
+    color_srgb: &[u8],
     objects: &[CastObject<'_>],
     near: Option<&NearObjects>,
+    keep_rays: bool,
 ) -> Cast {
     let approximate = rays.approximate();
     let n = approximate.rays.len();
     let mut points_in_object = vec![[0f32; 3]; n];
     let mut instance_ids = vec![0u32; n];
-    let mut used = approximate.rays.clone();
-    let mut exact = vec![false; n];
+    let mut color = vec![0u8; n * 4];
     let w = (approximate.width as usize).max(1);
-    points_in_object
+    // Per row, the exact rays cast (column and ray) when they are kept.
+    let cast_rows: Vec<Vec<(usize, [f64; 2])>> = points_in_object
         .par_chunks_mut(w)
         .zip(instance_ids.par_chunks_mut(w))
-        .zip(used.par_chunks_mut(w).zip(exact.par_chunks_mut(w)))
+        .zip(color.par_chunks_mut(w * 4))
         .enumerate()
-        .for_each_init(
-            Vec::new,
-            |candidates, (row, ((points, out_ids), (used, exact)))| {
-                for (col, (((point, id), ray), exact)) in points
-                    .iter_mut()
-                    .zip(out_ids)
-                    .zip(used)
-                    .zip(exact)
-                    .enumerate()
-                {
-                    if !may_see(near, pinhole, *ray) {
-                        continue;
-                    }
-                    *ray = rays.exact(row * w + col);
-                    *exact = true;
-                    if let Some((hit_id, p)) = nearest_hit(*ray, pinhole, ids, objects, candidates)
-                    {
-                        *id = hit_id;
-                        *point = [p.x as f32, p.y as f32, p.z as f32];
-                    }
+        .map_init(Vec::new, |candidates, (row, ((points, out_ids), color))| {
+            let mut kept = Vec::new();
+            let approximate_row = &approximate.rays[row * w..(row * w + w).min(n)];
+            for (col, ((point, id), (pixel, &approximate_ray))) in points
+                .iter_mut()
+                .zip(out_ids)
+                .zip(color.chunks_exact_mut(4).zip(approximate_row))
+                .enumerate()
+            {
+                if !may_see(near, pinhole, approximate_ray) {
+                    resample_at(pixel, approximate_ray, pinhole, color_srgb);
+                    continue;
                 }
-            },
-        );
+                let ray = rays.exact(row * w + col);
+                if keep_rays {
+                    kept.push((col, ray));
+                }
+                resample_at(pixel, ray, pinhole, color_srgb);
+                if let Some((hit_id, p)) = nearest_hit(ray, pinhole, ids, objects, candidates) {
+                    *id = hit_id;
+                    *point = [p.x as f32, p.y as f32, p.z as f32];
+                }
+            }
+            kept
+        })
+        .collect();
+    let exact = keep_rays.then(|| {
+        let mut exact = vec![None; n];
+        for (row, kept) in cast_rows.iter().enumerate() {
+            for &(col, ray) in kept {
+                exact[row * w + col] = Some(ray);
+            }
+        }
+        exact
+    });
     Cast {
         points_in_object,
         instance_ids,
-        rays: used,
+        color_srgb: color,
         exact,
     }
 }
@@ -1031,10 +1049,9 @@ pub(super) fn count_hits(
                     continue;
                 }
                 let k = row * w + col;
-                let ray = if cast.exact[k] {
-                    cast.rays[k]
-                } else {
-                    rays.exact(k)
+                let ray = match cast.exact.as_ref().and_then(|exact| exact[k]) {
+                    Some(ray) => ray,
+                    None => rays.exact(k),
                 };
                 let hit = nearest_hit(
                     ray,
@@ -1050,70 +1067,50 @@ pub(super) fn count_hits(
         .sum()
 }
 
-/// The pinhole colour image `color_srgb` (sRGB8 RGBA, `pinhole`'s size) resampled bilinearly
-/// at `rays`, an image `width` wide.
-pub(super) fn resample_color(
-    width: u32,
-    rays: &[[f64; 2]],
-    pinhole: &Intrinsics,
-    color_srgb: &[u8],
-) -> Vec<u8> {
+/// Writes into `pixel` the pinhole colour image `color_srgb` (sRGB8 RGBA, `pinhole`'s size)
+/// interpolated bilinearly at `ray`.
+fn resample_at(pixel: &mut [u8], [x, y]: [f64; 2], pinhole: &Intrinsics, color_srgb: &[u8]) {
     let (pw, ph) = (i64::from(pinhole.width), i64::from(pinhole.height));
     let texel = |i: i64, j: i64| -> [f32; 4] {
         let k = (j.clamp(0, ph - 1) * pw + i.clamp(0, pw - 1)) as usize * 4;
         let c = &color_srgb[k..k + 4];
         [c[0], c[1], c[2], c[3]].map(f32::from)
     };
-    let w = (width as usize).max(1);
-    let mut color = vec![0u8; rays.len() * 4];
-    color
-        .par_chunks_mut(w * 4)
-        .zip(rays.par_chunks(w))
-        .for_each(|(out, row)| {
-            for (pixel, &[x, y]) in out.chunks_exact_mut(4).zip(row) {
-                let u = pinhole.f_px * x + pinhole.cx - 0.5;
-                let v = pinhole.f_px * y + pinhole.cy - 0.5;
-                let (i, j) = (floor_index(u), floor_index(v));
-                let (fu, fv) = ((u - i as f64) as f32, (v - j as f64) as f32);
-                // Inside the image the four texels are read without clamping (the same texels).
-                let [t00, t10, t01, t11] = if i >= 0 && j >= 0 && i + 1 < pw && j + 1 < ph {
-                    let k = (j * pw + i) as usize * 4;
-                    let row_bytes = pw as usize * 4;
-                    let bytes =
-                        |k: usize| -> [u8; 4] { color_srgb[k..k + 4].try_into().expect("4 bytes") };
-                    let texels = [
-                        bytes(k),
-                        bytes(k + 4),
-                        bytes(k + row_bytes),
-                        bytes(k + row_bytes + 4),
-                    ];
-                    // Four equal texels (the background, flat colour) interpolate to
-                    // themselves exactly at any finite weights: the same bytes, without the
-                    // arithmetic.
-                    if texels[1..].iter().all(|t| *t == texels[0])
-                        && fu.is_finite()
-                        && fv.is_finite()
-                    {
-                        pixel.copy_from_slice(&texels[0]);
-                        continue;
-                    }
-                    texels.map(|t| t.map(f32::from))
-                } else {
-                    [
-                        texel(i, j),
-                        texel(i + 1, j),
-                        texel(i, j + 1),
-                        texel(i + 1, j + 1),
-                    ]
-                };
-                for c in 0..4 {
-                    let top = t00[c] + (t10[c] - t00[c]) * fu;
-                    let bottom = t01[c] + (t11[c] - t01[c]) * fu;
-                    pixel[c] = round_to_u8(top + (bottom - top) * fv);
-                }
-            }
-        });
-    color
+    let u = pinhole.f_px * x + pinhole.cx - 0.5;
+    let v = pinhole.f_px * y + pinhole.cy - 0.5;
+    let (i, j) = (floor_index(u), floor_index(v));
+    let (fu, fv) = ((u - i as f64) as f32, (v - j as f64) as f32);
+    // Inside the image the four texels are read without clamping (the same texels).
+    let [t00, t10, t01, t11] = if i >= 0 && j >= 0 && i + 1 < pw && j + 1 < ph {
+        let k = (j * pw + i) as usize * 4;
+        let row_bytes = pw as usize * 4;
+        let bytes = |k: usize| -> [u8; 4] { color_srgb[k..k + 4].try_into().expect("4 bytes") };
+        let texels = [
+            bytes(k),
+            bytes(k + 4),
+            bytes(k + row_bytes),
+            bytes(k + row_bytes + 4),
+        ];
+        // Four equal texels (the background, flat colour) interpolate to themselves exactly
+        // at any finite weights: the same bytes, without the arithmetic.
+        if texels[1..].iter().all(|t| *t == texels[0]) && fu.is_finite() && fv.is_finite() {
+            pixel.copy_from_slice(&texels[0]);
+            return;
+        }
+        texels.map(|t| t.map(f32::from))
+    } else {
+        [
+            texel(i, j),
+            texel(i + 1, j),
+            texel(i, j + 1),
+            texel(i + 1, j + 1),
+        ]
+    };
+    for c in 0..4 {
+        let top = t00[c] + (t10[c] - t00[c]) * fu;
+        let bottom = t01[c] + (t11[c] - t01[c]) * fu;
+        pixel[c] = round_to_u8(top + (bottom - top) * fv);
+    }
 }
 
 #[cfg(test)]

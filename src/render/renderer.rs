@@ -10,7 +10,7 @@ use super::ibl::{BRDF_LUT_PX, SPECULAR_LEVELS, SPECULAR_WIDTH_PX};
 use super::options::Shading;
 use super::rays::{
     CameraRays, CastObject, NearObjects, PixelRays, RayCasts, RaySource, ReadBackIds, cast_rays,
-    count_hits, resample_color,
+    count_hits,
 };
 use super::rig::{LightRig, LightShadow, MAX_PUNCTUAL_LIGHTS, RigUniform};
 use super::{RenderError, RenderOptions, mipmaps, shaders};
@@ -373,14 +373,10 @@ impl Visibility {
             rays,
             &pinhole,
             &visible_ids,
+            &self.visible.color_srgb,
             &objects,
             near(&visible_ids).as_ref(),
-        );
-        let color_srgb = resample_color(
-            approximate.width,
-            &cast.rays,
-            &pinhole,
-            &self.visible.color_srgb,
+            objects.len() > 1,
         );
         let px_count_all = if objects.len() == 1 {
             vec![cast.instance_ids.iter().filter(|&&id| id != 0).count() as u64]
@@ -401,7 +397,7 @@ impl Visibility {
         RenderedFrame {
             width: approximate.width,
             height: approximate.height,
-            color_srgb,
+            color_srgb: cast.color_srgb,
             points_in_object: cast.points_in_object,
             instance_ids: cast.instance_ids,
             px_count_all,
