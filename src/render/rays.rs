@@ -294,14 +294,16 @@ impl<'a> CameraRays<'a> {
             };
         }
         let grid = RayGrid::new(camera);
-        let approximate = PixelRays::from_fn(width, height, |u, v| {
-            let (col, row) = ((u - 0.5) as u32, (v - 0.5) as u32);
-            let guess = grid.guess(col, row);
-            match guess {
-                Some(ray) if grid.certified(col, row) => ray,
-                _ => approximate_ray(camera, u, v, guess),
-            }
-        });
+        let w = width as usize;
+        let mut rays = vec![[0.0; 2]; w * height as usize];
+        rays.par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(row, out)| grid.fill_row(camera, row as u32, out));
+        let approximate = PixelRays {
+            width,
+            height,
+            rays,
+        };
         Self {
             camera,
             approximate: std::borrow::Cow::Owned(approximate),
@@ -596,13 +598,48 @@ impl RayGrid {
             .unwrap_or_else(|| Self::cell(&self.rows, row))
     }
 
-    /// Whether the cell of pixel `(col, row)` takes its interpolated rays as they are.
-    fn certified(&self, col: u32, row: u32) -> bool {
+    /// The approximate rays of row `row`'s pixels: [`Self::guess`] as it is in certified
+    /// cells, improved by [`approximate_ray`] in the others. The same rays as asking pixel by
+    /// pixel, the cell's corners and differences read once per cell.
+    fn fill_row(&self, camera: &CameraModel, row: u32, out: &mut [[f64; 2]]) {
+        let v = f64::from(row) + 0.5;
         if self.cols.len() < 2 || self.rows.len() < 2 {
-            return false;
+            for (col, ray) in out.iter_mut().enumerate() {
+                let guess = self.guess(col as u32, row);
+                *ray = approximate_ray(camera, f64::from(col as u32) + 0.5, v, guess);
+            }
+            return;
         }
-        let ((i, _), (j, _)) = (self.cell_of_col(col), self.cell_of_row(row));
-        self.certified[j * (self.cols.len() - 1) + i]
+        let (j, t) = self.cell_of_row(row);
+        let n = self.cols.len();
+        let cells = n - 1;
+        let at = |i: usize, j: usize| self.rays[j.min(self.rows.len() - 1) * n + i.min(n - 1)];
+        let mut cell = usize::MAX;
+        let (mut a, mut c) = ([0.0; 2], [0.0; 2]);
+        let (mut b_a, mut d_c) = ([0.0; 2], [0.0; 2]);
+        let mut certified = false;
+        for (col, ray) in out.iter_mut().enumerate() {
+            let (i, s) = self.cell_of_col(col as u32);
+            if i != cell {
+                cell = i;
+                let (b, d);
+                [a, b, c, d] = [at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)];
+                b_a = [b[0] - a[0], b[1] - a[1]];
+                d_c = [d[0] - c[0], d[1] - c[1]];
+                certified = self.certified[j * cells + i];
+            }
+            let mix = |c0: usize| {
+                let top = a[c0] + b_a[c0] * s;
+                let bottom = c[c0] + d_c[c0] * s;
+                top + (bottom - top) * t
+            };
+            let guess = [mix(0), mix(1)];
+            let guess = guess.iter().all(|x| x.is_finite()).then_some(guess);
+            *ray = match guess {
+                Some(guess) if certified => guess,
+                _ => approximate_ray(camera, f64::from(col as u32) + 0.5, v, guess),
+            };
+        }
     }
 
     /// The bilinear interpolation of the grid at pixel `(col, row)`; `None` next to a node
@@ -1254,6 +1291,43 @@ mod tests {
                 "{name}: approximate rays {max_px} px off"
             );
             assert!(max_exact < 1e-11, "{name}: exact rays {max_exact} off");
+        }
+    }
+
+    #[test]
+    fn a_grid_row_filled_at_once_holds_each_pixels_own_rays() {
+        // Row by row (a cell's corners read once) the rays are those asked for pixel by pixel:
+        // the interpolation where the cell is certified, Newton steps from it elsewhere.
+        for (name, camera) in strong_cameras() {
+            let grid = RayGrid::new(&camera);
+            let cells = grid.cols.len() - 1;
+            let (mut certified, mut stepped) = (0, 0);
+            for row in 0..camera.height() {
+                let mut out = vec![[0.0; 2]; camera.width() as usize];
+                grid.fill_row(&camera, row, &mut out);
+                for (col, ray) in out.iter().enumerate() {
+                    let col = col as u32;
+                    let guess = grid.guess(col, row);
+                    let ((i, _), (j, _)) = (grid.cell_of_col(col), grid.cell_of_row(row));
+                    let own = match guess {
+                        Some(guess) if grid.certified[j * cells + i] => {
+                            certified += 1;
+                            guess
+                        }
+                        _ => {
+                            stepped += 1;
+                            let (u, v) = (f64::from(col) + 0.5, f64::from(row) + 0.5);
+                            approximate_ray(&camera, u, v, guess)
+                        }
+                    };
+                    assert_eq!(
+                        ray.map(f64::to_bits),
+                        own.map(f64::to_bits),
+                        "{name}: pixel ({col}, {row})"
+                    );
+                }
+            }
+            eprintln!("{name}: {certified} pixels interpolated, {stepped} stepped");
         }
     }
 
