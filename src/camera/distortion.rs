@@ -90,6 +90,45 @@ fn atan_rational(z: f64, derivative: bool) -> (f64, f64) {
     (ratio, (dp - ratio * dq) * inv_q)
 }
 
+/// Cephes' `tan(z) = z + z^3 P(z^2) / Q(z^2)` on `|z| <= pi / 4`: numerator, highest power
+/// first.
+const TAN_P: [f64; 3] = [
+    -1.309_369_391_813_837_776_46e4,
+    1.153_516_648_385_874_161_40e6,
+    -1.795_652_519_764_848_779_88e7,
+];
+
+/// The monic denominator of [`TAN_P`]'s ratio, below its leading `z^8`.
+const TAN_Q: [f64; 4] = [
+    1.368_129_634_706_929_546_78e4,
+    -1.320_892_344_402_109_674_47e6,
+    2.500_838_018_233_579_158_39e7,
+    -5.386_957_559_294_546_298_81e7,
+];
+
+/// `tan(z)` for `|z| <= pi / 4` ([`TAN_P`], [`TAN_Q`]).
+#[inline(always)]
+fn tan_reduced(z: f64) -> f64 {
+    let [p0, p1, p2] = TAN_P;
+    let [q0, q1, q2, q3] = TAN_Q;
+    let zz = z * z;
+    let p = (p0 * zz + p1) * zz + p2;
+    let q = (((zz + q0) * zz + q1) * zz + q2) * zz + q3;
+    z + z * zz * p / q
+}
+
+/// `tan(theta)` of an angle in `[0, pi / 2)`, within a few units in the last place of
+/// `theta.tan()` and without its general range reduction: above `pi / 4` it is
+/// `1 / tan(pi / 2 - theta)`, the difference exact (Sterbenz) and `pi / 2`'s low bits added.
+#[inline(always)]
+fn tan_of_angle(theta: f64) -> f64 {
+    if theta <= std::f64::consts::FRAC_PI_4 {
+        tan_reduced(theta)
+    } else {
+        1.0 / tan_reduced((std::f64::consts::FRAC_PI_2 - theta) + PI_2_LOW_BITS)
+    }
+}
+
 /// `A(s) = atan(r) / r` of `s = r^2 >= 0` and `dA / ds`: near the axis (`r <= 0.66`)
 /// `A = 1 + s P(s) / Q(s)` with no square root and one division; farther out Cephes' range
 /// reduction of `atan(r)` and `dA / ds = (1 / (1 + s) - A) / (2 s)`. Within a few units in the
@@ -374,14 +413,16 @@ impl Distortion {
     /// `h = A (1 + k1 theta^2 + ... + k4 theta^8)` and its Jacobian is
     /// `h I + 2 h'(s) (x, y)^T (x, y)`. It agrees with [`Self::fisheye_with_jacobian`] to a few
     /// units in the last place; projections (annotations, the renderer's rays) keep that one, so
-    /// their bits do not depend on this. The identity for another model.
+    /// their bits do not depend on this. With `with_k1` also [`Self::d_distorted_d_k1`] (the
+    /// same bits, from the same `A`), else zero. The identity for another model.
     #[inline(always)]
     pub(crate) fn fisheye_with_jacobian_of_square_radius(
         &self,
         point: Vector2<f64>,
-    ) -> (Vector2<f64>, Matrix2<f64>) {
+        with_k1: bool,
+    ) -> (Vector2<f64>, Matrix2<f64>, Vector2<f64>) {
         let Self::Fisheye { k1, k2, k3, k4 } = *self else {
-            return (point, Matrix2::identity());
+            return (point, Matrix2::identity(), Vector2::zeros());
         };
         let (x, y) = (point.x, point.y);
         let s = x * x + y * y;
@@ -393,12 +434,17 @@ impl Distortion {
         // d h / d s, with d theta^2 / d s = A^2 + 2 A A' s.
         let g = 2.0 * (da * poly + a * d_poly * (a * (a + 2.0 * da * s)));
         let jacobian = Matrix2::new(h + g * x * x, g * x * y, g * x * y, h + g * y * y);
-        (point * h, jacobian)
+        let d_k1 = if with_k1 {
+            point * (a * a * a * s)
+        } else {
+            Vector2::zeros()
+        };
+        (point * h, jacobian, d_k1)
     }
 
     /// The fisheye model's undistorted point of `distorted` after `steps` Newton steps on
     /// `theta_d(theta) = |distorted|` from `theta = |distorted|` (the identity for another
-    /// model): a polynomial per step and one `tan`, for a start rather than a solution (three
+    /// model): a polynomial per step and one tangent ([`tan_of_angle`]), for a start rather than a solution (three
     /// steps reach about `1e-12` for the coefficients of real lenses). `None` where the result
     /// is not finite or `theta` leaves `[0, 90)` degrees.
     #[inline(always)]
@@ -420,7 +466,7 @@ impl Distortion {
             theta -= (theta_d - rho) / d_theta_d;
         }
         let valid = (0.0..std::f64::consts::FRAC_PI_2).contains(&theta);
-        valid.then(|| distorted * (theta.tan() / rho))
+        valid.then(|| distorted * (tan_of_angle(theta) / rho))
     }
 
     /// The derivative of each distorted coordinate with respect to `k1` at an undistorted
@@ -1116,6 +1162,21 @@ mod tests {
     }
 
     #[test]
+    fn the_tangent_of_an_angle_agrees_with_the_library_one() {
+        let mut worst = 0.0f64;
+        for i in 0..=100_000 {
+            // From 0 to just below pi / 2, both ends of each half included.
+            let theta = std::f64::consts::FRAC_PI_2 * f64::from(i) / 100_001.0;
+            for theta in [theta, std::f64::consts::FRAC_PI_4, theta.next_up()] {
+                let (ours, reference) = (tan_of_angle(theta), theta.tan());
+                let error = (ours - reference).abs() / reference.abs().max(f64::MIN_POSITIVE);
+                worst = worst.max(if reference == 0.0 { ours.abs() } else { error });
+            }
+        }
+        assert!(worst <= 4.0 * f64::EPSILON, "relative error {worst:e}");
+    }
+
+    #[test]
     fn the_fisheye_square_radius_form_agrees_with_the_arctangent_form() {
         let models = [
             Distortion::fisheye(0.05, -0.01, 0.002, 0.0),
@@ -1128,7 +1189,15 @@ mod tests {
                 let radius = 10f64.powf(-6.0 + 7.0 * f64::from(i) / 400.0);
                 let p = Vector2::new(angle.cos(), angle.sin()) * radius;
                 let (d, j) = model.fisheye_with_jacobian(p);
-                let (d2, j2) = model.fisheye_with_jacobian_of_square_radius(p);
+                let (d2, j2, d_k1) = model.fisheye_with_jacobian_of_square_radius(p, true);
+                let (d3, j3, none) = model.fisheye_with_jacobian_of_square_radius(p, false);
+                // `d distorted / d k1` beside the point is the one on its own, bit for bit.
+                assert_eq!(
+                    d_k1.map(f64::to_bits),
+                    model.d_distorted_d_k1(p).map(f64::to_bits),
+                    "{p:?}"
+                );
+                assert_eq!((d3, j3, none), (d2, j2, Vector2::zeros()));
                 assert!((d - d2).norm() <= 8.0 * f64::EPSILON * d.norm(), "{p:?}");
                 assert!(
                     (j - j2).norm() <= 1e-12 * j.norm(),

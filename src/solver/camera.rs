@@ -608,7 +608,7 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
     fn linearize_through(
         &self,
         state: &State,
-        lens: impl Fn(Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>),
+        lens: impl Fn(Vector2<f64>, bool) -> (Vector2<f64>, Matrix2<f64>, Vector2<f64>),
     ) -> Option<Linearization<M>> {
         let n_parameters = 6 + M;
         // A coordinate's row of `[J, r]` is held in slots: the parameters of the product, the
@@ -632,7 +632,6 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
             cx,
             cy,
             skew,
-            distortion,
             ..
         } = *camera.params();
         let valid_radius = camera.valid_range().undistorted_radius;
@@ -698,13 +697,11 @@ impl<const M: usize> CameraProblem<'_, '_, M> {
                     d_k1: Vector2::zeros(),
                 });
             }
+            // The lens gives `d distorted / d k1` beside the point when `k1` is refined, from
+            // the terms they share (the fisheye model's `atan(r) / r`).
             for point in lensed.iter_mut() {
-                let normalised = point.normalised;
-                (point.distorted, point.d_distorted) = lens(normalised);
-                // Beside the lens, whose terms it shares (the fisheye model's `atan(r) / r`).
-                if self.shared.k1 {
-                    point.d_k1 = distortion.d_distorted_d_k1(normalised);
-                }
+                (point.distorted, point.d_distorted, point.d_k1) =
+                    lens(point.normalised, self.shared.k1);
             }
             let points = o.points_3d.iter().zip(o.points_2d).zip(lensed.iter());
             for (((x, obs), lensed), out) in points.zip(columns.chunks_exact_mut(2)) {
@@ -852,14 +849,41 @@ impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
     fn linearize(&self, state: &State) -> Option<Linearization<M>> {
         // The match on the model once, not per point: each arm's loop inlines its lens.
         let distortion = state.camera.distortion();
+        // Each lens gives `(distorted, d distorted / d normalised, d distorted / d k1)`, the
+        // last zero unless asked for.
         match distortion {
-            Distortion::Standard { .. } => {
-                self.linearize_through(state, |n| distortion.standard_with_jacobian(n))
+            Distortion::Standard { rational: None, .. } => {
+                self.linearize_through(state, |n, with_k1| {
+                    let (distorted, jacobian) = distortion.standard_with_jacobian(n);
+                    let d_k1 = if with_k1 {
+                        n * (n.x * n.x + n.y * n.y)
+                    } else {
+                        Vector2::zeros()
+                    };
+                    (distorted, jacobian, d_k1)
+                })
             }
-            Distortion::Fisheye { .. } => self.linearize_through(state, |n| {
-                distortion.fisheye_with_jacobian_of_square_radius(n)
+            Distortion::Standard { .. } => self.linearize_through(state, |n, with_k1| {
+                let (distorted, jacobian) = distortion.standard_with_jacobian(n);
+                let d_k1 = if with_k1 {
+                    distortion.d_distorted_d_k1(n)
+                } else {
+                    Vector2::zeros()
+                };
+                (distorted, jacobian, d_k1)
             }),
-            _ => self.linearize_through(state, |n| distortion.distort_with_jacobian(n)),
+            Distortion::Fisheye { .. } => self.linearize_through(state, |n, with_k1| {
+                distortion.fisheye_with_jacobian_of_square_radius(n, with_k1)
+            }),
+            _ => self.linearize_through(state, |n, with_k1| {
+                let (distorted, jacobian) = distortion.distort_with_jacobian(n);
+                let d_k1 = if with_k1 {
+                    distortion.d_distorted_d_k1(n)
+                } else {
+                    Vector2::zeros()
+                };
+                (distorted, jacobian, d_k1)
+            }),
         }
     }
 
