@@ -119,6 +119,24 @@ pub fn undistort_points(
         .collect()
 }
 
+/// `lens`'s distorted point and `d distorted / d normalised` at `normalised`, and `d
+/// distorted / d k1` there ([`Distortion::d_distorted_d_k1`]) when `with_k1`, else zero.
+#[inline(always)]
+fn with_d_k1(
+    distortion: &Distortion,
+    normalised: Vector2<f64>,
+    with_k1: bool,
+    lens: impl Fn(Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>),
+) -> (Vector2<f64>, Matrix2<f64>, Vector2<f64>) {
+    let (distorted, jacobian) = lens(normalised);
+    let d_k1 = if with_k1 {
+        distortion.d_distorted_d_k1(normalised)
+    } else {
+        Vector2::zeros()
+    };
+    (distorted, jacobian, d_k1)
+}
+
 /// Whether the full-model refinement starts from EPnP (or the given poses) directly, without
 /// the pinhole refinement on the undistorted points first: for least squares without RANSAC.
 fn starts_from_epnp(params: &Stage2Params) -> bool {
@@ -852,6 +870,8 @@ impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
         // Each lens gives `(distorted, d distorted / d normalised, d distorted / d k1)`, the
         // last zero unless asked for.
         match distortion {
+            // Without the rational terms, an arm of its own with `d distorted / d k1 = n r^2`
+            // written out: merged with the rational arm, the standard cases ran 6 % to 7 % slower.
             Distortion::Standard { rational: None, .. } => {
                 self.linearize_through(state, |n, with_k1| {
                     let (distorted, jacobian) = distortion.standard_with_jacobian(n);
@@ -864,25 +884,17 @@ impl<const M: usize> LmProblem for CameraProblem<'_, '_, M> {
                 })
             }
             Distortion::Standard { .. } => self.linearize_through(state, |n, with_k1| {
-                let (distorted, jacobian) = distortion.standard_with_jacobian(n);
-                let d_k1 = if with_k1 {
-                    distortion.d_distorted_d_k1(n)
-                } else {
-                    Vector2::zeros()
-                };
-                (distorted, jacobian, d_k1)
+                with_d_k1(distortion, n, with_k1, |n| {
+                    distortion.standard_with_jacobian(n)
+                })
             }),
             Distortion::Fisheye { .. } => self.linearize_through(state, |n, with_k1| {
                 distortion.fisheye_with_jacobian_of_square_radius(n, with_k1)
             }),
             _ => self.linearize_through(state, |n, with_k1| {
-                let (distorted, jacobian) = distortion.distort_with_jacobian(n);
-                let d_k1 = if with_k1 {
-                    distortion.d_distorted_d_k1(n)
-                } else {
-                    Vector2::zeros()
-                };
-                (distorted, jacobian, d_k1)
+                with_d_k1(distortion, n, with_k1, |n| {
+                    distortion.distort_with_jacobian(n)
+                })
             }),
         }
     }
