@@ -40,6 +40,10 @@ pub const MAX_PINHOLE_SCALE: f64 = 4.0;
 /// through an edge shared by two triangles hits at least one of them despite rounding.
 const INSIDE_BARYCENTRIC: f64 = -1e-9;
 
+/// Twice [`INSIDE_BARYCENTRIC`]: a numerator below this times the determinant's size gives a
+/// quotient below `INSIDE_BARYCENTRIC` however its products and division round.
+const EARLY_REJECT_BARYCENTRIC: f64 = 2.0 * INSIDE_BARYCENTRIC;
+
 /// Output pixels between the exact rays of a [`CameraRays`] grid.
 pub const RAY_GRID_STEP_PX: u32 = 4;
 
@@ -697,7 +701,8 @@ pub(super) struct NearObjects {
 }
 
 impl NearObjects {
-    /// The dilation of `ids`'s object pixels by a (2 r + 1)-square, rows in parallel.
+    /// The dilation of `ids`'s object pixels by a (2 r + 1)-square, rows in parallel: along
+    /// each row by the distance to the nearest object pixel on either side, then across rows.
     pub(super) fn new(ids: &ReadBackIds<'_>) -> Self {
         let width = (ids.width as usize).max(1);
         let height = ids.instance_ids.len() / width;
@@ -707,9 +712,16 @@ impl NearObjects {
             .par_chunks_mut(width)
             .zip(ids.instance_ids.par_chunks(width))
             .for_each(|(out, row)| {
-                for (i, near) in out.iter_mut().enumerate() {
-                    let (a, b) = (i.saturating_sub(r), (i + r + 1).min(width));
-                    *near = row[a..b].iter().any(|&id| id != 0);
+                // Columns since the last object pixel on the left, then on the right.
+                let mut since = usize::MAX / 2;
+                for (near, &id) in out.iter_mut().zip(row) {
+                    since = if id != 0 { 0 } else { since + 1 };
+                    *near = since <= r;
+                }
+                since = usize::MAX / 2;
+                for (near, &id) in out.iter_mut().zip(row).rev() {
+                    since = if id != 0 { 0 } else { since + 1 };
+                    *near |= since <= r;
                 }
             });
         let mut near = vec![false; width * height];
@@ -798,12 +810,30 @@ impl<'a> CastObject<'a> {
             return None;
         }
         let to_origin = origin - a;
-        let u = to_origin.dot(&p) / det;
+        // A barycentric coordinate whose numerator lies this far beyond the bound rejects the
+        // triangle without its division: the quotient is then below the bound whatever the
+        // rounding, so the answer is that of dividing first. A subnormal determinant (whose
+        // product with the bound rounds coarsely) always divides.
+        let (sign, det_abs) = (det.signum(), det.abs());
+        let early_bound = if det_abs >= f64::MIN_POSITIVE {
+            EARLY_REJECT_BARYCENTRIC * det_abs
+        } else {
+            f64::NEG_INFINITY
+        };
+        let u_numerator = to_origin.dot(&p);
+        if u_numerator * sign < early_bound {
+            return None;
+        }
+        let u = u_numerator / det;
         if u.is_nan() || u < INSIDE_BARYCENTRIC {
             return None;
         }
         let q = to_origin.cross(&e1);
-        let v = direction.dot(&q) / det;
+        let v_numerator = direction.dot(&q);
+        if v_numerator * sign < early_bound {
+            return None;
+        }
+        let v = v_numerator / det;
         if !(v >= INSIDE_BARYCENTRIC && 1.0 - u - v >= INSIDE_BARYCENTRIC) {
             return None;
         }
@@ -928,9 +958,19 @@ fn nearest_hit(
             *best = Some((s, object.instance_id, point));
         }
     };
+    // Neighbouring candidates mostly belong to one object: its direction is reused.
+    let mut last_direction: Option<(usize, Vector3<f64>)> = None;
     for &(id, triangle) in candidates.iter() {
-        if let Some(object) = objects.iter().find(|o| o.instance_id == id) {
-            consider(&mut best, object, &object.direction(ray), triangle);
+        if let Some(k) = objects.iter().position(|o| o.instance_id == id) {
+            let direction = match last_direction {
+                Some((last, direction)) if last == k => direction,
+                _ => {
+                    let direction = objects[k].direction(ray);
+                    last_direction = Some((k, direction));
+                    direction
+                }
+            };
+            consider(&mut best, &objects[k], &direction, triangle);
         }
     }
     // A sliver beside the seen triangles (a face almost edge-on, thinner than a visibility
@@ -1385,6 +1425,41 @@ mod tests {
     }
 
     #[test]
+    fn the_pixels_near_an_object_are_those_with_one_in_their_window() {
+        use rand::{RngExt as _, SeedableRng as _};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let r = SKIP_WINDOW_RADIUS_PX as i64;
+        for (width, height, density) in [(37, 23, 0.02), (64, 64, 0.2), (5, 9, 0.1), (1, 1, 0.5)] {
+            let instance_ids: Vec<u32> = (0..width * height)
+                .map(|_| u32::from(rng.random_bool(density)))
+                .collect();
+            let points_in_object = vec![[0f32; 3]; instance_ids.len()];
+            let ids = ReadBackIds {
+                width: width as u32,
+                points_in_object: &points_in_object,
+                instance_ids: &instance_ids,
+            };
+            let near = NearObjects::new(&ids);
+            for j in 0..height as i64 {
+                for i in 0..width as i64 {
+                    let expected = (j - r..=j + r).any(|jj| {
+                        (i - r..=i + r).any(|ii| {
+                            (0..width as i64).contains(&ii)
+                                && (0..height as i64).contains(&jj)
+                                && instance_ids[(jj * width as i64 + ii) as usize] != 0
+                        })
+                    });
+                    assert_eq!(
+                        near.may_see(i as f64 + 0.5, j as f64 + 0.5),
+                        expected,
+                        "pixel ({i}, {j}) of {width} x {height}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
     fn a_ray_hits_a_triangle_at_its_own_point_and_misses_outside() {
         let corners = [[[-1.0f32, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]]];
         let pose = Pose::new(
@@ -1402,5 +1477,91 @@ mod tests {
         assert!(point.z.abs() < 1e-12);
         assert!(object.hit(0, [0.5, 0.5]).is_none());
         assert!(object.hit(1, ray).is_none());
+    }
+
+    /// Moller-Trumbore dividing before each rejection: what `hit_along`'s early rejections
+    /// must agree with.
+    fn hit_dividing_first(
+        object: &CastObject<'_>,
+        triangle: u32,
+        direction: &Vector3<f64>,
+    ) -> Option<(f64, Vector3<f64>)> {
+        let [a, b, c] = object.corners[triangle as usize]
+            .map(|p| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])));
+        let origin = object.camera_centre_in_object;
+        let (e1, e2) = (b - a, c - a);
+        let p = direction.cross(&e2);
+        let det = e1.dot(&p);
+        if det == 0.0 {
+            return None;
+        }
+        let to_origin = origin - a;
+        let u = to_origin.dot(&p) / det;
+        if u.is_nan() || u < INSIDE_BARYCENTRIC {
+            return None;
+        }
+        let q = to_origin.cross(&e1);
+        let v = direction.dot(&q) / det;
+        if !(v >= INSIDE_BARYCENTRIC && 1.0 - u - v >= INSIDE_BARYCENTRIC) {
+            return None;
+        }
+        let s = e2.dot(&q) / det;
+        if s.is_nan() || s <= 0.0 {
+            return None;
+        }
+        let scale = e1.norm() * e2.norm() * direction.norm();
+        if det.abs() <= PARALLEL_DETERMINANT * scale {
+            return None;
+        }
+        Some((s, origin + direction * s))
+    }
+
+    #[test]
+    fn rejecting_before_the_division_gives_the_answers_of_dividing_first() {
+        use rand::{RngExt as _, SeedableRng as _};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (mut hits, mut rays) = (0, 0);
+        for trial in 0..2000 {
+            let mut corner =
+                || -> [f32; 3] { std::array::from_fn(|_| rng.random_range(-0.5f32..0.5)) };
+            let mut corners = [[corner(), corner(), corner()]];
+            if trial % 5 == 0 {
+                // Tiny triangles: determinants near the subnormal range.
+                corners[0] = corners[0].map(|p| p.map(|x| x * 1e-30));
+            }
+            let pose = Pose::new(
+                nalgebra::Rotation3::from_euler_angles(
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                ),
+                Vector3::new(0.0, 0.0, rng.random_range(0.5..5.0)),
+            );
+            let neighbours = TriangleNeighbours::of(&corners);
+            let object = CastObject::new(&corners, &neighbours, &pose, 1);
+            let image = corners[0].map(|p| {
+                let c = pose.transform(&Vector3::new(p[0].into(), p[1].into(), p[2].into()));
+                [c.x / c.z, c.y / c.z]
+            });
+            for _ in 0..50 {
+                // Rays at barycentric coordinates around the sides: on, just inside and out.
+                let mut w: [f64; 3] = std::array::from_fn(|_| rng.random_range(0.0..1.0));
+                w[rng.random_range(0..3usize)] = rng.random_range(-3e-9..1e-9);
+                let sum: f64 = w.iter().sum();
+                let ray =
+                    [0, 1].map(|axis| (0..3).map(|i| w[i] * image[i][axis]).sum::<f64>() / sum);
+                let direction = object.direction(ray);
+                let expected = hit_dividing_first(&object, 0, &direction);
+                assert_eq!(
+                    object.hit_along(0, &direction),
+                    expected,
+                    "trial {trial}, ray {ray:?}"
+                );
+                hits += usize::from(expected.is_some());
+                rays += 1;
+            }
+        }
+        // Both outcomes are exercised.
+        assert!(hits > rays / 10 && hits < rays * 9 / 10, "{hits} of {rays}");
     }
 }
