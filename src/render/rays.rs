@@ -44,18 +44,21 @@ const INSIDE_BARYCENTRIC: f64 = -1e-9;
 /// quotient below `INSIDE_BARYCENTRIC` however its products and division round.
 const EARLY_REJECT_BARYCENTRIC: f64 = 2.0 * INSIDE_BARYCENTRIC;
 
-/// Output pixels between the exact rays of a [`CameraRays`] grid.
-pub const RAY_GRID_STEP_PX: u32 = 4;
+/// Output pixels between the exact rays of a [`CameraRays`] grid. The grid's interpolation is
+/// of the third order in this step: at 8 px it lands within 2e-4 px on the phone preset's
+/// strongest lens and within 1.3e-3 px on the strongest lenses tested, every cell certified
+/// (`approximate_rays_lie_within_a_hundredth_of_a_pixel_of_the_exact_ones`); at 16 px some
+/// cells of a strong rational lens are not.
+pub const RAY_GRID_STEP_PX: u32 = 8;
 
 /// A [`CameraRays`] approximate ray lands within this many output pixels of its pixel centre:
 /// far below what resampling the colour or finding the pixels near an object can tell
 /// (`approximate_rays_lie_within_a_hundredth_of_a_pixel_of_the_exact_ones`).
 pub const APPROXIMATE_TOLERANCE_PX: f64 = 0.01;
 
-/// A grid cell's pixels take the bilinear interpolation of its corner rays as they are when
-/// the interpolation lands within this many pixels at the cell's centre and at the middles of
-/// its four sides, where a smooth lens's interpolation error peaks: half the tolerance, for
-/// what the five points do not see.
+/// A grid cell's pixels take the interpolation of its corners ([`RayGrid::row_polynomial`]) as
+/// it is when it lands within this many pixels at the cell's centre and at the middles of its
+/// four sides: half the tolerance, for what the five points do not see.
 const CERTIFIED_CELL_PX: f64 = 0.5 * APPROXIMATE_TOLERANCE_PX;
 
 /// Elsewhere a [`CameraRays`] approximate ray stands once the Newton step that produced it
@@ -272,10 +275,10 @@ pub enum RayCasts {
 /// ([`CameraModel::undistort_near`] from the approximate ray, to `1e-12` in normalised
 /// coordinates) on demand. For a lens without tangential terms the approximate rays come from
 /// a table of exact rays along the radius, interpolated linearly (every interval certified
-/// within half the tolerance). For any other lens they are the bilinear interpolation of exact
-/// rays every [`RAY_GRID_STEP_PX`] pixels, as they are in the grid cells where that
-/// interpolation is certified (within half the tolerance at five points of the cell) and
-/// improved by Newton steps in the others. So each pixel's rays are a function of the camera
+/// within half the tolerance). For any other lens they interpolate a grid of exact rays and
+/// their derivatives every [`RAY_GRID_STEP_PX`] pixels (`RayGrid::row_polynomial`), as they
+/// are in the grid cells where that interpolation is certified (within half the tolerance at
+/// five points of the cell) and improved by Newton steps in the others. So each pixel's rays are a function of the camera
 /// and the pixel alone, whichever pixels are asked for and whatever the thread count.
 pub struct CameraRays<'a> {
     camera: &'a CameraModel,
@@ -474,14 +477,17 @@ impl RadialTable {
     }
 }
 
-/// Exact rays at the pixel centres of every [`RAY_GRID_STEP_PX`]-th column and row and of the
-/// last ones.
+/// Exact rays, and their derivatives along the image's axes, at the pixel centres of every
+/// [`RAY_GRID_STEP_PX`]-th column and row and of the last ones.
 struct RayGrid {
     cols: Vec<u32>,
     rows: Vec<u32>,
     /// `rows.len()` x `cols.len()`, row-major.
     rays: Vec<[f64; 2]>,
-    /// Per cell, `(rows.len() - 1)` x `(cols.len() - 1)`, row-major: whether its bilinear
+    /// Per node, the derivatives of its ray along the image's columns and rows, per pixel:
+    /// `[d (x, y) / du, d (x, y) / dv]`.
+    slopes: Vec<[[f64; 2]; 2]>,
+    /// Per cell, `(rows.len() - 1)` x `(cols.len() - 1)`, row-major: whether its
     /// interpolation is within [`CERTIFIED_CELL_PX`] at its five test points.
     certified: Vec<bool>,
     /// [`RayGrid::cell`] of every column, then of every row.
@@ -519,6 +525,10 @@ impl RayGrid {
                     out[k] = exact_ray(camera, u, v, near);
                 }
             });
+        let slopes = rays
+            .par_iter()
+            .map(|&ray| ray_slopes(camera, ray))
+            .collect();
         let cells_of = |nodes: &[u32], n: u32| -> Vec<(usize, f64)> {
             (0..n).map(|at| Self::cell(nodes, at)).collect()
         };
@@ -530,6 +540,7 @@ impl RayGrid {
             cols,
             rows,
             rays,
+            slopes,
             certified: Vec::new(),
             col_cells,
             row_cells,
@@ -604,7 +615,7 @@ impl RayGrid {
 
     /// The approximate rays of row `row`'s pixels: [`Self::guess`] as it is in certified
     /// cells, improved by [`approximate_ray`] in the others. The same rays as asking pixel by
-    /// pixel, the cell's corners and differences read once per cell.
+    /// pixel, each cell's polynomial along the row made once.
     fn fill_row(&self, camera: &CameraModel, row: u32, out: &mut [[f64; 2]]) {
         let v = f64::from(row) + 0.5;
         if self.cols.len() < 2 || self.rows.len() < 2 {
@@ -615,29 +626,18 @@ impl RayGrid {
             return;
         }
         let (j, t) = self.cell_of_row(row);
-        let n = self.cols.len();
-        let cells = n - 1;
-        let at = |i: usize, j: usize| self.rays[j.min(self.rows.len() - 1) * n + i.min(n - 1)];
+        let cells = self.cols.len() - 1;
         let mut cell = usize::MAX;
-        let (mut a, mut c) = ([0.0; 2], [0.0; 2]);
-        let (mut b_a, mut d_c) = ([0.0; 2], [0.0; 2]);
+        let mut polynomial = [[0.0; 3]; 2];
         let mut certified = false;
         for (col, ray) in out.iter_mut().enumerate() {
             let (i, s) = self.cell_of_col(col as u32);
             if i != cell {
                 cell = i;
-                let (b, d);
-                [a, b, c, d] = [at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)];
-                b_a = [b[0] - a[0], b[1] - a[1]];
-                d_c = [d[0] - c[0], d[1] - c[1]];
+                polynomial = self.row_polynomial(i, j, t);
                 certified = self.certified[j * cells + i];
             }
-            let mix = |c0: usize| {
-                let top = a[c0] + b_a[c0] * s;
-                let bottom = c[c0] + d_c[c0] * s;
-                top + (bottom - top) * t
-            };
-            let guess = [mix(0), mix(1)];
+            let guess = evaluate(&polynomial, s);
             let guess = guess.iter().all(|x| x.is_finite()).then_some(guess);
             *ray = match guess {
                 Some(guess) if certified => guess,
@@ -646,21 +646,99 @@ impl RayGrid {
         }
     }
 
-    /// The bilinear interpolation of the grid at pixel `(col, row)`; `None` next to a node
-    /// without a ray.
+    /// The grid's interpolation at pixel `(col, row)`; `None` next to a node without a ray.
     fn guess(&self, col: u32, row: u32) -> Option<[f64; 2]> {
         let ((i, s), (j, t)) = (self.cell_of_col(col), self.cell_of_row(row));
-        let n = self.cols.len();
-        let at = |i: usize, j: usize| self.rays[j.min(self.rows.len() - 1) * n + i.min(n - 1)];
-        let [a, b, c, d] = [at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)];
-        let mix = |c0: usize| {
-            let top = a[c0] + (b[c0] - a[c0]) * s;
-            let bottom = c[c0] + (d[c0] - c[c0]) * s;
-            top + (bottom - top) * t
-        };
-        let ray = [mix(0), mix(1)];
+        let ray = evaluate(&self.row_polynomial(i, j, t), s);
         ray.iter().all(|c| c.is_finite()).then_some(ray)
     }
+
+    /// The interpolation across cell `(i, j)` at height `t` in it, as a quadratic in the
+    /// position `s` across the cell: `c[axis][0] + s (c[axis][1] + s c[axis][2])`.
+    ///
+    /// The interpolation is the mean of the corners' rays and of their first-order Taylor
+    /// expansions, blended bilinearly: `sum w_k (r_k + A_k (p - p_k) / 2)` with `A_k` corner
+    /// `k`'s slopes. Each blend alone is off by the curvature's term `t (1 - t) h^2 / 2` in
+    /// opposite directions, so the mean reproduces every quadratic and its error is of the
+    /// third order in the cell's size (bilinear interpolation's is of the second). Along a
+    /// side it depends on that side's corners alone: continuous from cell to cell.
+    fn row_polynomial(&self, i: usize, j: usize, t: f64) -> [[f64; 3]; 2] {
+        let n = self.cols.len();
+        let last_row = self.rows.len() - 1;
+        let node = |i: usize, j: usize| j.min(last_row) * n + i.min(n - 1);
+        let size = |nodes: &[u32], k: usize| {
+            let last = nodes.len() - 1;
+            f64::from(nodes[(k + 1).min(last)] - nodes[k.min(last)])
+        };
+        let (width, height) = (size(&self.cols, i), size(&self.rows, j));
+        // Per corner, the ray plus half its vertical slope times the vertical offset (the
+        // constant part), and half its horizontal slope times the width (the part linear in
+        // the horizontal offset `s - s_k`).
+        let corner = |i: usize, j: usize, dy: f64| -> [[f64; 2]; 2] {
+            let k = node(i, j);
+            let (ray, [d_du, d_dv]) = (self.rays[k], self.slopes[k]);
+            let half_dv = 0.5 * dy * height;
+            let half_du = 0.5 * width;
+            [
+                [ray[0] + half_dv * d_dv[0], ray[1] + half_dv * d_dv[1]],
+                [half_du * d_du[0], half_du * d_du[1]],
+            ]
+        };
+        let [base_a, lin_a] = corner(i, j, t);
+        let [base_b, lin_b] = corner(i + 1, j, t);
+        let [base_c, lin_c] = corner(i, j + 1, t - 1.0);
+        let [base_d, lin_d] = corner(i + 1, j + 1, t - 1.0);
+        // A pair of corners' blend in s: (1 - s)(base_a + s lin_a) + s(base_b + (s - 1) lin_b),
+        // then the top pair's and the bottom pair's mixed at t.
+        let mut polynomial = [[0.0; 3]; 2];
+        for (axis, out) in polynomial.iter_mut().enumerate() {
+            let top = [
+                base_a[axis],
+                lin_a[axis] - base_a[axis] + base_b[axis] - lin_b[axis],
+                lin_b[axis] - lin_a[axis],
+            ];
+            let bottom = [
+                base_c[axis],
+                lin_c[axis] - base_c[axis] + base_d[axis] - lin_d[axis],
+                lin_d[axis] - lin_c[axis],
+            ];
+            for k in 0..3 {
+                out[k] = top[k] + (bottom[k] - top[k]) * t;
+            }
+        }
+        polynomial
+    }
+}
+
+/// `polynomial` ([`RayGrid::row_polynomial`]) at `s`.
+#[inline(always)]
+fn evaluate(polynomial: &[[f64; 3]; 2], s: f64) -> [f64; 2] {
+    let [[x0, x1, x2], [y0, y1, y2]] = *polynomial;
+    [x0 + s * (x1 + s * x2), y0 + s * (y1 + s * y2)]
+}
+
+/// The derivatives of the ray `ray` of `camera` along the image's columns and rows, per
+/// pixel: the inverse of `d pixel / d ray`, through the lens's Jacobian and `K`; not finite
+/// where `ray` is not or the lens is singular there.
+fn ray_slopes(camera: &CameraModel, ray: [f64; 2]) -> [[f64; 2]; 2] {
+    let (_, jacobian) = camera
+        .distortion()
+        .distort_with_jacobian(Vector2::new(ray[0], ray[1]));
+    let (fx, fy, skew) = (camera.fx(), camera.fy(), camera.skew());
+    // d pixel / d ray = [[fx, skew], [0, fy]] J.
+    let m = [
+        [
+            fx * jacobian.m11 + skew * jacobian.m21,
+            fx * jacobian.m12 + skew * jacobian.m22,
+        ],
+        [fy * jacobian.m21, fy * jacobian.m22],
+    ];
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    // Column u of the inverse: d ray / du; column v: d ray / dv.
+    [
+        [m[1][1] / det, -m[1][0] / det],
+        [-m[0][1] / det, m[0][0] / det],
+    ]
 }
 
 /// Where the ray casts take each output pixel's ray from: an approximate ray for every pixel
@@ -1326,6 +1404,12 @@ mod tests {
             );
             // Every lens without tangential terms takes the radial table.
             assert_eq!(table.is_some(), camera.distortion().is_radial(), "{name}");
+            // The grid's interpolation alone holds every cell of these strong lenses.
+            assert_eq!(certified, grid.certified.len(), "{name}");
+            assert!(
+                max_guess_px < CERTIFIED_CELL_PX,
+                "{name}: the grid's interpolation {max_guess_px} px off"
+            );
             assert!(
                 max_px < APPROXIMATE_TOLERANCE_PX,
                 "{name}: approximate rays {max_px} px off"
