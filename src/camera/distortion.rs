@@ -772,6 +772,21 @@ impl Distortion {
         guess: Vector2<f64>,
         range: &ValidRange,
     ) -> Result<(Vector2<f64>, Matrix2<f64>), CameraError> {
+        self.undistort_near_accepting(distorted, guess, range, NEAR_ACCEPT * UNDISTORT_TOLERANCE)
+    }
+
+    /// [`Self::undistort_near_with_jacobian`], whose Newton steps stop at the first point whose
+    /// residual is within `accept` (at most [`UNDISTORT_TOLERANCE`]): with `accept` at the
+    /// tolerance itself, a start already close takes one step fewer than with a hundredth of
+    /// it, for an answer that meets the same tolerance.
+    pub(crate) fn undistort_near_accepting(
+        &self,
+        distorted: Vector2<f64>,
+        guess: Vector2<f64>,
+        range: &ValidRange,
+        accept: f64,
+    ) -> Result<(Vector2<f64>, Matrix2<f64>), CameraError> {
+        debug_assert!(accept <= UNDISTORT_TOLERANCE);
         if self.is_none() {
             return Ok((distorted, Matrix2::identity()));
         }
@@ -789,7 +804,7 @@ impl Distortion {
             let error = residual.norm();
             // Newton converges quadratically: once this close, the next step would only move
             // the last bits, so the point stands (a hundredth of the tolerance).
-            if error <= NEAR_ACCEPT * UNDISTORT_TOLERANCE {
+            if error <= accept {
                 if point.norm() < range.undistorted_radius {
                     return Ok((point, jacobian));
                 }

@@ -394,6 +394,30 @@ impl CameraModel {
             .undistort_near(self.pixel_to_distorted(u, v), guess, &self.range)
     }
 
+    /// [`Self::undistort_near`] stopping at the first Newton step within the tolerance itself
+    /// (`1e-12`, [`crate::camera::UNDISTORT_TOLERANCE`]) rather than a hundredth of it: from a
+    /// close start (the renderer's approximate rays) one step fewer, for an answer that meets
+    /// the same tolerance.
+    pub fn undistort_near_to_tolerance(
+        &self,
+        u: f64,
+        v: f64,
+        guess: Vector2<f64>,
+    ) -> Result<Vector2<f64>, CameraError> {
+        if self.is_ideal() {
+            return self.undistort(u, v);
+        }
+        self.params
+            .distortion
+            .undistort_near_accepting(
+                self.pixel_to_distorted(u, v),
+                guess,
+                &self.range,
+                super::UNDISTORT_TOLERANCE,
+            )
+            .map(|(point, _)| point)
+    }
+
     /// One Newton step from `guess` towards the undistorted normalised point seen at pixel
     /// `(u, v)` ([`Distortion::newton_step`]): the stepped point and the square of how far, in
     /// pixels, `guess` projects from `(u, v)` (its distorted residual through `K`). The ideal

@@ -272,7 +272,7 @@ pub enum RayCasts {
 
 /// The rays of a [`CameraModel`]'s pixels in two grades: an approximate ray for every pixel
 /// (within [`APPROXIMATE_TOLERANCE_PX`] of the pixel centre) and the exact one
-/// ([`CameraModel::undistort_near`] from the approximate ray, to `1e-12` in normalised
+/// ([`CameraModel::undistort_near_to_tolerance`] from the approximate ray, to `1e-12` in normalised
 /// coordinates) on demand. For a lens without tangential terms the approximate rays come from
 /// a table of exact rays along the radius, interpolated linearly (every interval certified
 /// within half the tolerance). For any other lens they interpolate a grid of exact rays and
@@ -347,7 +347,7 @@ impl<'a> CameraRays<'a> {
 /// The exact ray through `(u, v)`, from `near`, a ray close to it; NaN where there is none.
 fn exact_ray(camera: &CameraModel, u: f64, v: f64, near: [f64; 2]) -> [f64; 2] {
     let ray = if near.iter().all(|c| c.is_finite()) {
-        camera.undistort_near(u, v, Vector2::new(near[0], near[1]))
+        camera.undistort_near_to_tolerance(u, v, Vector2::new(near[0], near[1]))
     } else {
         camera.undistort(u, v)
     };
