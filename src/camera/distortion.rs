@@ -34,6 +34,10 @@ const NEAR_NEWTON_STEPS: usize = 8;
 /// The fraction of [`UNDISTORT_TOLERANCE`] at which [`Distortion::undistort_near`] stops.
 const NEAR_ACCEPT: f64 = 0.01;
 
+/// The residual at which [`Distortion::undistort_near`] stops: [`NEAR_ACCEPT`] of
+/// [`UNDISTORT_TOLERANCE`].
+pub(crate) const NEAR_TOLERANCE: f64 = NEAR_ACCEPT * UNDISTORT_TOLERANCE;
+
 /// Grid points of the scan for the first fold-over (geometric in `r^2` for the standard model,
 /// linear in `theta` for the fisheye model); each sign change is then bisected to the last bit.
 const FOLD_SCAN_POINTS: usize = 4096;
@@ -772,7 +776,7 @@ impl Distortion {
         guess: Vector2<f64>,
         range: &ValidRange,
     ) -> Result<(Vector2<f64>, Matrix2<f64>), CameraError> {
-        self.undistort_near_accepting(distorted, guess, range, NEAR_ACCEPT * UNDISTORT_TOLERANCE)
+        self.undistort_near_accepting(distorted, guess, range, NEAR_TOLERANCE)
     }
 
     /// [`Self::undistort_near_with_jacobian`], whose Newton steps stop at the first point whose

@@ -386,12 +386,7 @@ impl CameraModel {
         v: f64,
         guess: Vector2<f64>,
     ) -> Result<Vector2<f64>, CameraError> {
-        if self.is_ideal() {
-            return self.undistort(u, v);
-        }
-        self.params
-            .distortion
-            .undistort_near(self.pixel_to_distorted(u, v), guess, &self.range)
+        self.undistort_near_accepting(u, v, guess, super::distortion::NEAR_TOLERANCE)
     }
 
     /// [`Self::undistort_near`] stopping at the first Newton step within the tolerance itself
@@ -404,17 +399,24 @@ impl CameraModel {
         v: f64,
         guess: Vector2<f64>,
     ) -> Result<Vector2<f64>, CameraError> {
+        self.undistort_near_accepting(u, v, guess, super::UNDISTORT_TOLERANCE)
+    }
+
+    /// [`Self::undistort`] by Newton steps from `guess` that stop at a residual within `accept`
+    /// ([`Distortion::undistort_near_accepting`]).
+    fn undistort_near_accepting(
+        &self,
+        u: f64,
+        v: f64,
+        guess: Vector2<f64>,
+        accept: f64,
+    ) -> Result<Vector2<f64>, CameraError> {
         if self.is_ideal() {
             return self.undistort(u, v);
         }
         self.params
             .distortion
-            .undistort_near_accepting(
-                self.pixel_to_distorted(u, v),
-                guess,
-                &self.range,
-                super::UNDISTORT_TOLERANCE,
-            )
+            .undistort_near_accepting(self.pixel_to_distorted(u, v), guess, &self.range, accept)
             .map(|(point, _)| point)
     }
 
